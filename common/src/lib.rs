@@ -1,0 +1,44 @@
+//! The stream contract of the fracture pipeline: the only place where types that cross a process
+//! boundary live.
+//!
+//! Three (or more) processes exchange five streams over iceoryx2 shared memory (DESIGN §3):
+//!
+//! - [`stream::ModelStream`]: the model, once, kept in history for late joiners;
+//! - [`stream::EvolutionStream`]: the position of every mass every physics step, latest-value;
+//! - [`stream::SplitStream`]: Mass-union split events, lossless and ordered, with sequence numbers;
+//! - [`stream::UnionsStream`]: union-membership snapshots, from which a late reader resynchronises;
+//! - [`stream::TopologyStream`]: the α3-free faces of the G-map;
+//!
+//! plus [`stream::FrameAckStream`], by which an offline frame consumer holds the producer on frame
+//! steps so offline runs are deterministic.
+//!
+//! Every resource derives from a [`run::RunId`], so runs and tests never collide.
+//!
+//! ```no_run
+//! use common::{run::RunId, stream::{EvolutionStream, Stream}, payload::*};
+//! let run = RunId::new("demo")?;
+//! let node = run.node("physics")?;
+//! let evolution = Stream::<EvolutionStream>::open(&node, &run)?;
+//! let writer = evolution.writer(8)?;
+//! let header = EvolutionHeader { contract_version: CONTRACT_VERSION, mass_count: 8, ..Default::default() };
+//! writer.send_with(header, 8, |i| Position::new(i as f32, 0.0, 0.0))?;
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! # Conventions
+//!
+//! SI units (metres, seconds, kilograms), right-handed axes, +z up. Positions cross processes as
+//! `f32`. The physics step is Δt = 1/1050 s by default and a frame is every 21st step (50 Hz) in
+//! simulated time. Corner and face numbering of an entity: [`lattice`]. Ids: [`ids`].
+
+pub mod ids;
+pub mod lattice;
+pub mod payload;
+pub mod run;
+pub mod stream;
+pub mod summary;
+pub mod telemetry;
+
+pub use ids::{EntityId, FragmentId, MassId, UnionId, VertexId};
+pub use payload::CONTRACT_VERSION;
+pub use run::RunId;

@@ -1,0 +1,33 @@
+//! Logging and signal set-up shared by every binary.
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+/// Installs a `tracing` subscriber on stderr, filtered by `RUST_LOG` (default `info`), and routes
+/// iceoryx2's own log lines into it. iceoryx2 logs at `warn` for conditions our code handles (a
+/// service that does not exist yet, a reader that is not connected), so its level defaults to
+/// `error`; `IOX2_LOG_LEVEL` raises it.
+pub fn init(binary: &str) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    tracing::debug!(binary, "tracing ready");
+}
+
+/// A flag set by SIGINT or SIGTERM. Loops check it at their natural boundary (a physics step, a
+/// frame) and stop cleanly. A second signal while the flag is set ends the process at once (exit
+/// 130), so a hung node can still be interrupted by hand.
+pub fn termination_flag() -> Arc<AtomicBool> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        let _ = signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&flag));
+        let _ = signal_hook::flag::register(sig, Arc::clone(&flag));
+    }
+    flag
+}
