@@ -278,23 +278,33 @@ impl<S: StreamSpec> Debug for Stream<S> {
     }
 }
 
-fn contract_attribute() -> Result<(AttributeKey, AttributeValue), String> {
+fn contract_attribute(version: u32) -> Result<(AttributeKey, AttributeValue), String> {
     let key = AttributeKey::try_from(CONTRACT_ATTRIBUTE).map_err(|e| format!("{e:?}"))?;
-    let value = AttributeValue::try_from(CONTRACT_VERSION.to_string().as_str())
-        .map_err(|e| format!("{e:?}"))?;
+    let value =
+        AttributeValue::try_from(version.to_string().as_str()).map_err(|e| format!("{e:?}"))?;
     Ok((key, value))
 }
 
 impl<S: StreamSpec> Stream<S> {
     /// Opens (or creates) the stream of `run` on `node`.
     pub fn open(node: &Node<ipc::Service>, run: &RunId) -> Result<Self, StreamError> {
+        Self::open_as_version(node, run, CONTRACT_VERSION)
+    }
+
+    /// Opens the stream claiming another contract version. Only for tests of the version check.
+    #[doc(hidden)]
+    pub fn open_as_version(
+        node: &Node<ipc::Service>,
+        run: &RunId,
+        version: u32,
+    ) -> Result<Self, StreamError> {
         let service = run.service_name(S::NAME);
         let open_err = |reason: String| StreamError::Open {
             service: service.clone(),
             reason,
         };
         let name = ServiceName::new(&service).map_err(|e| open_err(format!("{e:?}")))?;
-        let (key, value) = contract_attribute().map_err(open_err)?;
+        let (key, value) = contract_attribute(version).map_err(open_err)?;
         let verifier = AttributeVerifier::new()
             .require(&key, &value)
             .map_err(|e| open_err(format!("{e:?}")))?;
@@ -317,7 +327,7 @@ impl<S: StreamSpec> Stream<S> {
                 ) => StreamError::ContractVersion {
                     service: service.clone(),
                     found: existing_version(node, &name),
-                    expected: CONTRACT_VERSION,
+                    expected: version,
                 },
                 other => open_err(format!("{other:?}")),
             })?;
@@ -425,7 +435,7 @@ fn existing_version(node: &Node<ipc::Service>, name: &ServiceName) -> String {
     else {
         return "unknown".to_owned();
     };
-    let Ok((key, _)) = contract_attribute() else {
+    let Ok((key, _)) = contract_attribute(CONTRACT_VERSION) else {
         return "unknown".to_owned();
     };
     details
