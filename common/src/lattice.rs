@@ -119,10 +119,10 @@ mod tests {
 
     #[test]
     fn opposite_faces_share_corners_across_the_axis() {
-        for f in 0..FACES {
+        for (f, corners) in FACE_CORNERS.iter().enumerate() {
             let g = opposite_face(f);
             assert_eq!(face_axis(f), face_axis(g));
-            let mut across: Vec<usize> = FACE_CORNERS[f]
+            let mut across: Vec<usize> = corners
                 .iter()
                 .map(|&c| corner_across(c as usize, face_axis(f)))
                 .collect();

@@ -137,10 +137,10 @@ impl RunId {
         let config = self.config()?;
         let mut names = Vec::new();
         let _ = Node::<ipc::Service>::list(&config, |state| {
-            if let NodeState::Alive(view) = state {
-                if let Some(details) = view.details() {
-                    names.push(details.name().to_string());
-                }
+            if let NodeState::Alive(view) = state
+                && let Some(details) = view.details()
+            {
+                names.push(details.name().to_string());
             }
             CallbackProgression::Continue
         });

@@ -145,6 +145,9 @@ impl StreamSpec for SplitStream {
     };
 }
 
+// iceoryx2 refuses a non-overflowing service whose history exceeds the subscriber buffer.
+const _: () = assert!(SplitStream::QOS.history <= SplitStream::QOS.buffer);
+
 /// Union-membership snapshots, for resynchronisation.
 #[derive(Debug)]
 pub enum UnionsStream {}
@@ -641,7 +644,6 @@ mod tests {
             8 * (40 + 392_000 * 12)
         );
         assert_eq!(SplitStream::QOS.samples_per_publisher(), 3 * 66 + 32 + 1);
-        assert!(SplitStream::QOS.history <= SplitStream::QOS.buffer);
         assert_eq!(
             TopologyStream::shared_memory_bytes(294_000),
             8 * (32 + 294_000 * 44)
