@@ -1,1 +1,331 @@
+//! The launcher of the fracture pipeline: runs the three stages from one launch file, supervises them,
+//! and (with the `record`/`replay` modules) records runs to MCAP and replays them through the
+//! downstream nodes.
+//!
+//! Principal types: [`file::LaunchFile`] (the TOML launch file), [`Plan`] (what one invocation
+//! starts), [`supervise::supervise`] (start in order, wait until ready, watch, stop, reap).
+//!
+//! ```no_run
+//! let file = launch::file::LaunchFile::load("launch/quickstart.toml".as_ref())?;
+//! let plan = launch::Plan::new(file, None, None)?;
+//! let code = launch::execute(&plan, &common::telemetry::termination_flag())?;
+//! std::process::exit(code);
+//! # Ok::<(), anyhow::Error>(())
+//! ```
+//!
+//! # Conventions
+//!
+//! Stages are started in the order physics (or replay), recorder, topology, geometry. Every stage
+//! binary gets standard arguments first (`--run-id`, `--summary`, and per stage `--scenario`,
+//! `--sync-frames`, `--out`), then the launch file's `args`. A stage is ready when its iceoryx2 node,
+//! named after the stage, is alive in the run's domain. Exit codes: 0 success, 1 a node failed or the
+//! input was bad, 130 interrupted.
 
+pub mod file;
+pub mod supervise;
+
+use anyhow::{Context, Result};
+use common::RunId;
+use file::{LaunchFile, Mode};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+use supervise::{NodeSpec, RunOutcome};
+
+/// Replay instead of physics.
+#[derive(Debug, Clone)]
+pub struct ReplayPlan {
+    /// The recording.
+    pub recording: PathBuf,
+    /// Arguments for the replay node after the standard ones (`--rate X`, `--max-speed`, `--loop`).
+    pub args: Vec<String>,
+}
+
+/// What one `launch run|record|replay` starts.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// The launch file.
+    pub file: LaunchFile,
+    /// Output folder.
+    pub out: PathBuf,
+    /// The run.
+    pub run: RunId,
+    /// Record to `out/run.mcap`.
+    pub record: bool,
+    /// Replay a recording in place of the physics.
+    pub replay: Option<ReplayPlan>,
+    /// The processes, in start order.
+    pub nodes: Vec<NodeSpec>,
+}
+
+fn arg(s: impl AsRef<std::ffi::OsStr>) -> String {
+    s.as_ref().to_string_lossy().into_owned()
+}
+
+impl Plan {
+    /// Resolves binaries and arguments. `out` overrides the launch file's output folder.
+    pub fn new(file: LaunchFile, out: Option<PathBuf>, replay: Option<ReplayPlan>) -> Result<Self> {
+        Self::with_record(file, out, replay, None)
+    }
+
+    /// As [`Plan::new`], forcing recording on or off (`None`: as the launch file says).
+    pub fn with_record(
+        file: LaunchFile,
+        out: Option<PathBuf>,
+        replay: Option<ReplayPlan>,
+        record: Option<bool>,
+    ) -> Result<Self> {
+        let out = out
+            .or_else(|| file.run.out.clone())
+            .unwrap_or_else(|| PathBuf::from("out"));
+        let run = RunId::unique("run");
+        let record = record.unwrap_or(file.run.record);
+        let offline = file.run.mode == Mode::Offline;
+        let sync = if offline { 1 + usize::from(record) } else { 0 };
+        let summary = |stage: &str| arg(out.join(format!("{stage}.summary.json")));
+        let launch_exe = std::env::current_exe().context("locating the launch binary")?;
+        let bin = |section: &str, b: &str| {
+            supervise::resolve_bin(b, file.dir())
+                .with_context(|| format!("{}: [{section}] bin = {b:?}", file.path.display()))
+        };
+        let mut nodes = Vec::new();
+        if let Some(r) = &replay {
+            let mut args = vec![
+                "replay-node".to_owned(),
+                "--run-id".into(),
+                run.to_string(),
+                "--recording".into(),
+                arg(&r.recording),
+                "--summary".into(),
+                summary("replay"),
+                "--sync-frames".into(),
+                sync.to_string(),
+            ];
+            args.extend(r.args.iter().cloned());
+            nodes.push(NodeSpec {
+                stage: "replay".into(),
+                ready_node: "replay".into(),
+                bin: launch_exe.clone(),
+                args,
+            });
+        } else {
+            let mut args = vec![
+                "--scenario".to_owned(),
+                arg(&file.run.scenario),
+                "--run-id".into(),
+                run.to_string(),
+                "--summary".into(),
+                summary("physics"),
+                "--sync-frames".into(),
+                sync.to_string(),
+            ];
+            if let Some(steps) = file.run.steps {
+                args.extend(["--steps".into(), steps.to_string()]);
+            }
+            if let Some(seconds) = file.run.seconds {
+                args.extend(["--seconds".into(), seconds.to_string()]);
+            }
+            if !offline {
+                args.push("--realtime".into());
+            }
+            args.extend(file.physics.args.iter().cloned());
+            nodes.push(NodeSpec {
+                stage: "physics".into(),
+                ready_node: "physics".into(),
+                bin: bin("physics", &file.physics.bin)?,
+                args,
+            });
+        }
+        if record {
+            let mut args = vec![
+                "record-node".to_owned(),
+                "--run-id".into(),
+                run.to_string(),
+                "--out".into(),
+                arg(out.join("run.mcap")),
+                "--launch-file".into(),
+                arg(&file.path),
+                "--scenario".into(),
+                arg(&file.run.scenario),
+                "--summary".into(),
+                summary("recorder"),
+            ];
+            if file.run.record_every_step {
+                args.push("--every-step".into());
+            }
+            nodes.push(NodeSpec {
+                stage: "recorder".into(),
+                ready_node: "recorder".into(),
+                bin: launch_exe,
+                args,
+            });
+        }
+        let mut args = vec![
+            "--run-id".to_owned(),
+            run.to_string(),
+            "--summary".into(),
+            summary("topology"),
+        ];
+        args.extend(file.topology.args.iter().cloned());
+        nodes.push(NodeSpec {
+            stage: "topology".into(),
+            ready_node: "topology".into(),
+            bin: bin("topology", &file.topology.bin)?,
+            args,
+        });
+        let mut args = vec![
+            "--run-id".to_owned(),
+            run.to_string(),
+            "--out".into(),
+            arg(&out),
+            "--summary".into(),
+            summary("geometry"),
+        ];
+        if !offline {
+            args.push("--live".into());
+        }
+        args.extend(file.geometry.args.iter().cloned());
+        nodes.push(NodeSpec {
+            stage: "geometry".into(),
+            ready_node: "geometry".into(),
+            bin: bin("geometry", &file.geometry.bin)?,
+            args,
+        });
+        Ok(Self {
+            file,
+            out,
+            run,
+            record,
+            replay,
+            nodes,
+        })
+    }
+}
+
+/// Runs a plan; returns the process exit code. Writes `out/summary.json` whatever the outcome.
+pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
+    std::fs::create_dir_all(&plan.out)
+        .with_context(|| format!("creating the output folder {}", plan.out.display()))?;
+    // Nothing from an earlier run may pass for this run's results.
+    for stale in std::iter::once("summary".to_owned())
+        .chain(plan.nodes.iter().map(|n| format!("{}.summary", n.stage)))
+    {
+        let _ = std::fs::remove_file(plan.out.join(format!("{stale}.json")));
+    }
+    if plan.record {
+        let _ = std::fs::remove_file(plan.out.join("run.mcap"));
+    }
+    eprintln!("launch: run {} → {}", plan.run, plan.out.display());
+    let stop = Duration::from_secs_f64(plan.file.run.stop_timeout_s.unwrap_or(5.0));
+    let ready = Duration::from_secs_f64(plan.file.run.ready_timeout_s.unwrap_or(30.0));
+    let outcome = supervise::supervise(
+        &plan.run,
+        &plan.nodes,
+        &plan.out.join("logs"),
+        ready,
+        stop,
+        terminate,
+    );
+    // Every child is reaped by now: what is left of the run in shared memory can go.
+    common::run::remove_leftovers(&plan.run);
+    let outcome = outcome?;
+    let summary = gather(plan, &outcome);
+    let path = plan.out.join("summary.json");
+    common::summary::write_json(&path, &summary)
+        .with_context(|| format!("writing {}", path.display()))?;
+    print_main_figures(&summary);
+    if let Some(f) = &outcome.failure {
+        eprintln!("launch: {f}; the run was stopped");
+        return Ok(1);
+    }
+    if outcome.interrupted {
+        eprintln!("launch: interrupted; nodes stopped");
+        return Ok(130);
+    }
+    if let Some(bad) = outcome.nodes.iter().find(|n| !n.success()) {
+        eprintln!(
+            "launch: node `{}` ({}) failed: {}",
+            bad.stage,
+            bad.bin.display(),
+            bad.describe()
+        );
+        return Ok(1);
+    }
+    Ok(0)
+}
+
+fn read_summary(path: &Path) -> serde_json::Value {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null)
+}
+
+/// `summary.json`: the run, its status, and every node's own `--summary` figures.
+pub fn gather(plan: &Plan, outcome: &RunOutcome) -> serde_json::Value {
+    let mut nodes = serde_json::Map::new();
+    for spec in &plan.nodes {
+        let o = outcome.nodes.iter().find(|o| o.stage == spec.stage);
+        nodes.insert(
+            spec.stage.clone(),
+            serde_json::json!({
+                "bin": spec.bin.display().to_string(),
+                "exit": o.map(|o| o.describe()).unwrap_or_else(|| "not started".into()),
+                "killed": o.map(|o| o.killed).unwrap_or(false),
+                "summary": read_summary(&plan.out.join(format!("{}.summary.json", spec.stage))),
+            }),
+        );
+    }
+    let status = if outcome.failure.is_some() {
+        "failed"
+    } else if outcome.interrupted {
+        "interrupted"
+    } else if outcome.nodes.iter().all(|n| n.success()) && outcome.nodes.len() == plan.nodes.len() {
+        "ok"
+    } else {
+        "failed"
+    };
+    serde_json::json!({
+        "run_id": plan.run.to_string(),
+        "status": status,
+        "failure": outcome.failure,
+        "launch_file": plan.file.path.display().to_string(),
+        "scenario": plan.file.run.scenario.display().to_string(),
+        "mode": format!("{:?}", plan.file.run.mode).to_lowercase(),
+        "recorded": plan.record,
+        "replayed": plan.replay.as_ref().map(|r| r.recording.display().to_string()),
+        "out": plan.out.display().to_string(),
+        "wall_seconds": outcome.wall_seconds,
+        "nodes": nodes,
+    })
+}
+
+fn print_main_figures(s: &serde_json::Value) {
+    let n = &s["nodes"];
+    let producer = if n["physics"].is_object() {
+        &n["physics"]["summary"]
+    } else {
+        &n["replay"]["summary"]
+    };
+    let topo = &n["topology"]["summary"];
+    let geo = &n["geometry"]["summary"];
+    eprintln!(
+        "launch: {} in {:.1} s — steps {} ({} steps/s), split events {}; boundary faces {}, fragments {}; frames {}, mesh digest {}",
+        s["status"].as_str().unwrap_or("?"),
+        s["wall_seconds"].as_f64().unwrap_or(0.0),
+        producer["steps"],
+        producer["steps_per_second"]
+            .as_f64()
+            .map_or("?".into(), |v| format!("{v:.0}")),
+        producer["split_events"],
+        topo["boundary_faces"],
+        topo["fragments"],
+        geo["frames"],
+        geo["mesh_digest_last"],
+    );
+    eprintln!(
+        "launch: summary in {}/summary.json",
+        s["out"].as_str().unwrap_or(".")
+    );
+}

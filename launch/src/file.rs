@@ -1,0 +1,299 @@
+//! Launch files: which binary plays each stage, with which arguments, on which scenario, writing where.
+//!
+//! ```toml
+//! [run]
+//! scenario = "../scenarios/small.toml" # relative to the launch file
+//! out = "../out"                       # relative to the launch file; `--out` overrides
+//! steps = 1050                         # or `seconds = 1.0`; default: the scenario's duration
+//! mode = "offline"                     # "offline" (deterministic) or "live"
+//! record = false                       # also record DIR/run.mcap
+//!
+//! [physics]
+//! bin = "physics-node"                 # a name (next to `launch`, then PATH) or a path
+//! args = []                            # appended after the standard arguments
+//!
+//! [topology]
+//! bin = "topology-node"
+//!
+//! [geometry]
+//! bin = "geometry-node"
+//! args = ["--glb", "--png-every", "10"]
+//! ```
+
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// A parsed launch file, paths resolved against its folder.
+#[derive(Debug, Clone)]
+pub struct LaunchFile {
+    /// The file itself.
+    pub path: PathBuf,
+    /// Its text (for the recording's manifest).
+    pub text: String,
+    /// `[run]`.
+    pub run: RunSection,
+    /// `[physics]`.
+    pub physics: Stage,
+    /// `[topology]`.
+    pub topology: Stage,
+    /// `[geometry]`.
+    pub geometry: Stage,
+}
+
+/// Offline runs are deterministic (the producer waits for frame consumers on frame steps); live runs
+/// never wait and the geometry takes the latest frame at 50 Hz of wall time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Deterministic.
+    #[default]
+    Offline,
+    /// Real time, nobody waits.
+    Live,
+}
+
+/// `[run]` of a launch file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    /// Scenario file, resolved against the launch file's folder.
+    pub scenario: PathBuf,
+    /// Output folder, resolved against the launch file's folder (default `out`).
+    #[serde(default)]
+    pub out: Option<PathBuf>,
+    /// Physics steps to run.
+    #[serde(default)]
+    pub steps: Option<u64>,
+    /// Simulated seconds to run (instead of `steps`).
+    #[serde(default)]
+    pub seconds: Option<f64>,
+    /// Offline or live.
+    #[serde(default)]
+    pub mode: Mode,
+    /// Also record the run to `DIR/run.mcap`.
+    #[serde(default)]
+    pub record: bool,
+    /// Record the evolution functions at every step, not only at frame steps.
+    #[serde(default)]
+    pub record_every_step: bool,
+    /// Seconds a node gets to stop after SIGTERM before it is killed (default 5).
+    #[serde(default)]
+    pub stop_timeout_s: Option<f64>,
+    /// Seconds a node gets to become ready (default 30).
+    #[serde(default)]
+    pub ready_timeout_s: Option<f64>,
+}
+
+/// One stage of a launch file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stage {
+    /// Binary name (looked up next to `launch`, then on PATH) or path (relative to the launch file).
+    pub bin: String,
+    /// Extra arguments, appended after the standard ones.
+    #[serde(default)]
+    pub args: Vec<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Raw {
+    run: RunSection,
+    physics: Stage,
+    topology: Stage,
+    geometry: Stage,
+}
+
+/// A launch file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchFileError {
+    /// The file cannot be read.
+    #[error("{path}: cannot read the launch file: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed or does not match the schema.
+    #[error("{path}:{line}:{column}: {message}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What was expected.
+        message: String,
+    },
+    /// A value is out of range or inconsistent.
+    #[error("{path}: {message}")]
+    Invalid {
+        /// The file.
+        path: String,
+        /// What is wrong and what was expected.
+        message: String,
+    },
+}
+
+/// The 1-based line and column of a byte offset.
+pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before
+        .rfind('\n')
+        .map_or(before.len(), |n| before.len() - n - 1)
+        + 1;
+    (line, column)
+}
+
+impl LaunchFile {
+    /// Reads and checks a launch file.
+    pub fn load(path: &Path) -> Result<Self, LaunchFileError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| LaunchFileError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        let raw: Raw = toml::from_str(&text).map_err(|e| {
+            let (line, column) = e.span().map_or((1, 1), |s| line_column(&text, s.start));
+            LaunchFileError::Parse {
+                path: shown.clone(),
+                line,
+                column,
+                message: e.message().trim().to_owned(),
+            }
+        })?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let mut run = raw.run;
+        run.scenario = dir.join(&run.scenario);
+        run.out = Some(dir.join(run.out.as_deref().unwrap_or(Path::new("out"))));
+        let invalid = |message: String| LaunchFileError::Invalid {
+            path: shown.clone(),
+            message,
+        };
+        if run.steps.is_some() && run.seconds.is_some() {
+            return Err(invalid(
+                "[run] sets both `steps` and `seconds`: expected one".into(),
+            ));
+        }
+        if let Some(s) = run.seconds
+            && !(s.is_finite() && s > 0.0)
+        {
+            return Err(invalid(format!(
+                "[run] seconds = {s}: expected a positive number"
+            )));
+        }
+        for (name, t) in [
+            ("stop_timeout_s", run.stop_timeout_s),
+            ("ready_timeout_s", run.ready_timeout_s),
+        ] {
+            if let Some(t) = t
+                && !(t.is_finite() && t > 0.0)
+            {
+                return Err(invalid(format!(
+                    "[run] {name} = {t}: expected a positive number"
+                )));
+            }
+        }
+        if !run.scenario.is_file() {
+            return Err(invalid(format!(
+                "[run] scenario = {:?}: no such file ({})",
+                run.scenario.display().to_string(),
+                run.scenario.display()
+            )));
+        }
+        for (name, stage) in [
+            ("physics", &raw.physics),
+            ("topology", &raw.topology),
+            ("geometry", &raw.geometry),
+        ] {
+            if stage.bin.trim().is_empty() {
+                return Err(invalid(format!(
+                    "[{name}] bin is empty: expected a binary name or path"
+                )));
+            }
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            text,
+            run,
+            physics: raw.physics,
+            topology: raw.topology,
+            geometry: raw.geometry,
+        })
+    }
+
+    /// The folder the launch file is in.
+    pub fn dir(&self) -> &Path {
+        self.path.parent().unwrap_or(Path::new("."))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("launch-file-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("scenario.toml"), "x = 1\n").unwrap();
+        let p = dir.join("l.toml");
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    const GOOD: &str = "[run]\nscenario = \"scenario.toml\"\nsteps = 10\n\n[physics]\nbin = \"p\"\n\n[topology]\nbin = \"t\"\n\n[geometry]\nbin = \"g\"\nargs = [\"--glb\"]\n";
+
+    #[test]
+    fn a_good_file_loads_with_paths_resolved() {
+        let p = write("good", GOOD);
+        let f = LaunchFile::load(&p).unwrap();
+        assert_eq!(f.run.steps, Some(10));
+        assert!(f.run.scenario.is_file());
+        assert_eq!(f.run.mode, Mode::Offline);
+        assert_eq!(f.geometry.args, vec!["--glb".to_owned()]);
+        assert_eq!(
+            f.run.out.as_deref(),
+            Some(p.parent().unwrap().join("out").as_path())
+        );
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_with_file_line_and_column() {
+        let p = write(
+            "unknown",
+            &GOOD.replace("steps = 10", "steps = 10\nstpes = 3"),
+        );
+        let e = LaunchFile::load(&p).unwrap_err().to_string();
+        assert!(e.contains("l.toml:4:"), "{e}");
+        assert!(e.contains("stpes"), "{e}");
+    }
+
+    #[test]
+    fn wrong_types_and_missing_sections_are_named() {
+        let p = write("type", &GOOD.replace("steps = 10", "steps = \"ten\""));
+        let e = LaunchFile::load(&p).unwrap_err().to_string();
+        assert!(e.contains("l.toml:3:"), "{e}");
+        let p = write(
+            "missing",
+            &GOOD.replace("[geometry]\nbin = \"g\"\nargs = [\"--glb\"]\n", ""),
+        );
+        let e = LaunchFile::load(&p).unwrap_err().to_string();
+        assert!(e.contains("geometry"), "{e}");
+    }
+
+    #[test]
+    fn a_missing_scenario_is_named() {
+        let p = write("noscen", &GOOD.replace("scenario.toml", "nope.toml"));
+        let e = LaunchFile::load(&p).unwrap_err().to_string();
+        assert!(e.contains("nope.toml") && e.contains("no such file"), "{e}");
+    }
+
+    #[test]
+    fn line_columns_are_one_based() {
+        assert_eq!(line_column("ab\ncd", 0), (1, 1));
+        assert_eq!(line_column("ab\ncd", 4), (2, 2));
+    }
+}

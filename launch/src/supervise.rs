@@ -1,0 +1,308 @@
+//! Starting, watching and stopping the processes of a run.
+//!
+//! Stages start in order and each must become *ready* (its iceoryx2 node, named after the stage,
+//! appears in the run's domain) before the next starts. Every child's stdout and stderr go line by line
+//! to `DIR/logs/<stage>.log` and, prefixed with `[stage]`, to our stderr. When a child exits non-zero
+//! the run stops: the others get SIGTERM, then SIGKILL after the stop deadline, every child is reaped,
+//! and the run's shared memory is removed.
+
+use anyhow::{Context, Result, bail};
+use common::RunId;
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// One process to start.
+#[derive(Debug, Clone)]
+pub struct NodeSpec {
+    /// Stage name: the log prefix, and the iceoryx2 node name the launcher waits for.
+    pub stage: String,
+    /// The iceoryx2 node name that marks the process ready (usually the stage).
+    pub ready_node: String,
+    /// Resolved binary.
+    pub bin: PathBuf,
+    /// Arguments.
+    pub args: Vec<String>,
+}
+
+/// How a process of the run ended.
+#[derive(Debug, Clone)]
+pub struct NodeOutcome {
+    /// Stage name.
+    pub stage: String,
+    /// Binary.
+    pub bin: PathBuf,
+    /// Exit code, if it exited.
+    pub code: Option<i32>,
+    /// Signal, if it was killed by one.
+    pub signal: Option<i32>,
+    /// Whether the launcher had to kill it after the stop deadline.
+    pub killed: bool,
+}
+
+impl NodeOutcome {
+    fn from_status(stage: &str, bin: &Path, status: ExitStatus, killed: bool) -> Self {
+        use std::os::unix::process::ExitStatusExt;
+        Self {
+            stage: stage.to_owned(),
+            bin: bin.to_path_buf(),
+            code: status.code(),
+            signal: status.signal(),
+            killed,
+        }
+    }
+
+    /// Whether the process exited with status 0.
+    pub fn success(&self) -> bool {
+        self.code == Some(0)
+    }
+
+    /// "exit status 3" or "killed by signal 9".
+    pub fn describe(&self) -> String {
+        match (self.code, self.signal) {
+            (Some(c), _) => format!("exit status {c}"),
+            (None, Some(s)) => format!("killed by signal {s}"),
+            _ => "unknown status".to_owned(),
+        }
+    }
+}
+
+/// How the whole run ended.
+#[derive(Debug)]
+pub struct RunOutcome {
+    /// Every process, in start order.
+    pub nodes: Vec<NodeOutcome>,
+    /// The first failure, as one line.
+    pub failure: Option<String>,
+    /// Stopped by SIGINT/SIGTERM.
+    pub interrupted: bool,
+    /// Wall time, seconds.
+    pub wall_seconds: f64,
+}
+
+/// Finds a stage's binary: a path (relative to `base`), or a name next to our own executable, then on
+/// PATH.
+pub fn resolve_bin(bin: &str, base: &Path) -> Result<PathBuf> {
+    if bin.contains('/') {
+        let p = base.join(bin);
+        if p.is_file() {
+            return Ok(p);
+        }
+        bail!("no such binary {:?} (resolved to {})", bin, p.display());
+    }
+    let mut looked = Vec::new();
+    if let Some(dir) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+    {
+        let p = dir.join(bin);
+        if p.is_file() {
+            return Ok(p);
+        }
+        looked.push(dir.display().to_string());
+    }
+    if let Some(path) = std::env::var_os("PATH") {
+        for dir in std::env::split_paths(&path) {
+            let p = dir.join(bin);
+            if p.is_file() {
+                return Ok(p);
+            }
+        }
+        looked.push("PATH".to_owned());
+    }
+    bail!(
+        "no such binary {bin:?} (looked in {})",
+        looked.join(" and ")
+    )
+}
+
+struct Running {
+    spec: NodeSpec,
+    child: Child,
+    pumps: Vec<JoinHandle<()>>,
+    outcome: Option<NodeOutcome>,
+}
+
+fn pump(
+    stage: String,
+    stream: impl std::io::Read + Send + 'static,
+    log: Arc<std::sync::Mutex<std::fs::File>>,
+) -> JoinHandle<()> {
+    std::thread::spawn(move || {
+        for line in BufReader::new(stream).lines().map_while(Result::ok) {
+            eprintln!("[{stage}] {line}");
+            if let Ok(mut f) = log.lock() {
+                let _ = writeln!(f, "{line}");
+            }
+        }
+    })
+}
+
+/// Runs `nodes` to completion under supervision.
+pub fn supervise(
+    run: &RunId,
+    nodes: &[NodeSpec],
+    log_dir: &Path,
+    ready_timeout: Duration,
+    stop_timeout: Duration,
+    terminate: &Arc<AtomicBool>,
+) -> Result<RunOutcome> {
+    std::fs::create_dir_all(log_dir).with_context(|| format!("creating {}", log_dir.display()))?;
+    let started = Instant::now();
+    let mut running: Vec<Running> = Vec::new();
+    let mut failure = None;
+    for spec in nodes {
+        if terminate.load(Ordering::Relaxed) || failure.is_some() {
+            break;
+        }
+        let log_path = log_dir.join(format!("{}.log", spec.stage));
+        let log = std::fs::File::create(&log_path)
+            .with_context(|| format!("creating {}", log_path.display()))?;
+        let log = Arc::new(std::sync::Mutex::new(log));
+        let mut command = Command::new(&spec.bin);
+        command
+            .args(&spec.args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        // Own process group: a Ctrl-C at the terminal reaches the launcher only, which stops the
+        // nodes in order instead of all at once.
+        std::os::unix::process::CommandExt::process_group(&mut command, 0);
+        tracing::debug!(stage = spec.stage, bin = %spec.bin.display(), args = ?spec.args, "starting");
+        let mut child = match command.spawn() {
+            Ok(c) => c,
+            Err(e) => {
+                failure = Some(format!(
+                    "node `{}` ({}) could not start: {e}",
+                    spec.stage,
+                    spec.bin.display()
+                ));
+                break;
+            }
+        };
+        let mut pumps = Vec::new();
+        if let Some(out) = child.stdout.take() {
+            pumps.push(pump(spec.stage.clone(), out, Arc::clone(&log)));
+        }
+        if let Some(err) = child.stderr.take() {
+            pumps.push(pump(spec.stage.clone(), err, log));
+        }
+        running.push(Running {
+            spec: spec.clone(),
+            child,
+            pumps,
+            outcome: None,
+        });
+        // Wait until ready, or until it (or an earlier node) dies.
+        let deadline = Instant::now() + ready_timeout;
+        loop {
+            if let Some(f) = poll_exits(&mut running) {
+                failure = Some(f);
+                break;
+            }
+            let last = running.last().map(|r| r.outcome.is_some()).unwrap_or(false);
+            if last
+                || run
+                    .alive_nodes()
+                    .map(|n| n.contains(&spec.ready_node))
+                    .unwrap_or(false)
+            {
+                break;
+            }
+            if terminate.load(Ordering::Relaxed) {
+                break;
+            }
+            if Instant::now() > deadline {
+                failure = Some(format!(
+                    "node `{}` ({}) did not become ready within {:?} (no iceoryx2 node named {:?} in run {run})",
+                    spec.stage,
+                    spec.bin.display(),
+                    ready_timeout,
+                    spec.ready_node
+                ));
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        if failure.is_none() {
+            tracing::info!(stage = spec.stage, "ready");
+        }
+    }
+    // Watch until everything has exited, a node fails, or we are told to stop.
+    while failure.is_none() && !terminate.load(Ordering::Relaxed) {
+        if let Some(f) = poll_exits(&mut running) {
+            failure = Some(f);
+            break;
+        }
+        if running.iter().all(|r| r.outcome.is_some()) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let interrupted = terminate.load(Ordering::Relaxed);
+    stop_all(&mut running, stop_timeout);
+    for r in &mut running {
+        for p in r.pumps.drain(..) {
+            let _ = p.join();
+        }
+    }
+    Ok(RunOutcome {
+        nodes: running.into_iter().filter_map(|r| r.outcome).collect(),
+        failure,
+        interrupted,
+        wall_seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// Records exits; returns a failure line for the first node that exited non-zero.
+fn poll_exits(running: &mut [Running]) -> Option<String> {
+    let mut failure = None;
+    for r in running.iter_mut().filter(|r| r.outcome.is_none()) {
+        if let Ok(Some(status)) = r.child.try_wait() {
+            let o = NodeOutcome::from_status(&r.spec.stage, &r.spec.bin, status, false);
+            if !o.success() && failure.is_none() {
+                failure = Some(format!(
+                    "node `{}` ({}) failed: {}",
+                    r.spec.stage,
+                    r.spec.bin.display(),
+                    o.describe()
+                ));
+            }
+            r.outcome = Some(o);
+        }
+    }
+    failure
+}
+
+/// SIGTERM to every live child (last started first), then SIGKILL after `timeout`; reaps them all.
+fn stop_all(running: &mut [Running], timeout: Duration) {
+    for r in running.iter().rev().filter(|r| r.outcome.is_none()) {
+        let _ = kill(Pid::from_raw(r.child.id() as i32), Signal::SIGTERM);
+    }
+    let deadline = Instant::now() + timeout;
+    while running.iter().any(|r| r.outcome.is_none()) && Instant::now() < deadline {
+        let _ = poll_exits(running);
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for r in running.iter_mut().filter(|r| r.outcome.is_none()) {
+        tracing::warn!(
+            stage = r.spec.stage,
+            "did not stop within {timeout:?}: killing"
+        );
+        let _ = r.child.kill();
+        if let Ok(status) = r.child.wait() {
+            r.outcome = Some(NodeOutcome::from_status(
+                &r.spec.stage,
+                &r.spec.bin,
+                status,
+                true,
+            ));
+        }
+    }
+}
