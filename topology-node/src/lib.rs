@@ -1,1 +1,44 @@
+//! The topology stage of the fracture pipeline: a 3-dimensional generalized map (3-G-map) of the
+//! model's hexahedra that follows the physics' Mass-union splits (DESIGN §4; the paper's §2.4).
+//!
+//! Principal types:
+//! - [`gmap::GMap3`]: a 3-G-map with a fixed number of darts, α0..α3 in one flat array, CGAL's
+//!   `Generalized_map` vocabulary (`alpha::<I>`, `link_alpha`, `sew::<I>`, `unsew::<I>`,
+//!   `is_sewable`, orbits by name, marks, `is_valid`);
+//! - [`topology::Topology`]: the map built from the model message (one hexahedron per entity, α3-sewn
+//!   where two entities' faces share their 4 corner unions), the mass ↔ volume-corner association,
+//!   split-event application, resynchronisation from a union snapshot, boundary faces and fragments;
+//! - [`fixtures`]: box and voxel models exactly as the physics publishes them, and a reference union
+//!   tracker that emits valid split events (for tests and benches).
+//!
+//! ```
+//! use topology_node::{fixtures, topology::Topology};
+//! let model = fixtures::box_model(2, 1, 1);
+//! let mut topo = Topology::from_model(&model.header, &model.masses)?;
+//! assert_eq!(topo.boundary_face_count(), 10);
+//! let mut unions = fixtures::UnionTracker::new(&model.masses);
+//! for event in unions.split_all(1) {
+//!     topo.apply(&event)?;
+//! }
+//! topo.refresh();
+//! assert_eq!((topo.boundary_face_count(), topo.fragment_count()), (12, 2));
+//! assert!(topo.is_valid().is_ok());
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! # Conventions
+//!
+//! Dart `48·e + 8·f + 2·k + end` is the dart of entity `e`, face `f` ([`common::lattice`] order), edge
+//! `k` of that face (from its corner `k` to corner `k + 1`, counter-clockwise seen from outside), at
+//! the edge's first (`end` 0) or second corner ([`layout`]). A dart is i-free when `αi(d) = d`. Ids
+//! follow `common`'s contracts: a union is named by its smallest mass, a fragment by its smallest
+//! entity, a topological vertex by the smallest mass of its corners. No geometry is read: the
+//! topology comes from the union membership only, so any voxel shape works.
 
+pub mod fixtures;
+pub mod gmap;
+pub mod layout;
+pub mod topology;
+
+pub use gmap::{DartId, GMap3, Orbit};
+pub use topology::Topology;
