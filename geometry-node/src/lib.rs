@@ -1,1 +1,55 @@
+//! The geometry stage of the fracture pipeline: *affectation* (DESIGN §5, the paper's §2.4.4) turns
+//! every α3-free face of the topology into geometry, each corner taking the position of the
+//! evolution function (mass) associated with it; then exporters write the frame as meshes, pictures
+//! and a Foxglove-ready MCAP recording.
+//!
+//! Principal types:
+//!
+//! - [`mesh::Affectation`]: boundary faces + positions → a [`mesh::Mesh`] welded by topological
+//!   vertex, triangulated consistently, outward-facing, grouped per fragment, each triangle
+//!   knowing its [`mesh::FaceClass`] (exterior or crack). Buffers are reused: after warm-up a frame
+//!   build allocates nothing.
+//! - [`views::FrameBuilder`]: the three views of the paper's Fig. 7 ([`views::View`]: masses,
+//!   topology, geometry), from the model's [`views::EntityTable`].
+//! - [`export`]: `.glb`, `.ply`, `.obj`; [`render::Renderer`]: headless PNG pictures;
+//!   [`recording::SceneRecorder`]: the MCAP recording (`foxglove.SceneUpdate`).
+//! - [`node`]: the process's run loop over the iceoryx2 streams (offline, frame-acknowledged; or
+//!   live at 50 Hz of wall time); [`synthetic`]: box models and their topology frames for tests and
+//!   benchmarks; [`check`]: closedness and volume of fragment surfaces.
+//!
+//! ```
+//! use geometry_node::{mesh::Affectation, synthetic::BoxModel, check};
+//! let block = BoxModel::new(4, 3, 2, 0.01);
+//! let faces = block.split_plane_faces(2); // two fragments, crack faces on x = 2 cm
+//! let positions = block.rest_positions();
+//! let mut affectation = Affectation::new();
+//! let mesh = affectation.build(&faces, &positions)?;
+//! assert_eq!(mesh.fragments.len(), 2);
+//! for f in &mesh.fragments {
+//!     assert!(check::open_edge(mesh, f).is_none());
+//!     assert!(check::volume(mesh, f) > 0.0);
+//! }
+//! # Ok::<(), geometry_node::mesh::AffectationError>(())
+//! ```
+//!
+//! # Conventions
+//!
+//! SI units (metres, seconds), right-handed axes, +z up. Faces arrive with their corners
+//! counter-clockwise seen from outside ([`common::lattice::FACE_CORNERS`]); triangles keep that
+//! winding, so `(b − a) × (c − a)` is the outward normal. Positions are f32 as published by the
+//! physics; volumes are accumulated in f64. A frame is "positions of step s + the topology after
+//! the split events dated ≤ s"; its time is the simulated time `s · Δt` (Δt = 1/1050 s by default),
+//! written into every output (MCAP log time in nanoseconds).
 
+pub mod check;
+pub mod export;
+pub mod mesh;
+pub mod node;
+pub mod output;
+pub mod recording;
+pub mod render;
+pub mod synthetic;
+pub mod views;
+
+pub use mesh::{Affectation, FaceClass, FragmentRange, Mesh};
+pub use views::{EntityTable, FrameBuilder, View};

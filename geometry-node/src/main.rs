@@ -1,0 +1,77 @@
+//! `geometry-node`: the geometry stage of the fracture pipeline (see the library docs).
+
+use anyhow::Context as _;
+use clap::Parser;
+use geometry_node::node::{self, NodeOptions};
+use geometry_node::output::OutputOptions;
+use geometry_node::render::RenderOptions;
+use geometry_node::views::View;
+use std::path::PathBuf;
+
+/// Affectation at 50 Hz: meshes, pictures and a Foxglove-ready MCAP from the physics' evolution
+/// functions and the topology's boundary faces.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Run id (the iceoryx2 prefix shared by the run's nodes).
+    #[arg(long, default_value = "default")]
+    run_id: String,
+    /// What to draw.
+    #[arg(long, value_enum, default_value_t = View::Geometry)]
+    view: View,
+    /// Render every K physics steps (offline); default: the model's frame period. Must be a
+    /// multiple of it.
+    #[arg(long, value_name = "K")]
+    every: Option<u64>,
+    /// Live mode: the latest frame every 20 ms of wall time; never slows the physics.
+    #[arg(long)]
+    live: bool,
+    /// Output folder.
+    #[arg(long, value_name = "DIR", default_value = "out")]
+    out: PathBuf,
+    /// Write frame_NNNNNN.glb (NNNNNN = step).
+    #[arg(long)]
+    glb: bool,
+    /// Write frame_NNNNNN.ply.
+    #[arg(long)]
+    ply: bool,
+    /// Write frame_NNNNNN.obj (+ .mtl).
+    #[arg(long)]
+    obj: bool,
+    /// A PNG every N rendered frames (0: only the last frame's).
+    #[arg(long, value_name = "N", default_value_t = 10)]
+    png_every: u32,
+    /// Record the run's scene to this MCAP file (relative paths are under --out).
+    #[arg(long, value_name = "FILE")]
+    mcap: Option<PathBuf>,
+    /// Write the run's figures as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    summary: Option<PathBuf>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    common::telemetry::init("geometry-node");
+    let stop = common::telemetry::termination_flag();
+    let run = common::RunId::new(&args.run_id).context("--run-id")?;
+    let options = NodeOptions {
+        run,
+        view: args.view,
+        every: args.every,
+        live: args.live,
+        outputs: OutputOptions {
+            dir: args.out,
+            glb: args.glb,
+            ply: args.ply,
+            obj: args.obj,
+            png_every: args.png_every,
+            mcap: args.mcap,
+            view: args.view,
+            render: RenderOptions::default(),
+        },
+        summary: args.summary,
+    };
+    let generator = concat!("geometry-node ", env!("CARGO_PKG_VERSION"));
+    node::run(&options, &stop, generator).context("geometry node")?;
+    Ok(())
+}

@@ -1,0 +1,310 @@
+//! The files a run writes into its output folder, and the figures of its summary.
+//!
+//! Per rendered frame of step `s`: `frame_<s:06>.glb`, `.ply`, `.obj` (+ `.mtl`) when asked, a PNG
+//! every N rendered frames, and the frame's scene in the MCAP recording. The last frame always gets
+//! a PNG, so a run leaves at least one picture. Every file is written to a temporary sibling and
+//! renamed (the MCAP file when it is finalized), so nothing half-written looks valid.
+
+use crate::export::{self, ExportError};
+use crate::mesh::Mesh;
+use crate::recording::{RecordingError, SceneRecorder};
+use crate::render::{RenderOptions, Renderer, encode_png};
+use crate::views::View;
+use common::summary::write_atomic;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// What to write, and where.
+#[derive(Debug, Clone)]
+pub struct OutputOptions {
+    /// Output folder (created if missing).
+    pub dir: PathBuf,
+    /// Write `frame_<step>.glb`.
+    pub glb: bool,
+    /// Write `frame_<step>.ply`.
+    pub ply: bool,
+    /// Write `frame_<step>.obj` and `.mtl`.
+    pub obj: bool,
+    /// A PNG every this many rendered frames (the first rendered frame has one; 0 = only the last).
+    pub png_every: u32,
+    /// The MCAP recording's path, if any (relative paths are under `dir`).
+    pub mcap: Option<PathBuf>,
+    /// The view, recorded in the MCAP frame statistics.
+    pub view: View,
+    /// Picture size.
+    pub render: RenderOptions,
+}
+
+/// An output could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// A file could not be written.
+    #[error("cannot write {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A mesh exporter failed.
+    #[error("cannot export {path}: {source}")]
+    Export {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: ExportError,
+    },
+    /// The MCAP recording failed.
+    #[error("mcap recording {path}: {source}")]
+    Recording {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: RecordingError,
+    },
+    /// PNG encoding failed.
+    #[error("cannot encode {path}: {reason}")]
+    Png {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        reason: String,
+    },
+}
+
+/// Figures of a finished run's outputs.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct OutputFigures {
+    /// Frames rendered.
+    pub frames: u64,
+    /// PNG pictures written.
+    pub pictures: u64,
+    /// Size of the finalized MCAP file, bytes (0 without one).
+    pub mcap_bytes: u64,
+    /// Path of the MCAP file, if any.
+    pub mcap_path: Option<PathBuf>,
+    /// Path of the last picture, if any.
+    pub last_picture: Option<PathBuf>,
+}
+
+struct Recording {
+    recorder: SceneRecorder<BufWriter<File>>,
+    tmp: PathBuf,
+    path: PathBuf,
+}
+
+/// The open outputs of a run.
+pub struct Outputs {
+    options: OutputOptions,
+    renderer: Renderer,
+    recording: Option<Recording>,
+    generator: String,
+    frames: u64,
+    pictures: u64,
+    last_step: Option<u64>,
+    last_has_picture: bool,
+    last_picture: Option<PathBuf>,
+}
+
+impl std::fmt::Debug for Outputs {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Outputs")
+            .field("options", &self.options)
+            .field("frames", &self.frames)
+            .finish_non_exhaustive()
+    }
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
+    move |source| OutputError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+impl Outputs {
+    /// Creates the folder and opens the MCAP recording. `generator` names the writer in every file
+    /// (pin it: it is part of the bytes).
+    pub fn open(options: OutputOptions, generator: &str) -> Result<Self, OutputError> {
+        std::fs::create_dir_all(&options.dir).map_err(io_err(&options.dir))?;
+        let recording = match &options.mcap {
+            None => None,
+            Some(p) => {
+                let path = if p.is_absolute() {
+                    p.clone()
+                } else {
+                    options.dir.join(p)
+                };
+                let parent = path
+                    .parent()
+                    .filter(|d| !d.as_os_str().is_empty())
+                    .unwrap_or(Path::new("."))
+                    .to_owned();
+                std::fs::create_dir_all(&parent).map_err(io_err(&parent))?;
+                let name = path
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "recording.mcap".to_owned());
+                let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
+                let file = File::create(&tmp).map_err(io_err(&tmp))?;
+                let recorder =
+                    SceneRecorder::new(BufWriter::new(file), generator).map_err(|source| {
+                        OutputError::Recording {
+                            path: path.clone(),
+                            source,
+                        }
+                    })?;
+                Some(Recording {
+                    recorder,
+                    tmp,
+                    path,
+                })
+            }
+        };
+        Ok(Self {
+            renderer: Renderer::new(options.render),
+            options,
+            recording,
+            generator: generator.to_owned(),
+            frames: 0,
+            pictures: 0,
+            last_step: None,
+            last_has_picture: false,
+            last_picture: None,
+        })
+    }
+
+    /// The path of frame file `frame_<step:06>.<ext>`.
+    pub fn frame_path(&self, step: u64, ext: &str) -> PathBuf {
+        self.options.dir.join(format!("frame_{step:06}.{ext}"))
+    }
+
+    /// Writes the outputs of one rendered frame.
+    pub fn frame(
+        &mut self,
+        mesh: &Mesh,
+        step: u64,
+        sim_time: f64,
+        digest: &str,
+    ) -> Result<(), OutputError> {
+        let comment = format!(
+            "{} step {step} t={sim_time}s view {} mesh {digest}",
+            self.generator,
+            self.options.view.name()
+        );
+        if self.options.glb {
+            let path = self.frame_path(step, "glb");
+            let bytes =
+                export::glb_bytes(mesh, &self.generator).map_err(|source| OutputError::Export {
+                    path: path.clone(),
+                    source,
+                })?;
+            write_atomic(&path, &bytes).map_err(io_err(&path))?;
+        }
+        if self.options.ply {
+            let path = self.frame_path(step, "ply");
+            let bytes =
+                export::ply_bytes(mesh, &comment).map_err(|source| OutputError::Export {
+                    path: path.clone(),
+                    source,
+                })?;
+            write_atomic(&path, &bytes).map_err(io_err(&path))?;
+        }
+        if self.options.obj {
+            let mtl = self.frame_path(step, "mtl");
+            write_atomic(&mtl, export::mtl_text().as_bytes()).map_err(io_err(&mtl))?;
+            let mtl_name = mtl
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let path = self.frame_path(step, "obj");
+            write_atomic(
+                &path,
+                export::obj_text(mesh, &comment, &mtl_name).as_bytes(),
+            )
+            .map_err(io_err(&path))?;
+        }
+        let every = u64::from(self.options.png_every);
+        self.last_has_picture = false;
+        if every > 0 && self.frames.is_multiple_of(every) {
+            self.picture(mesh, step)?;
+        }
+        if let Some(r) = &mut self.recording {
+            r.recorder
+                .record(mesh, step, sim_time, self.options.view.name(), digest)
+                .map_err(|source| OutputError::Recording {
+                    path: r.path.clone(),
+                    source,
+                })?;
+        }
+        self.frames += 1;
+        self.last_step = Some(step);
+        Ok(())
+    }
+
+    fn picture(&mut self, mesh: &Mesh, step: u64) -> Result<(), OutputError> {
+        let path = self.frame_path(step, "png");
+        let image = self.renderer.render(mesh);
+        let bytes = encode_png(&image).map_err(|e| OutputError::Png {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        write_atomic(&path, &bytes).map_err(io_err(&path))?;
+        self.pictures += 1;
+        self.last_has_picture = true;
+        self.last_picture = Some(path);
+        Ok(())
+    }
+
+    /// Frames written so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Finishes the run's outputs: the last frame's picture (`last` is its mesh) if it has none
+    /// yet, and the MCAP summary and indexes, then the rename that makes it visible.
+    pub fn finish(mut self, last: Option<&Mesh>) -> Result<OutputFigures, OutputError> {
+        if let (Some(mesh), Some(step)) = (last, self.last_step)
+            && !self.last_has_picture
+        {
+            self.picture(mesh, step)?;
+        }
+        let mut figures = OutputFigures {
+            frames: self.frames,
+            pictures: self.pictures,
+            last_picture: self.last_picture.clone(),
+            ..Default::default()
+        };
+        if let Some(r) = self.recording.take() {
+            let recording_err = |source| OutputError::Recording {
+                path: r.path.clone(),
+                source,
+            };
+            let writer = r.recorder.finish().map_err(recording_err)?;
+            let file = writer.into_inner().map_err(|e| OutputError::Io {
+                path: r.tmp.clone(),
+                source: e.into_error(),
+            })?;
+            file.sync_all().map_err(io_err(&r.tmp))?;
+            drop(file);
+            std::fs::rename(&r.tmp, &r.path).map_err(io_err(&r.path))?;
+            figures.mcap_bytes = std::fs::metadata(&r.path).map_err(io_err(&r.path))?.len();
+            figures.mcap_path = Some(r.path);
+        }
+        Ok(figures)
+    }
+}
+
+impl Drop for Outputs {
+    fn drop(&mut self) {
+        // An unfinished recording (an error path) must not be mistaken for a valid file.
+        if let Some(r) = self.recording.take() {
+            drop(r.recorder);
+            let _ = std::fs::remove_file(&r.tmp);
+        }
+    }
+}

@@ -1,0 +1,280 @@
+//! The run's MCAP recording: a Foxglove scene channel and a frame-statistics channel.
+//!
+//! - `/fracture/scene`: `foxglove.SceneUpdate` (protobuf, schema from the `foxglove` crate), one
+//!   message per rendered frame. One `SceneEntity` per fragment, id `fragment-<id>` (stable while
+//!   the fragment lives), `frame_id` `world`, timestamp = simulated time, one
+//!   `TriangleListPrimitive` per face class (points, indices, a single colour) so crack surfaces keep
+//!   their colour even where they share vertices with exterior faces. Entities of fragments that
+//!   disappeared since the previous frame are deleted by id.
+//! - `/fracture/frame`: JSON (`jsonschema`) with step, simulated time, face, fragment and triangle
+//!   counts and the mesh digest.
+//!
+//! Log time = publish time = simulated time in nanoseconds. Chunks are zstd-compressed at a pinned
+//! level, single-threaded, with a pinned chunk size, and the writer identifies itself with a pinned
+//! library string: identical runs give identical bytes.
+
+use crate::mesh::{FaceClass, Mesh};
+use foxglove::Encode as _;
+use foxglove::messages as fg;
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+
+/// Topic of the scene channel.
+pub const SCENE_TOPIC: &str = "/fracture/scene";
+/// Topic of the frame-statistics channel.
+pub const FRAME_TOPIC: &str = "/fracture/frame";
+/// zstd level of the chunks.
+pub const ZSTD_LEVEL: u32 = 3;
+/// Uncompressed chunk size target, bytes.
+pub const CHUNK_SIZE: u64 = 4 << 20;
+
+const FRAME_SCHEMA: &str = r#"{"type":"object","title":"fracture.Frame","properties":{"step":{"type":"integer"},"sim_time":{"type":"number"},"faces":{"type":"integer"},"fragments":{"type":"integer"},"triangles":{"type":"integer"},"view":{"type":"string"},"mesh_digest":{"type":"string"}},"required":["step","sim_time","faces","fragments","triangles","view","mesh_digest"]}"#;
+
+/// An MCAP error, or a protobuf encoding error.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    /// The MCAP writer failed.
+    #[error("mcap: {0}")]
+    Mcap(#[from] mcap::McapError),
+    /// A message could not be encoded.
+    #[error("encoding a scene update: {0}")]
+    Encode(String),
+    /// A frame's simulated time went backwards (log times must not decrease).
+    #[error("frame at {time_ns} ns is earlier than the previous one at {previous_ns} ns")]
+    TimeWentBack {
+        /// This frame's time.
+        time_ns: u64,
+        /// The previous frame's time.
+        previous_ns: u64,
+    },
+}
+
+/// Simulated time in seconds to nanoseconds (rounded; negative times clamp to 0).
+pub fn sim_time_ns(seconds: f64) -> u64 {
+    if seconds.is_finite() && seconds > 0.0 {
+        (seconds * 1e9).round() as u64
+    } else {
+        0
+    }
+}
+
+/// The MCAP recording of a run.
+pub struct SceneRecorder<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    scene: u16,
+    frame: u16,
+    sequence: u32,
+    last_ns: Option<u64>,
+    live: Vec<u32>,
+    next_live: Vec<u32>,
+    buf: Vec<u8>,
+    remap: Vec<u32>,
+}
+
+impl<W: Write + Seek> std::fmt::Debug for SceneRecorder<W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SceneRecorder")
+            .field("sequence", &self.sequence)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<W: Write + Seek> SceneRecorder<W> {
+    /// Starts a recording on `w`. `library` is written into the header (pin it for identical bytes).
+    pub fn new(w: W, library: &str) -> Result<Self, RecordingError> {
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(ZSTD_LEVEL)
+            .compression_threads(0)
+            .chunk_size(Some(CHUNK_SIZE))
+            .profile("")
+            .library(library)
+            .create(w)?;
+        let schema = fg::SceneUpdate::get_schema()
+            .ok_or_else(|| RecordingError::Encode("foxglove.SceneUpdate has no schema".into()))?;
+        let scene_schema = writer.add_schema(&schema.name, &schema.encoding, &schema.data)?;
+        let scene = writer.add_channel(scene_schema, SCENE_TOPIC, "protobuf", &BTreeMap::new())?;
+        let frame_schema =
+            writer.add_schema("fracture.Frame", "jsonschema", FRAME_SCHEMA.as_bytes())?;
+        let frame = writer.add_channel(frame_schema, FRAME_TOPIC, "json", &BTreeMap::new())?;
+        Ok(Self {
+            writer,
+            scene,
+            frame,
+            sequence: 0,
+            last_ns: None,
+            live: Vec::new(),
+            next_live: Vec::new(),
+            buf: Vec::new(),
+            remap: Vec::new(),
+        })
+    }
+
+    /// Number of frames recorded.
+    pub fn frames(&self) -> u32 {
+        self.sequence
+    }
+
+    /// Records one frame: its scene update and its statistics.
+    pub fn record(
+        &mut self,
+        mesh: &Mesh,
+        step: u64,
+        sim_time: f64,
+        view: &str,
+        digest: &str,
+    ) -> Result<(), RecordingError> {
+        let time_ns = sim_time_ns(sim_time);
+        if let Some(previous_ns) = self.last_ns
+            && time_ns < previous_ns
+        {
+            return Err(RecordingError::TimeWentBack {
+                time_ns,
+                previous_ns,
+            });
+        }
+        let update = self.scene_update(mesh, time_ns);
+        self.buf.clear();
+        update
+            .encode(&mut self.buf)
+            .map_err(|e| RecordingError::Encode(e.to_string()))?;
+        let header = mcap::records::MessageHeader {
+            channel_id: self.scene,
+            sequence: self.sequence,
+            log_time: time_ns,
+            publish_time: time_ns,
+        };
+        self.writer.write_to_known_channel(&header, &self.buf)?;
+        let stats = serde_json::json!({
+            "step": step,
+            "sim_time": sim_time,
+            "faces": mesh.face_count,
+            "fragments": mesh.fragments.len(),
+            "triangles": mesh.triangles.len(),
+            "view": view,
+            "mesh_digest": digest,
+        });
+        let text = serde_json::to_vec(&stats).map_err(|e| RecordingError::Encode(e.to_string()))?;
+        let header = mcap::records::MessageHeader {
+            channel_id: self.frame,
+            ..header
+        };
+        self.writer.write_to_known_channel(&header, &text)?;
+        self.sequence += 1;
+        self.last_ns = Some(time_ns);
+        Ok(())
+    }
+
+    fn scene_update(&mut self, mesh: &Mesh, time_ns: u64) -> fg::SceneUpdate {
+        let timestamp = fg::Timestamp::new(
+            (time_ns / 1_000_000_000) as u32,
+            (time_ns % 1_000_000_000) as u32,
+        );
+        if self.remap.len() < mesh.positions.len() {
+            self.remap.resize(mesh.positions.len(), u32::MAX);
+        }
+        let identity = fg::Pose {
+            position: Some(fg::Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+            }),
+            orientation: Some(fg::Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            }),
+        };
+        let mut entities = Vec::with_capacity(mesh.fragments.len());
+        self.next_live.clear();
+        for f in &mesh.fragments {
+            let mut triangles = Vec::new();
+            for class in FaceClass::ALL {
+                let mut points = Vec::new();
+                let mut indices = Vec::new();
+                for t in f.triangles() {
+                    if mesh.classes[t] != class.as_u8() {
+                        continue;
+                    }
+                    for v in mesh.triangles[t] {
+                        let slot = &mut self.remap[v as usize];
+                        if *slot == u32::MAX {
+                            *slot = points.len() as u32;
+                            let p = mesh.positions[v as usize];
+                            points.push(fg::Point3 {
+                                x: f64::from(p[0]),
+                                y: f64::from(p[1]),
+                                z: f64::from(p[2]),
+                            });
+                        }
+                        indices.push(*slot);
+                    }
+                }
+                if indices.is_empty() {
+                    continue;
+                }
+                // Reset the remap slots this primitive used.
+                for t in f.triangles() {
+                    for v in mesh.triangles[t] {
+                        self.remap[v as usize] = u32::MAX;
+                    }
+                }
+                let [r, g, b] = class.srgb().map(|c| f64::from(c) / 255.0);
+                triangles.push(fg::TriangleListPrimitive {
+                    pose: Some(identity),
+                    points,
+                    color: Some(fg::Color { r, g, b, a: 1.0 }),
+                    colors: Vec::new(),
+                    indices,
+                });
+            }
+            self.next_live.push(f.fragment.0);
+            entities.push(fg::SceneEntity {
+                timestamp: Some(timestamp),
+                frame_id: "world".to_owned(),
+                id: format!("fragment-{}", f.fragment.0),
+                lifetime: None,
+                frame_locked: false,
+                metadata: vec![
+                    fg::KeyValuePair {
+                        key: "fragment".to_owned(),
+                        value: f.fragment.0.to_string(),
+                    },
+                    fg::KeyValuePair {
+                        key: "triangles".to_owned(),
+                        value: f.triangle_count.to_string(),
+                    },
+                ],
+                triangles,
+                ..Default::default()
+            });
+        }
+        // Fragments gone since the previous frame (both lists are ascending).
+        let mut deletions = Vec::new();
+        let mut j = 0;
+        for &id in &self.live {
+            while j < self.next_live.len() && self.next_live[j] < id {
+                j += 1;
+            }
+            if j >= self.next_live.len() || self.next_live[j] != id {
+                deletions.push(fg::SceneEntityDeletion {
+                    timestamp: Some(timestamp),
+                    r#type: fg::scene_entity_deletion::Type::MatchingId as i32,
+                    id: format!("fragment-{id}"),
+                });
+            }
+        }
+        core::mem::swap(&mut self.live, &mut self.next_live);
+        fg::SceneUpdate {
+            deletions,
+            entities,
+        }
+    }
+
+    /// Writes the summary and indexes and returns the underlying writer.
+    pub fn finish(mut self) -> Result<W, RecordingError> {
+        self.writer.finish()?;
+        Ok(self.writer.into_inner())
+    }
+}

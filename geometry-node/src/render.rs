@@ -1,0 +1,281 @@
+//! Headless pictures: a z-buffered software rasterizer (pure Rust, no GPU, no display) and PNG
+//! encoding.
+//!
+//! The camera frames the mesh's bounding box automatically: a three-quarter view from above
+//! (azimuth −60°, elevation 35°, +z up), perspective with a 28° vertical field of view. Triangles are
+//! flat-shaded by a key light from above and a weaker fill light plus ambient, so exterior faces
+//! read light grey and crack surfaces warm orange. Back faces are culled, so a mis-oriented face
+//! shows as a hole. Rendering is single-threaded f32 arithmetic in a fixed order, and the PNG
+//! encoder settings are pinned: identical meshes give identical bytes.
+
+use crate::mesh::{FaceClass, Mesh, srgb_to_linear};
+
+/// Picture size and anti-aliasing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RenderOptions {
+    /// Width, pixels (default 800).
+    pub width: u32,
+    /// Height, pixels (default 600).
+    pub height: u32,
+    /// Samples per pixel along each axis (default 2: 4 samples a pixel).
+    pub supersample: u32,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self {
+            width: 800,
+            height: 600,
+            supersample: 2,
+        }
+    }
+}
+
+/// An 8-bit sRGB picture.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Image {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Rows top to bottom, 3 bytes a pixel.
+    pub rgb: Vec<u8>,
+}
+
+impl Image {
+    /// The pixel at `(x, y)`.
+    pub fn pixel(&self, x: u32, y: u32) -> [u8; 3] {
+        let i = 3 * (y as usize * self.width as usize + x as usize);
+        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+    }
+}
+
+/// The renderer, with its buffers kept between pictures.
+#[derive(Debug, Default)]
+pub struct Renderer {
+    options: RenderOptions,
+    color: Vec<[f32; 3]>,
+    depth: Vec<f32>,
+    projected: Vec<[f32; 3]>,
+}
+
+type V3 = [f32; 3];
+
+fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn dot(a: V3, b: V3) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn cross(a: V3, b: V3) -> V3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+fn normalize(a: V3) -> V3 {
+    let l = dot(a, a).sqrt();
+    if l > 0.0 { a.map(|c| c / l) } else { a }
+}
+
+fn linear_to_srgb(c: f32) -> u8 {
+    let c = c.clamp(0.0, 1.0);
+    let s = if c <= 0.003_130_8 {
+        12.92 * c
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    };
+    (s * 255.0 + 0.5) as u8
+}
+
+/// Camera looking at a mesh's bounding box.
+#[derive(Debug, Clone, Copy)]
+struct Camera {
+    eye: V3,
+    right: V3,
+    up: V3,
+    forward: V3,
+    focal: f32,
+    cx: f32,
+    cy: f32,
+}
+
+impl Camera {
+    fn framing(lo: V3, hi: V3, width: f32, height: f32) -> Self {
+        let centre = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
+        let radius = (0.5 * dot(sub(hi, lo), sub(hi, lo)).sqrt()).max(1e-6);
+        let (az, el) = ((-60.0f32).to_radians(), 35.0f32.to_radians());
+        let dir = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+        let vfov = 28.0f32.to_radians();
+        let hfov = 2.0 * ((vfov / 2.0).tan() * width / height).atan();
+        let fov = vfov.min(hfov);
+        let distance = 1.05 * radius / (fov / 2.0).sin();
+        let eye = [0, 1, 2].map(|a| centre[a] + distance * dir[a]);
+        let forward = normalize(sub(centre, eye));
+        let right = normalize(cross(forward, [0.0, 0.0, 1.0]));
+        let up = cross(right, forward);
+        Self {
+            eye,
+            right,
+            up,
+            forward,
+            focal: (height / 2.0) / (vfov / 2.0).tan(),
+            cx: width / 2.0,
+            cy: height / 2.0,
+        }
+    }
+
+    /// Screen x, screen y (down), and 1/depth (0 behind the camera).
+    fn project(&self, p: V3) -> V3 {
+        let q = sub(p, self.eye);
+        let z = dot(q, self.forward);
+        if z.is_nan() || z <= 1e-9 || !p.iter().all(|c| c.is_finite()) {
+            return [0.0, 0.0, 0.0];
+        }
+        let inv = 1.0 / z;
+        [
+            self.cx + dot(q, self.right) * inv * self.focal,
+            self.cy - dot(q, self.up) * inv * self.focal,
+            inv,
+        ]
+    }
+}
+
+impl Renderer {
+    /// A renderer producing pictures of `options`' size.
+    pub fn new(options: RenderOptions) -> Self {
+        Self {
+            options,
+            ..Self::default()
+        }
+    }
+
+    /// The options.
+    pub fn options(&self) -> RenderOptions {
+        self.options
+    }
+
+    /// Renders `mesh`, framed automatically.
+    pub fn render(&mut self, mesh: &Mesh) -> Image {
+        let o = self.options;
+        let ss = o.supersample.max(1);
+        let (w, h) = (
+            (o.width.max(1) * ss) as usize,
+            (o.height.max(1) * ss) as usize,
+        );
+        self.color.clear();
+        self.depth.clear();
+        self.depth.resize(w * h, 0.0);
+        let top = [236, 239, 244].map(srgb_to_linear);
+        let bottom = [196, 202, 212].map(srgb_to_linear);
+        for y in 0..h {
+            let t = y as f32 / h as f32;
+            let c = [0, 1, 2].map(|a| top[a] + t * (bottom[a] - top[a]));
+            self.color.extend(std::iter::repeat_n(c, w));
+        }
+        if let Some((lo, hi)) = mesh.bounds() {
+            let cam = Camera::framing(lo, hi, w as f32, h as f32);
+            self.projected.clear();
+            self.projected
+                .extend(mesh.positions.iter().map(|&p| cam.project(p)));
+            self.draw(mesh, &cam, w, h);
+        }
+        // Box-filter the samples down to pixels, in linear light.
+        let mut rgb = Vec::with_capacity((o.width * o.height * 3) as usize);
+        let inv = 1.0 / (ss * ss) as f32;
+        let ss = ss as usize;
+        for py in 0..o.height.max(1) as usize {
+            for px in 0..o.width.max(1) as usize {
+                let mut acc = [0.0f32; 3];
+                for sy in 0..ss {
+                    let row = (py * ss + sy) * w;
+                    for sx in 0..ss {
+                        let c = self.color[row + px * ss + sx];
+                        for a in 0..3 {
+                            acc[a] += c[a];
+                        }
+                    }
+                }
+                rgb.extend(acc.map(|c| linear_to_srgb(c * inv)));
+            }
+        }
+        Image {
+            width: o.width.max(1),
+            height: o.height.max(1),
+            rgb,
+        }
+    }
+
+    fn draw(&mut self, mesh: &Mesh, cam: &Camera, w: usize, h: usize) {
+        let key = normalize([-0.35, -0.55, 0.85]);
+        let fill = normalize([0.7, 0.3, 0.25]);
+        let base: [V3; 4] = FaceClass::ALL.map(FaceClass::linear);
+        for (t, tri) in mesh.triangles.iter().enumerate() {
+            let [a, b, c] = tri.map(|i| mesh.positions[i as usize]);
+            let n = cross(sub(b, a), sub(c, a));
+            // Cull faces turned away from the eye (and degenerate ones).
+            if dot(n, sub(a, cam.eye)) >= 0.0 {
+                continue;
+            }
+            let n = normalize(n);
+            let light = 0.28 + 0.62 * dot(n, key).max(0.0) + 0.22 * dot(n, fill).max(0.0);
+            let class = mesh.classes[t] as usize;
+            let colour = base[class.min(3)].map(|c| c * light);
+            let [p0, p1, p2] = tri.map(|i| self.projected[i as usize]);
+            if p0[2] == 0.0 || p1[2] == 0.0 || p2[2] == 0.0 {
+                continue;
+            }
+            let area = (p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0]);
+            if area.abs() < 1e-12 {
+                continue;
+            }
+            let inv_area = 1.0 / area;
+            let x0 = p0[0].min(p1[0]).min(p2[0]).floor().max(0.0) as usize;
+            let x1 = (p0[0].max(p1[0]).max(p2[0]).ceil() as isize).min(w as isize - 1);
+            let y0 = p0[1].min(p1[1]).min(p2[1]).floor().max(0.0) as usize;
+            let y1 = (p0[1].max(p1[1]).max(p2[1]).ceil() as isize).min(h as isize - 1);
+            if x1 < 0 || y1 < 0 {
+                continue;
+            }
+            for y in y0..=y1 as usize {
+                let py = y as f32 + 0.5;
+                for x in x0..=x1 as usize {
+                    let px = x as f32 + 0.5;
+                    let w0 = ((p2[0] - p1[0]) * (py - p1[1]) - (p2[1] - p1[1]) * (px - p1[0]))
+                        * inv_area;
+                    let w1 = ((p0[0] - p2[0]) * (py - p2[1]) - (p0[1] - p2[1]) * (px - p2[0]))
+                        * inv_area;
+                    let w2 = 1.0 - w0 - w1;
+                    if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+                        continue;
+                    }
+                    let z = w0 * p0[2] + w1 * p1[2] + w2 * p2[2];
+                    let i = y * w + x;
+                    if z > self.depth[i] {
+                        self.depth[i] = z;
+                        self.color[i] = colour;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Encodes a picture as PNG with pinned settings (8-bit RGB, default compression, adaptive
+/// filtering), so equal pictures give equal bytes.
+pub fn encode_png(image: &Image) -> Result<Vec<u8>, png::EncodingError> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, image.width, image.height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_compression(png::Compression::Balanced);
+        enc.set_filter(png::Filter::Adaptive);
+        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+        let mut writer = enc.write_header()?;
+        writer.write_image_data(&image.rgb)?;
+        writer.finish()?;
+    }
+    Ok(out)
+}
