@@ -510,28 +510,21 @@ impl GMap3 {
         let a = &self.alpha;
         for (d, row) in a.iter().enumerate() {
             let d = d as u32;
-            for (i, &y) in row.iter().enumerate() {
-                if y >= n {
-                    return Err(ValidityError::OutOfRange {
-                        i,
-                        dart: d,
-                        image: y,
-                    });
-                }
-                if a[y as usize][i] != d {
-                    return Err(ValidityError::NotInvolution { i, dart: d });
-                }
+            if let Some(i) = row.iter().position(|&y| y >= n) {
+                return Err(ValidityError::OutOfRange {
+                    i,
+                    dart: d,
+                    image: row[i],
+                });
             }
-        }
-        for (d, row) in a.iter().enumerate() {
+            let back = row.map(|y| &a[y as usize]);
+            if let Some(i) = (0..4).find(|&i| back[i][i] != d) {
+                return Err(ValidityError::NotInvolution { i, dart: d });
+            }
             for (i, j) in [(0, 2), (0, 3), (1, 3)] {
                 // (αi∘αj)² = id  ⇔  αi(αj(d)) = αj(αi(d)) for involutions.
-                if a[row[j] as usize][i] != a[row[i] as usize][j] {
-                    return Err(ValidityError::CompositionNotInvolution {
-                        i,
-                        j,
-                        dart: d as u32,
-                    });
+                if back[j][i] != back[i][j] {
+                    return Err(ValidityError::CompositionNotInvolution { i, j, dart: d });
                 }
             }
         }

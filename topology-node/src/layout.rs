@@ -121,6 +121,24 @@ pub const ALPHA1: [u8; DARTS_PER_VOLUME] = build_alpha1();
 /// α2 within a volume: the same edge and corner on the other face that holds that edge.
 pub const ALPHA2: [u8; DARTS_PER_VOLUME] = build_alpha2();
 
+const fn build_template() -> [[u32; 4]; DARTS_PER_VOLUME] {
+    let mut t = [[0u32; 4]; DARTS_PER_VOLUME];
+    let mut l = 0;
+    while l < DARTS_PER_VOLUME {
+        t[l] = [
+            ALPHA0[l] as u32,
+            ALPHA1[l] as u32,
+            ALPHA2[l] as u32,
+            l as u32,
+        ];
+        l += 1;
+    }
+    t
+}
+
+/// The involutions of volume 0, α3-free: volume `e` is this table plus `48·e` everywhere.
+pub const VOLUME_TEMPLATE: [[u32; 4]; DARTS_PER_VOLUME] = build_template();
+
 const fn build_corner_darts() -> [[u8; 6]; CORNERS] {
     let mut t = [[0u8; 6]; CORNERS];
     let mut n = [0usize; CORNERS];

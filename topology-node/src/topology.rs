@@ -3,8 +3,8 @@
 
 use crate::gmap::{DartId, GMap3, ValidityError};
 use crate::layout::{
-    ALPHA0, ALPHA1, ALPHA2, CORNER_DARTS, CORNER_FACE_DARTS, DART_CORNER, DARTS_PER_FACE,
-    DARTS_PER_VOLUME, local_dart,
+    CORNER_DARTS, CORNER_FACE_DARTS, DART_CORNER, DARTS_PER_FACE, DARTS_PER_VOLUME,
+    VOLUME_TEMPLATE, local_dart,
 };
 use common::ids::{EntityId, FragmentId, MassId, UnionId, VertexId};
 use common::lattice::{CORNERS, FACE_CORNERS, FACES, MAX_UNION_MASSES};
@@ -344,16 +344,12 @@ impl Topology {
         // n masses, n distinct corners out of n: every corner is claimed.
         check_unions(&unions).map_err(|(mass, union)| ModelError::BadUnion { mass, union })?;
 
-        let mut alpha = Vec::with_capacity(n * 6);
-        for e in 0..entity_count as u32 {
-            let base = e * DARTS_PER_VOLUME as u32;
-            for l in 0..DARTS_PER_VOLUME {
-                alpha.push([
-                    base + ALPHA0[l] as u32,
-                    base + ALPHA1[l] as u32,
-                    base + ALPHA2[l] as u32,
-                    base + l as u32,
-                ]);
+        // Every volume is the same 48-dart template shifted by 48·e (calloc'd, written once).
+        let mut alpha = vec![[0u32; 4]; n * 6];
+        for (e, volume) in alpha.chunks_exact_mut(DARTS_PER_VOLUME).enumerate() {
+            let base = (e * DARTS_PER_VOLUME) as u32;
+            for (row, t) in volume.iter_mut().zip(&VOLUME_TEMPLATE) {
+                *row = t.map(|x| x + base);
             }
         }
         let mut topo = Self {
@@ -469,24 +465,33 @@ impl Topology {
         let (Some(p0), Some(p1)) = (pos(ua[0]), pos(ua[1])) else {
             return Err(mismatch);
         };
-        // Dart of A at its face corner 0 on edge 0, and B's dart at the same node on the same edge.
-        let da = dart_of(a, local_dart(f, 0, 0));
-        let db = if p1 == (p0 + 1) % 4 {
-            dart_of(b, local_dart(g, p0, 0))
-        } else if p0 == (p1 + 1) % 4 {
-            dart_of(b, local_dart(g, p1, 1))
-        } else {
+        // Position in B's face of A's face corner q: B's face runs the other way round seen from
+        // A, or the same way if the model mirrors an entity; anything else is a twisted match.
+        let forward = p1 == (p0 + 1) % 4;
+        if !(forward || p0 == (p1 + 1) % 4) || ub[(p0 + 2) % 4] != ua[2] {
             return Err(mismatch);
+        }
+        let position = |q: usize| {
+            if forward {
+                (p0 + q) % 4
+            } else {
+                (p0 + 4 - q) % 4
+            }
         };
-        self.gmap
-            .sew::<3>(DartId(da as u32), DartId(db as u32))
-            .map_err(|_| mismatch.clone())?;
-        // The G-map walk sewed edge by edge; check the corners it paired are the same nodes.
-        for k in 0..DARTS_PER_FACE {
-            let x = da - (da % DARTS_PER_FACE) + k;
-            let y = self.gmap.alphas()[x][3] as usize;
-            if self.union_of_dart(x) != self.union_of_dart(y) {
-                return Err(mismatch);
+        // The darts are fresh (3-free) and the corners match, so the faces are 3-sewable by
+        // construction: link the 8 pairs directly (what `sew::<3>` would do after its walk).
+        for k in 0..4 {
+            for end in 0..2 {
+                let (q, q_other) = ((k + end) % 4, (k + 1 - end) % 4);
+                let (pb, pb_other) = (position(q), position(q_other));
+                let lb = if pb_other == (pb + 1) % 4 {
+                    local_dart(g, pb, 0)
+                } else {
+                    local_dart(g, pb_other, 1)
+                };
+                let x = DartId(dart_of(a, local_dart(f, k, end)) as u32);
+                let y = DartId(dart_of(b, lb) as u32);
+                self.gmap.link_alpha::<3>(x, y);
             }
         }
         self.free_faces[a] &= !(1 << f);
@@ -844,32 +849,54 @@ impl Topology {
     /// Brings the vertex ids and fragments up to date (after unsews). Cost: O(changed corners) for
     /// vertices, O(entities) for fragments when any face was unsewn.
     pub fn refresh(&mut self) {
-        if self.all_dirty {
-            let none = VertexId(u32::MAX);
-            self.vertex.fill(none);
-            for vc in 0..self.vertex.len() {
-                if self.vertex[vc] == none {
-                    self.refresh_vertex_of(vc);
-                }
-            }
-            self.all_dirty = false;
-            self.dirty_corners.clear();
-        } else {
-            let mut dirty = core::mem::take(&mut self.dirty_corners);
-            for &vc in &dirty {
-                self.refresh_vertex_of(vc as usize);
-            }
-            dirty.clear();
-            self.dirty_corners = dirty;
-        }
+        self.refresh_vertices();
         if self.fragments_dirty {
             self.refresh_fragments();
         }
     }
 
-    /// Connected components of volumes through sewn faces, by union-find; every root is the smallest
-    /// entity of its component.
-    fn refresh_fragments(&mut self) {
+    /// Brings the vertex ids of the boundary faces' corners up to date: O(corners of the faces
+    /// unsewn since the last refresh), or O(boundary faces) after a resync or a long drain.
+    pub fn refresh_vertices(&mut self) {
+        const NONE: VertexId = VertexId(u32::MAX);
+        if self.all_dirty {
+            // Only the corners of α3-free faces are published: compute those (and their orbits).
+            self.vertex.fill(NONE);
+            for e in 0..self.entity_count {
+                let mut free = self.free_faces[e];
+                while free != 0 {
+                    let f = free.trailing_zeros() as usize;
+                    free &= free - 1;
+                    for &c in &FACE_CORNERS[f] {
+                        let vc = e * CORNERS + c as usize;
+                        if self.vertex[vc] == NONE {
+                            self.refresh_vertex_of(vc);
+                        }
+                    }
+                }
+            }
+            self.all_dirty = false;
+            self.dirty_corners.clear();
+        } else {
+            // Every corner whose orbit changed is in the new orbit of a dirty corner: clear the
+            // dirty ones, then recompute each orbit once.
+            let mut dirty = core::mem::take(&mut self.dirty_corners);
+            for &vc in &dirty {
+                self.vertex[vc as usize] = NONE;
+            }
+            for &vc in &dirty {
+                if self.vertex[vc as usize] == NONE {
+                    self.refresh_vertex_of(vc as usize);
+                }
+            }
+            dirty.clear();
+            self.dirty_corners = dirty;
+        }
+    }
+
+    /// Recomputes the fragments: connected components of volumes through sewn faces, by union-find
+    /// over the entities (every root is the smallest entity of its component). O(entities).
+    pub fn refresh_fragments(&mut self) {
         fn find(p: &mut [u32], mut x: u32) -> u32 {
             while p[x as usize] != x {
                 let up = p[p[x as usize] as usize];
@@ -927,9 +954,18 @@ impl Topology {
         self.fragment.iter().map(|&f| FragmentId(f))
     }
 
-    /// The topological vertex of a mass's corner (as of the last [`Topology::refresh`]).
+    /// The topological vertex of a mass's corner: the smallest mass over the corners of its vertex
+    /// orbit ⟨α1, α2, α3⟩. O(orbit) = O(1) (at most 8 corners); always current.
     pub fn vertex_of(&self, m: MassId) -> VertexId {
-        self.vertex[self.corner_of[m.index()] as usize]
+        let mut corners = [0u32; 8];
+        let len = self.vertex_corners(self.corner_of[m.index()] as usize, &mut corners);
+        VertexId(
+            corners[..len]
+                .iter()
+                .map(|&c| self.mass_at[c as usize].0)
+                .min()
+                .unwrap_or(m.0),
+        )
     }
 
     /// The α3-free faces sorted by `(entity, face)`, as of the last [`Topology::refresh`]. Yields
@@ -973,24 +1009,28 @@ impl Topology {
     pub fn is_valid(&self) -> Result<(), InvalidTopology> {
         self.gmap.is_valid()?;
         let alpha = self.gmap.alphas();
-        for (d, row) in alpha.iter().enumerate() {
-            let (e, l) = (d / DARTS_PER_VOLUME, d % DARTS_PER_VOLUME);
+        for (e, volume) in alpha.chunks_exact(DARTS_PER_VOLUME).enumerate() {
             let base = (e * DARTS_PER_VOLUME) as u32;
-            for (i, t) in [ALPHA0, ALPHA1, ALPHA2].iter().enumerate() {
-                if row[i] != base + t[l] as u32 {
-                    return Err(InvalidTopology::Layout { dart: d as u32, i });
-                }
+            let same = volume.iter().zip(&VOLUME_TEMPLATE).all(|(row, t)| {
+                (row[0] == t[0] + base) & (row[1] == t[1] + base) & (row[2] == t[2] + base)
+            });
+            if !same {
+                let (l, i) = (0..DARTS_PER_VOLUME)
+                    .flat_map(|l| (0..3).map(move |i| (l, i)))
+                    .find(|&(l, i)| volume[l][i] != VOLUME_TEMPLATE[l][i] + base)
+                    .unwrap_or((0, 0));
+                return Err(InvalidTopology::Layout {
+                    dart: base + l as u32,
+                    i,
+                });
             }
         }
+        // With α0..α2 as in the layout, the 6 darts of `CORNER_DARTS[c]` are exactly a volume-corner
+        // orbit ⟨α1, α2⟩ (unit-tested in `layout`), so the association holds iff the two tables are
+        // inverse bijections.
         for (m, &vc) in self.corner_of.iter().enumerate() {
             if vc as usize >= self.mass_at.len() || self.mass_at[vc as usize].index() != m {
                 return Err(InvalidTopology::Association { mass: m as u32 });
-            }
-            for d in self.volume_corner_of(MassId(m as u32)) {
-                let orbit = self.gmap.volume_corner(d);
-                if orbit.len() != 6 || orbit.iter().any(|&x| self.mass_of(x).index() != m) {
-                    return Err(InvalidTopology::Association { mass: m as u32 });
-                }
             }
         }
         check_unions(&self.unions)

@@ -78,6 +78,12 @@ fn check_against_reference(topo: &mut Topology, cells: &[[u32; 3]], tracker: &Un
     assert_eq!(faces.len(), free);
     for face in &faces {
         assert_eq!(face.fragment.0, fragment[face.entity.index()]);
+        for (k, &m) in face.masses.iter().enumerate() {
+            // The cached vertex id is the smallest mass over the G-map's vertex orbit.
+            let orbit = topo.gmap().vertex(topo.volume_corner_of(m)[0]);
+            let smallest = orbit.iter().map(|&d| topo.mass_of(d).0).min();
+            assert_eq!(Some(face.vertices[k].0), smallest, "{face:?}");
+        }
         let was = topo.was_sewn(face.entity, face.face as usize);
         assert_eq!(face.kind == face_kind::CRACK, was);
     }
