@@ -1,1 +1,75 @@
+//! The Splitting-MAT physics engine of the fracture pipeline (DESIGN §2), and the node that
+//! publishes it through the `common` streams.
+//!
+//! A model is a set of hexahedral *entities* (8 masses of their own, 16 visco-elastic interactions:
+//! 12 edges + 4 body diagonals) built from a voxel mask. At every lattice node the masses of the
+//! entities that meet there form a *Mass-union*, tied by *duplets*; a union moves as one mass. Each
+//! duplet has a distance *sensor*; past its threshold the duplet is inactivated for good and the
+//! union splits into the connected components of its remaining duplets, every part keeping the
+//! union's `x[n]` and `x[n−1]` (momentum is conserved exactly).
+//!
+//! Principal types: [`PhysicsParameters`] (what a scenario describes) → [`World`] (the state and
+//! [`World::step`]) with its [`PhysicsCounters`]; [`scenario::Scenario`] reads TOML files;
+//! [`node::run`] is the stream loop of the `physics-node` binary.
+//!
+//! ```
+//! use physics_node::{PhysicsParameters, World};
+//! let mut p = PhysicsParameters::boxed([4, 4, 2]);
+//! p.thresholds.strain = 0.02;
+//! let mut world = World::new(&p)?;
+//! for _ in 0..10 {
+//!     for event in world.step() {
+//!         // A union split: `event.masses()` and their new `event.parts()`.
+//!         assert!(event.masses().len() >= 2);
+//!     }
+//! }
+//! assert_eq!(world.counters().step, 10);
+//! # Ok::<(), physics_node::BuildError>(())
+//! ```
+//!
+//! # What the sensors measure
+//!
+//! A duplet ties entities A and B that share a face with normal along axis `a` (A on the negative
+//! side) at lattice node N. Its sensor reads the distance between A's mass one lattice step from N
+//! along −a (A's corner at N with bit `a` cleared) and B's mass one step along +a (B's corner at N with
+//! bit `a` set): `2·edge_length` apart at rest, neither in N's union. It trips when that distance
+//! exceeds `2·edge_length·(1 + ε)`, ε from the [`ThresholdField`]. It measures the opening of the
+//! shared face (tension along its normal); shear across the face lengthens it only to second order.
+//!
+//! # Numerics
+//!
+//! Störmer–Verlet central difference in f64, `x[n+1] = 2x[n] − x[n−1] + F·Δt²/M`, Δt = 1/1050 s by
+//! default. Velocity in the damping terms is `(x[n] − x[n−1])/Δt`. Parameters are refused unless
+//! `Σk·Δt² + 2·Σz·Δt < 4m` for every mass (over its 3 edges, 1 diagonal and the ground contact);
+//! unions add up M, K and Z alike, so they keep the margin. That bound is the one of a mass against a
+//! fixed anchor; coupled masses need about half of it, so the shipped scenarios keep ≥ 40 % margin.
+//!
+//! Per step: (1) forces, per entity, on its own 8 masses (contiguous), plus the ground contact;
+//! (2) per lattice node, forces are summed per union label and every mass moves with its union's
+//! acceleration (the masses of a union therefore hold bit-identical positions); (3) every duplet's
+//! sensor is read, inactive duplets carrying an infinite threshold; (4) the nodes whose duplets
+//! tripped are relabelled and one [`common::payload::SplitEvent`] is emitted per union that split. A
+//! step therefore costs the same whatever has split, and allocates nothing.
+//!
+//! # Conventions
+//!
+//! SI units (metres, seconds, kilograms, N/m, N·s/m), right-handed axes, +z up. Mass ids are
+//! `8·entity + corner` (corner order of [`common::lattice`]), entities in x-fastest order of the voxel
+//! grid, empty voxels skipped. A union's id is its smallest mass id. Determinism: single-threaded,
+//! fixed iteration orders, no fused multiply-add: the same scenario and build give bit-identical
+//! positions and split events, whatever the machine load.
 
+// Index loops over fixed-size corner/axis arrays mirror the maths better than iterator chains.
+#![allow(clippy::needless_range_loop)]
+
+pub mod model;
+pub mod node;
+pub mod params;
+pub mod scenario;
+pub mod world;
+
+pub use model::{DupletSet, VoxelMask, node_components};
+pub use params::*;
+pub use world::{
+    BuildError, PhysicsCounters, StabilityReport, World, interaction_force, stability, verlet,
+};

@@ -1,0 +1,120 @@
+//! `physics-node`: runs a scenario and publishes the model, the evolution functions and the split
+//! events of the run (see the library's `node` module for the protocol).
+
+use anyhow::Context;
+use clap::Parser;
+use physics_node::node::{RunOptions, run};
+use physics_node::scenario::Scenario;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// Splitting-MAT physics: publishes a scenario's evolution functions and split events.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Scenario file (TOML).
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Run id (default: a fresh unique id, printed at start).
+    #[arg(long)]
+    run_id: Option<String>,
+    /// Physics steps to run after the initial state (default: the scenario's duration).
+    #[arg(long, conflicts_with = "seconds")]
+    steps: Option<u64>,
+    /// Simulated seconds to run (default: the scenario's duration).
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Pace the steps at the simulation rate in wall time (default: as fast as possible).
+    #[arg(long)]
+    realtime: bool,
+    /// Write a JSON summary to this file at exit.
+    #[arg(long)]
+    summary: Option<PathBuf>,
+    /// Offline: on each frame step wait until this many frame consumers acknowledged it.
+    #[arg(long, default_value_t = 0)]
+    sync_frames: usize,
+    /// Offline: how long to wait for the frame consumers on one frame step, seconds.
+    #[arg(long, default_value_t = 30.0)]
+    frame_timeout: f64,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    common::telemetry::init("physics-node");
+    let stop = common::telemetry::termination_flag();
+    // Bad input: one clear message, exit 2.
+    let scenario = match Scenario::load(&args.scenario) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let world = match scenario.build() {
+        Ok(w) => w,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let steps = match (args.steps, args.seconds) {
+        (Some(n), _) => n,
+        (None, Some(s)) if s.is_finite() && s >= 0.0 => (s / world.time_step()).round() as u64,
+        (None, Some(s)) => {
+            eprintln!("error: --seconds: expected a finite number ≥ 0, found {s}");
+            return ExitCode::from(2);
+        }
+        (None, None) => scenario.default_steps(),
+    };
+    if !(args.frame_timeout.is_finite() && args.frame_timeout > 0.0) {
+        eprintln!(
+            "error: --frame-timeout: expected a number of seconds > 0, found {}",
+            args.frame_timeout
+        );
+        return ExitCode::from(2);
+    }
+    let run_id = match args.run_id.as_deref() {
+        Some(id) => match common::RunId::new(id) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("error: --run-id: {e}");
+                return ExitCode::from(2);
+            }
+        },
+        None => {
+            let r = common::RunId::unique("physics");
+            println!("run-id {r}");
+            r
+        }
+    };
+    let opts = RunOptions {
+        steps,
+        realtime: args.realtime,
+        sync_frames: args.sync_frames,
+        frame_timeout: Duration::from_secs_f64(args.frame_timeout),
+        scenario_digest: scenario.digest,
+    };
+    match go(world, &run_id, &opts, stop, args.summary.as_deref()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn go(
+    world: physics_node::World,
+    run_id: &common::RunId,
+    opts: &RunOptions,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    summary: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    let result = run(world, run_id, opts, stop).with_context(|| format!("run {run_id}"))?;
+    if let Some(path) = summary {
+        common::summary::write_json(path, &result.to_json())
+            .with_context(|| format!("writing the summary {}", path.display()))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,414 @@
+//! The physics node's run loop: a [`World`] published through the `common` streams, following the run
+//! protocol of ARCHITECTURE.md.
+//!
+//! Per step `s` (step 0 is the initial state): the split events dated `s` in batches of at most
+//! [`SPLIT_BATCH_CAPACITY`] (then one notification), then the positions of step `s` with
+//! `split_events` = events sent so far. A frame step (`s % steps_per_frame == 0`, or the last step)
+//! carries [`FLAG_FRAME`], notifies `evolution`, refreshes the model's connections (late joiners get
+//! it from history) and is followed by a `unions` snapshot; with `sync_frames = N` it then waits until
+//! N distinct frame consumers acknowledged a step ≥ `s`. The last step carries [`FLAG_END_OF_RUN`],
+//! followed by an empty split batch with [`FLAG_END_OF_RUN`].
+//!
+//! A split batch that no reader took ([`StreamError::Undelivered`] after the stream's bounded
+//! back-pressure, or `Ok(0)`: nobody connected) is counted in
+//! [`RunSummary::split_events_undelivered`] and warned about once; the run goes on, because a late or
+//! restarted topology node resynchronises from the `unions` snapshot. So the physics never blocks for
+//! longer than [`common::stream::SPLIT_SEND_TIMEOUT`] per batch, and never loses an event silently.
+
+use crate::world::World;
+use common::payload::{
+    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, SplitBatchHeader, SplitEvent,
+    UnionsHeader,
+};
+use common::run::RunId;
+use common::stream::{
+    EvolutionStream, FrameAckStream, ModelStream, SPLIT_BATCH_CAPACITY, SplitStream, Stream,
+    StreamError, UnionsStream, Writer,
+};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Options of a run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Physics steps after the initial state (steps 0..=steps are published).
+    pub steps: u64,
+    /// Pace steps at the simulation rate in wall time.
+    pub realtime: bool,
+    /// Frame consumers to wait for on each frame step (0: never wait).
+    pub sync_frames: usize,
+    /// How long to wait for them on one frame step.
+    pub frame_timeout: Duration,
+    /// BLAKE3 digest of the scenario file, for the model header.
+    pub scenario_digest: [u8; 32],
+}
+
+/// Errors of a run.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// Setting up the run's iceoryx2 node failed.
+    #[error(transparent)]
+    Run(#[from] common::run::RunError),
+    /// A stream failed.
+    #[error(transparent)]
+    Stream(#[from] StreamError),
+    /// Frame consumers did not acknowledge a frame step in time.
+    #[error(
+        "frame step {step}: {acked} of {needed} frame consumers acknowledged within {timeout:?} (--sync-frames)"
+    )]
+    FrameTimeout {
+        /// The frame step.
+        step: u64,
+        /// Consumers that acknowledged it.
+        acked: usize,
+        /// Consumers waited for.
+        needed: usize,
+        /// The bound.
+        timeout: Duration,
+    },
+}
+
+/// What a run did (the `--summary` JSON).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSummary {
+    /// Physics steps done.
+    pub steps: u64,
+    /// Wall time of the stepping loop, seconds.
+    pub wall_seconds: f64,
+    /// Split events emitted.
+    pub split_events: u64,
+    /// Split events sent in batches that no reader took.
+    pub split_events_undelivered: u64,
+    /// Unions at the end.
+    pub unions_final: u64,
+    /// Active duplets at the end.
+    pub active_duplets_final: u64,
+    /// Kinetic energy at the end, joules.
+    pub kinetic_energy_final: f64,
+    /// BLAKE3 (hex) of the final published positions (f32 x, y, z per mass, little-endian).
+    pub positions_digest: String,
+    /// BLAKE3 (hex) of every split event in order (see [`SplitsDigest`]).
+    pub splits_digest: String,
+    /// Whether the run stopped early on a termination signal.
+    pub interrupted: bool,
+}
+
+impl RunSummary {
+    /// The summary as the JSON object written by `--summary`.
+    pub fn to_json(&self) -> serde_json::Value {
+        let sps = if self.wall_seconds > 0.0 {
+            self.steps as f64 / self.wall_seconds
+        } else {
+            0.0
+        };
+        serde_json::json!({
+            "steps": self.steps,
+            "wall_seconds": self.wall_seconds,
+            "steps_per_second": sps,
+            "split_events": self.split_events,
+            "split_events_undelivered": self.split_events_undelivered,
+            "unions_final": self.unions_final,
+            "active_duplets_final": self.active_duplets_final,
+            "kinetic_energy_final": self.kinetic_energy_final,
+            "positions_digest": self.positions_digest,
+            "splits_digest": self.splits_digest,
+            "interrupted": self.interrupted,
+        })
+    }
+}
+
+/// Running BLAKE3 over split events: each event's 64 bytes as laid out in memory (`#[repr(C)]`,
+/// little-endian: sequence, step, union, mass_count, masses, parts).
+#[derive(Debug, Default)]
+pub struct SplitsDigest(blake3::Hasher);
+
+impl SplitsDigest {
+    /// Adds events in order.
+    pub fn update(&mut self, events: &[SplitEvent]) {
+        for e in events {
+            let mut b = [0u8; 64];
+            b[0..8].copy_from_slice(&e.sequence.to_le_bytes());
+            b[8..16].copy_from_slice(&e.step.to_le_bytes());
+            b[16..20].copy_from_slice(&e.union.0.to_le_bytes());
+            b[20..24].copy_from_slice(&e.mass_count.to_le_bytes());
+            for (i, m) in e.masses.iter().enumerate() {
+                b[24 + 4 * i..28 + 4 * i].copy_from_slice(&m.0.to_le_bytes());
+            }
+            b[56..64].copy_from_slice(&e.parts);
+            self.0.update(&b);
+        }
+    }
+
+    /// The hex digest so far.
+    pub fn hex(&self) -> String {
+        self.0.finalize().to_hex().to_string()
+    }
+}
+
+/// BLAKE3 (hex) of positions as published: f32 x, y, z per mass, little-endian.
+pub fn positions_digest(world: &World) -> String {
+    let mut h = blake3::Hasher::new();
+    let mut buf = Vec::with_capacity(world.mass_count() * 12);
+    for m in 0..world.mass_count() {
+        let p = world.position_f32(m);
+        for c in p.to_array() {
+            buf.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    h.update(&buf);
+    h.finalize().to_hex().to_string()
+}
+
+struct SplitSender {
+    writer: Writer<SplitStream>,
+    sent: u64,
+    undelivered: u64,
+    warned: bool,
+}
+
+impl SplitSender {
+    fn send(&mut self, step: u64, events: &[SplitEvent], flags: u32) -> Result<(), StreamError> {
+        let mut chunks = events.chunks(SPLIT_BATCH_CAPACITY).peekable();
+        if events.is_empty() {
+            // Only the end-of-run marker is ever sent empty.
+            self.batch(step, &[], flags)?;
+        }
+        while let Some(chunk) = chunks.next() {
+            let f = if chunks.peek().is_none() { flags } else { 0 };
+            self.batch(step, chunk, f)?;
+        }
+        if !events.is_empty() || flags != 0 {
+            self.writer.notify()?;
+        }
+        Ok(())
+    }
+
+    fn batch(&mut self, step: u64, chunk: &[SplitEvent], flags: u32) -> Result<(), StreamError> {
+        let header = SplitBatchHeader {
+            contract_version: CONTRACT_VERSION,
+            event_count: chunk.len() as u32,
+            first_sequence: self.sent,
+            step,
+            flags,
+            reserved: 0,
+        };
+        let delivered = match self.writer.send_slice(header, chunk) {
+            Ok(n) => n > 0,
+            Err(StreamError::Undelivered { .. }) => false,
+            Err(e) => return Err(e),
+        };
+        if !delivered && !chunk.is_empty() {
+            self.undelivered += chunk.len() as u64;
+            if !self.warned {
+                self.warned = true;
+                tracing::warn!(
+                    step,
+                    first_sequence = self.sent,
+                    "split events not taken by any reader; readers resynchronise from the unions snapshot (counted in split_events_undelivered)"
+                );
+            }
+        }
+        self.sent += chunk.len() as u64;
+        Ok(())
+    }
+}
+
+/// Tracks frame acknowledgements by publisher.
+struct FrameSync {
+    reader: common::stream::Reader<FrameAckStream>,
+    needed: usize,
+    /// (publisher, highest step acknowledged, left the run)
+    consumers: Vec<(iceoryx2::identifiers::UniquePublisherId, u64, bool)>,
+}
+
+impl FrameSync {
+    fn drain(&mut self) -> Result<(), StreamError> {
+        while let Some(sample) = self.reader.receive()? {
+            let id = sample.header().publisher_id();
+            let ack = *sample.user_header();
+            let i = match self.consumers.iter().position(|c| c.0 == id) {
+                Some(i) => i,
+                None => {
+                    self.consumers.push((id, 0, false));
+                    self.consumers.len() - 1
+                }
+            };
+            let c = &mut self.consumers[i];
+            c.1 = c.1.max(ack.step);
+            if ack.flags & FLAG_END_OF_RUN != 0 {
+                c.2 = true;
+            }
+        }
+        Ok(())
+    }
+
+    /// (acknowledged, needed) for `step`.
+    fn status(&self, step: u64) -> (usize, usize) {
+        let ended = self.consumers.iter().filter(|c| c.2).count();
+        let acked = self
+            .consumers
+            .iter()
+            .filter(|c| !c.2 && c.1 >= step)
+            .count();
+        (acked, self.needed.saturating_sub(ended))
+    }
+
+    fn wait(&mut self, step: u64, timeout: Duration, stop: &AtomicBool) -> Result<(), RunError> {
+        let started = Instant::now();
+        loop {
+            self.drain()?;
+            let (acked, needed) = self.status(step);
+            if acked >= needed || stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            let elapsed = started.elapsed();
+            if elapsed >= timeout {
+                return Err(RunError::FrameTimeout {
+                    step,
+                    acked,
+                    needed,
+                    timeout,
+                });
+            }
+            self.reader
+                .wait((timeout - elapsed).min(Duration::from_millis(20)))?;
+        }
+    }
+}
+
+/// Runs `world` for `opts.steps` steps on `run`'s streams. Stops early, at a step boundary, when
+/// `stop` is set (still sending the end-of-run markers).
+pub fn run(
+    mut world: World,
+    run: &RunId,
+    opts: &RunOptions,
+    stop: Arc<AtomicBool>,
+) -> Result<RunSummary, RunError> {
+    let node = run.node("physics")?;
+    let n = world.mass_count();
+    let model = Stream::<ModelStream>::open(&node, run)?;
+    let evolution = Stream::<EvolutionStream>::open(&node, run)?;
+    let splits = Stream::<SplitStream>::open(&node, run)?;
+    let unions = Stream::<UnionsStream>::open(&node, run)?;
+    let model_writer = model.writer(n)?;
+    let evolution_writer = evolution.writer(n)?;
+    let unions_writer = unions.writer(n)?;
+    let mut split_sender = SplitSender {
+        writer: splits.writer(SPLIT_BATCH_CAPACITY)?,
+        sent: 0,
+        undelivered: 0,
+        warned: false,
+    };
+    let mut sync = if opts.sync_frames > 0 {
+        let acks = Stream::<FrameAckStream>::open(&node, run)?;
+        Some(FrameSync {
+            reader: acks.reader()?,
+            needed: opts.sync_frames,
+            consumers: Vec::with_capacity(opts.sync_frames + 2),
+        })
+    } else {
+        None
+    };
+    model_writer.send_slice(
+        world.model_header(opts.scenario_digest),
+        &world.model_masses(),
+    )?;
+    model_writer.update_connections()?;
+    tracing::info!(
+        run = %run,
+        masses = n,
+        entities = world.entity_count(),
+        duplets = world.duplet_count(),
+        steps = opts.steps,
+        "physics ready"
+    );
+
+    let spf = u64::from(world.steps_per_frame());
+    let dt = world.time_step();
+    let mut digest = SplitsDigest::default();
+    let started = Instant::now();
+    let mut s = 0u64;
+    let mut interrupted = false;
+    loop {
+        if s > 0 {
+            let events = world.step();
+            digest.update(events);
+            split_sender.send(s, events, 0)?;
+        }
+        let stopping = stop.load(Ordering::Relaxed);
+        interrupted |= stopping && s < opts.steps;
+        let last = s >= opts.steps || stopping;
+        let frame = s.is_multiple_of(spf) || last;
+        let mut flags = 0;
+        if frame {
+            flags |= FLAG_FRAME;
+        }
+        if last {
+            flags |= FLAG_END_OF_RUN;
+        }
+        let c = world.counters();
+        let header = EvolutionHeader {
+            contract_version: CONTRACT_VERSION,
+            mass_count: n as u32,
+            step: s,
+            sim_time: s as f64 * dt,
+            split_events: c.split_events,
+            flags,
+            reserved: 0,
+        };
+        let w = &world;
+        evolution_writer.send_with(header, n, |i| w.position_f32(i))?;
+        if frame {
+            evolution_writer.notify()?;
+            model_writer.update_connections()?;
+            let h = UnionsHeader {
+                contract_version: CONTRACT_VERSION,
+                mass_count: n as u32,
+                step: s,
+                split_events: c.split_events,
+                flags: 0,
+                reserved: 0,
+            };
+            unions_writer.send_slice(h, world.union_ids())?;
+            unions_writer.notify()?;
+            if let Some(sync) = sync.as_mut() {
+                sync.wait(s, opts.frame_timeout, &stop)?;
+            }
+        }
+        if last {
+            split_sender.send(s, &[], FLAG_END_OF_RUN)?;
+            break;
+        }
+        if opts.realtime {
+            let due = Duration::from_secs_f64((s + 1) as f64 * dt);
+            let now = started.elapsed();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        s += 1;
+    }
+    let wall_seconds = started.elapsed().as_secs_f64();
+    let c = world.counters();
+    let summary = RunSummary {
+        steps: s,
+        wall_seconds,
+        split_events: c.split_events,
+        split_events_undelivered: split_sender.undelivered,
+        unions_final: c.unions,
+        active_duplets_final: c.active_duplets,
+        kinetic_energy_final: world.kinetic_energy(),
+        positions_digest: positions_digest(&world),
+        splits_digest: digest.hex(),
+        interrupted,
+    };
+    tracing::info!(
+        steps = summary.steps,
+        split_events = summary.split_events,
+        undelivered = summary.split_events_undelivered,
+        wall_seconds,
+        "physics done"
+    );
+    Ok(summary)
+}

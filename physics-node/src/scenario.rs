@@ -1,0 +1,606 @@
+//! Scenario files (TOML): the data that stages an experiment.
+//!
+//! Unknown keys are refused. Every error names the file, the line and column, and what was
+//! expected. A scenario describes a [`PhysicsParameters`] plus a default run length:
+//!
+//! ```toml
+//! [model]
+//! size = [20, 20, 2]          # entities along x, y, z
+//! edge_length = 0.01          # metres (default 0.01)
+//! origin = [0.0, 0.0, 0.0]    # rest position of lattice node (0, 0, 0) (default 0)
+//! duplets = "face-adjacent"   # or "minimal" (default face-adjacent)
+//! [[model.carve]]             # remove the cells whose centre lies in a box ...
+//! min = [0.0, 0.0, 0.0]
+//! max = [0.05, 0.05, 1.0]
+//! [[model.carve]]             # ... or in a sphere
+//! centre = [0.1, 0.1, 0.0]
+//! radius = 0.03
+//!
+//! [material]                  # per mass and per interaction (see MaterialParameters)
+//! mass = 2.5e-4
+//! edge_stiffness = 100.0
+//! edge_damping = 0.01
+//! diagonal_stiffness = 100.0  # default: edge_stiffness
+//! diagonal_damping = 0.01     # default: edge_damping
+//!
+//! [thresholds]                # see ThresholdField
+//! strain = 0.05
+//! jitter = 0.3
+//! seed = 7
+//! [[thresholds.weak]]         # a weaker line (or `plane = { point, normal }`)
+//! line = { point = [0.1, 0.0, 0.0], direction = [0.0, 0.0, 1.0] }
+//! width = 0.02
+//! factor = 0.3
+//!
+//! [simulation]
+//! time_step = 0.000952380952380952  # seconds (default 1/1050)
+//! steps_per_frame = 21
+//! gravity = [0.0, 0.0, -9.81]
+//! duration = 1.0                    # default run length, seconds
+//!
+//! [ground]                    # optional unilateral plane
+//! height = 0.0
+//! stiffness = 50.0
+//! damping = 0.005
+//! friction = 0.005
+//!
+//! [[clamp]]                   # masses at rest in [min, max] move at `velocity` (default 0: fixed)
+//! min = [-1.0, -1.0, -1.0]
+//! max = [0.001, 1.0, 1.0]
+//! velocity = [-0.05, 0.0, 0.0]
+//! ramp = 0.2                  # seconds to reach `velocity` (default 0)
+//!
+//! [[impact]]                  # initial velocity of the masses within `radius` of `centre`
+//! centre = [0.1, 0.1, 0.02]
+//! radius = 0.03
+//! velocity = [0.0, 0.0, -3.0]
+//! smooth = false              # true: speed falls off as ½(1 + cos(π r / radius))
+//! ```
+
+use crate::model::{DupletSet, VoxelMask};
+use crate::params::*;
+use crate::world::{BuildError, World};
+use serde::Deserialize;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+/// Why a scenario could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{file}: cannot read the scenario: {source}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed, a key is unknown, or a value has the wrong type.
+    #[error("{file}:{line}:{column}: {message}")]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column (in characters).
+        column: usize,
+        /// What was expected (toml's message).
+        message: String,
+    },
+    /// A value is well-formed but out of its domain, or the parameters are unstable.
+    #[error("{file}:{line}:{column}: {message}")]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// 1-based line of the offending key (1 when the error concerns the whole file).
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What is wrong and what was expected.
+        message: String,
+    },
+}
+
+impl ScenarioError {
+    /// The 1-based line the error points at, if any.
+    pub fn line(&self) -> Option<usize> {
+        match self {
+            Self::Io { .. } => None,
+            Self::Parse { line, .. } | Self::Invalid { line, .. } => Some(*line),
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    model: ModelSection,
+    #[serde(default)]
+    material: MaterialSection,
+    #[serde(default)]
+    thresholds: ThresholdSection,
+    #[serde(default)]
+    simulation: SimulationSection,
+    ground: Option<GroundSection>,
+    #[serde(default)]
+    clamp: Vec<ClampSection>,
+    #[serde(default)]
+    impact: Vec<ImpactSection>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelSection {
+    size: [u32; 3],
+    #[serde(default = "default_edge")]
+    edge_length: f64,
+    #[serde(default)]
+    origin: [f64; 3],
+    #[serde(default)]
+    duplets: DupletsName,
+    #[serde(default)]
+    carve: Vec<CarveSection>,
+}
+
+fn default_edge() -> f64 {
+    0.01
+}
+
+#[derive(Debug, Default, Deserialize, Clone, Copy)]
+#[serde(rename_all = "kebab-case")]
+enum DupletsName {
+    #[default]
+    FaceAdjacent,
+    Minimal,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CarveSection {
+    min: Option<[f64; 3]>,
+    max: Option<[f64; 3]>,
+    centre: Option<[f64; 3]>,
+    radius: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MaterialSection {
+    #[serde(default = "d_mass")]
+    mass: f64,
+    #[serde(default = "d_k")]
+    edge_stiffness: f64,
+    #[serde(default = "d_z")]
+    edge_damping: f64,
+    diagonal_stiffness: Option<f64>,
+    diagonal_damping: Option<f64>,
+}
+
+fn d_mass() -> f64 {
+    MaterialParameters::default().mass
+}
+fn d_k() -> f64 {
+    MaterialParameters::default().edge_stiffness
+}
+fn d_z() -> f64 {
+    MaterialParameters::default().edge_damping
+}
+
+impl Default for MaterialSection {
+    fn default() -> Self {
+        Self {
+            mass: d_mass(),
+            edge_stiffness: d_k(),
+            edge_damping: d_z(),
+            diagonal_stiffness: None,
+            diagonal_damping: None,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ThresholdSection {
+    #[serde(default = "d_strain")]
+    strain: f64,
+    #[serde(default)]
+    jitter: f64,
+    #[serde(default)]
+    seed: u64,
+    #[serde(default)]
+    weak: Vec<WeakSection>,
+}
+
+fn d_strain() -> f64 {
+    ThresholdField::default().strain
+}
+
+impl Default for ThresholdSection {
+    fn default() -> Self {
+        Self {
+            strain: d_strain(),
+            jitter: 0.0,
+            seed: 0,
+            weak: Vec::new(),
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlaneSection {
+    point: [f64; 3],
+    normal: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LineSection {
+    point: [f64; 3],
+    direction: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WeakSection {
+    plane: Option<PlaneSection>,
+    line: Option<LineSection>,
+    width: f64,
+    factor: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SimulationSection {
+    #[serde(default = "d_dt")]
+    time_step: f64,
+    #[serde(default = "d_spf")]
+    steps_per_frame: u32,
+    #[serde(default = "d_gravity")]
+    gravity: [f64; 3],
+    #[serde(default = "d_duration")]
+    duration: f64,
+}
+
+fn d_dt() -> f64 {
+    DEFAULT_TIME_STEP
+}
+fn d_spf() -> u32 {
+    DEFAULT_STEPS_PER_FRAME
+}
+fn d_gravity() -> [f64; 3] {
+    [0.0, 0.0, -9.81]
+}
+fn d_duration() -> f64 {
+    1.0
+}
+
+impl Default for SimulationSection {
+    fn default() -> Self {
+        Self {
+            time_step: d_dt(),
+            steps_per_frame: d_spf(),
+            gravity: d_gravity(),
+            duration: d_duration(),
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GroundSection {
+    #[serde(default)]
+    height: f64,
+    stiffness: f64,
+    #[serde(default)]
+    damping: f64,
+    #[serde(default)]
+    friction: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ClampSection {
+    min: [f64; 3],
+    max: [f64; 3],
+    #[serde(default)]
+    velocity: [f64; 3],
+    #[serde(default)]
+    ramp: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ImpactSection {
+    centre: [f64; 3],
+    radius: Option<f64>,
+    velocity: [f64; 3],
+    #[serde(default)]
+    smooth: bool,
+}
+
+/// A loaded scenario: the parameters, its default run length and the digest of its bytes.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// Where it was read from (or a label for in-memory text).
+    pub file: PathBuf,
+    /// The physical parameters.
+    pub parameters: PhysicsParameters,
+    /// Default run length, seconds.
+    pub duration: f64,
+    /// BLAKE3 digest of the file's bytes.
+    pub digest: [u8; 32],
+    text: String,
+}
+
+/// Line and column (1-based, column in characters) of byte `offset` in `text`.
+pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let mut offset = offset.min(text.len());
+    while !text.is_char_boundary(offset) {
+        offset -= 1;
+    }
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, column)
+}
+
+/// The span of the value at `path` (`a.b[2].c`) in the TOML `text`, or of the deepest prefix found.
+fn locate(text: &str, path: &str) -> Option<Range<usize>> {
+    let root = toml::de::DeTable::parse(text).ok()?;
+    let root_span = root.span();
+    let value = toml::de::DeValue::Table(root.into_inner());
+    let mut cur = &value;
+    let mut span = root_span;
+    for seg in path.split('.') {
+        let (name, index) = match seg.split_once('[') {
+            Some((n, rest)) => (n, rest.trim_end_matches(']').parse::<usize>().ok()),
+            None => (seg, None),
+        };
+        let Some(next) = cur.get(name) else {
+            return Some(span);
+        };
+        span = next.span();
+        cur = next.get_ref();
+        if let Some(i) = index {
+            let Some(next) = cur.get(i) else {
+                return Some(span);
+            };
+            span = next.span();
+            cur = next.get_ref();
+        }
+    }
+    Some(span)
+}
+
+impl Scenario {
+    /// Reads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            file: path.to_owned(),
+            source,
+        })?;
+        Self::parse(path, &text)
+    }
+
+    /// Parses and validates scenario `text`; `file` names it in errors.
+    pub fn parse(file: &Path, text: &str) -> Result<Self, ScenarioError> {
+        let parsed: File = toml::from_str(text).map_err(|e| {
+            let (line, column) = e.span().map_or((1, 1), |s| line_column(text, s.start));
+            ScenarioError::Parse {
+                file: file.to_owned(),
+                line,
+                column,
+                message: e.message().trim().to_owned(),
+            }
+        })?;
+        let invalid = |path: &str, message: String| {
+            let (line, column) = locate(text, path).map_or((1, 1), |s| line_column(text, s.start));
+            ScenarioError::Invalid {
+                file: file.to_owned(),
+                line,
+                column,
+                message,
+            }
+        };
+        let m = &parsed.model;
+        if m.size.contains(&0) {
+            return Err(invalid(
+                "model.size",
+                format!(
+                    "model.size: expected three integers ≥ 1, found {:?}",
+                    m.size
+                ),
+            ));
+        }
+        let cells: u64 = m.size.iter().map(|&s| u64::from(s)).product();
+        if cells > 50_000_000 {
+            return Err(invalid(
+                "model.size",
+                format!("model.size: expected at most 50,000,000 cells, found {cells}"),
+            ));
+        }
+        let e = m.edge_length;
+        let mut mask = VoxelMask::full(m.size);
+        for (ci, c) in m.carve.iter().enumerate() {
+            let shape = match (c.min, c.max, c.centre, c.radius) {
+                (Some(lo), Some(hi), None, None) => Carve::Box(lo, hi),
+                (None, None, Some(centre), Some(r)) => Carve::Sphere(centre, r),
+                _ => {
+                    return Err(invalid(
+                        &format!("model.carve[{ci}]"),
+                        format!(
+                            "model.carve[{ci}]: expected either `min` and `max` (a box) or `centre` and `radius` (a sphere)"
+                        ),
+                    ));
+                }
+            };
+            for k in 0..m.size[2] {
+                for j in 0..m.size[1] {
+                    for i in 0..m.size[0] {
+                        let p = [i, j, k].map(|v| f64::from(v) + 0.5);
+                        let p = [0, 1, 2].map(|a| m.origin[a] + p[a] * e);
+                        if shape.contains(p) {
+                            mask.clear(i, j, k);
+                        }
+                    }
+                }
+            }
+        }
+        let mut weak = Vec::new();
+        for (wi, w) in parsed.thresholds.weak.iter().enumerate() {
+            let shape = match (&w.plane, &w.line) {
+                (Some(p), None) => WeakShape::Plane {
+                    point: p.point,
+                    normal: p.normal,
+                },
+                (None, Some(l)) => WeakShape::Line {
+                    point: l.point,
+                    direction: l.direction,
+                },
+                _ => {
+                    return Err(invalid(
+                        &format!("thresholds.weak[{wi}]"),
+                        format!(
+                            "thresholds.weak[{wi}]: expected exactly one of `plane = {{ point, normal }}` or `line = {{ point, direction }}`"
+                        ),
+                    ));
+                }
+            };
+            weak.push(WeakRegion {
+                shape,
+                width: w.width,
+                factor: w.factor,
+            });
+        }
+        let mat = &parsed.material;
+        let sim = &parsed.simulation;
+        let parameters = PhysicsParameters {
+            mask,
+            edge_length: e,
+            origin: m.origin,
+            duplets: match m.duplets {
+                DupletsName::FaceAdjacent => DupletSet::FaceAdjacent,
+                DupletsName::Minimal => DupletSet::Minimal,
+            },
+            material: MaterialParameters {
+                mass: mat.mass,
+                edge_stiffness: mat.edge_stiffness,
+                edge_damping: mat.edge_damping,
+                diagonal_stiffness: mat.diagonal_stiffness.unwrap_or(mat.edge_stiffness),
+                diagonal_damping: mat.diagonal_damping.unwrap_or(mat.edge_damping),
+            },
+            thresholds: ThresholdField {
+                strain: parsed.thresholds.strain,
+                jitter: parsed.thresholds.jitter,
+                seed: parsed.thresholds.seed,
+                weak,
+            },
+            gravity: sim.gravity,
+            ground: parsed.ground.as_ref().map(|g| GroundParameters {
+                height: g.height,
+                stiffness: g.stiffness,
+                damping: g.damping,
+                friction: g.friction,
+            }),
+            clamps: parsed
+                .clamp
+                .iter()
+                .map(|c| Clamp {
+                    region: Region {
+                        min: c.min,
+                        max: c.max,
+                    },
+                    velocity: c.velocity,
+                    ramp: c.ramp,
+                })
+                .collect(),
+            initial_velocities: parsed
+                .impact
+                .iter()
+                .map(|i| InitialVelocity {
+                    centre: i.centre,
+                    radius: i.radius.unwrap_or(f64::INFINITY),
+                    velocity: i.velocity,
+                    smooth: i.smooth,
+                })
+                .collect(),
+            time_step: sim.time_step,
+            steps_per_frame: sim.steps_per_frame,
+        };
+        if !(sim.duration.is_finite() && sim.duration >= 0.0) {
+            return Err(invalid(
+                "simulation.duration",
+                format!(
+                    "simulation.duration: expected a finite number ≥ 0, found {}",
+                    sim.duration
+                ),
+            ));
+        }
+        let scenario = Self {
+            file: file.to_owned(),
+            parameters,
+            duration: sim.duration,
+            digest: *blake3::hash(text.as_bytes()).as_bytes(),
+            text: text.to_owned(),
+        };
+        // Validate the parameters once here, so errors carry a line (the world is rebuilt by `build`).
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// Checks the parameters without building the model (domains and the stability bound).
+    fn validate(&self) -> Result<(), ScenarioError> {
+        let mut probe = self.parameters.clone();
+        // The checks that do not need the model run on a 1-entity stand-in (cheap to build).
+        probe.mask = VoxelMask::full([1, 1, 1]);
+        match World::new(&probe) {
+            Ok(_) => Ok(()),
+            Err(e) => Err(self.error(e)),
+        }
+    }
+
+    /// Builds the world (step 0).
+    pub fn build(&self) -> Result<World, ScenarioError> {
+        World::new(&self.parameters).map_err(|e| self.error(e))
+    }
+
+    /// Maps an engine error to the scenario's file and line.
+    pub fn error(&self, e: BuildError) -> ScenarioError {
+        let path = match &e {
+            BuildError::Invalid { what, .. } => what.clone(),
+            BuildError::Empty | BuildError::TooLarge { .. } => "model.size".to_owned(),
+            BuildError::Unstable { .. } => "material".to_owned(),
+        };
+        let (line, column) =
+            locate(&self.text, &path).map_or((1, 1), |s| line_column(&self.text, s.start));
+        ScenarioError::Invalid {
+            file: self.file.clone(),
+            line,
+            column,
+            message: e.to_string(),
+        }
+    }
+
+    /// The default number of steps: `duration / time_step`, rounded.
+    pub fn default_steps(&self) -> u64 {
+        (self.duration / self.parameters.time_step).round() as u64
+    }
+}
+
+enum Carve {
+    Box([f64; 3], [f64; 3]),
+    Sphere([f64; 3], f64),
+}
+
+impl Carve {
+    fn contains(&self, p: [f64; 3]) -> bool {
+        match *self {
+            Carve::Box(lo, hi) => (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]),
+            Carve::Sphere(c, r) => {
+                let d = sub(p, c);
+                dot(d, d) <= r * r
+            }
+        }
+    }
+}

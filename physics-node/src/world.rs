@@ -1,0 +1,938 @@
+//! The simulation state and the step: forces, union integration, sensors, splits.
+
+use crate::model::{NONE, Structure, node_components};
+use crate::params::{PhysicsParameters, dot, sub};
+use common::ids::{EntityId, MassId, UnionId};
+use common::lattice::{BODY_DIAGONALS, CORNER_OFFSETS, CORNERS, EDGES, MAX_UNION_MASSES};
+use common::payload::{CONTRACT_VERSION, ModelHeader, ModelMass, Position, SplitEvent};
+
+/// Why a [`World`] cannot be built from some parameters.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BuildError {
+    /// A parameter is out of its domain. `what` is the scenario key path (e.g. `material.mass`).
+    #[error("{what}: expected {expected}, found {found}")]
+    Invalid {
+        /// Key path of the parameter.
+        what: String,
+        /// What was expected.
+        expected: String,
+        /// The value found.
+        found: String,
+    },
+    /// The mask holds no entity.
+    #[error("model: the voxel mask holds no entity")]
+    Empty,
+    /// The model is larger than the id space or the contract allows.
+    #[error("model: {entities} entities is too many (at most {max})")]
+    TooLarge {
+        /// Entities requested.
+        entities: usize,
+        /// Limit.
+        max: usize,
+    },
+    /// The per-mass stability bound of the central-difference scheme is violated.
+    #[error(
+        "unstable parameters: the stability bound k·Δt² + 2·z·Δt < 4·m (summed over the {interactions} interactions on mass {mass}) is violated: k·Δt² + 2·z·Δt = {lhs:.6e} kg, 4·m = {rhs:.6e} kg, over by {excess:.6e} kg ({percent:.1} %); lower stiffness or damping, raise the mass, or shorten time_step"
+    )]
+    Unstable {
+        /// The first mass with the worst ratio.
+        mass: u32,
+        /// Interactions acting on it (edges, diagonals, ground contact).
+        interactions: u32,
+        /// `Σk·Δt² + 2·Σz·Δt`, kg.
+        lhs: f64,
+        /// `4·m`, kg.
+        rhs: f64,
+        /// `lhs − rhs`, kg.
+        excess: f64,
+        /// `100·(lhs − rhs)/rhs`.
+        percent: f64,
+    },
+}
+
+/// Cheap counters of a run, kept up to date by [`World::step`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct PhysicsCounters {
+    /// Steps done (the current state is step `step`).
+    pub step: u64,
+    /// Split events emitted so far (the next event's sequence number).
+    pub split_events: u64,
+    /// Duplets still active.
+    pub active_duplets: u64,
+    /// Duplets inactivated so far.
+    pub inactive_duplets: u64,
+    /// Mass-unions now.
+    pub unions: u64,
+}
+
+/// The stability margin of the parameters: the worst mass's `Σk·Δt² + 2·Σz·Δt` against `4·m`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StabilityReport {
+    /// `Σk·Δt² + 2·Σz·Δt` of the worst mass, kg.
+    pub lhs: f64,
+    /// `4·m` of that mass, kg.
+    pub rhs: f64,
+}
+
+impl StabilityReport {
+    /// `lhs / rhs`: below 1 is stable.
+    pub fn ratio(&self) -> f64 {
+        self.lhs / self.rhs
+    }
+}
+
+/// The spring-damper force on mass `a` of an interaction between `a` and `b` (the force on `b` is its
+/// opposite), directed along the axis.
+///
+/// `d = x_a − x_b`, `dd = (x_a − x_a[n−1]) − (x_b − x_b[n−1])` (the relative displacement over the last
+/// step, i.e. relative velocity · Δt), `k` stiffness N/m, `z_dt = z/Δt` with `z` in N·s/m, `l0` rest
+/// length. `F_a = −(k(|d| − l0) + z·(v_rel·u))·u`, `u = d/|d|`.
+#[inline(always)]
+pub fn interaction_force(d: [f64; 3], dd: [f64; 3], k: f64, z_dt: f64, l0: f64) -> [f64; 3] {
+    let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    // A zero-length interaction has no axis; `max` keeps it finite (force 0 · garbage = 0).
+    let l = l2.sqrt().max(1e-300);
+    let inv = 1.0 / l;
+    let u = [d[0] * inv, d[1] * inv, d[2] * inv];
+    let m = -(k * (l - l0) + z_dt * (dd[0] * u[0] + dd[1] * u[1] + dd[2] * u[2]));
+    [u[0] * m, u[1] * m, u[2] * m]
+}
+
+/// One central-difference step: `x[n+1] = 2·x[n] − x[n−1] + a·Δt²`.
+#[inline(always)]
+pub fn verlet(x: [f64; 3], xp: [f64; 3], a: [f64; 3], dt2: f64) -> [f64; 3] {
+    [
+        2.0 * x[0] - xp[0] + a[0] * dt2,
+        2.0 * x[1] - xp[1] + a[1] * dt2,
+        2.0 * x[2] - xp[2] + a[2] * dt2,
+    ]
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Material {
+    k_e: f64,
+    zdt_e: f64,
+    l0_e: f64,
+    k_d: f64,
+    zdt_d: f64,
+    l0_d: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Ground {
+    height: f64,
+    k: f64,
+    zdt: f64,
+    fdt: f64,
+}
+
+/// The Splitting-MAT simulation: masses, interactions, Mass-unions, duplets and their sensors.
+///
+/// Every step costs the same whatever has split: forces are computed per entity (16 interactions on
+/// its own 8 masses), each lattice node sums the forces of its masses per union label and moves every
+/// mass with its union's acceleration (so a union moves as one mass, and the masses of a union hold
+/// bit-identical positions), then every duplet's sensor is read (inactive duplets carry an infinite
+/// threshold, so the loop has no data-dependent length). A split only relabels the masses of one node.
+#[derive(Debug)]
+pub struct World {
+    s: Structure,
+    dt: f64,
+    dt2: f64,
+    gravity: [f64; 3],
+    steps_per_frame: u32,
+    edge_length: f64,
+    seed: u64,
+    material: Material,
+    ground: Option<Ground>,
+    /// Positions at step n, per mass.
+    x: Vec<[f64; 3]>,
+    /// Positions at step n−1; overwritten with n+1, then swapped with `x`.
+    xp: Vec<[f64; 3]>,
+    /// Force on each mass from its entity's interactions and the ground.
+    f: Vec<[f64; 3]>,
+    rest: Vec<[f64; 3]>,
+    mass: Vec<f64>,
+    /// Per node slot: the union label within the node.
+    slot_label: Vec<u8>,
+    /// Per node slot index `start + l`: 1 / summed mass of the node's union `l`.
+    part_inv_mass: Vec<f64>,
+    /// Per node: clamp index, or NONE.
+    node_clamp: Vec<u32>,
+    clamps: Vec<crate::params::Clamp>,
+    /// Per clamp: displacement at the step being computed (refreshed each step, no allocation).
+    clamp_disp: Vec<[f64; 3]>,
+    node_rest: Vec<[f64; 3]>,
+    /// Squared trip distance of each duplet; +∞ once inactive.
+    dup_threshold2: Vec<f64>,
+    /// The elongation ε each duplet was built with (for inspection and tests).
+    dup_strain: Vec<f32>,
+    union_of: Vec<UnionId>,
+    node_dirty: Vec<bool>,
+    dirty: Vec<u32>,
+    events: Vec<SplitEvent>,
+    counters: PhysicsCounters,
+}
+
+fn invalid(what: &str, expected: &str, found: impl std::fmt::Display) -> BuildError {
+    BuildError::Invalid {
+        what: what.to_owned(),
+        expected: expected.to_owned(),
+        found: found.to_string(),
+    }
+}
+
+fn positive(what: &str, v: f64) -> Result<(), BuildError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(what, "a finite number > 0", v))
+    }
+}
+
+fn non_negative(what: &str, v: f64) -> Result<(), BuildError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(what, "a finite number ≥ 0", v))
+    }
+}
+
+fn finite3(what: &str, v: [f64; 3]) -> Result<(), BuildError> {
+    if v.iter().all(|c| c.is_finite()) {
+        Ok(())
+    } else {
+        Err(invalid(what, "three finite numbers", format!("{v:?}")))
+    }
+}
+
+/// splitmix64: a tiny, well-mixed, portable hash for the threshold jitter.
+fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Uniform in [−1, 1] from a seed and an index.
+fn jitter_unit(seed: u64, index: u64) -> f64 {
+    let h = splitmix64(seed ^ splitmix64(index));
+    // 53 random bits → [0, 1), then → [−1, 1).
+    ((h >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+}
+
+/// Checks the per-mass stability bound of the parameters without building a model.
+pub fn stability(p: &PhysicsParameters) -> StabilityReport {
+    let m = &p.material;
+    let dt = p.time_step;
+    // Every mass of an entity carries 3 edges and 1 body diagonal, plus the ground contact if any.
+    let (kg, zg) = p
+        .ground
+        .map(|g| (g.stiffness, g.damping + g.friction))
+        .unwrap_or((0.0, 0.0));
+    let k = 3.0 * m.edge_stiffness + m.diagonal_stiffness + kg;
+    let z = 3.0 * m.edge_damping + m.diagonal_damping + zg;
+    StabilityReport {
+        lhs: k * dt * dt + 2.0 * z * dt,
+        rhs: 4.0 * m.mass,
+    }
+}
+
+impl World {
+    /// Builds the model, checks the parameters (domains and the stability bound) and sets the initial
+    /// state (step 0).
+    pub fn new(p: &PhysicsParameters) -> Result<Self, BuildError> {
+        positive("model.edge_length", p.edge_length)?;
+        finite3("model.origin", p.origin)?;
+        positive("material.mass", p.material.mass)?;
+        non_negative("material.edge_stiffness", p.material.edge_stiffness)?;
+        non_negative("material.edge_damping", p.material.edge_damping)?;
+        non_negative("material.diagonal_stiffness", p.material.diagonal_stiffness)?;
+        non_negative("material.diagonal_damping", p.material.diagonal_damping)?;
+        positive("thresholds.strain", p.thresholds.strain)?;
+        if !(p.thresholds.jitter.is_finite() && (0.0..1.0).contains(&p.thresholds.jitter)) {
+            return Err(invalid(
+                "thresholds.jitter",
+                "a number in [0, 1)",
+                p.thresholds.jitter,
+            ));
+        }
+        for (i, w) in p.thresholds.weak.iter().enumerate() {
+            positive(&format!("thresholds.weak[{i}].width"), w.width)?;
+            positive(&format!("thresholds.weak[{i}].factor"), w.factor)?;
+            let (a, b, name) = match w.shape {
+                crate::params::WeakShape::Plane { point, normal } => (point, normal, "normal"),
+                crate::params::WeakShape::Line { point, direction } => {
+                    (point, direction, "direction")
+                }
+            };
+            finite3(&format!("thresholds.weak[{i}].point"), a)?;
+            if dot(b, b).partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+                || !dot(b, b).is_finite()
+            {
+                return Err(invalid(
+                    &format!("thresholds.weak[{i}].{name}"),
+                    "a finite non-zero vector",
+                    format!("{b:?}"),
+                ));
+            }
+        }
+        finite3("simulation.gravity", p.gravity)?;
+        positive("simulation.time_step", p.time_step)?;
+        if p.steps_per_frame == 0 {
+            return Err(invalid("simulation.steps_per_frame", "an integer ≥ 1", 0));
+        }
+        if let Some(g) = &p.ground {
+            if !g.height.is_finite() {
+                return Err(invalid("ground.height", "a finite number", g.height));
+            }
+            non_negative("ground.stiffness", g.stiffness)?;
+            non_negative("ground.damping", g.damping)?;
+            non_negative("ground.friction", g.friction)?;
+        }
+        for (i, c) in p.clamps.iter().enumerate() {
+            finite3(&format!("clamp[{i}].min"), c.region.min)?;
+            finite3(&format!("clamp[{i}].max"), c.region.max)?;
+            finite3(&format!("clamp[{i}].velocity"), c.velocity)?;
+            non_negative(&format!("clamp[{i}].ramp"), c.ramp)?;
+        }
+        for (i, v) in p.initial_velocities.iter().enumerate() {
+            finite3(&format!("impact[{i}].centre"), v.centre)?;
+            finite3(&format!("impact[{i}].velocity"), v.velocity)?;
+            if v.radius.is_nan() || v.radius <= 0.0 {
+                return Err(invalid(
+                    &format!("impact[{i}].radius"),
+                    "a number > 0",
+                    v.radius,
+                ));
+            }
+        }
+        let report = stability(p);
+        if report.lhs.is_nan() || report.lhs >= report.rhs {
+            let interactions = 4 + u32::from(p.ground.is_some());
+            return Err(BuildError::Unstable {
+                mass: 0,
+                interactions,
+                lhs: report.lhs,
+                rhs: report.rhs,
+                excess: report.lhs - report.rhs,
+                percent: 100.0 * (report.lhs - report.rhs) / report.rhs,
+            });
+        }
+        let entities = p.mask.count();
+        if entities == 0 {
+            return Err(BuildError::Empty);
+        }
+        // Mass ids are u32 and 8 per entity.
+        let max = (u32::MAX / 8) as usize - 1;
+        if entities > max {
+            return Err(BuildError::TooLarge { entities, max });
+        }
+
+        let s = Structure::build(&p.mask, p.duplets);
+        let masses = entities * CORNERS;
+        let e = p.edge_length;
+        let lattice =
+            |c: [u32; 3]| -> [f64; 3] { [0, 1, 2].map(|a| p.origin[a] + f64::from(c[a]) * e) };
+        let mut rest = Vec::with_capacity(masses);
+        for cell in &s.entity_cells {
+            for off in CORNER_OFFSETS {
+                rest.push(lattice([0, 1, 2].map(|a| cell[a] + u32::from(off[a]))));
+            }
+        }
+        let node_rest: Vec<[f64; 3]> = s.node_coords.iter().map(|&c| lattice(c)).collect();
+        let nodes = s.node_count();
+        let mut node_clamp = vec![NONE; nodes];
+        for (n, r) in node_rest.iter().enumerate() {
+            if let Some(i) = p.clamps.iter().position(|c| c.region.contains(*r)) {
+                node_clamp[n] = i as u32;
+            }
+        }
+        let x = rest.clone();
+        let mut xp = rest.clone();
+        for n in 0..nodes {
+            let r = node_rest[n];
+            let mut v = [0.0; 3];
+            for iv in &p.initial_velocities {
+                let d = sub(r, iv.centre);
+                let dist = dot(d, d).sqrt();
+                if dist <= iv.radius {
+                    let scale = if iv.smooth && iv.radius.is_finite() {
+                        0.5 * (1.0 + (std::f64::consts::PI * dist / iv.radius).cos())
+                    } else {
+                        1.0
+                    };
+                    v = iv.velocity.map(|c| c * scale);
+                }
+            }
+            if node_clamp[n] != NONE {
+                let c = &p.clamps[node_clamp[n] as usize];
+                // So that x[0] − x[−1] is the clamp's own displacement over its first step.
+                let d = c.displacement(p.time_step);
+                v = d.map(|c| c / p.time_step);
+            }
+            for si in s.node_start[n] as usize..s.node_start[n + 1] as usize {
+                let m = s.slot_mass[si] as usize;
+                xp[m] = [0, 1, 2].map(|a| x[m][a] - v[a] * p.time_step);
+            }
+        }
+
+        // Duplet thresholds.
+        let dups = s.dup_slots.len();
+        let mut dup_threshold2 = Vec::with_capacity(dups);
+        let mut dup_strain = Vec::with_capacity(dups);
+        let th = &p.thresholds;
+        for n in 0..nodes {
+            for d in s.node_dup_start[n] as usize..s.node_dup_start[n + 1] as usize {
+                let mut eps = th.strain * (1.0 + th.jitter * jitter_unit(th.seed, d as u64));
+                for w in &th.weak {
+                    eps *= w.modulation(node_rest[n]);
+                }
+                let trip = 2.0 * e * (1.0 + eps);
+                dup_threshold2.push(trip * trip);
+                dup_strain.push(eps as f32);
+            }
+        }
+
+        let mut w = Self {
+            dt: p.time_step,
+            dt2: p.time_step * p.time_step,
+            gravity: p.gravity,
+            steps_per_frame: p.steps_per_frame,
+            edge_length: e,
+            seed: th.seed,
+            material: Material {
+                k_e: p.material.edge_stiffness,
+                zdt_e: p.material.edge_damping / p.time_step,
+                l0_e: e,
+                k_d: p.material.diagonal_stiffness,
+                zdt_d: p.material.diagonal_damping / p.time_step,
+                l0_d: e * 3f64.sqrt(),
+            },
+            ground: p.ground.map(|g| Ground {
+                height: g.height,
+                k: g.stiffness,
+                zdt: g.damping / p.time_step,
+                fdt: g.friction / p.time_step,
+            }),
+            f: vec![[0.0; 3]; masses],
+            mass: vec![p.material.mass; masses],
+            slot_label: vec![0; masses],
+            part_inv_mass: vec![0.0; masses],
+            node_clamp,
+            clamp_disp: vec![[0.0; 3]; p.clamps.len()],
+            clamps: p.clamps.clone(),
+            node_rest,
+            dup_threshold2,
+            dup_strain,
+            union_of: vec![UnionId(0); masses],
+            node_dirty: vec![false; nodes],
+            dirty: Vec::with_capacity(nodes),
+            // Each event turns one union into ≥ 2, so a run has at most masses − unions events,
+            // and a step at most 4 per node (8 masses make at most 4 unions of ≥ 2 masses).
+            events: Vec::new(),
+            counters: PhysicsCounters::default(),
+            x,
+            xp,
+            rest,
+            s,
+        };
+        let mut unions = 0u64;
+        for n in 0..nodes {
+            unions += w.relabel(n) as u64;
+        }
+        let cap = (masses - unions as usize).min(4 * nodes);
+        w.events = Vec::with_capacity(cap);
+        w.counters = PhysicsCounters {
+            step: 0,
+            split_events: 0,
+            active_duplets: dups as u64,
+            inactive_duplets: 0,
+            unions,
+        };
+        Ok(w)
+    }
+
+    /// Recomputes node `n`'s union labels from its active duplets, its union masses and the union id
+    /// of its masses. Returns the number of unions at the node.
+    fn relabel(&mut self, n: usize) -> usize {
+        let s0 = self.s.node_start[n] as usize;
+        let s1 = self.s.node_start[n + 1] as usize;
+        let d0 = self.s.node_dup_start[n] as usize;
+        let d1 = self.s.node_dup_start[n + 1] as usize;
+        let thr = &self.dup_threshold2[d0..d1];
+        let (labels, count) =
+            node_components(s1 - s0, &self.s.dup_slots[d0..d1], |d| thr[d].is_finite());
+        let mut sum = [0.0f64; 8];
+        let mut first = [NONE; 8];
+        for (i, si) in (s0..s1).enumerate() {
+            let l = labels[i] as usize;
+            self.slot_label[si] = labels[i];
+            let m = self.s.slot_mass[si];
+            sum[l] += self.mass[m as usize];
+            if first[l] == NONE {
+                first[l] = m;
+            }
+        }
+        for (i, si) in (s0..s1).enumerate() {
+            let m = self.s.slot_mass[si] as usize;
+            self.union_of[m] = UnionId(first[labels[i] as usize]);
+            self.part_inv_mass[si] = if i < count { 1.0 / sum[i] } else { 0.0 };
+        }
+        count
+    }
+
+    /// Advances one step (`x[n] → x[n+1]`), reads every sensor and splits the unions whose duplets
+    /// tripped. Returns the split events dated with the new step (sequence numbers assigned).
+    pub fn step(&mut self) -> &[SplitEvent] {
+        self.events.clear();
+        self.forces();
+        self.integrate();
+        self.counters.step += 1;
+        self.sensors();
+        self.split_dirty();
+        &self.events
+    }
+
+    #[inline(never)]
+    fn forces(&mut self) {
+        let m = self.material;
+        let ground = self.ground;
+        let x = &self.x;
+        let xp = &self.xp;
+        for ((fe, xe), xpe) in self
+            .f
+            .chunks_exact_mut(CORNERS)
+            .zip(x.chunks_exact(CORNERS))
+            .zip(xp.chunks_exact(CORNERS))
+        {
+            entity_forces(fe, xe, xpe, &m, ground.as_ref());
+        }
+    }
+
+    #[inline(never)]
+    fn integrate(&mut self) {
+        let g = self.gravity;
+        let dt2 = self.dt2;
+        let t_next = (self.counters.step + 1) as f64 * self.dt;
+        for (d, c) in self.clamp_disp.iter_mut().zip(&self.clamps) {
+            *d = c.displacement(t_next);
+        }
+        let nodes = self.s.node_count();
+        for n in 0..nodes {
+            let s0 = self.s.node_start[n] as usize;
+            let s1 = self.s.node_start[n + 1] as usize;
+            let clamp = self.node_clamp[n];
+            if clamp != NONE {
+                let d = self.clamp_disp[clamp as usize];
+                let r = self.node_rest[n];
+                let p = [r[0] + d[0], r[1] + d[1], r[2] + d[2]];
+                for si in s0..s1 {
+                    self.xp[self.s.slot_mass[si] as usize] = p;
+                }
+                continue;
+            }
+            let mut acc = [[0.0f64; 3]; MAX_UNION_MASSES];
+            for si in s0..s1 {
+                let l = self.slot_label[si] as usize;
+                let f = self.f[self.s.slot_mass[si] as usize];
+                acc[l][0] += f[0];
+                acc[l][1] += f[1];
+                acc[l][2] += f[2];
+            }
+            for si in s0..s1 {
+                let l = self.slot_label[si] as usize;
+                let inv = self.part_inv_mass[s0 + l];
+                let a = [
+                    acc[l][0] * inv + g[0],
+                    acc[l][1] * inv + g[1],
+                    acc[l][2] * inv + g[2],
+                ];
+                let m = self.s.slot_mass[si] as usize;
+                self.xp[m] = verlet(self.x[m], self.xp[m], a, dt2);
+            }
+        }
+        std::mem::swap(&mut self.x, &mut self.xp);
+    }
+
+    #[inline(never)]
+    fn sensors(&mut self) {
+        let x = &self.x;
+        let nodes = self.s.node_count();
+        for n in 0..nodes {
+            let d0 = self.s.node_dup_start[n] as usize;
+            let d1 = self.s.node_dup_start[n + 1] as usize;
+            let mut tripped = false;
+            for d in d0..d1 {
+                let [p, q] = self.s.dup_sensor[d];
+                let a = x[p as usize];
+                let b = x[q as usize];
+                let r = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+                let l2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+                if l2 > self.dup_threshold2[d] {
+                    self.dup_threshold2[d] = f64::INFINITY;
+                    self.counters.active_duplets -= 1;
+                    self.counters.inactive_duplets += 1;
+                    tripped = true;
+                }
+            }
+            if tripped && !self.node_dirty[n] {
+                self.node_dirty[n] = true;
+                self.dirty.push(n as u32);
+            }
+        }
+    }
+
+    /// Splits the unions of the dirty nodes, in node order, emitting one event per union that split.
+    fn split_dirty(&mut self) {
+        let mut i = 0;
+        while i < self.dirty.len() {
+            let n = self.dirty[i] as usize;
+            self.node_dirty[n] = false;
+            self.split_node(n);
+            i += 1;
+        }
+        self.dirty.clear();
+    }
+
+    fn split_node(&mut self, n: usize) {
+        let s0 = self.s.node_start[n] as usize;
+        let s1 = self.s.node_start[n + 1] as usize;
+        let k = s1 - s0;
+        let mut old = [0u8; 8];
+        old[..k].copy_from_slice(&self.slot_label[s0..s1]);
+        let old_count = old[..k].iter().map(|&l| l as usize + 1).max().unwrap_or(0);
+        let new_count = self.relabel(n);
+        if new_count == old_count {
+            return;
+        }
+        self.counters.unions += (new_count - old_count) as u64;
+        let step = self.counters.step;
+        for ol in 0..old_count as u8 {
+            let mut ev = SplitEvent {
+                step,
+                ..Default::default()
+            };
+            let mut part_of_new = [u8::MAX; 8];
+            let mut parts = 0u8;
+            for i in 0..k {
+                if old[i] != ol {
+                    continue;
+                }
+                let nl = self.slot_label[s0 + i] as usize;
+                if part_of_new[nl] == u8::MAX {
+                    part_of_new[nl] = parts;
+                    parts += 1;
+                }
+                let j = ev.mass_count as usize;
+                ev.masses[j] = MassId(self.s.slot_mass[s0 + i]);
+                ev.parts[j] = part_of_new[nl];
+                ev.mass_count += 1;
+            }
+            if parts > 1 {
+                ev.union = UnionId(ev.masses[0].0);
+                ev.sequence = self.counters.split_events;
+                self.counters.split_events += 1;
+                // Capacity is reserved for the worst case; never reallocates.
+                self.events.push(ev);
+            }
+        }
+    }
+
+    /// Inactivates every duplet for which `cut(duplet_index)` holds (as if its sensor tripped now)
+    /// and splits the unions. Returns the events, dated with the current step.
+    pub fn inactivate_duplets(&mut self, mut cut: impl FnMut(usize) -> bool) -> &[SplitEvent] {
+        self.events.clear();
+        for n in 0..self.s.node_count() {
+            let mut tripped = false;
+            for d in self.s.node_dup_start[n] as usize..self.s.node_dup_start[n + 1] as usize {
+                if self.dup_threshold2[d].is_finite() && cut(d) {
+                    self.dup_threshold2[d] = f64::INFINITY;
+                    self.counters.active_duplets -= 1;
+                    self.counters.inactive_duplets += 1;
+                    tripped = true;
+                }
+            }
+            if tripped {
+                self.dirty.push(n as u32);
+                self.node_dirty[n] = true;
+            }
+        }
+        self.split_dirty();
+        &self.events
+    }
+
+    // ---- read access ----
+
+    /// Counters.
+    pub fn counters(&self) -> PhysicsCounters {
+        self.counters
+    }
+
+    /// Number of masses.
+    pub fn mass_count(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Number of entities.
+    pub fn entity_count(&self) -> usize {
+        self.s.entity_cells.len()
+    }
+
+    /// Number of lattice nodes holding masses.
+    pub fn node_count(&self) -> usize {
+        self.s.node_count()
+    }
+
+    /// Number of duplets.
+    pub fn duplet_count(&self) -> usize {
+        self.s.dup_slots.len()
+    }
+
+    /// Physics step, seconds.
+    pub fn time_step(&self) -> f64 {
+        self.dt
+    }
+
+    /// Frame period, steps.
+    pub fn steps_per_frame(&self) -> u32 {
+        self.steps_per_frame
+    }
+
+    /// Simulated time of the current state, seconds.
+    pub fn time(&self) -> f64 {
+        self.counters.step as f64 * self.dt
+    }
+
+    /// Position of mass `m` at the current step, metres.
+    pub fn position(&self, m: usize) -> [f64; 3] {
+        self.x[m]
+    }
+
+    /// Position of mass `m` at the previous step (the integrator's `x[n−1]`), metres.
+    pub fn previous_position(&self, m: usize) -> [f64; 3] {
+        self.xp[m]
+    }
+
+    /// Position of mass `m` at the current step as published (f32).
+    #[inline]
+    pub fn position_f32(&self, m: usize) -> Position {
+        let p = self.x[m];
+        Position::new(p[0] as f32, p[1] as f32, p[2] as f32)
+    }
+
+    /// Writes every mass's position (f32) into `out` (`out.len()` must be the mass count).
+    pub fn write_positions(&self, out: &mut [Position]) {
+        for (o, p) in out.iter_mut().zip(&self.x) {
+            *o = Position::new(p[0] as f32, p[1] as f32, p[2] as f32);
+        }
+    }
+
+    /// Velocity of mass `m` (backward difference over the last step), m/s.
+    pub fn velocity(&self, m: usize) -> [f64; 3] {
+        let (x, xp) = (self.x[m], self.xp[m]);
+        [0, 1, 2].map(|a| (x[a] - xp[a]) / self.dt)
+    }
+
+    /// Inertia of mass `m`, kg.
+    pub fn mass(&self, m: usize) -> f64 {
+        self.mass[m]
+    }
+
+    /// Rest position of mass `m`.
+    pub fn rest_position(&self, m: usize) -> [f64; 3] {
+        self.rest[m]
+    }
+
+    /// The lattice node (index into the node table) that mass `m` sits at.
+    pub fn node_of(&self, m: usize) -> usize {
+        self.s.mass_node[m] as usize
+    }
+
+    /// Lattice cell `(i, j, k)` of entity `e`.
+    pub fn entity_cell(&self, e: usize) -> [u32; 3] {
+        self.s.entity_cells[e]
+    }
+
+    /// The union of every mass (its smallest mass id), indexed by mass.
+    pub fn union_ids(&self) -> &[UnionId] {
+        &self.union_of
+    }
+
+    /// Whether the face between entity `e` and its neighbour across `+axis` is still "sewn": at all 4
+    /// of its corners the two entities' masses share a union (the topology node's rule). `None` when
+    /// there is no neighbour.
+    pub fn face_sewn(&self, e: usize, axis: usize) -> Option<bool> {
+        let b = self.s.entity_next[e][axis];
+        if b == NONE {
+            return None;
+        }
+        let bit = 1usize << axis;
+        Some((0..CORNERS).filter(|c| c & bit != 0).all(|c| {
+            self.union_of[e * CORNERS + c] == self.union_of[b as usize * CORNERS + (c ^ bit)]
+        }))
+    }
+
+    /// The fragments: connected components of entities through sewn faces. Returns the fragment
+    /// (its smallest entity id) of every entity. O(entities): for statistics, not per step.
+    pub fn fragments(&self) -> Vec<u32> {
+        let n = self.entity_count();
+        let mut parent: Vec<u32> = (0..n as u32).collect();
+        fn find(p: &mut [u32], mut a: u32) -> u32 {
+            while p[a as usize] != a {
+                p[a as usize] = p[p[a as usize] as usize];
+                a = p[a as usize];
+            }
+            a
+        }
+        for e in 0..n {
+            for axis in 0..3 {
+                if self.face_sewn(e, axis) == Some(true) {
+                    let b = self.s.entity_next[e][axis];
+                    let (ra, rb) = (find(&mut parent, e as u32), find(&mut parent, b));
+                    if ra != rb {
+                        parent[ra.max(rb) as usize] = ra.min(rb);
+                    }
+                }
+            }
+        }
+        (0..n as u32).map(|e| find(&mut parent, e)).collect()
+    }
+
+    /// Total momentum `Σ m·v`, kg·m/s.
+    pub fn momentum(&self) -> [f64; 3] {
+        let mut p = [0.0; 3];
+        for m in 0..self.x.len() {
+            let v = self.velocity(m);
+            for a in 0..3 {
+                p[a] += self.mass[m] * v[a];
+            }
+        }
+        p
+    }
+
+    /// Kinetic energy `Σ ½·m·|v|²` (equal to the unions' energy, since a union's masses share one
+    /// velocity), joules. O(masses): call it at a low rate.
+    pub fn kinetic_energy(&self) -> f64 {
+        let mut e = 0.0;
+        for m in 0..self.x.len() {
+            let v = self.velocity(m);
+            e += 0.5 * self.mass[m] * dot(v, v);
+        }
+        e
+    }
+
+    /// Whether duplet `d` is still active.
+    pub fn duplet_active(&self, d: usize) -> bool {
+        self.dup_threshold2[d].is_finite()
+    }
+
+    /// Rest position of the node of duplet `d` (where the duplet ties its union).
+    pub fn duplet_position(&self, d: usize) -> [f64; 3] {
+        let n = self
+            .s
+            .node_dup_start
+            .partition_point(|&start| start as usize <= d)
+            - 1;
+        self.node_rest[n]
+    }
+
+    /// The elongation threshold ε of duplet `d` (see [`crate::params::ThresholdField`]).
+    pub fn duplet_strain(&self, d: usize) -> f64 {
+        f64::from(self.dup_strain[d])
+    }
+
+    /// The two sensor masses of duplet `d`.
+    pub fn duplet_sensor(&self, d: usize) -> [MassId; 2] {
+        self.s.dup_sensor[d].map(MassId)
+    }
+
+    /// Axis (0 = x, 1 = y, 2 = z) of the shared face normal of duplet `d`.
+    pub fn duplet_axis(&self, d: usize) -> usize {
+        usize::from(self.s.dup_axis[d])
+    }
+
+    /// The model message's payload: every mass's rest position, entity, corner and initial union.
+    /// Call before the first step (the initial unions are the current ones).
+    pub fn model_masses(&self) -> Vec<ModelMass> {
+        (0..self.x.len())
+            .map(|m| {
+                let r = self.rest[m];
+                ModelMass {
+                    rest: Position::new(r[0] as f32, r[1] as f32, r[2] as f32),
+                    entity: EntityId((m / CORNERS) as u32),
+                    corner: (m % CORNERS) as u32,
+                    initial_union: self.union_of[m],
+                }
+            })
+            .collect()
+    }
+
+    /// The model message's header. `scenario_digest` names the scenario file's bytes (BLAKE3).
+    pub fn model_header(&self, scenario_digest: [u8; 32]) -> ModelHeader {
+        ModelHeader {
+            contract_version: CONTRACT_VERSION,
+            mass_count: self.x.len() as u32,
+            entity_count: self.entity_count() as u32,
+            union_count: self.counters.unions as u32,
+            time_step: self.dt,
+            steps_per_frame: self.steps_per_frame,
+            edge_length: self.edge_length as f32,
+            seed: self.seed,
+            scenario_digest,
+            flags: 0,
+            reserved: 0,
+        }
+    }
+}
+
+/// The forces of one entity's 16 interactions (and the ground) on its 8 masses.
+#[inline(always)]
+fn entity_forces(
+    fe: &mut [[f64; 3]],
+    xe: &[[f64; 3]],
+    xpe: &[[f64; 3]],
+    m: &Material,
+    ground: Option<&Ground>,
+) {
+    let mut p = [[0.0f64; 3]; CORNERS];
+    let mut dv = [[0.0f64; 3]; CORNERS];
+    for c in 0..CORNERS {
+        p[c] = xe[c];
+        dv[c] = [
+            xe[c][0] - xpe[c][0],
+            xe[c][1] - xpe[c][1],
+            xe[c][2] - xpe[c][2],
+        ];
+    }
+    let mut acc = [[0.0f64; 3]; CORNERS];
+    let mut pair = |a: usize, b: usize, k: f64, z_dt: f64, l0: f64| {
+        let d = [p[a][0] - p[b][0], p[a][1] - p[b][1], p[a][2] - p[b][2]];
+        let dd = [
+            dv[a][0] - dv[b][0],
+            dv[a][1] - dv[b][1],
+            dv[a][2] - dv[b][2],
+        ];
+        let f = interaction_force(d, dd, k, z_dt, l0);
+        for i in 0..3 {
+            acc[a][i] += f[i];
+            acc[b][i] -= f[i];
+        }
+    };
+    for [a, b] in EDGES {
+        pair(a as usize, b as usize, m.k_e, m.zdt_e, m.l0_e);
+    }
+    for [a, b] in BODY_DIAGONALS {
+        pair(a as usize, b as usize, m.k_d, m.zdt_d, m.l0_d);
+    }
+    if let Some(g) = ground {
+        for c in 0..CORNERS {
+            let pen = g.height - p[c][2];
+            if pen > 0.0 {
+                acc[c][2] += g.k * pen - g.zdt * dv[c][2];
+                acc[c][0] -= g.fdt * dv[c][0];
+                acc[c][1] -= g.fdt * dv[c][1];
+            }
+        }
+    }
+    fe.copy_from_slice(&acc);
+}
