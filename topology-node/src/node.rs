@@ -1,0 +1,375 @@
+//! The topology node's run loop over the streams (ARCHITECTURE.md, "the run protocol").
+//!
+//! The `splits` (and `unions`) readers are created before the model is read, so no event sent after
+//! the model can be missed silently. The node builds the G-map, publishes the initial frame (tagged
+//! 0), then repeatedly drains the split batches into a bounded queue and applies them in sequence
+//! order. A gap (the next queued event is beyond the next expected sequence: a late start, a restart,
+//! or an overflow) is repaired from the newest `unions` snapshot that reflects at least the gap
+//! point, waiting for one if needed; events the snapshot already reflects are skipped. After each
+//! drain the node publishes one topology frame; the batch flagged [`FLAG_END_OF_RUN`] ends the run
+//! with a final frame carrying that flag.
+
+use anyhow::{Context as _, bail};
+use common::payload::{
+    CONTRACT_VERSION, FLAG_END_OF_RUN, SplitEvent, TopologyHeader, check_version,
+};
+use common::run::RunId;
+use common::stream::{
+    ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, StreamError, TopologyStream,
+    UnionsStream, Writer,
+};
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use topology_node::Topology;
+use topology_node::topology::ApplyError;
+use tracing::{debug, info, warn};
+
+/// How long a wait blocks before the loop checks the termination flag again.
+const POLL: Duration = Duration::from_millis(50);
+/// How long the split stream may have no writer (while the run is not over) before the node gives
+/// up: the physics is gone.
+pub const UPSTREAM_GRACE: Duration = Duration::from_secs(10);
+/// Events held while waiting for a resynchronisation snapshot (the stream's whole buffer, 64
+/// batches). Older ones are dropped beyond it; the snapshot then has to reflect more.
+const PENDING_CAPACITY: usize = 64 * SPLIT_BATCH_CAPACITY;
+
+/// The node's settings (the command line).
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// The run.
+    pub run: RunId,
+    /// Where to write the summary JSON.
+    pub summary: Option<PathBuf>,
+}
+
+/// The figures of a run (the `--summary` file).
+#[derive(Debug, Clone, Default)]
+pub struct Summary {
+    /// How the run ended: `end_of_run` or `stopped`.
+    pub ending: &'static str,
+    /// Split events the topology reflects (applied one by one or through a resync).
+    pub split_events_applied: u64,
+    /// Events applied one by one.
+    pub events_applied_incrementally: u64,
+    /// Faces unsewn (each sewn pair once).
+    pub faces_unsewn: u64,
+    /// α3-free faces at the end.
+    pub boundary_faces: usize,
+    /// Fragments at the end.
+    pub fragments: usize,
+    /// Darts of the map.
+    pub darts: usize,
+    /// Bytes held by the topology, per dart.
+    pub bytes_per_dart: f64,
+    /// Longest time spent applying the events of one drain, microseconds.
+    pub max_apply_micros: u64,
+    /// Resynchronisations from a unions snapshot.
+    pub resyncs: u64,
+    /// Longest resynchronisation, microseconds.
+    pub max_resync_micros: u64,
+    /// Topology frames published.
+    pub frames: u64,
+    /// Longest frame build and send, microseconds.
+    pub max_publish_micros: u64,
+    /// Events dropped from the pending queue while waiting for a snapshot.
+    pub events_dropped: u64,
+}
+
+impl Summary {
+    /// The summary as JSON.
+    pub fn to_json(&self, run: &RunId) -> serde_json::Value {
+        serde_json::json!({
+            "node": "topology",
+            "run_id": run.as_str(),
+            "ending": self.ending,
+            "split_events_applied": self.split_events_applied,
+            "events_applied_incrementally": self.events_applied_incrementally,
+            "faces_unsewn": self.faces_unsewn,
+            "boundary_faces": self.boundary_faces,
+            "fragments": self.fragments,
+            "darts": self.darts,
+            "bytes_per_dart": self.bytes_per_dart,
+            "max_apply_micros": self.max_apply_micros,
+            "resyncs": self.resyncs,
+            "max_resync_micros": self.max_resync_micros,
+            "frames": self.frames,
+            "max_publish_micros": self.max_publish_micros,
+            "events_dropped": self.events_dropped,
+        })
+    }
+
+    fn record(&mut self, topo: &Topology) {
+        self.split_events_applied = topo.split_events();
+        self.faces_unsewn = topo.faces_unsewn();
+        self.boundary_faces = topo.boundary_face_count();
+        self.fragments = topo.fragment_count();
+        self.darts = topo.dart_count();
+        self.bytes_per_dart = topo.memory_bytes() as f64 / topo.dart_count().max(1) as f64;
+    }
+}
+
+/// Runs the node until the end of the split stream or until `stop` is set, then writes the summary.
+pub fn run(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> {
+    let summary = run_streams(options, stop)?;
+    if let Some(path) = &options.summary {
+        common::summary::write_json(path, &summary.to_json(&options.run))
+            .with_context(|| format!("writing the summary {}", path.display()))?;
+    }
+    Ok(summary)
+}
+
+fn micros(since: Instant) -> u64 {
+    since.elapsed().as_micros().min(u128::from(u64::MAX)) as u64
+}
+
+fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> {
+    let run = &options.run;
+    let node = run.node("topology").context("creating the topology node")?;
+    // Readers first: the lossless split stream starts holding events for us now.
+    let splits = Stream::<SplitStream>::open(&node, run)?;
+    let split_reader = splits.reader()?;
+    let unions = Stream::<UnionsStream>::open(&node, run)?;
+    let unions_reader = unions.reader()?;
+    let model = Stream::<ModelStream>::open(&node, run)?;
+    let model_reader = model.reader()?;
+
+    let mut summary = Summary {
+        ending: "stopped",
+        ..Default::default()
+    };
+    let Some(mut topo) = wait_model(&model_reader, stop)? else {
+        return Ok(summary);
+    };
+    drop(model_reader);
+    info!(
+        entities = topo.entity_count(),
+        darts = topo.dart_count(),
+        boundary_faces = topo.boundary_face_count(),
+        "topology constructed"
+    );
+    let topology = Stream::<TopologyStream>::open(&node, run)?;
+    let writer = topology.writer(6 * topo.entity_count())?;
+    publish(&writer, &mut topo, 0, &mut summary)?;
+
+    let mut pending: VecDeque<SplitEvent> = VecDeque::with_capacity(PENDING_CAPACITY);
+    let mut end_total: Option<u64> = None;
+    let mut no_writer_since: Option<Instant> = None;
+    let mut published = topo.split_events();
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            info!(events = topo.split_events(), "stopping on signal");
+            break;
+        }
+        // Drain every queued batch.
+        while let Some(batch) = split_reader.receive()? {
+            let h = *batch.user_header();
+            check_version("split stream", &h)?;
+            let events = batch.payload();
+            if h.event_count as usize != events.len() {
+                bail!(
+                    "split batch at sequence {}: header says {} events, the sample holds {}",
+                    h.first_sequence,
+                    h.event_count,
+                    events.len()
+                );
+            }
+            for ev in events {
+                if pending.len() == PENDING_CAPACITY {
+                    pending.pop_front();
+                    summary.events_dropped += 1;
+                }
+                pending.push_back(*ev);
+            }
+            if h.flags & FLAG_END_OF_RUN != 0 {
+                end_total = Some(h.first_sequence + u64::from(h.event_count));
+            }
+        }
+        // Apply in order; a gap needs a snapshot that reflects at least the gap point.
+        let started = Instant::now();
+        let mut need: Option<u64> = None;
+        let mut resynced = false;
+        while need.is_none() {
+            let expected = topo.split_events();
+            let Some(ev) = pending.front() else {
+                if let Some(total) = end_total.filter(|&t| t > expected) {
+                    need = Some(total);
+                }
+                break;
+            };
+            if ev.sequence < expected {
+                pending.pop_front();
+                continue;
+            }
+            if ev.sequence > expected {
+                need = Some(ev.sequence);
+                break;
+            }
+            match topo.apply(ev) {
+                Ok(_) => {
+                    summary.events_applied_incrementally += 1;
+                    pending.pop_front();
+                }
+                Err(e @ ApplyError::Inconsistent { .. }) => {
+                    warn!(error = %e, "split event disagrees with the unions: resynchronising");
+                    need = Some(ev.sequence + 1);
+                }
+                Err(e) => return Err(e).context("applying a split event"),
+            }
+        }
+        summary.max_apply_micros = summary.max_apply_micros.max(micros(started));
+        if let Some(n) = need {
+            resynced = try_resync(&unions_reader, &mut topo, n, &mut summary)?;
+            if resynced {
+                // Apply what follows the snapshot at once; the frame comes after that.
+                continue;
+            }
+        }
+        publish_if_new(&writer, &mut topo, &mut published, &mut summary)?;
+        if let Some(total) = end_total
+            && topo.split_events() >= total
+            && pending.iter().all(|e| e.sequence < total)
+        {
+            publish(&writer, &mut topo, FLAG_END_OF_RUN, &mut summary)?;
+            summary.ending = "end_of_run";
+            info!(
+                events = topo.split_events(),
+                fragments = topo.fragment_count(),
+                boundary_faces = topo.boundary_face_count(),
+                "end of the split stream"
+            );
+            break;
+        }
+        // Upstream gone for good?
+        if end_total.is_none() && splits.writer_count() == 0 {
+            let since = *no_writer_since.get_or_insert_with(Instant::now);
+            if since.elapsed() > UPSTREAM_GRACE {
+                bail!(
+                    "the split stream {} has had no writer for {:?} and never sent its end of run",
+                    splits.service_name(),
+                    UPSTREAM_GRACE
+                );
+            }
+        } else {
+            no_writer_since = None;
+        }
+        if need.is_some() && !resynced {
+            wait(unions_reader.wait(POLL))?;
+        } else if !split_reader.has_samples() {
+            wait(split_reader.wait(POLL))?;
+        }
+    }
+    summary.record(&topo);
+    Ok(summary)
+}
+
+/// Waits for the model, builds its topology. `None` if stopped first.
+fn wait_model(reader: &Reader<ModelStream>, stop: &AtomicBool) -> anyhow::Result<Option<Topology>> {
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        if let Some(sample) = reader.latest()? {
+            let header = *sample.user_header();
+            check_version("model stream", &header)?;
+            let topo = Topology::from_model(&header, sample.payload())
+                .context("building the topology from the model stream")?;
+            return Ok(Some(topo));
+        }
+        wait(reader.wait(POLL))?;
+    }
+}
+
+/// A wait interrupted by a signal is a normal wake-up: the loop then checks the termination flag.
+fn wait(result: Result<bool, StreamError>) -> Result<(), StreamError> {
+    match result {
+        Err(StreamError::Io { reason, .. }) if reason.contains("Interrupt") => Ok(()),
+        other => other.map(|_| ()),
+    }
+}
+
+/// Resynchronises from the newest snapshot if it reflects at least `need` events.
+fn try_resync(
+    reader: &Reader<UnionsStream>,
+    topo: &mut Topology,
+    need: u64,
+    summary: &mut Summary,
+) -> anyhow::Result<bool> {
+    let Some(sample) = reader.latest()? else {
+        debug!(need, "waiting for a unions snapshot");
+        return Ok(false);
+    };
+    let h = *sample.user_header();
+    check_version("unions stream", &h)?;
+    if h.split_events < need {
+        debug!(
+            need,
+            snapshot = h.split_events,
+            "unions snapshot too old, waiting"
+        );
+        return Ok(false);
+    }
+    let started = Instant::now();
+    let before = topo.split_events();
+    let unsewn = topo
+        .resync(sample.payload(), h.split_events, h.step)
+        .context("resynchronising from the unions snapshot")?;
+    summary.resyncs += 1;
+    summary.max_resync_micros = summary.max_resync_micros.max(micros(started));
+    info!(
+        from = before,
+        to = h.split_events,
+        faces_unsewn = unsewn,
+        "resynchronised from a unions snapshot"
+    );
+    Ok(true)
+}
+
+fn publish_if_new(
+    writer: &Writer<TopologyStream>,
+    topo: &mut Topology,
+    published: &mut u64,
+    summary: &mut Summary,
+) -> anyhow::Result<()> {
+    if topo.split_events() != *published {
+        publish(writer, topo, 0, summary)?;
+        *published = topo.split_events();
+    }
+    Ok(())
+}
+
+/// Sends one topology frame: the α3-free faces written in place into shared memory.
+fn publish(
+    writer: &Writer<TopologyStream>,
+    topo: &mut Topology,
+    flags: u32,
+    summary: &mut Summary,
+) -> anyhow::Result<()> {
+    let started = Instant::now();
+    topo.refresh();
+    let header = TopologyHeader {
+        contract_version: CONTRACT_VERSION,
+        face_count: topo.boundary_face_count() as u32,
+        split_events: topo.split_events(),
+        step: topo.last_step(),
+        fragment_count: topo.fragment_count() as u32,
+        flags,
+    };
+    let mut faces = topo.boundary_faces();
+    // The iterator yields exactly `boundary_face_count` faces (checked by `is_valid` in tests).
+    writer.send_with(header, header.face_count as usize, |_| {
+        faces.next().unwrap_or_default()
+    })?;
+    writer.notify()?;
+    summary.frames += 1;
+    summary.max_publish_micros = summary.max_publish_micros.max(micros(started));
+    summary.record(topo);
+    debug!(
+        split_events = header.split_events,
+        faces = header.face_count,
+        fragments = header.fragment_count,
+        "topology frame"
+    );
+    Ok(())
+}
