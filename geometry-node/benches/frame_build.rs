@@ -1,1 +1,92 @@
-fn main() {}
+//! Frame build time of the affectation on the paper's 70×70×10 block: intact (12,600 boundary
+//! faces), split in two along a mid plane (faces of two fragments interleaved, so the
+//! counting-sort path runs), and fully split (294,000 faces, 49,000 fragments).
+//!
+//! Prints one JSON line per case: median / min / max milliseconds over the samples, and the heap
+//! allocations counted during the measured builds (0 = allocation-free after warm-up).
+//!
+//! `cargo bench -p geometry-node --bench frame_build [-- --samples N]`
+
+use geometry_node::mesh::Affectation;
+use geometry_node::synthetic::BoxModel;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+/// Counts allocations, to show the build is allocation-free after warm-up.
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: every method forwards to the system allocator with the caller's arguments unchanged;
+// the counter has no effect on the memory handed out.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    // `cargo bench` passes `--bench`; accept and ignore it.
+    let samples = args
+        .iter()
+        .position(|a| a == "--samples")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(51usize)
+        .max(1);
+    let block = BoxModel::paper_block();
+    let positions = block.rest_positions();
+    let cases = [
+        ("intact_70x70x10", block.intact_faces()),
+        ("split_plane_70x70x10", block.split_plane_faces(35)),
+        ("fully_split_70x70x10", block.fully_split_faces()),
+    ];
+    for (name, faces) in &cases {
+        let mut a = Affectation::new();
+        for _ in 0..3 {
+            if let Err(e) = a.build(faces, &positions) {
+                eprintln!("{name}: {e}");
+                std::process::exit(1);
+            }
+        }
+        let mut times = Vec::with_capacity(samples);
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let mut triangles = 0;
+        let mut fragments = 0;
+        for _ in 0..samples {
+            let t0 = Instant::now();
+            let mesh = a.build(faces, &positions).ok();
+            let dt = t0.elapsed().as_secs_f64() * 1e3;
+            if let Some(m) = mesh {
+                triangles = m.triangles.len();
+                fragments = m.fragments.len();
+            }
+            times.push(dt);
+        }
+        let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        times.sort_by(f64::total_cmp);
+        println!(
+            "{{\"bench\":\"frame_build\",\"case\":\"{name}\",\"faces\":{},\"triangles\":{triangles},\"fragments\":{fragments},\"samples\":{samples},\"median_ms\":{:.3},\"min_ms\":{:.3},\"max_ms\":{:.3},\"allocations\":{allocations}}}",
+            faces.len(),
+            times[samples / 2],
+            times[0],
+            times[samples - 1],
+        );
+    }
+}

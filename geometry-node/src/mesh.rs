@@ -196,10 +196,10 @@ impl Mesh {
     /// Appends one convex quad (counter-clockwise seen from outside) as two triangles.
     #[inline]
     pub(crate) fn push_quad(&mut self, q: [u32; 4], class: FaceClass) {
-        self.triangles.push([q[0], q[1], q[2]]);
-        self.triangles.push([q[0], q[2], q[3]]);
-        self.classes.push(class.as_u8());
-        self.classes.push(class.as_u8());
+        self.triangles
+            .extend_from_slice(&[[q[0], q[1], q[2]], [q[0], q[2], q[3]]]);
+        self.classes
+            .extend_from_slice(&[class.as_u8(), class.as_u8()]);
         self.face_count += 1;
     }
 }
@@ -288,93 +288,87 @@ impl Affectation {
         positions: &[Position],
     ) -> Result<&Mesh, AffectationError> {
         let n = positions.len();
-        let mut max_fragment = 0usize;
-        let mut grouped = true;
-        let mut prev = 0u32;
-        for (i, f) in faces.iter().enumerate() {
-            for k in 0..4 {
-                if f.masses[k].index() >= n {
-                    return Err(AffectationError::MassOutOfRange {
-                        face: i,
-                        mass: f.masses[k],
-                        positions: n,
-                    });
-                }
-                if f.vertices[k].index() >= n {
-                    return Err(AffectationError::VertexOutOfRange {
-                        face: i,
-                        vertex: f.vertices[k],
-                        positions: n,
-                    });
-                }
-            }
-            if f.kind > face_kind::CRACK {
-                return Err(AffectationError::UnknownKind {
-                    face: i,
-                    kind: f.kind,
-                });
-            }
-            // Entities own 8 masses each, so an entity id is below the mass count.
-            if f.fragment.index() >= n.max(1) {
-                return Err(AffectationError::FragmentOutOfRange {
-                    face: i,
-                    fragment: f.fragment,
-                    limit: n,
-                });
-            }
-            max_fragment = max_fragment.max(f.fragment.index());
-            grouped &= f.fragment.0 >= prev;
-            prev = f.fragment.0;
-        }
         if self.weld.len() < n {
             self.weld.resize(n, 0);
         }
         self.mesh.clear();
-        if grouped {
-            // The common cases (one fragment; every entity its own fragment) arrive grouped already.
-            let mut start = 0;
-            while start < faces.len() {
-                let fragment = faces[start].fragment;
-                let mut end = start + 1;
-                while end < faces.len() && faces[end].fragment == fragment {
-                    end += 1;
-                }
-                self.fragment(fragment, (start..end).map(|i| &faces[i]), positions);
-                start = end;
-            }
-        } else {
-            // Counting sort by fragment id: stable, so faces keep their order within a fragment.
-            self.counts.clear();
-            self.counts.resize(max_fragment + 2, 0);
-            for f in faces {
-                self.counts[f.fragment.index() + 1] += 1;
-            }
-            for i in 1..self.counts.len() {
-                self.counts[i] += self.counts[i - 1];
-            }
-            self.order.clear();
-            self.order.resize(faces.len(), 0);
-            for (i, f) in faces.iter().enumerate() {
-                let slot = &mut self.counts[f.fragment.index()];
-                self.order[*slot as usize] = i as u32;
-                *slot += 1;
-            }
-            // counts[g] is now the end of fragment g (= start of g + 1).
-            let order = core::mem::take(&mut self.order);
-            let mut start = 0usize;
-            while start < order.len() {
-                let fragment = faces[order[start] as usize].fragment;
-                let end = self.counts[fragment.index()] as usize;
-                self.fragment(
-                    fragment,
-                    order[start..end].iter().map(|&i| &faces[i as usize]),
-                    positions,
-                );
-                start = end;
-            }
-            self.order = order;
+        self.mesh.triangles.reserve(2 * faces.len());
+        self.mesh.classes.reserve(2 * faces.len());
+        self.mesh.positions.reserve((4 * faces.len()).min(n));
+        // The common cases (one fragment; every entity its own fragment) arrive grouped by
+        // fragment already: one pass validates and builds. Otherwise group first.
+        if self.build_grouped(faces, positions)? {
+            return Ok(&self.mesh);
         }
+        let mut max_fragment = 0;
+        for (i, f) in faces.iter().enumerate() {
+            validate(i, f, n)?;
+            max_fragment = max_fragment.max(f.fragment.index());
+        }
+        self.mesh.clear();
+        // Counting sort by fragment id: stable, so faces keep their order within a fragment.
+        self.counts.clear();
+        self.counts.resize(max_fragment + 2, 0);
+        for f in faces {
+            self.counts[f.fragment.index() + 1] += 1;
+        }
+        for i in 1..self.counts.len() {
+            self.counts[i] += self.counts[i - 1];
+        }
+        self.order.clear();
+        self.order.resize(faces.len(), 0);
+        for (i, f) in faces.iter().enumerate() {
+            let slot = &mut self.counts[f.fragment.index()];
+            self.order[*slot as usize] = i as u32;
+            *slot += 1;
+        }
+        // counts[g] is now the end of fragment g's run in `order`.
+        let order = core::mem::take(&mut self.order);
+        let mut start = 0usize;
+        while start < order.len() {
+            let fragment = faces[order[start] as usize].fragment;
+            let end = self.counts[fragment.index()] as usize;
+            let stamp = self.next_stamp();
+            let range = self.open_fragment(fragment);
+            for &i in &order[start..end] {
+                self.push_face(&faces[i as usize], positions, stamp);
+            }
+            self.close_fragment(range);
+            start = end;
+        }
+        self.order = order;
         Ok(&self.mesh)
+    }
+
+    /// One pass over faces grouped by fragment (non-decreasing ids). Returns `false`, with a
+    /// partial mesh, at the first face out of order.
+    fn build_grouped(
+        &mut self,
+        faces: &[BoundaryFace],
+        positions: &[Position],
+    ) -> Result<bool, AffectationError> {
+        let n = positions.len();
+        let mut current: Option<(FragmentRange, u64)> = None;
+        for (i, f) in faces.iter().enumerate() {
+            validate(i, f, n)?;
+            let stamp = match current {
+                Some((range, stamp)) if range.fragment == f.fragment => stamp,
+                Some((range, _)) if range.fragment > f.fragment => return Ok(false),
+                _ => {
+                    if let Some((range, _)) = current {
+                        self.close_fragment(range);
+                    }
+                    let stamp = self.next_stamp();
+                    current = Some((self.open_fragment(f.fragment), stamp));
+                    stamp
+                }
+            };
+            self.push_face(f, positions, stamp);
+        }
+        if let Some((range, _)) = current {
+            self.close_fragment(range);
+        }
+        Ok(true)
     }
 
     fn next_stamp(&mut self) -> u64 {
@@ -386,45 +380,81 @@ impl Affectation {
         u64::from(self.stamp) << 32
     }
 
-    fn fragment<'a>(
-        &mut self,
-        fragment: FragmentId,
-        faces: impl Iterator<Item = &'a BoundaryFace>,
-        positions: &[Position],
-    ) {
-        let stamp = self.next_stamp();
-        let vertex_start = self.mesh.positions.len() as u32;
-        let triangle_start = self.mesh.triangles.len() as u32;
-        for f in faces {
-            let mut q = [0u32; 4];
-            for k in 0..4 {
-                let slot = &mut self.weld[f.vertices[k].index()];
-                if *slot & !0xffff_ffff == stamp {
-                    q[k] = *slot as u32;
-                } else {
-                    let index = self.mesh.positions.len() as u32;
-                    *slot = stamp | u64::from(index);
-                    self.mesh
-                        .positions
-                        .push(positions[f.masses[k].index()].to_array());
-                    q[k] = index;
-                }
-            }
-            let class = if f.kind == face_kind::CRACK {
-                FaceClass::Crack
-            } else {
-                FaceClass::Exterior
-            };
-            self.mesh.push_quad(q, class);
-        }
-        self.mesh.fragments.push(FragmentRange {
+    fn open_fragment(&self, fragment: FragmentId) -> FragmentRange {
+        FragmentRange {
             fragment,
-            vertex_start,
-            vertex_count: self.mesh.positions.len() as u32 - vertex_start,
-            triangle_start,
-            triangle_count: self.mesh.triangles.len() as u32 - triangle_start,
+            vertex_start: self.mesh.positions.len() as u32,
+            vertex_count: 0,
+            triangle_start: self.mesh.triangles.len() as u32,
+            triangle_count: 0,
+        }
+    }
+
+    fn close_fragment(&mut self, mut range: FragmentRange) {
+        range.vertex_count = self.mesh.positions.len() as u32 - range.vertex_start;
+        range.triangle_count = self.mesh.triangles.len() as u32 - range.triangle_start;
+        self.mesh.fragments.push(range);
+    }
+
+    #[inline]
+    fn push_face(&mut self, f: &BoundaryFace, positions: &[Position], stamp: u64) {
+        let mut q = [0u32; 4];
+        for k in 0..4 {
+            let slot = &mut self.weld[f.vertices[k].index()];
+            if *slot & !0xffff_ffff == stamp {
+                q[k] = *slot as u32;
+            } else {
+                let index = self.mesh.positions.len() as u32;
+                *slot = stamp | u64::from(index);
+                self.mesh
+                    .positions
+                    .push(positions[f.masses[k].index()].to_array());
+                q[k] = index;
+            }
+        }
+        let class = if f.kind == face_kind::CRACK {
+            FaceClass::Crack
+        } else {
+            FaceClass::Exterior
+        };
+        self.mesh.push_quad(q, class);
+    }
+}
+
+/// Checks one face's ids against an evolution sample of `n` positions.
+#[inline]
+fn validate(i: usize, f: &BoundaryFace, n: usize) -> Result<(), AffectationError> {
+    for k in 0..4 {
+        if f.masses[k].index() >= n {
+            return Err(AffectationError::MassOutOfRange {
+                face: i,
+                mass: f.masses[k],
+                positions: n,
+            });
+        }
+        if f.vertices[k].index() >= n {
+            return Err(AffectationError::VertexOutOfRange {
+                face: i,
+                vertex: f.vertices[k],
+                positions: n,
+            });
+        }
+    }
+    if f.kind > face_kind::CRACK {
+        return Err(AffectationError::UnknownKind {
+            face: i,
+            kind: f.kind,
         });
     }
+    // Entities own 8 masses each, so an entity id is below the mass count.
+    if f.fragment.index() >= n.max(1) {
+        return Err(AffectationError::FragmentOutOfRange {
+            face: i,
+            fragment: f.fragment,
+            limit: n,
+        });
+    }
+    Ok(())
 }
 
 #[cfg(test)]
