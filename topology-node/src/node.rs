@@ -139,7 +139,19 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
         ending: "stopped",
         ..Default::default()
     };
-    let Some(mut topo) = wait_model(&model_reader, stop)? else {
+    // Events that arrive while the model is awaited and built are held, not left in the stream's
+    // buffer (a reader that does not receive loses samples beyond it).
+    let mut pending: VecDeque<SplitEvent> = VecDeque::with_capacity(PENDING_CAPACITY);
+    let mut end_total: Option<u64> = None;
+    let Some(mut topo) = wait_model(
+        &model_reader,
+        stop,
+        &mut |summary_ref: &mut Summary| {
+            drain(&split_reader, &mut pending, &mut end_total, summary_ref)
+        },
+        &mut summary,
+    )?
+    else {
         return Ok(summary);
     };
     drop(model_reader);
@@ -153,8 +165,6 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
     let writer = topology.writer(6 * topo.entity_count())?;
     publish(&writer, &mut topo, 0, &mut summary)?;
 
-    let mut pending: VecDeque<SplitEvent> = VecDeque::with_capacity(PENDING_CAPACITY);
-    let mut end_total: Option<u64> = None;
     let mut no_writer_since: Option<Instant> = None;
     let mut published = topo.split_events();
     loop {
@@ -162,30 +172,7 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
             info!(events = topo.split_events(), "stopping on signal");
             break;
         }
-        // Drain every queued batch.
-        while let Some(batch) = split_reader.receive()? {
-            let h = *batch.user_header();
-            check_version("split stream", &h)?;
-            let events = batch.payload();
-            if h.event_count as usize != events.len() {
-                bail!(
-                    "split batch at sequence {}: header says {} events, the sample holds {}",
-                    h.first_sequence,
-                    h.event_count,
-                    events.len()
-                );
-            }
-            for ev in events {
-                if pending.len() == PENDING_CAPACITY {
-                    pending.pop_front();
-                    summary.events_dropped += 1;
-                }
-                pending.push_back(*ev);
-            }
-            if h.flags & FLAG_END_OF_RUN != 0 {
-                end_total = Some(h.first_sequence + u64::from(h.event_count));
-            }
-        }
+        drain(&split_reader, &mut pending, &mut end_total, &mut summary)?;
         // Apply in order; a gap needs a snapshot that reflects at least the gap point.
         let started = Instant::now();
         let mut need: Option<u64> = None;
@@ -264,21 +251,65 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
     Ok(summary)
 }
 
-/// Waits for the model, builds its topology. `None` if stopped first.
-fn wait_model(reader: &Reader<ModelStream>, stop: &AtomicBool) -> anyhow::Result<Option<Topology>> {
+/// Waits for the model, builds its topology. `None` if stopped first. `idle` runs between waits.
+fn wait_model(
+    reader: &Reader<ModelStream>,
+    stop: &AtomicBool,
+    idle: &mut dyn FnMut(&mut Summary) -> anyhow::Result<()>,
+    summary: &mut Summary,
+) -> anyhow::Result<Option<Topology>> {
     loop {
         if stop.load(Ordering::Relaxed) {
             return Ok(None);
         }
         if let Some(sample) = reader.latest()? {
+            // The writer of the splits exists now: receiving connects to it, so its events beyond
+            // the stream's buffer wait for us rather than being dropped while we build.
+            idle(summary)?;
             let header = *sample.user_header();
             check_version("model stream", &header)?;
             let topo = Topology::from_model(&header, sample.payload())
                 .context("building the topology from the model stream")?;
+            idle(summary)?;
             return Ok(Some(topo));
         }
+        idle(summary)?;
         wait(reader.wait(POLL))?;
     }
+}
+
+/// Moves every queued split batch into `pending` (bounded: the oldest events go first, and a
+/// resynchronisation then covers them).
+fn drain(
+    reader: &Reader<SplitStream>,
+    pending: &mut VecDeque<SplitEvent>,
+    end_total: &mut Option<u64>,
+    summary: &mut Summary,
+) -> anyhow::Result<()> {
+    while let Some(batch) = reader.receive()? {
+        let h = *batch.user_header();
+        check_version("split stream", &h)?;
+        let events = batch.payload();
+        if h.event_count as usize != events.len() {
+            bail!(
+                "split batch at sequence {}: header says {} events, the sample holds {}",
+                h.first_sequence,
+                h.event_count,
+                events.len()
+            );
+        }
+        for ev in events {
+            if pending.len() == PENDING_CAPACITY {
+                pending.pop_front();
+                summary.events_dropped += 1;
+            }
+            pending.push_back(*ev);
+        }
+        if h.flags & FLAG_END_OF_RUN != 0 {
+            *end_total = Some(h.first_sequence + u64::from(h.event_count));
+        }
+    }
+    Ok(())
 }
 
 /// A wait interrupted by a signal is a normal wake-up: the loop then checks the termination flag.
