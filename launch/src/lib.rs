@@ -22,6 +22,11 @@
 //! input was bad, 130 interrupted.
 
 pub mod file;
+pub mod info;
+pub mod oracle;
+pub mod record;
+pub mod recording;
+pub mod replay;
 pub mod supervise;
 
 use anyhow::{Context, Result};

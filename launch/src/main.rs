@@ -1,8 +1,11 @@
 //! `launch`: run the trio from one launch file, record a run, replay a recording, inspect one.
 
-use anyhow::Result;
+use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
 
 #[derive(Parser)]
 #[command(version, about = "Runs, records and replays fracture-pipeline runs")]
@@ -21,6 +24,90 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// As `run`, and record the run to DIR/run.mcap (model, every split event, evolution
+    /// functions at frame steps, manifest).
+    Record {
+        /// The launch file (TOML).
+        file: PathBuf,
+        /// Output folder (overrides the launch file's).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Replay a recording in place of the physics; topology and geometry run unchanged.
+    Replay {
+        /// The recording (made by `launch record`).
+        recording: PathBuf,
+        /// Simulated seconds per wall second (default 1: real time).
+        #[arg(long, conflicts_with = "max_speed")]
+        rate: Option<f64>,
+        /// As fast as the downstream nodes allow.
+        #[arg(long)]
+        max_speed: bool,
+        /// Replay forever (Ctrl-C stops): later passes replay the positions on the final topology.
+        #[arg(long = "loop")]
+        looped: bool,
+        /// Launch file for the downstream nodes (default: the one stored in the recording).
+        #[arg(long = "with", value_name = "LAUNCH_FILE")]
+        with: Option<PathBuf>,
+        /// Output folder (default: `replay` next to the recording).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Show what a recording holds: channels, message counts, duration, scenario, versions.
+    Info {
+        /// The recording.
+        recording: PathBuf,
+    },
+    /// The recorder stage (started by `launch record`).
+    #[command(hide = true)]
+    RecordNode {
+        /// Run id.
+        #[arg(long)]
+        run_id: String,
+        /// The recording to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// The run's launch file (stored in the manifest).
+        #[arg(long)]
+        launch_file: Option<PathBuf>,
+        /// The run's scenario file (stored in the manifest).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Write the recorder's figures as JSON to this file.
+        #[arg(long)]
+        summary: Option<PathBuf>,
+        /// Record the evolution functions at every step seen, not only at frame steps.
+        #[arg(long)]
+        every_step: bool,
+    },
+    /// The replay stage (started by `launch replay`).
+    #[command(hide = true)]
+    ReplayNode {
+        /// Run id.
+        #[arg(long)]
+        run_id: String,
+        /// The recording.
+        #[arg(long)]
+        recording: PathBuf,
+        /// Write the replay's figures as JSON to this file.
+        #[arg(long)]
+        summary: Option<PathBuf>,
+        /// On each frame step wait until this many frame consumers acknowledged it.
+        #[arg(long, default_value_t = 0)]
+        sync_frames: usize,
+        /// How long to wait for them on one frame step, seconds.
+        #[arg(long, default_value_t = 30.0)]
+        frame_timeout: f64,
+        /// Simulated seconds per wall second (default 1).
+        #[arg(long, conflicts_with = "max_speed")]
+        rate: Option<f64>,
+        /// As fast as possible.
+        #[arg(long)]
+        max_speed: bool,
+        /// Replay forever.
+        #[arg(long = "loop")]
+        looped: bool,
+    },
 }
 
 fn main() {
@@ -36,12 +123,125 @@ fn main() {
     std::process::exit(code);
 }
 
-fn run(cli: Cli, terminate: &std::sync::Arc<std::sync::atomic::AtomicBool>) -> Result<i32> {
+fn pace(rate: Option<f64>, max_speed: bool) -> Result<launch::replay::Pace> {
+    if max_speed {
+        return Ok(launch::replay::Pace::MaxSpeed);
+    }
+    let rate = rate.unwrap_or(1.0);
+    if !(rate.is_finite() && rate > 0.0) {
+        bail!("--rate {rate}: expected a positive number of simulated seconds per wall second");
+    }
+    Ok(launch::replay::Pace::Rate(rate))
+}
+
+fn absolute(p: &Path) -> Result<PathBuf> {
+    std::fs::canonicalize(p).with_context(|| format!("{}: no such file", p.display()))
+}
+
+fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
     match cli.command {
         Cmd::Run { file, out } => {
             let file = launch::file::LaunchFile::load(&file)?;
             let plan = launch::Plan::new(file, out, None)?;
             launch::execute(&plan, terminate)
+        }
+        Cmd::Record { file, out } => {
+            let file = launch::file::LaunchFile::load(&file)?;
+            let plan = launch::Plan::with_record(file, out, None, Some(true))?;
+            launch::execute(&plan, terminate)
+        }
+        Cmd::Replay {
+            recording,
+            rate,
+            max_speed,
+            looped,
+            with,
+            out,
+        } => {
+            pace(rate, max_speed)?;
+            // Refuse a damaged recording before anything starts.
+            let verified = launch::recording::Recording::open(&recording)?;
+            let out = match out {
+                Some(o) => o,
+                None => recording.parent().unwrap_or(Path::new(".")).join("replay"),
+            };
+            let file = match with {
+                Some(f) => f,
+                None => launch::replay::stored_launch_file(&verified, &out)?,
+            };
+            drop(verified);
+            let file = launch::file::LaunchFile::load(&file)?;
+            let mut args = Vec::new();
+            if max_speed {
+                args.push("--max-speed".to_owned());
+            } else if let Some(r) = rate {
+                args.extend(["--rate".to_owned(), r.to_string()]);
+            }
+            if looped {
+                args.push("--loop".to_owned());
+            }
+            let replay = launch::ReplayPlan {
+                recording: absolute(&recording)?,
+                args,
+            };
+            let plan = launch::Plan::with_record(file, Some(out), Some(replay), Some(false))?;
+            launch::execute(&plan, terminate)
+        }
+        Cmd::Info { recording } => {
+            let r = launch::recording::Recording::open(&recording)?;
+            print!("{}", launch::info::report(&r));
+            Ok(0)
+        }
+        Cmd::RecordNode {
+            run_id,
+            out,
+            launch_file,
+            scenario,
+            summary,
+            every_step,
+        } => {
+            let opts = launch::record::RecordOptions {
+                run: common::RunId::new(&run_id).context("--run-id")?,
+                out,
+                launch_file,
+                scenario,
+                every_step,
+            };
+            let result = launch::record::run(&opts, terminate).context("recorder")?;
+            if let Some(path) = summary {
+                common::summary::write_json(&path, &result.to_json())
+                    .with_context(|| format!("writing the summary {}", path.display()))?;
+            }
+            Ok(0)
+        }
+        Cmd::ReplayNode {
+            run_id,
+            recording,
+            summary,
+            sync_frames,
+            frame_timeout,
+            rate,
+            max_speed,
+            looped,
+        } => {
+            if !(frame_timeout.is_finite() && frame_timeout > 0.0) {
+                bail!("--frame-timeout {frame_timeout}: expected a number of seconds > 0");
+            }
+            let opts = launch::replay::ReplayOptions {
+                run: common::RunId::new(&run_id).context("--run-id")?,
+                sync_frames,
+                frame_timeout: Duration::from_secs_f64(frame_timeout),
+                pace: pace(rate, max_speed)?,
+                looped,
+            };
+            // Verified completely before the node exists: a bad file publishes nothing.
+            let r = launch::recording::Recording::open(&recording)?;
+            let result = launch::replay::run(&r, &opts, terminate).context("replay")?;
+            if let Some(path) = summary {
+                common::summary::write_json(&path, &result.to_json(&r))
+                    .with_context(|| format!("writing the summary {}", path.display()))?;
+            }
+            Ok(0)
         }
     }
 }

@@ -1,0 +1,137 @@
+//! `geometry-csv`: an example alternative geometry stage in a few dozen lines. For every frame step
+//! it takes the positions' header, waits for the topology frame tagged with the same split count,
+//! acknowledges the step (so offline runs stay in sync, as with `geometry-node`), and appends one
+//! line to `DIR/fragments.csv`: step, simulated time, fragments, boundary faces, crack faces, and
+//! the largest fragment's face count.
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use common::payload::{CONTRACT_VERSION, FLAG_END_OF_RUN, FLAG_FRAME, FrameAck, face_kind};
+use common::stream::{EvolutionStream, FrameAckStream, ModelStream, Stream, TopologyStream};
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+/// Per-frame fragment statistics as CSV (an example geometry stage).
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Run id.
+    #[arg(long, default_value = "default")]
+    run_id: String,
+    /// Output folder (fragments.csv is written there).
+    #[arg(long, value_name = "DIR", default_value = "out")]
+    out: PathBuf,
+    /// Write the node's figures as JSON to this file at exit.
+    #[arg(long)]
+    summary: Option<PathBuf>,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    common::telemetry::init("geometry-csv");
+    let stop = common::telemetry::termination_flag();
+    let run = common::RunId::new(&args.run_id).context("--run-id")?;
+    let node = run.node("geometry")?;
+    let model = Stream::<ModelStream>::open(&node, &run)?.reader()?;
+    let evolution = Stream::<EvolutionStream>::open(&node, &run)?.reader()?;
+    let topology = Stream::<TopologyStream>::open(&node, &run)?.reader()?;
+    let acks = Stream::<FrameAckStream>::open(&node, &run)?.writer(1)?;
+    let ack = |step, flags| -> Result<()> {
+        acks.send_slice(
+            FrameAck {
+                contract_version: CONTRACT_VERSION,
+                flags,
+                step,
+            },
+            &[],
+        )?;
+        acks.notify()?;
+        Ok(())
+    };
+    let poll = Duration::from_millis(20);
+    let entities = loop {
+        if let Some(m) = model.receive()? {
+            break m.user_header().entity_count as usize;
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        launch::record::wait(&model, poll)?;
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let path = args.out.join("fragments.csv");
+    let mut csv = std::io::BufWriter::new(
+        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+    );
+    writeln!(
+        csv,
+        "step,sim_time,fragments,boundary_faces,crack_faces,largest_fragment_faces"
+    )?;
+    let (mut frames, mut last) = (0u64, (0u64, 0u64));
+    let mut per_fragment = vec![0u32; entities];
+    let mut held = None;
+    'run: while !stop.load(Ordering::Relaxed) {
+        let Some(e) = evolution.latest()? else {
+            launch::record::wait(&evolution, poll)?;
+            continue;
+        };
+        let h = *e.user_header();
+        drop(e);
+        if h.flags & (FLAG_FRAME | FLAG_END_OF_RUN) == 0 {
+            continue;
+        }
+        let t = loop {
+            if topology.has_samples() {
+                drop(held.take());
+                held = topology.latest()?;
+            }
+            match &held {
+                Some(t) if t.user_header().split_events >= h.split_events => break t,
+                _ if stop.load(Ordering::Relaxed) => break 'run,
+                _ => launch::record::wait(&topology, poll)?,
+            };
+        };
+        let (th, faces) = (*t.user_header(), t.payload());
+        if th.split_events != h.split_events {
+            bail!(
+                "step {}: topology is at {} split events, the positions at {} (was the producer run with --sync-frames?)",
+                h.step,
+                th.split_events,
+                h.split_events
+            );
+        }
+        per_fragment.iter_mut().for_each(|c| *c = 0);
+        let mut cracks = 0;
+        for f in faces {
+            cracks += u64::from(f.kind == face_kind::CRACK);
+            if let Some(c) = per_fragment.get_mut(f.fragment.index()) {
+                *c += 1;
+            }
+        }
+        let largest = per_fragment.iter().max().copied().unwrap_or(0);
+        writeln!(
+            csv,
+            "{},{},{},{},{cracks},{largest}",
+            h.step,
+            h.sim_time,
+            th.fragment_count,
+            faces.len()
+        )?;
+        ack(h.step, 0)?;
+        frames += 1;
+        last = (u64::from(th.fragment_count), faces.len() as u64);
+        if h.flags & FLAG_END_OF_RUN != 0 {
+            break;
+        }
+    }
+    ack(u64::MAX, FLAG_END_OF_RUN)?;
+    csv.flush()?;
+    if let Some(p) = &args.summary {
+        let s = serde_json::json!({"node": "geometry-csv", "frames": frames, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string()});
+        common::summary::write_json(p, &s).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,527 @@
+//! The recorder node (`launch record-node`, iceoryx2 node `recorder`): writes a run's streams to one
+//! MCAP file ([`crate::recording`]).
+//!
+//! It subscribes to `splits` (first, so no event is missed), `evolution` and `model`, and is a frame
+//! consumer: it acknowledges every [`FLAG_FRAME`] evolution step on `frame-acks` once the sample is
+//! written, so with `--sync-frames 2` the physics waits for it as for the geometry, and no frame is
+//! lost. Split batches are kept until the evolution sample of their step arrives and are written
+//! before it, so the file is in `(step, splits first)` order whatever the order the two streams were
+//! read in. An evolution sample is written only once every split event it counts has been received.
+//!
+//! With `every_step`, every evolution sample the recorder sees is written; the physics waits only on
+//! frame steps, so steps in between that the recorder could not keep up with are missing (the
+//! recording stays consistent: each sample still comes with exactly the events dated before it).
+//!
+//! The file is finished (manifest, summary, rename into place) on the producer's end of run and on
+//! SIGINT/SIGTERM; the manifest's `complete` tells which. On any error the temporary file is
+//! removed, so a failed recording never looks valid.
+
+use crate::recording::{Kind, Manifest, RecordingError, RecordingWriter, hex};
+use common::payload::{
+    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, FrameAck, ModelHeader,
+    SplitBatchHeader, SplitEvent,
+};
+use common::run::{RunError, RunId};
+use common::stream::{
+    EvolutionStream, FrameAckStream, ModelStream, Reader, SplitStream, Stream, StreamError, Writer,
+};
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How long the recorder waits for split events an evolution sample counts, or for the end-of-run
+/// split batch after the last sample.
+pub const SPLIT_WAIT: Duration = Duration::from_secs(10);
+/// How long the evolution stream may have no writer, after the model arrived, before the recorder
+/// finishes the file as incomplete.
+pub const UPSTREAM_GRACE: Duration = Duration::from_secs(10);
+const POLL: Duration = Duration::from_millis(20);
+
+/// The recorder's settings (its command line).
+#[derive(Debug, Clone)]
+pub struct RecordOptions {
+    /// The run to record.
+    pub run: RunId,
+    /// The recording to write.
+    pub out: PathBuf,
+    /// The launch file of the run (its text goes into the manifest).
+    pub launch_file: Option<PathBuf>,
+    /// The scenario file of the run (its text goes into the manifest).
+    pub scenario: Option<PathBuf>,
+    /// Record the evolution functions at every step seen, not only at frame steps.
+    pub every_step: bool,
+}
+
+/// Why recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The run's iceoryx2 node could not be created.
+    #[error(transparent)]
+    Run(#[from] RunError),
+    /// A stream failed.
+    #[error(transparent)]
+    Stream(#[from] StreamError),
+    /// The file could not be written.
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+    /// An input file (scenario, launch file) cannot be read.
+    #[error("cannot read {path}: {source}")]
+    Input {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Split events are missing: the recording would not be lossless.
+    #[error(
+        "split events {expected}..{found} never reached the recorder (it joined too late?): the recording would not be lossless"
+    )]
+    Gap {
+        /// The next sequence the recorder expected.
+        expected: u64,
+        /// The sequence it got.
+        found: u64,
+    },
+    /// An evolution sample counts events that did not arrive in time.
+    #[error(
+        "evolution step {step} counts {needed} split events, only {received} arrived within {timeout:?}"
+    )]
+    MissingSplits {
+        /// The step.
+        step: u64,
+        /// Events it counts.
+        needed: u64,
+        /// Events received.
+        received: u64,
+        /// The bound.
+        timeout: Duration,
+    },
+    /// A sample disagrees with the model.
+    #[error("{stream} sample: {what}")]
+    BadSample {
+        /// The stream.
+        stream: &'static str,
+        /// What is wrong.
+        what: String,
+    },
+}
+
+/// What the recorder did (its `--summary` JSON).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordSummary {
+    /// The recording.
+    pub path: PathBuf,
+    /// Its size, bytes.
+    pub file_bytes: u64,
+    /// Messages per channel ([`Kind::ALL`] order).
+    pub messages: [u64; 3],
+    /// Uncompressed message bytes per channel.
+    pub message_bytes: [u64; 3],
+    /// Frame steps recorded.
+    pub frames: u64,
+    /// Frame steps not seen.
+    pub frames_missed: u64,
+    /// Split events recorded.
+    pub split_events: u64,
+    /// The producer's end of run was recorded.
+    pub complete: bool,
+    /// Stopped by SIGINT/SIGTERM.
+    pub interrupted: bool,
+    /// Wall time, seconds.
+    pub wall_seconds: f64,
+}
+
+impl RecordSummary {
+    /// The summary as JSON.
+    pub fn to_json(&self) -> serde_json::Value {
+        let per = |v: [u64; 3]| {
+            let mut m = serde_json::Map::new();
+            for k in Kind::ALL {
+                m.insert(k.topic().to_owned(), v[k as usize].into());
+            }
+            serde_json::Value::Object(m)
+        };
+        serde_json::json!({
+            "node": "recorder",
+            "path": self.path.display().to_string(),
+            "file_bytes": self.file_bytes,
+            "messages": per(self.messages),
+            "message_bytes": per(self.message_bytes),
+            "frames": self.frames,
+            "frames_missed": self.frames_missed,
+            "split_events": self.split_events,
+            "complete": self.complete,
+            "interrupted": self.interrupted,
+            "wall_seconds": self.wall_seconds,
+        })
+    }
+}
+
+struct Streams {
+    _model: Stream<ModelStream>,
+    _splits: Stream<SplitStream>,
+    evolution: Stream<EvolutionStream>,
+    split_reader: Reader<SplitStream>,
+    evolution_reader: Reader<EvolutionStream>,
+    model_reader: Reader<ModelStream>,
+    acks: Writer<FrameAckStream>,
+}
+
+fn read_text(path: &Option<PathBuf>) -> Result<(String, String), RecordError> {
+    match path {
+        None => Ok((String::new(), String::new())),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|source| RecordError::Input {
+                path: p.display().to_string(),
+                source,
+            })?;
+            let shown = std::fs::canonicalize(p).unwrap_or_else(|_| p.clone());
+            Ok((shown.display().to_string(), text))
+        }
+    }
+}
+
+/// [`Reader::wait`], with a wait interrupted by a signal (SIGINT/SIGTERM, which the caller's
+/// termination flag records) taken as a plain wake-up instead of an error.
+pub fn wait<S: common::stream::StreamSpec>(
+    reader: &Reader<S>,
+    timeout: Duration,
+) -> Result<bool, StreamError> {
+    match reader.wait(timeout) {
+        Err(StreamError::Io {
+            op: "wait", reason, ..
+        }) if reason.contains("Interrupt") => Ok(false),
+        other => other,
+    }
+}
+
+fn send_ack(acks: &Writer<FrameAckStream>, step: u64, flags: u32) -> Result<(), StreamError> {
+    let ack = FrameAck {
+        contract_version: CONTRACT_VERSION,
+        flags,
+        step,
+    };
+    acks.send_slice(ack, &[])?;
+    acks.notify()?;
+    Ok(())
+}
+
+/// Records `opts.run` until its end of run or `stop`. Returns the summary.
+pub fn run(opts: &RecordOptions, stop: &AtomicBool) -> Result<RecordSummary, RecordError> {
+    let (scenario_path, scenario_text) = read_text(&opts.scenario)?;
+    let (launch_file_path, launch_file_text) = read_text(&opts.launch_file)?;
+    let node = opts.run.node("recorder")?;
+    // The splits reader first: a lossless writer holds events only for connected readers.
+    let splits = Stream::<SplitStream>::open(&node, &opts.run)?;
+    let split_reader = splits.reader()?;
+    let evolution = Stream::<EvolutionStream>::open(&node, &opts.run)?;
+    let evolution_reader = evolution.reader()?;
+    let model = Stream::<ModelStream>::open(&node, &opts.run)?;
+    let model_reader = model.reader()?;
+    let acks = Stream::<FrameAckStream>::open(&node, &opts.run)?.writer(1)?;
+    let s = Streams {
+        _model: model,
+        _splits: splits,
+        evolution,
+        split_reader,
+        evolution_reader,
+        model_reader,
+        acks,
+    };
+    tracing::info!(run = %opts.run, out = %opts.out.display(), every_step = opts.every_step, "recorder ready");
+    let manifest = Manifest {
+        run_id: opts.run.to_string(),
+        scenario_path,
+        scenario_text,
+        launch_file_path,
+        launch_file_text,
+        recorder_version: env!("CARGO_PKG_VERSION").to_owned(),
+        contract_version: CONTRACT_VERSION,
+        every_step: opts.every_step,
+        ..Default::default()
+    };
+    let result = record(opts, &s, manifest, stop);
+    // Whatever happened, the physics must not wait for us any more.
+    let _ = send_ack(&s.acks, u64::MAX, FLAG_END_OF_RUN);
+    result
+}
+
+struct Recorder<'a> {
+    s: &'a Streams,
+    writer: RecordingWriter,
+    model: ModelHeader,
+    pending: VecDeque<(SplitBatchHeader, Vec<SplitEvent>)>,
+    /// Events received (written or pending).
+    received: u64,
+    end_batch: bool,
+    frames: u64,
+    frames_missed: u64,
+    last_frame: Option<u64>,
+    last_step: u64,
+}
+
+impl Recorder<'_> {
+    fn drain_splits(&mut self) -> Result<(), RecordError> {
+        while let Some(sample) = self.s.split_reader.receive()? {
+            let h = *sample.user_header();
+            let events = sample.payload();
+            if h.event_count as usize != events.len() {
+                return Err(RecordError::BadSample {
+                    stream: "splits",
+                    what: format!(
+                        "batch at step {} says {} events, holds {}",
+                        h.step,
+                        h.event_count,
+                        events.len()
+                    ),
+                });
+            }
+            if h.first_sequence > self.received {
+                return Err(RecordError::Gap {
+                    expected: self.received,
+                    found: h.first_sequence,
+                });
+            }
+            if h.first_sequence < self.received {
+                // Already have it (history delivered twice): skip.
+                continue;
+            }
+            self.received += events.len() as u64;
+            if h.flags & FLAG_END_OF_RUN != 0 {
+                self.end_batch = true;
+            }
+            self.pending.push_back((h, events.to_vec()));
+        }
+        Ok(())
+    }
+
+    /// Writes the pending batches dated ≤ `step` (all with `None`).
+    fn flush(&mut self, step: Option<u64>) -> Result<(), RecordError> {
+        while let Some((h, _)) = self.pending.front() {
+            if step.is_some_and(|s| h.step > s) {
+                break;
+            }
+            if let Some((h, events)) = self.pending.pop_front() {
+                self.writer.splits(&h, &events, self.model.time_step)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn wait_for_events(&mut self, step: u64, needed: u64) -> Result<(), RecordError> {
+        let started = Instant::now();
+        loop {
+            self.drain_splits()?;
+            if self.received >= needed {
+                return Ok(());
+            }
+            if started.elapsed() > SPLIT_WAIT {
+                return Err(RecordError::MissingSplits {
+                    step,
+                    needed,
+                    received: self.received,
+                    timeout: SPLIT_WAIT,
+                });
+            }
+            wait(&self.s.split_reader, Duration::from_millis(5))?;
+        }
+    }
+
+    /// Writes one evolution sample; returns whether it ends the run.
+    fn evolution(
+        &mut self,
+        h: EvolutionHeader,
+        positions: &[common::payload::Position],
+        every_step: bool,
+    ) -> Result<bool, RecordError> {
+        let frame = h.flags & FLAG_FRAME != 0;
+        let end = h.flags & FLAG_END_OF_RUN != 0;
+        if !frame && !end && !every_step {
+            return Ok(false);
+        }
+        if h.mass_count != self.model.mass_count || positions.len() != h.mass_count as usize {
+            return Err(RecordError::BadSample {
+                stream: "evolution",
+                what: format!(
+                    "step {} says {} masses, holds {}, the model has {}",
+                    h.step,
+                    h.mass_count,
+                    positions.len(),
+                    self.model.mass_count
+                ),
+            });
+        }
+        self.wait_for_events(h.step, h.split_events)?;
+        self.flush(Some(h.step))?;
+        self.writer.evolution(&h, positions, self.model.time_step)?;
+        self.last_step = h.step;
+        if frame {
+            let spf = u64::from(self.model.steps_per_frame.max(1));
+            let expected = self.last_frame.map_or(0, |l| l + spf);
+            if h.step > expected {
+                self.frames_missed += (h.step - expected).div_ceil(spf);
+            }
+            self.last_frame = Some(h.step);
+            self.frames += 1;
+            send_ack(&self.s.acks, h.step, 0)?;
+        }
+        Ok(end)
+    }
+}
+
+fn record(
+    opts: &RecordOptions,
+    s: &Streams,
+    mut manifest: Manifest,
+    stop: &AtomicBool,
+) -> Result<RecordSummary, RecordError> {
+    let started = Instant::now();
+    let mut writer = RecordingWriter::create(&opts.out)?;
+    // The model, from history.
+    let model = loop {
+        if let Some(sample) = s.model_reader.receive()? {
+            let h = *sample.user_header();
+            let masses = sample.payload();
+            if h.mass_count as usize != masses.len() || h.entity_count as usize * 8 != masses.len()
+            {
+                return Err(RecordError::BadSample {
+                    stream: "model",
+                    what: format!(
+                        "header says {} masses and {} entities (8 masses each), payload has {}",
+                        h.mass_count,
+                        h.entity_count,
+                        masses.len()
+                    ),
+                });
+            }
+            writer.model(&h, masses.iter().copied())?;
+            break Some(h);
+        }
+        if stop.load(Ordering::Relaxed) {
+            break None;
+        }
+        wait(&s.model_reader, POLL)?;
+    };
+    let Some(model) = model else {
+        // Stopped before the run began: nothing worth keeping.
+        drop(writer);
+        return Err(RecordError::BadSample {
+            stream: "model",
+            what: "stopped before the model arrived: nothing recorded".into(),
+        });
+    };
+    let mut r = Recorder {
+        s,
+        writer,
+        model,
+        pending: VecDeque::new(),
+        received: 0,
+        end_batch: false,
+        frames: 0,
+        frames_missed: 0,
+        last_frame: None,
+        last_step: 0,
+    };
+    let mut complete = false;
+    let mut interrupted = false;
+    let mut no_writer_since: Option<Instant> = None;
+    let poll = if opts.every_step {
+        Duration::from_millis(1)
+    } else {
+        POLL
+    };
+    loop {
+        r.drain_splits()?;
+        if s.evolution_reader.has_samples() {
+            if let Some(sample) = s.evolution_reader.latest()? {
+                let h = *sample.user_header();
+                if r.evolution(h, sample.payload(), opts.every_step)? {
+                    complete = true;
+                    break;
+                }
+            }
+            continue;
+        }
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        if s.evolution.writer_count() == 0 {
+            let since = *no_writer_since.get_or_insert_with(Instant::now);
+            if since.elapsed() > UPSTREAM_GRACE {
+                tracing::warn!(
+                    "the evolution stream has had no writer for {UPSTREAM_GRACE:?}: finishing the recording as incomplete"
+                );
+                break;
+            }
+        } else {
+            no_writer_since = None;
+        }
+        wait(&s.evolution_reader, poll)?;
+    }
+    if complete {
+        // The producer sends the end-of-run split batch right after its last sample.
+        let t0 = Instant::now();
+        while !r.end_batch && t0.elapsed() < SPLIT_WAIT && !stop.load(Ordering::Relaxed) {
+            r.drain_splits()?;
+            if !r.end_batch {
+                wait(&s.split_reader, Duration::from_millis(5))?;
+            }
+        }
+        if !r.end_batch {
+            tracing::warn!("no end-of-run split batch arrived; the replay will add one");
+        }
+    } else {
+        r.drain_splits()?;
+    }
+    r.flush(None)?;
+    let messages = r.writer.counts();
+    let message_bytes = r.writer.message_bytes();
+    manifest.scenario_digest = hex(&model.scenario_digest);
+    manifest.seed = model.seed;
+    manifest.time_step = model.time_step;
+    manifest.steps_per_frame = model.steps_per_frame;
+    manifest.mass_count = model.mass_count;
+    manifest.entity_count = model.entity_count;
+    manifest.complete = complete;
+    manifest.frames = r.frames;
+    manifest.split_events = r.received;
+    manifest.last_step = r.last_step;
+    manifest.frames_missed = r.frames_missed;
+    if !manifest.scenario_text.is_empty()
+        && blake3::hash(manifest.scenario_text.as_bytes()).as_bytes() != &model.scenario_digest
+    {
+        tracing::warn!(
+            scenario = manifest.scenario_path,
+            "the scenario file's digest differs from the model's: was it edited during the run?"
+        );
+    }
+    if r.frames_missed > 0 {
+        tracing::warn!(
+            missed = r.frames_missed,
+            "frame steps were not recorded (was the physics run with --sync-frames counting the recorder?)"
+        );
+    }
+    let file_bytes = r.writer.finish(&manifest)?;
+    let summary = RecordSummary {
+        path: opts.out.clone(),
+        file_bytes,
+        messages,
+        message_bytes,
+        frames: r.frames,
+        frames_missed: r.frames_missed,
+        split_events: r.received,
+        complete,
+        interrupted,
+        wall_seconds: started.elapsed().as_secs_f64(),
+    };
+    tracing::info!(
+        frames = summary.frames,
+        split_events = summary.split_events,
+        bytes = summary.file_bytes,
+        complete,
+        "recording finished"
+    );
+    Ok(summary)
+}

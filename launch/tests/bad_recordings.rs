@@ -1,0 +1,238 @@
+//! Damaged recordings — truncated, corrupted, reordered, incomplete streams — are refused by
+//! `launch info` and the replay node with one clear error naming the file, exit status 1, and the
+//! replay node publishes nothing (its run never gets a single iceoryx2 resource).
+
+// Test helpers outside #[test] functions unwrap too: a failure is a test failure.
+#![allow(clippy::unwrap_used)]
+
+mod support;
+
+use common::RunId;
+use common::payload::*;
+use launch::recording::{Manifest, Recording, RecordingWriter};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use support::*;
+
+fn good(dir: &Path) -> PathBuf {
+    let path = dir.join("good.mcap");
+    write_recording(&path, &Script::new(2, 2, 1, 24, 4, 5));
+    path
+}
+
+fn variant(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, bytes).unwrap();
+    p
+}
+
+/// `launch info` and `launch replay-node` both refuse `path` with a message containing `needle`.
+fn refused(path: &Path, needle: &str) {
+    let out = Command::new(launch_bin())
+        .arg("info")
+        .arg(path)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "info accepted {}: {err}",
+        path.display()
+    );
+    assert!(out.stdout.is_empty());
+    let line = err
+        .lines()
+        .find(|l| l.contains("error"))
+        .unwrap_or_default();
+    assert!(line.contains(&path.display().to_string()), "{err}");
+    assert!(line.contains(needle), "expected {needle:?} in: {err}");
+
+    let run = RunId::unique("bad");
+    let out = Command::new(launch_bin())
+        .args([
+            "replay-node",
+            "--run-id",
+            run.as_str(),
+            "--max-speed",
+            "--recording",
+        ])
+        .arg(path)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "replay accepted {}: {err}",
+        path.display()
+    );
+    assert!(err.contains(needle), "expected {needle:?} in: {err}");
+    // Nothing was published: the run has no iceoryx2 resource at all.
+    let left = common::run::leftovers(&run);
+    common::run::remove_leftovers(&run);
+    assert!(left.is_empty(), "the refused replay created {left:?}");
+}
+
+#[test]
+fn truncated_recordings_are_refused() {
+    let dir = temp_dir("trunc");
+    let path = good(&dir);
+    let bytes = std::fs::read(&path).unwrap();
+    assert!(Recording::open(&path).is_ok());
+    for cut in [1, 30, bytes.len() / 2, bytes.len() - 200, bytes.len() - 1] {
+        let p = variant(&dir, &format!("cut{cut}.mcap"), &bytes[..cut]);
+        refused(&p, "truncated");
+    }
+    refused(&variant(&dir, "empty.mcap", &[]), "truncated");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn corrupted_recordings_are_refused() {
+    let dir = temp_dir("corrupt");
+    let path = good(&dir);
+    let bytes = std::fs::read(&path).unwrap();
+    // A flipped byte anywhere in the data section (chunks, schemas, the manifest) or the summary.
+    for (i, at) in [40, bytes.len() / 3, bytes.len() / 2, bytes.len() - 60]
+        .into_iter()
+        .enumerate()
+    {
+        let mut b = bytes.clone();
+        b[at] ^= 0x5a;
+        refused(&variant(&dir, &format!("flip{i}.mcap"), &b), "corrupt");
+    }
+    let mut b = bytes.clone();
+    b[0] = b'X';
+    refused(&variant(&dir, "magic.mcap", &b), "not an MCAP file");
+    refused(
+        &variant(&dir, "text.mcap", b"[run]\nscenario = 1\n"),
+        "MCAP",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_missing_file_is_named() {
+    let dir = temp_dir("missing");
+    let p = dir.join("nope.mcap");
+    let out = Command::new(launch_bin())
+        .arg("info")
+        .arg(&p)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("nope.mcap") && err.contains("cannot read"),
+        "{err}"
+    );
+}
+
+/// A well-formed MCAP whose streams break the protocol is refused by name.
+fn write_bad(path: &Path, mut f: impl FnMut(&mut RecordingWriter, &Script)) {
+    let script = Script::new(2, 1, 1, 8, 4, 1);
+    let h = script.model.header;
+    let mut w = RecordingWriter::create(path).unwrap();
+    w.model(&h, script.model.masses.iter().copied()).unwrap();
+    f(&mut w, &script);
+    let m = Manifest {
+        contract_version: CONTRACT_VERSION,
+        time_step: h.time_step,
+        steps_per_frame: 4,
+        ..Default::default()
+    };
+    w.finish(&m).unwrap();
+}
+
+fn evo(step: u64, split_events: u64, n: usize) -> (EvolutionHeader, Vec<Position>) {
+    (
+        EvolutionHeader {
+            contract_version: CONTRACT_VERSION,
+            mass_count: n as u32,
+            step,
+            sim_time: step as f64 / 1050.0,
+            split_events,
+            flags: FLAG_FRAME,
+            reserved: 0,
+        },
+        vec![Position::default(); n],
+    )
+}
+
+#[test]
+fn protocol_violations_are_refused_by_name() {
+    let dir = temp_dir("protocol");
+    let dt = 1.0 / 1050.0;
+    // Out of order.
+    let p = dir.join("order.mcap");
+    write_bad(&p, |w, s| {
+        let n = s.model.masses.len();
+        let (h, x) = evo(4, 0, n);
+        w.evolution(&h, &x, dt).unwrap();
+        let (h, x) = evo(0, 0, n);
+        w.evolution(&h, &x, dt).unwrap();
+    });
+    let e = Recording::open(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("out of order") && e.contains("order.mcap"),
+        "{e}"
+    );
+    // Missing split events.
+    let p = dir.join("gap.mcap");
+    write_bad(&p, |w, _| {
+        let b = SplitBatchHeader {
+            contract_version: CONTRACT_VERSION,
+            event_count: 0,
+            first_sequence: 5,
+            step: 1,
+            flags: 0,
+            reserved: 0,
+        };
+        w.splits(&b, &[], dt).unwrap();
+    });
+    let e = Recording::open(&p).unwrap_err().to_string();
+    assert!(e.contains("expected 0 (events missing)"), "{e}");
+    // An evolution sample counting events that are not in the file.
+    let p = dir.join("count.mcap");
+    write_bad(&p, |w, s| {
+        let (h, x) = evo(0, 3, s.model.masses.len());
+        w.evolution(&h, &x, dt).unwrap();
+    });
+    let e = Recording::open(&p).unwrap_err().to_string();
+    assert!(e.contains("says 3 split events"), "{e}");
+    // Another contract version.
+    let p = dir.join("version.mcap");
+    write_bad(&p, |w, s| {
+        let (mut h, x) = evo(0, 0, s.model.masses.len());
+        h.contract_version = 99;
+        w.evolution(&h, &x, dt).unwrap();
+    });
+    let e = Recording::open(&p).unwrap_err().to_string();
+    assert!(e.contains("contract version 99"), "{e}");
+    // Wrong mass count.
+    let p = dir.join("masses.mcap");
+    write_bad(&p, |w, s| {
+        let (h, x) = evo(0, 0, s.model.masses.len() - 1);
+        w.evolution(&h, &x, dt).unwrap();
+    });
+    let e = Recording::open(&p).unwrap_err().to_string();
+    assert!(e.contains("the model has 16"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_unfinished_writer_leaves_nothing() {
+    let dir = temp_dir("unfinished");
+    let path = dir.join("run.mcap");
+    {
+        let script = Script::new(1, 1, 1, 2, 1, 1);
+        let mut w = RecordingWriter::create(&path).unwrap();
+        w.model(&script.model.header, script.model.masses.iter().copied())
+            .unwrap();
+        // Dropped without finish (a failed recording).
+    }
+    let left: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+    assert!(left.is_empty(), "{left:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

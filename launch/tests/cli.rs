@@ -1,0 +1,142 @@
+//! Bad input to the `launch` binary: one clear error line naming the file or argument, exit
+//! status 1, and no half-written output that looks valid.
+
+// Test helpers outside #[test] functions unwrap too: a failure is a test failure.
+#![allow(clippy::unwrap_used)]
+
+mod support;
+
+use std::path::Path;
+use std::process::Command;
+use support::*;
+
+const GOOD: &str = "[run]\nscenario = \"scenario.toml\"\nsteps = 10\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n\n[geometry]\nbin = \"geometry-node\"\n";
+
+fn launch(args: &[&str], file: &Path) -> (Option<i32>, String) {
+    let out = Command::new(launch_bin())
+        .args(args)
+        .arg(file)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn error_line(stderr: &str) -> &str {
+    let errors: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("launch: error:"))
+        .collect();
+    assert_eq!(errors.len(), 1, "expected one error line in:\n{stderr}");
+    errors[0]
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
+    std::fs::write(dir.join("scenario.toml"), "[model]\n").unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn malformed_launch_files_name_file_line_and_expectation() {
+    let dir = temp_dir("cli-malformed");
+    for (name, text, needles) in [
+        (
+            "syntax.toml",
+            GOOD.replace("steps = 10", "steps = = 10"),
+            vec!["syntax.toml:3:"],
+        ),
+        (
+            "unknown.toml",
+            GOOD.replace("steps = 10", "stepz = 10"),
+            vec!["unknown.toml:3:", "stepz"],
+        ),
+        (
+            "type.toml",
+            GOOD.replace("steps = 10", "steps = \"ten\""),
+            vec!["type.toml:3:"],
+        ),
+        (
+            "nostage.toml",
+            GOOD.replace("[geometry]\nbin = \"geometry-node\"\n", ""),
+            vec!["nostage.toml", "geometry"],
+        ),
+        (
+            "noscenario.toml",
+            GOOD.replace("scenario.toml", "missing.toml"),
+            vec!["missing.toml", "no such file"],
+        ),
+    ] {
+        let p = write(&dir, name, &text);
+        for cmd in ["run", "record"] {
+            let (code, err) = launch(&[cmd], &p);
+            assert_eq!(code, Some(1), "{cmd} {name}: {err}");
+            let line = error_line(&err);
+            for n in &needles {
+                assert!(line.contains(n), "{cmd} {name}: expected {n:?} in {line:?}");
+            }
+        }
+    }
+    let (code, err) = launch(&["run"], &dir.join("absent.toml"));
+    assert_eq!(code, Some(1));
+    assert!(error_line(&err).contains("absent.toml"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn unknown_binaries_are_named() {
+    let dir = temp_dir("cli-bin");
+    let p = write(
+        &dir,
+        "l.toml",
+        &GOOD.replace("bin = \"topology-node\"", "bin = \"no-such-topology\""),
+    );
+    let (code, err) = launch(&["run"], &p);
+    assert_eq!(code, Some(1), "{err}");
+    let line = error_line(&err);
+    assert!(
+        line.contains("[topology]")
+            && line.contains("no such binary")
+            && line.contains("no-such-topology"),
+        "{line}"
+    );
+    let p = write(
+        &dir,
+        "p.toml",
+        &GOOD.replace("bin = \"geometry-node\"", "bin = \"./bin/geo\""),
+    );
+    let (code, err) = launch(&["run"], &p);
+    assert_eq!(code, Some(1));
+    assert!(error_line(&err).contains("./bin/geo"), "{err}");
+    // Nothing ran, so no summary claims a result.
+    assert!(!dir.join("out/summary.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn replay_arguments_and_recordings_are_checked() {
+    let dir = temp_dir("cli-replay");
+    let rec = dir.join("run.mcap");
+    write_recording(&rec, &Script::new(1, 1, 1, 4, 2, 1));
+    let (code, err) = launch(&["replay", "--rate", "0"], &rec);
+    assert_eq!(code, Some(1));
+    assert!(error_line(&err).contains("--rate 0"), "{err}");
+    let out = Command::new(launch_bin())
+        .args(["replay", "--rate", "2", "--max-speed"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert_ne!(out.status.code(), Some(0));
+    // The scripted recording stores no launch file: `--with` is asked for.
+    let (code, err) = launch(&["replay"], &rec);
+    assert_eq!(code, Some(1));
+    assert!(error_line(&err).contains("--with LAUNCH_FILE"), "{err}");
+    std::fs::write(dir.join("junk.mcap"), b"not a recording").unwrap();
+    let (code, err) = launch(&["replay"], &dir.join("junk.mcap"));
+    assert_eq!(code, Some(1));
+    assert!(error_line(&err).contains("junk.mcap"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
