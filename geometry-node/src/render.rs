@@ -3,7 +3,7 @@
 //!
 //! The camera frames the mesh's bounding box automatically: a three-quarter view from above
 //! (azimuth −60°, elevation 35°, +z up), perspective with a 28° vertical field of view. Triangles are
-//! flat-shaded by a key light from above and a weaker fill light plus ambient, so exterior faces
+//! flat-shaded by a key light from above, a weak fill light, a headlight and ambient, so exterior faces
 //! read light grey and crack surfaces warm orange. Back faces are culled, so a mis-oriented face
 //! shows as a hole. Rendering is single-threaded f32 arithmetic in a fixed order, and the PNG
 //! encoder settings are pinned: identical meshes give identical bytes.
@@ -219,7 +219,12 @@ impl Renderer {
                 continue;
             }
             let n = normalize(n);
-            let light = 0.28 + 0.62 * dot(n, key).max(0.0) + 0.22 * dot(n, fill).max(0.0);
+            // Ambient, a key light from above, a weak fill, and a headlight so that faces seen
+            // edge-on to the key (crack walls) still read.
+            let light = 0.22
+                + 0.50 * dot(n, key).max(0.0)
+                + 0.12 * dot(n, fill).max(0.0)
+                + 0.30 * (-dot(n, cam.forward)).max(0.0);
             let class = mesh.classes[t] as usize;
             let colour = base[class.min(3)].map(|c| c * light);
             let [p0, p1, p2] = tri.map(|i| self.projected[i as usize]);

@@ -7,6 +7,7 @@ use geometry_node::mesh::{Affectation, FaceClass, Mesh};
 use geometry_node::recording::{FRAME_TOPIC, SCENE_TOPIC, SceneRecorder};
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
 use geometry_node::synthetic::BoxModel;
+use geometry_node::views::{EntityTable, FrameBuilder, View};
 use prost::Message as _;
 use std::io::Cursor;
 use std::path::PathBuf;
@@ -251,6 +252,33 @@ fn pictures_show_cracks_and_are_deterministic() {
         .clone();
     let png_cracked = encode_png(&renderer.render(&cracked)).unwrap();
     std::fs::write(dir.join("cracked.png"), &png_cracked).unwrap();
+
+    // The other two views of the cracked block (Fig. 7 a, b).
+    let entities = EntityTable::from_model(&b.model_masses(), b.entity_count()).unwrap();
+    for view in [View::Topology, View::Masses] {
+        let mut builder = FrameBuilder::new(view, b.edge);
+        let mesh = builder
+            .build(&b.split_plane_faces(4), &positions, &entities)
+            .unwrap();
+        let png = encode_png(&renderer.render(mesh)).unwrap();
+        std::fs::write(dir.join(format!("cracked-{}.png", view.name())), &png).unwrap();
+        let (_, _, rgb) = decode_png(&png);
+        let near = |c: [u8; 3]| {
+            rgb.chunks(3)
+                .filter(|p| (0..3).all(|a| (p[a] as i32 - c[a] as i32).abs() < 90))
+                .count()
+        };
+        if view == View::Topology {
+            assert!(warm_pixels(&rgb) > 500, "crack faces visible");
+            let blue = rgb
+                .chunks(3)
+                .filter(|p| p[2] as i32 > p[0] as i32 + 50)
+                .count();
+            assert!(blue > 2000, "sewn faces visible: {blue}");
+        } else {
+            assert!(near(FaceClass::Mass.srgb()) > 2000);
+        }
+    }
 
     let (w, h, rgb) = decode_png(&png_intact);
     assert_eq!((w, h), (800, 600));

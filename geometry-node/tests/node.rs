@@ -386,3 +386,61 @@ fn every_must_be_a_multiple_of_the_frame_period() {
     remove_leftovers(&run);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn sigterm_finalizes_the_recording_and_the_summary() {
+    let run = RunId::unique("geom-term");
+    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("geometry-node-runs")
+        .join(run.as_str());
+    let _ = std::fs::remove_dir_all(&out);
+    let node = run.node("physics").unwrap();
+    let up = Upstream::open(&node, &run);
+    up.publish_model(SPF as u32);
+    up.publish_topology(0);
+    let summary = out.join("summary.json");
+    let summary_arg = summary.to_string_lossy().into_owned();
+    let mut child = spawn(
+        &run,
+        &out,
+        &[
+            "--mcap",
+            "run.mcap",
+            "--png-every",
+            "0",
+            "--summary",
+            &summary_arg,
+        ],
+    );
+    up.publish_step(0);
+    let got = up.acks_within(TIMEOUT, |a| a.step == 0 && a.flags == 0);
+    assert!(got.iter().any(|a| a.step == 0), "{got:?}");
+    // The node now waits for the next frame step; the physics is "slow". Stop it.
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let start = Instant::now();
+    let mut acks = Vec::new();
+    while child.try_wait().unwrap().is_none() && start.elapsed() < TIMEOUT {
+        acks.extend(up.acks_within(Duration::from_millis(20), |_| false));
+    }
+    let (status, stderr) = wait_exit(&mut child);
+    assert!(status.success(), "{stderr}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["ending"], "stopped");
+    assert_eq!(s["frames"], 1);
+    // The recording was finalized: it has its summary section and the one frame.
+    let mcap = std::fs::read(out.join("run.mcap")).unwrap();
+    assert_eq!(s["mcap_bytes"], mcap.len());
+    let summary = mcap::Summary::read(&mcap).unwrap().expect("finalized MCAP");
+    assert_eq!(summary.stats.unwrap().message_count, 2);
+    // The last (only) frame got its picture even with --png-every 0.
+    assert!(out.join("frame_000000.png").is_file());
+    drop(up);
+    drop(node);
+    remove_leftovers(&run);
+    let _ = std::fs::remove_dir_all(&out);
+}
