@@ -31,6 +31,10 @@ pub const UPSTREAM_GRACE: Duration = Duration::from_secs(10);
 /// Live mode's period (50 Hz of wall time).
 pub const LIVE_PERIOD: Duration = Duration::from_millis(20);
 const POLL: Duration = Duration::from_millis(50);
+/// How long the acknowledgement port stays open after the goodbye (an ack flagged
+/// [`FLAG_END_OF_RUN`]): samples of a publisher that is gone cannot be read, and the producer
+/// polls its acks every 20 ms.
+pub const GOODBYE_LINGER: Duration = Duration::from_millis(200);
 
 /// The node's settings (the command line).
 #[derive(Debug, Clone)]
@@ -295,6 +299,26 @@ fn send_ack(acks: &Writer<FrameAckStream>, step: u64, flags: u32) -> Result<(), 
     Ok(())
 }
 
+/// Tells the producer this consumer leaves, and gives it time to read that.
+fn goodbye(acks: &Writer<FrameAckStream>, step: u64) -> Result<(), NodeError> {
+    send_ack(acks, step, FLAG_END_OF_RUN)?;
+    std::thread::sleep(GOODBYE_LINGER);
+    Ok(())
+}
+
+/// Waits for a wake-up on `reader`; a signal interrupting the wait counts as a wake-up (the
+/// caller checks the termination flag next).
+fn wait<S: common::stream::StreamSpec>(
+    reader: &Reader<S>,
+    timeout: Duration,
+) -> Result<bool, NodeError> {
+    match reader.wait(timeout) {
+        Ok(woke) => Ok(woke),
+        Err(StreamError::Io { reason, .. }) if reason.contains("Interrupt") => Ok(true),
+        Err(e) => Err(e.into()),
+    }
+}
+
 fn open_streams(
     node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
     run: &RunId,
@@ -342,7 +366,7 @@ fn wait_model(
         if stop.load(Ordering::Relaxed) {
             return Ok(None);
         }
-        s.model_reader.wait(POLL)?;
+        wait(&s.model_reader, POLL)?;
     }
 }
 
@@ -363,7 +387,7 @@ pub fn run(
     let result = run_with(options, &streams, stop, generator);
     if result.is_err() && !options.live {
         // Do not leave the physics waiting for a consumer that has gone.
-        let _ = send_ack(&streams.acks, u64::MAX, FLAG_END_OF_RUN);
+        let _ = goodbye(&streams.acks, u64::MAX);
     }
     let summary = result?;
     if let Some(path) = &options.summary {
@@ -424,7 +448,7 @@ fn run_with(
     let figures = r.outputs.finish(last)?;
     if !options.live {
         let step = r.stats.step_last.unwrap_or(0);
-        send_ack(&s.acks, step, FLAG_END_OF_RUN)?;
+        goodbye(&s.acks, step)?;
     }
     info!(
         frames = figures.frames,
@@ -482,7 +506,7 @@ fn offline(
             return Ok((Ending::Stopped, acked));
         }
         if !s.evolution_reader.has_samples() {
-            s.evolution_reader.wait(POLL)?;
+            wait(&s.evolution_reader, POLL)?;
             if !s.evolution_reader.has_samples() {
                 evolution_up.check(
                     s.evolution.writer_count(),
@@ -520,7 +544,7 @@ fn offline(
             if stop.load(Ordering::Relaxed) {
                 break TopologyWait::Stopped;
             }
-            s.topology_reader.wait(POLL)?;
+            wait(&s.topology_reader, POLL)?;
             topology_up.check(
                 s.topology.writer_count(),
                 s.topology.service_name(),
