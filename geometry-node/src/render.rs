@@ -1,11 +1,12 @@
 //! Headless pictures: a z-buffered software rasterizer (pure Rust, no GPU, no display) and PNG
 //! encoding.
 //!
-//! The camera frames the mesh's bounding box automatically: a three-quarter view from above
+//! The camera frames the mesh's bounding box automatically (leaving out fragments with less than
+//! 10 % of the largest one's vertices, so stray debris does not shrink the body): a three-quarter view from above
 //! (azimuth −60°, elevation 35°, +z up), perspective with a 28° vertical field of view. Triangles are
 //! flat-shaded by a key light from above, a weak fill light, a headlight and ambient, so exterior faces
-//! read light grey and crack surfaces warm orange. Back faces are culled, so a mis-oriented face
-//! shows as a hole. Rendering is single-threaded f32 arithmetic in a fixed order, and the PNG
+//! read light grey and crack surfaces warm orange. Faces are drawn two-sided (an element the
+//! physics turned inside out does not show as a hole). Rendering is single-threaded f32 arithmetic in a fixed order, and the PNG
 //! encoder settings are pinned: identical meshes give identical bytes.
 
 use crate::mesh::{FaceClass, Mesh, srgb_to_linear};
@@ -174,7 +175,7 @@ impl Renderer {
             let c = [0, 1, 2].map(|a| top[a] + t * (bottom[a] - top[a]));
             self.color.extend(std::iter::repeat_n(c, w));
         }
-        if let Some((lo, hi)) = mesh.bounds() {
+        if let Some((lo, hi)) = self.framing_bounds(mesh) {
             let cam = Camera::framing(lo, hi, w as f32, h as f32);
             self.projected.clear();
             self.projected
@@ -207,16 +208,43 @@ impl Renderer {
         }
     }
 
+    /// The box the camera frames: the bounds of the fragments that have at least 10 % of the
+    /// largest fragment's vertices, so a few small pieces flung far away do not shrink the body
+    /// to a speck (they may leave the picture). A fully split block (all fragments alike) is
+    /// framed whole.
+    fn framing_bounds(&mut self, mesh: &Mesh) -> Option<(V3, V3)> {
+        let largest = mesh.fragments.iter().map(|f| f.vertex_count).max()?;
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        let mut any = false;
+        for f in &mesh.fragments {
+            if u64::from(f.vertex_count) * 10 < u64::from(largest) {
+                continue;
+            }
+            for p in &mesh.positions[f.vertices()] {
+                if p.iter().all(|c| c.is_finite()) {
+                    any = true;
+                    for a in 0..3 {
+                        lo[a] = lo[a].min(p[a]);
+                        hi[a] = hi[a].max(p[a]);
+                    }
+                }
+            }
+        }
+        if any { Some((lo, hi)) } else { mesh.bounds() }
+    }
+
     fn draw(&mut self, mesh: &Mesh, cam: &Camera, w: usize, h: usize) {
         let key = normalize([-0.35, -0.55, 0.85]);
         let fill = normalize([0.7, 0.3, 0.25]);
         let base: [V3; 4] = FaceClass::ALL.map(FaceClass::linear);
         for (t, tri) in mesh.triangles.iter().enumerate() {
             let [a, b, c] = tri.map(|i| mesh.positions[i as usize]);
-            let n = cross(sub(b, a), sub(c, a));
-            // Cull faces turned away from the eye (and degenerate ones).
-            if dot(n, sub(a, cam.eye)) >= 0.0 {
-                continue;
+            let mut n = cross(sub(b, a), sub(c, a));
+            // Two-sided: on a closed outward surface the depth test hides back faces anyway, but
+            // an element the physics turned inside out must not show as a hole.
+            if dot(n, sub(a, cam.eye)) > 0.0 {
+                n = n.map(|c| -c);
             }
             let n = normalize(n);
             // Ambient, a key light from above, a weak fill, and a headlight so that faces seen
