@@ -201,13 +201,16 @@ pub fn glb_bytes(mesh: &Mesh, generator: &str) -> Result<Vec<u8>, ExportError> {
             extras: Default::default(),
         });
     }
-    let scene = root.push(json::Scene {
-        nodes,
-        name: None,
-        extensions: Default::default(),
-        extras: Default::default(),
-    });
-    root.scene = Some(scene);
+    // An empty frame has no scene: glTF allows none, but not a scene without nodes.
+    if !nodes.is_empty() {
+        let scene = root.push(json::Scene {
+            nodes,
+            name: None,
+            extensions: Default::default(),
+            extras: Default::default(),
+        });
+        root.scene = Some(scene);
+    }
     let text = json::serialize::to_string(&root).map_err(|e| ExportError::Gltf(e.to_string()))?;
     let total =
         12 + 8 + text.len().div_ceil(4) * 4 + if bin.is_empty() { 0 } else { 8 + bin.len() };

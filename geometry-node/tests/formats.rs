@@ -408,3 +408,19 @@ fn mcap_reads_back_with_foxglove_scene_updates() {
         assert!(t.color.is_some());
     }
 }
+
+#[test]
+fn an_empty_frame_still_gives_valid_files() {
+    let mesh = Mesh::default();
+    let glb = export::glb_bytes(&mesh, "test").unwrap();
+    let gltf = gltf::Gltf::from_slice(&glb).expect("valid empty glTF");
+    assert_eq!(gltf.nodes().count(), 0);
+    assert_eq!(gltf.scenes().count(), 0);
+    let ply = export::ply_bytes(&mesh, "test").unwrap();
+    let back = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new()
+        .read_ply(&mut Cursor::new(&ply))
+        .unwrap();
+    assert_eq!(back.header.elements["vertex"].count, 0);
+    let image = Renderer::new(RenderOptions::default()).render(&mesh);
+    assert_eq!(image.rgb.len(), 800 * 600 * 3);
+}

@@ -444,3 +444,46 @@ fn sigterm_finalizes_the_recording_and_the_summary() {
     remove_leftovers(&run);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn live_mode_takes_the_latest_frame_and_never_acknowledges() {
+    let run = RunId::unique("geom-live");
+    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("geometry-node-runs")
+        .join(run.as_str());
+    let _ = std::fs::remove_dir_all(&out);
+    let node = run.node("physics").unwrap();
+    let up = Upstream::open(&node, &run);
+    up.publish_model(SPF as u32);
+    up.publish_topology(0);
+    let summary = out.join("summary.json");
+    let summary_arg = summary.to_string_lossy().into_owned();
+    let mut child = spawn(&run, &out, &["--live", "--summary", &summary_arg]);
+    let mut acks = Vec::new();
+    for step in 0..=LAST {
+        up.publish_step(step);
+        if step == SPLIT_STEP {
+            up.publish_topology(SPLIT_EVENTS);
+        }
+        // Nobody waits: the physics just goes on (slowly enough that the node sees a few steps).
+        acks.extend(up.acks_within(Duration::from_millis(40), |_| false));
+    }
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() && start.elapsed() < TIMEOUT {
+        acks.extend(up.acks_within(Duration::from_millis(20), |_| false));
+    }
+    let (status, stderr) = wait_exit(&mut child);
+    assert!(status.success(), "{stderr}");
+    assert!(acks.is_empty(), "live mode acknowledged: {acks:?}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["ending"], "end_of_run");
+    assert_eq!(s["step_last"], LAST);
+    assert!(s["frames"].as_u64().unwrap() >= 1);
+    assert_eq!(s["mesh_digest_last"], expected_digest(LAST));
+    assert!(out.join(format!("frame_{LAST:06}.png")).is_file());
+    drop(up);
+    drop(node);
+    remove_leftovers(&run);
+    let _ = std::fs::remove_dir_all(&out);
+}
