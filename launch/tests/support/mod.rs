@@ -7,6 +7,7 @@ use common::stream::*;
 use common::{RunId, UnionId};
 use launch::recording::{Kind, encode};
 use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::time::{Duration, Instant};
 use topology_node::fixtures::{Model, UnionTracker, box_model};
 
@@ -120,6 +121,12 @@ struct Acks {
 /// Plays the physics: publishes `script` on `run`, waiting for `sync` frame consumers on frame
 /// steps. Returns everything sent, in order.
 pub fn produce(run: &RunId, script: &Script, sync: usize) -> Vec<Sent> {
+    produce_until(run, script, sync, script.steps)
+}
+
+/// As [`produce`], but stops after step `until` without any end-of-run marker when `until` is
+/// before the script's end (a producer that died).
+pub fn produce_until(run: &RunId, script: &Script, sync: usize, until: u64) -> Vec<Sent> {
     let node = run.node("physics").unwrap();
     let h = script.model.header;
     let n = h.mass_count as usize;
@@ -186,7 +193,7 @@ pub fn produce(run: &RunId, script: &Script, sync: usize) -> Vec<Sent> {
                 bytes: b,
             });
         };
-    for s in 0..=script.steps {
+    for s in 0..=until.min(script.steps) {
         let events = &script.events[s as usize];
         for chunk in events.chunks(SPLIT_BATCH_CAPACITY) {
             batch(s, chunk, 0, &mut seq, &mut sent);
@@ -570,4 +577,56 @@ pub fn expected_unions(script: &Script) -> Vec<(u64, u64, Vec<UnionId>)> {
         }
     }
     out
+}
+
+/// Builds the stage binaries the end-to-end tests start (a no-op when `cargo test --workspace`
+/// already built them), in the profile of this test's `launch` binary.
+pub fn stage_bins() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.args([
+            "build",
+            "-p",
+            "physics-node",
+            "-p",
+            "topology-node",
+            "-p",
+            "geometry-node",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"));
+        if launch_bin().contains("/release/") {
+            cmd.arg("--release");
+        }
+        let status = cmd
+            .status()
+            .expect("running cargo build for the stage binaries");
+        assert!(status.success(), "building the stage binaries failed");
+    });
+}
+
+/// A binary next to `launch`.
+pub fn bin(name: &str) -> PathBuf {
+    Path::new(launch_bin()).with_file_name(name)
+}
+
+/// The repository's scenarios folder.
+pub fn scenarios() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios")
+}
+
+/// Reads a JSON file.
+pub fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+/// Waits until the run has an alive iceoryx2 node named `name`.
+pub fn wait_alive(run: &RunId, name: &str) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !run.alive_nodes().unwrap().iter().any(|n| n == name) {
+        assert!(Instant::now() < deadline, "{name} never became ready");
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
