@@ -1,8 +1,9 @@
 //! A 3-dimensional generalized map with a fixed number of darts (CGAL's `Generalized_map<3>`
 //! vocabulary).
 //!
-//! Darts are indices; α0..α3 live in one flat array of `[u32; 4]` (16 bytes a dart, no per-dart heap).
-//! A dart `d` is *i-free* when `αi(d) = d`. Marks are bit sets allocated when first reserved.
+//! Darts are indices; α0..α3 live in four flat `u32` arrays, one per involution (16 bytes a dart, no
+//! per-dart heap; one array per αi so that a 3-unsew touches only α3's cache lines). A dart `d` is
+//! *i-free* when `αi(d) = d`. Marks are bit sets allocated when first reserved.
 
 use std::fmt;
 
@@ -153,7 +154,7 @@ impl Walk2 {
     }
 
     #[inline]
-    fn next(&mut self, alpha: &[[u32; 4]]) -> Option<u32> {
+    fn next(&mut self, alpha: &[Vec<u32>; 4]) -> Option<u32> {
         loop {
             match self.phase {
                 0 => {
@@ -162,7 +163,7 @@ impl Walk2 {
                 }
                 1 | 2 => {
                     let g = self.g[self.next_gen];
-                    let y = alpha[self.x as usize][g];
+                    let y = alpha[g][self.x as usize];
                     if y == self.x {
                         // End of a path: go the other way from the start, unless done.
                         if self.phase == 1 && !self.single {
@@ -204,7 +205,8 @@ const fn companion(i: usize) -> (usize, usize) {
 /// A 3-G-map with a fixed number of darts.
 #[derive(Clone)]
 pub struct GMap3 {
-    alpha: Vec<[u32; 4]>,
+    /// `alpha[i][d]` = αi(d).
+    alpha: [Vec<u32>; 4],
     reserved: u8,
     marks: Vec<Vec<u64>>,
 }
@@ -212,7 +214,7 @@ pub struct GMap3 {
 impl fmt::Debug for GMap3 {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("GMap3")
-            .field("darts", &self.alpha.len())
+            .field("darts", &self.dart_count())
             .field("reserved_marks", &self.reserved.count_ones())
             .finish()
     }
@@ -221,12 +223,19 @@ impl fmt::Debug for GMap3 {
 impl GMap3 {
     /// A map of `darts` darts, all free in every dimension.
     pub fn new(darts: usize) -> Self {
-        let alpha = (0..darts as u32).map(|d| [d; 4]).collect();
-        Self::from_alphas(alpha)
+        let identity = || (0..darts as u32).collect::<Vec<u32>>();
+        Self::from_arrays([identity(), identity(), identity(), identity()])
     }
 
-    /// A map from its raw involution table (`alpha[d][i]` = αi(d)). Check it with [`GMap3::is_valid`].
-    pub fn from_alphas(alpha: Vec<[u32; 4]>) -> Self {
+    /// A map from its raw involution arrays (`alpha[i][d]` = αi(d), all of one length). Check it
+    /// with [`GMap3::is_valid`].
+    pub fn from_arrays(alpha: [Vec<u32>; 4]) -> Self {
+        let n = alpha[0].len();
+        let alpha = alpha.map(|mut a| {
+            // Arrays of unequal lengths would index out of range: make them all free instead.
+            a.resize(n, 0);
+            a
+        });
         Self {
             alpha,
             reserved: 0,
@@ -237,66 +246,72 @@ impl GMap3 {
     /// Number of darts.
     #[inline]
     pub fn dart_count(&self) -> usize {
-        self.alpha.len()
+        self.alpha[0].len()
     }
 
     /// Every dart, ascending.
     pub fn darts(&self) -> impl Iterator<Item = DartId> + use<> {
-        (0..self.alpha.len() as u32).map(DartId)
+        (0..self.dart_count() as u32).map(DartId)
     }
 
     /// Bytes of memory the map holds (involutions and allocated marks).
     pub fn memory_bytes(&self) -> usize {
-        self.alpha.capacity() * core::mem::size_of::<[u32; 4]>()
+        self.alpha.iter().map(|a| a.capacity() * 4).sum::<usize>()
             + self.marks.iter().map(|m| m.capacity() * 8).sum::<usize>()
     }
 
     /// αI(d).
     #[inline]
     pub fn alpha<const I: usize>(&self, d: DartId) -> DartId {
-        DartId(self.alpha[d.index()][I])
+        DartId(self.alpha[I][d.index()])
     }
 
     /// αi(d) for a run-time `i`.
     #[inline]
     pub fn alpha_dyn(&self, i: usize, d: DartId) -> DartId {
-        DartId(self.alpha[d.index()][i])
+        DartId(self.alpha[i][d.index()])
     }
 
-    /// The raw involution table.
+    /// The raw array of αi (`alpha_array(i)[d]` = αi(d)).
     #[inline]
-    pub fn alphas(&self) -> &[[u32; 4]] {
-        &self.alpha
+    pub fn alpha_array(&self, i: usize) -> &[u32] {
+        &self.alpha[i]
+    }
+
+    /// Mutable αi, for the topology's whole-face fast paths (which keep the map valid).
+    #[inline]
+    pub(crate) fn alpha_array_mut(&mut self, i: usize) -> &mut [u32] {
+        &mut self.alpha[i]
     }
 
     /// Whether `d` is I-free.
     #[inline]
     pub fn is_free<const I: usize>(&self, d: DartId) -> bool {
-        self.alpha[d.index()][I] == d.0
+        self.alpha[I][d.index()] == d.0
     }
 
     /// Links `a` and `b` by αI only (no orbit): CGAL's `link_alpha`. The caller keeps the map valid.
     #[inline]
     pub fn link_alpha<const I: usize>(&mut self, a: DartId, b: DartId) {
-        self.alpha[a.index()][I] = b.0;
-        self.alpha[b.index()][I] = a.0;
+        self.alpha[I][a.index()] = b.0;
+        self.alpha[I][b.index()] = a.0;
     }
 
     /// Makes `d` and its αI image I-free: CGAL's `unlink_alpha`.
     #[inline]
     pub fn unlink_alpha<const I: usize>(&mut self, d: DartId) {
-        let e = self.alpha[d.index()][I];
-        self.alpha[e as usize][I] = e;
-        self.alpha[d.index()][I] = d.0;
+        let e = self.alpha[I][d.index()];
+        self.alpha[I][e as usize] = e;
+        self.alpha[I][d.index()] = d.0;
     }
 
     fn check(&self, d: DartId) -> Result<(), GMapError> {
-        if d.index() < self.alpha.len() {
+        if d.index() < self.dart_count() {
             Ok(())
         } else {
             Err(GMapError::NoSuchDart {
                 dart: d.0,
-                darts: self.alpha.len(),
+                darts: self.dart_count(),
             })
         }
     }
@@ -319,7 +334,7 @@ impl GMap3 {
                 (None, None) => return true,
                 (Some(x), Some(y)) => {
                     let (xu, yu) = (x as usize, y as usize);
-                    if x == y || self.alpha[xu][I] != x || self.alpha[yu][I] != y {
+                    if x == y || self.alpha[I][xu] != x || self.alpha[I][yu] != y {
                         return false;
                     }
                     // The two orbits must not meet (a face sewn to itself).
@@ -346,8 +361,8 @@ impl GMap3 {
         let mut wa = Walk2::new(a.0, g1, g2);
         let mut wb = Walk2::new(b.0, g1, g2);
         while let (Some(x), Some(y)) = (wa.next(&self.alpha), wb.next(&self.alpha)) {
-            self.alpha[x as usize][I] = y;
-            self.alpha[y as usize][I] = x;
+            self.alpha[I][x as usize] = y;
+            self.alpha[I][y as usize] = x;
         }
         Ok(())
     }
@@ -361,9 +376,9 @@ impl GMap3 {
         let (g1, g2) = companion(I);
         let mut w = Walk2::new(d.0, g1, g2);
         while let Some(x) = w.next(&self.alpha) {
-            let y = self.alpha[x as usize][I];
-            self.alpha[y as usize][I] = y;
-            self.alpha[x as usize][I] = x;
+            let y = self.alpha[I][x as usize];
+            self.alpha[I][y as usize] = y;
+            self.alpha[I][x as usize] = x;
         }
         Ok(())
     }
@@ -390,7 +405,7 @@ impl GMap3 {
                 }
                 out.push(y);
                 if seen.is_none() && out.len() > 64 {
-                    let mut bits = vec![0u64; self.alpha.len().div_ceil(64)];
+                    let mut bits = vec![0u64; self.dart_count().div_ceil(64)];
                     for z in &out {
                         bits[z.index() / 64] |= 1 << (z.index() % 64);
                     }
@@ -434,7 +449,7 @@ impl GMap3 {
             .find(|&m| self.reserved & (1 << m) == 0)
             .ok_or(GMapError::NoFreeMark)?;
         self.reserved |= 1 << slot;
-        let words = self.alpha.len().div_ceil(64);
+        let words = self.dart_count().div_ceil(64);
         while self.marks.len() <= slot {
             self.marks.push(Vec::new());
         }
@@ -494,7 +509,7 @@ impl GMap3 {
         let mark = self.reserve_mark()?;
         let mut stack = Vec::new();
         let mut n = 0;
-        for d in 0..self.alpha.len() as u32 {
+        for d in 0..self.dart_count() as u32 {
             if !self.is_marked(DartId(d), mark) {
                 n += 1;
                 self.mark_orbit(DartId(d), orbit, mark, &mut stack);
@@ -506,26 +521,48 @@ impl GMap3 {
 
     /// Checks the G-map conditions: every αi an involution, and α0∘α2, α0∘α3, α1∘α3 involutions.
     pub fn is_valid(&self) -> Result<(), ValidityError> {
-        let n = self.alpha.len() as u32;
-        let a = &self.alpha;
-        for (d, row) in a.iter().enumerate() {
-            let d = d as u32;
-            if let Some(i) = row.iter().position(|&y| y >= n) {
+        let n = self.dart_count() as u32;
+        let [a0, a1, a2, a3] = &self.alpha;
+        for (i, ai) in self.alpha.iter().enumerate() {
+            if let Some(d) = ai.iter().position(|&y| y >= n) {
                 return Err(ValidityError::OutOfRange {
                     i,
-                    dart: d,
-                    image: row[i],
+                    dart: d as u32,
+                    image: ai[d],
                 });
             }
-            let back = row.map(|y| &a[y as usize]);
-            if let Some(i) = (0..4).find(|&i| back[i][i] != d) {
-                return Err(ValidityError::NotInvolution { i, dart: d });
-            }
-            for (i, j) in [(0, 2), (0, 3), (1, 3)] {
-                // (αi∘αj)² = id  ⇔  αi(αj(d)) = αj(αi(d)) for involutions.
-                if back[j][i] != back[i][j] {
-                    return Err(ValidityError::CompositionNotInvolution { i, j, dart: d });
-                }
+        }
+        // One pass: each dart's four images, then the involution and composition conditions.
+        // (αi∘αj)² = id  ⇔  αi(αj(d)) = αj(αi(d)) for involutions.
+        let bad = |d: usize| {
+            let (x0, x1, x2, x3) = (
+                a0[d] as usize,
+                a1[d] as usize,
+                a2[d] as usize,
+                a3[d] as usize,
+            );
+            let du = d as u32;
+            [
+                a0[x0] != du,
+                a1[x1] != du,
+                a2[x2] != du,
+                a3[x3] != du,
+                a0[x2] != a2[x0],
+                a0[x3] != a3[x0],
+                a1[x3] != a3[x1],
+            ]
+        };
+        for d in 0..n as usize {
+            let b = bad(d);
+            if b.iter().any(|&x| x) {
+                let k = b.iter().position(|&x| x).unwrap_or(0);
+                let dart = d as u32;
+                return Err(match k {
+                    0..=3 => ValidityError::NotInvolution { i: k, dart },
+                    4 => ValidityError::CompositionNotInvolution { i: 0, j: 2, dart },
+                    5 => ValidityError::CompositionNotInvolution { i: 0, j: 3, dart },
+                    _ => ValidityError::CompositionNotInvolution { i: 1, j: 3, dart },
+                });
             }
         }
         Ok(())
@@ -625,7 +662,7 @@ mod tests {
         assert!(h.is_valid().is_ok());
         let mut w = Walk2::new(1, 0, 1);
         let mut seen = Vec::new();
-        while let Some(x) = w.next(g.alphas()) {
+        while let Some(x) = w.next(&g.alpha) {
             seen.push(x);
         }
         assert_eq!(seen, [1, 0, 2, 3]);

@@ -3,8 +3,8 @@
 
 use crate::gmap::{DartId, GMap3, ValidityError};
 use crate::layout::{
-    CORNER_DARTS, CORNER_FACE_DARTS, DART_CORNER, DARTS_PER_FACE, DARTS_PER_VOLUME,
-    VOLUME_TEMPLATE, local_dart,
+    ALPHA0, ALPHA1, ALPHA2, CORNER_DARTS, CORNER_FACE_DARTS, DART_CORNER, DARTS_PER_FACE,
+    DARTS_PER_VOLUME, VOLUME_TEMPLATE, local_dart,
 };
 use common::ids::{EntityId, FragmentId, MassId, UnionId, VertexId};
 use common::lattice::{CORNERS, FACE_CORNERS, FACES, MAX_UNION_MASSES};
@@ -258,9 +258,11 @@ pub struct Topology {
     next_sequence: u64,
     last_step: u64,
     faces_unsewn: u64,
-    /// Topological vertex of every volume corner (`8·e + c`), valid unless dirty.
+    /// Topological vertex of every volume corner (`8·e + c`) on an α3-free face, valid unless
+    /// dirty.
     vertex: Vec<VertexId>,
-    dirty_corners: Vec<u32>,
+    /// Faces (`6·e + f`) unsewn since the last vertex refresh; their corners' orbits changed.
+    dirty_faces: Vec<u32>,
     all_dirty: bool,
     /// Per entity, its fragment (valid unless `fragments_dirty`).
     fragment: Vec<u32>,
@@ -345,15 +347,19 @@ impl Topology {
         check_unions(&unions).map_err(|(mass, union)| ModelError::BadUnion { mass, union })?;
 
         // Every volume is the same 48-dart template shifted by 48·e (calloc'd, written once).
-        let mut alpha = vec![[0u32; 4]; n * 6];
-        for (e, volume) in alpha.chunks_exact_mut(DARTS_PER_VOLUME).enumerate() {
-            let base = (e * DARTS_PER_VOLUME) as u32;
-            for (row, t) in volume.iter_mut().zip(&VOLUME_TEMPLATE) {
-                *row = t.map(|x| x + base);
+        let darts = n * 6;
+        let alpha: [Vec<u32>; 4] = core::array::from_fn(|i| {
+            let mut a = vec![0u32; darts];
+            for (e, volume) in a.chunks_exact_mut(DARTS_PER_VOLUME).enumerate() {
+                let base = (e * DARTS_PER_VOLUME) as u32;
+                for (x, t) in volume.iter_mut().zip(&VOLUME_TEMPLATE) {
+                    *x = t[i] + base;
+                }
             }
-        }
+            a
+        });
         let mut topo = Self {
-            gmap: GMap3::from_alphas(alpha),
+            gmap: GMap3::from_arrays(alpha),
             entity_count,
             mass_at,
             corner_of,
@@ -365,7 +371,7 @@ impl Topology {
             last_step: 0,
             faces_unsewn: 0,
             vertex: vec![VertexId(0); n],
-            dirty_corners: Vec::with_capacity(dirty_capacity(n)),
+            dirty_faces: Vec::with_capacity(dirty_capacity(n)),
             all_dirty: true,
             fragment: vec![0; entity_count],
             fragment_count: 0,
@@ -612,7 +618,7 @@ impl Topology {
             + self.free_faces.capacity()
             + self.original.capacity()
             + self.vertex.capacity() * 4
-            + self.dirty_corners.capacity() * 4
+            + self.dirty_faces.capacity() * 4
             + self.fragment.capacity() * 4
     }
 
@@ -624,10 +630,16 @@ impl Topology {
         if self.free_faces[e] & (1 << face) != 0 {
             return false;
         }
+        // Only whole faces are ever sewn (construction links face to face, unsews free whole
+        // faces), so α3 maps A's 8 face darts onto B's 8: free both blocks without a walk. This is
+        // `unsew::<3>` specialised to the layout; `is_valid` checks the invariant.
         let d = dart_of(e, local_dart(face, 0, 0));
-        let other = self.gmap.alphas()[d][3] as usize;
-        if self.gmap.unsew::<3>(DartId(d as u32)).is_err() {
-            return false;
+        let a3 = self.gmap.alpha_array_mut(3);
+        let other = a3[d] as usize;
+        let bd = other - other % DARTS_PER_FACE;
+        for k in 0..DARTS_PER_FACE {
+            a3[d + k] = (d + k) as u32;
+            a3[bd + k] = (bd + k) as u32;
         }
         let (b, g) = (
             other / DARTS_PER_VOLUME,
@@ -639,16 +651,12 @@ impl Topology {
         self.faces_unsewn += 1;
         self.fragments_dirty = true;
         if !self.all_dirty {
-            if self.dirty_corners.len() + 8 > self.dirty_corners.capacity() {
+            if self.dirty_faces.len() + 2 > self.dirty_faces.capacity() {
                 self.all_dirty = true;
-                self.dirty_corners.clear();
+                self.dirty_faces.clear();
             } else {
-                for &c in &FACE_CORNERS[face] {
-                    self.dirty_corners.push((e * CORNERS + c as usize) as u32);
-                }
-                for &c in &FACE_CORNERS[g] {
-                    self.dirty_corners.push((b * CORNERS + c as usize) as u32);
-                }
+                self.dirty_faces.push((e * FACES + face) as u32);
+                self.dirty_faces.push((b * FACES + g) as u32);
             }
         }
         true
@@ -689,7 +697,7 @@ impl Topology {
                 if self.free_faces[e] & (1 << f) != 0 {
                     continue;
                 }
-                let other = self.gmap.alphas()[dart_of(e, l as usize)][3] as usize;
+                let other = self.gmap.alpha_array(3)[dart_of(e, l as usize)] as usize;
                 let n = self.mass_of_dart_index(other);
                 // A sewn neighbour shares the old union, so it is one of the event's masses.
                 let part_of_n = masses
@@ -791,7 +799,7 @@ impl Topology {
                 let base = dart_of(e, local_dart(f, 0, 0));
                 let apart = (0..DARTS_PER_FACE).step_by(2).any(|k| {
                     let x = base + k;
-                    let y = self.gmap.alphas()[x][3] as usize;
+                    let y = self.gmap.alpha_array(3)[x] as usize;
                     self.union_of_dart(x) != self.union_of_dart(y)
                 });
                 if apart {
@@ -802,7 +810,7 @@ impl Topology {
         self.next_sequence = split_events;
         self.last_step = step;
         self.all_dirty = true;
-        self.dirty_corners.clear();
+        self.dirty_faces.clear();
         self.fragments_dirty = true;
         Ok(self.faces_unsewn - before)
     }
@@ -821,7 +829,7 @@ impl Topology {
                 if self.free_faces[e] & (1 << (l as usize / DARTS_PER_FACE)) != 0 {
                     continue;
                 }
-                let y = self.gmap.alphas()[dart_of(e, l as usize)][3] as usize;
+                let y = self.gmap.alpha_array(3)[dart_of(e, l as usize)] as usize;
                 let yc = (y / DARTS_PER_VOLUME * CORNERS
                     + DART_CORNER[y % DARTS_PER_VOLUME] as usize) as u32;
                 if !out[..len].contains(&yc) && len < out.len() {
@@ -834,6 +842,13 @@ impl Topology {
     }
 
     fn refresh_vertex_of(&mut self, vc: usize) {
+        let (e, c) = (vc / CORNERS, vc % CORNERS);
+        let mask = CORNER_FACE_MASK[c];
+        if self.free_faces[e] & mask == mask {
+            // All 3 faces at the corner are free: the corner is a vertex on its own.
+            self.vertex[vc] = VertexId(self.mass_at[vc].0);
+            return;
+        }
         let mut corners = [0u32; 8];
         let len = self.vertex_corners(vc, &mut corners);
         let id = corners[..len]
@@ -876,21 +891,26 @@ impl Topology {
                 }
             }
             self.all_dirty = false;
-            self.dirty_corners.clear();
+            self.dirty_faces.clear();
         } else {
-            // Every corner whose orbit changed is in the new orbit of a dirty corner: clear the
-            // dirty ones, then recompute each orbit once.
-            let mut dirty = core::mem::take(&mut self.dirty_corners);
-            for &vc in &dirty {
-                self.vertex[vc as usize] = NONE;
+            // Every corner whose orbit changed is in the new orbit of a corner of a dirty face:
+            // clear those corners, then recompute each orbit once.
+            let dirty = core::mem::take(&mut self.dirty_faces);
+            let corners = |i: &u32| {
+                let (e, f) = (*i as usize / FACES, *i as usize % FACES);
+                FACE_CORNERS[f].map(move |c| e * CORNERS + c as usize)
+            };
+            for vc in dirty.iter().flat_map(corners) {
+                self.vertex[vc] = NONE;
             }
-            for &vc in &dirty {
-                if self.vertex[vc as usize] == NONE {
-                    self.refresh_vertex_of(vc as usize);
+            for vc in dirty.iter().flat_map(corners) {
+                if self.vertex[vc] == NONE {
+                    self.refresh_vertex_of(vc);
                 }
             }
+            let mut dirty = dirty;
             dirty.clear();
-            self.dirty_corners = dirty;
+            self.dirty_faces = dirty;
         }
     }
 
@@ -909,7 +929,7 @@ impl Topology {
         for (e, slot) in p.iter_mut().enumerate() {
             *slot = e as u32;
         }
-        let alpha = self.gmap.alphas();
+        let alpha3 = self.gmap.alpha_array(3);
         for e in 0..self.entity_count {
             let sewn = !self.free_faces[e] & 0b11_1111;
             if sewn == 0 {
@@ -920,7 +940,7 @@ impl Topology {
                     continue;
                 }
                 let other =
-                    (alpha[dart_of(e, local_dart(f, 0, 0))][3] as usize / DARTS_PER_VOLUME) as u32;
+                    (alpha3[dart_of(e, local_dart(f, 0, 0))] as usize / DARTS_PER_VOLUME) as u32;
                 if other as usize <= e {
                     continue;
                 }
@@ -1007,22 +1027,80 @@ impl Topology {
     /// against the union membership (sewn ⇔ the 4 corner masses share unions with the other
     /// entity's), and the bookkeeping.
     pub fn is_valid(&self) -> Result<(), InvalidTopology> {
-        self.gmap.is_valid()?;
-        let alpha = self.gmap.alphas();
-        for (e, volume) in alpha.chunks_exact(DARTS_PER_VOLUME).enumerate() {
-            let base = (e * DARTS_PER_VOLUME) as u32;
-            let same = volume.iter().zip(&VOLUME_TEMPLATE).all(|(row, t)| {
-                (row[0] == t[0] + base) & (row[1] == t[1] + base) & (row[2] == t[2] + base)
-            });
-            if !same {
-                let (l, i) = (0..DARTS_PER_VOLUME)
-                    .flat_map(|l| (0..3).map(move |i| (l, i)))
-                    .find(|&(l, i)| volume[l][i] != VOLUME_TEMPLATE[l][i] + base)
-                    .unwrap_or((0, 0));
+        // The G-map conditions, specialised: α0..α2 must equal the hexahedron layout, whose 48-dart
+        // tables are involutions with α0∘α2 an involution (checked here, once); then only α3's
+        // conditions read the map (`GMap3::is_valid` is the generic check, same result).
+        for l in 0..DARTS_PER_VOLUME {
+            let t = |a: &[u8; DARTS_PER_VOLUME], x: usize| a[x] as usize;
+            for a in [&ALPHA0, &ALPHA1, &ALPHA2] {
+                if t(a, t(a, l)) != l {
+                    return Err(InvalidTopology::Layout {
+                        dart: l as u32,
+                        i: 0,
+                    });
+                }
+            }
+            if t(&ALPHA0, t(&ALPHA2, l)) != t(&ALPHA2, t(&ALPHA0, l)) {
                 return Err(InvalidTopology::Layout {
-                    dart: base + l as u32,
-                    i,
+                    dart: l as u32,
+                    i: 2,
                 });
+            }
+        }
+        for i in 0..3 {
+            let ai = self.gmap.alpha_array(i);
+            for (e, volume) in ai.chunks_exact(DARTS_PER_VOLUME).enumerate() {
+                let base = (e * DARTS_PER_VOLUME) as u32;
+                let same = volume
+                    .iter()
+                    .zip(&VOLUME_TEMPLATE)
+                    .fold(true, |ok, (&x, t)| ok & (x == t[i] + base));
+                if !same {
+                    let l = (0..DARTS_PER_VOLUME)
+                        .find(|&l| volume[l] != VOLUME_TEMPLATE[l][i] + base)
+                        .unwrap_or(0);
+                    return Err(InvalidTopology::Layout {
+                        dart: base + l as u32,
+                        i,
+                    });
+                }
+            }
+        }
+        let alpha3 = self.gmap.alpha_array(3);
+        let n = alpha3.len();
+        let local = |a: &[u8; DARTS_PER_VOLUME], d: usize| {
+            d - d % DARTS_PER_VOLUME + a[d % DARTS_PER_VOLUME] as usize
+        };
+        for (d, &y) in alpha3.iter().enumerate() {
+            let y = y as usize;
+            let error = if y >= n {
+                Some(ValidityError::OutOfRange {
+                    i: 3,
+                    dart: d as u32,
+                    image: y as u32,
+                })
+            } else if alpha3[y] as usize != d {
+                Some(ValidityError::NotInvolution {
+                    i: 3,
+                    dart: d as u32,
+                })
+            } else if alpha3[local(&ALPHA0, d)] as usize != local(&ALPHA0, y) {
+                Some(ValidityError::CompositionNotInvolution {
+                    i: 0,
+                    j: 3,
+                    dart: d as u32,
+                })
+            } else if alpha3[local(&ALPHA1, d)] as usize != local(&ALPHA1, y) {
+                Some(ValidityError::CompositionNotInvolution {
+                    i: 1,
+                    j: 3,
+                    dart: d as u32,
+                })
+            } else {
+                None
+            };
+            if let Some(e) = error {
+                return Err(e.into());
             }
         }
         // With α0..α2 as in the layout, the 6 darts of `CORNER_DARTS[c]` are exactly a volume-corner
@@ -1054,7 +1132,7 @@ impl Topology {
         for e in 0..self.entity_count {
             for f in 0..FACES {
                 let base = dart_of(e, local_dart(f, 0, 0));
-                let free = alpha[base][3] as usize == base;
+                let free = alpha3[base] as usize == base;
                 if free != (self.free_faces[e] & (1 << f) != 0) {
                     return Err(InvalidTopology::Bookkeeping(format!(
                         "entity {e} face {f}: free-face bit disagrees with alpha3"
@@ -1076,10 +1154,10 @@ impl Topology {
                         "entity {e} face {f} is sewn but was exterior at construction"
                     )));
                 }
-                let other_face = alpha[base][3] as usize / DARTS_PER_FACE;
+                let other_face = alpha3[base] as usize / DARTS_PER_FACE;
                 for k in 0..DARTS_PER_FACE {
                     let x = base + k;
-                    let y = alpha[x][3] as usize;
+                    let y = alpha3[x] as usize;
                     if y / DARTS_PER_FACE != other_face
                         || y / DARTS_PER_VOLUME == e
                         || (k % 2 == 0 && self.union_of_dart(x) != self.union_of_dart(y))
@@ -1162,9 +1240,24 @@ impl Iterator for BoundaryFaces<'_> {
     }
 }
 
-/// Corners queued for a vertex-id refresh before a full refresh is cheaper.
+/// Per corner, the bits of the 3 faces that hold it.
+const CORNER_FACE_MASK: [u8; CORNERS] = {
+    let mut t = [0u8; CORNERS];
+    let mut c = 0;
+    while c < CORNERS {
+        let mut i = 0;
+        while i < 3 {
+            t[c] |= 1 << (CORNER_FACE_DARTS[c][i] as usize / DARTS_PER_FACE);
+            i += 1;
+        }
+        c += 1;
+    }
+    t
+};
+
+/// Faces queued for a vertex-id refresh before a refresh of every boundary corner is cheaper.
 fn dirty_capacity(masses: usize) -> usize {
-    (masses / 4).max(64)
+    (masses / 8).max(64)
 }
 
 /// Checks the union-id contract: every mass's union is a mass id ≤ its own, in its own union.
@@ -1456,6 +1549,32 @@ mod tests {
         assert!(matches!(
             topo.is_valid(),
             Err(InvalidTopology::SewnApart { .. }) | Err(InvalidTopology::Union { .. })
+        ));
+    }
+
+    #[test]
+    fn is_valid_catches_broken_involutions_like_the_generic_check() {
+        let model = box_model(2, 1, 1);
+        let mut topo = build(&model);
+        assert!(topo.gmap().is_valid().is_ok());
+        // One α3 link between two exterior faces: α0∘α3 breaks.
+        let (a, b) = (
+            topo.face_dart(EntityId(0), 2),
+            topo.face_dart(EntityId(1), 2),
+        );
+        topo.gmap.link_alpha::<3>(a, b);
+        let generic = topo.gmap().is_valid().unwrap_err();
+        assert_eq!(topo.is_valid(), Err(InvalidTopology::GMap(generic)));
+        topo.gmap.unlink_alpha::<3>(a);
+        topo.is_valid().unwrap();
+        // An α1 that differs from the layout.
+        let d = DartId(5);
+        let (x, y) = (topo.gmap().alpha::<1>(d), topo.gmap().alpha::<1>(DartId(9)));
+        topo.gmap.link_alpha::<1>(d, DartId(9));
+        topo.gmap.link_alpha::<1>(x, y);
+        assert!(matches!(
+            topo.is_valid(),
+            Err(InvalidTopology::Layout { i: 1, .. })
         ));
     }
 

@@ -60,6 +60,9 @@ fn reference(cells: &[[u32; 3]], unions: &[UnionId]) -> (Vec<[bool; FACES]>, Vec
 fn check_against_reference(topo: &mut Topology, cells: &[[u32; 3]], tracker: &UnionTracker) {
     topo.refresh();
     topo.is_valid().expect("valid after splits");
+    topo.gmap()
+        .is_valid()
+        .expect("the generic G-map check agrees");
     assert_eq!(topo.unions(), tracker.unions());
     let (sewn, fragment) = reference(cells, tracker.unions());
     let mut free = 0;
