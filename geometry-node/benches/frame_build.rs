@@ -2,13 +2,21 @@
 //! faces), split in two along a mid plane (faces of two fragments interleaved, so the
 //! counting-sort path runs), and fully split (294,000 faces, 49,000 fragments).
 //!
+//! Then, for the fully split block, the other per-frame costs (the topology and masses views, the
+//! digest, a glb, a PNG picture, an MCAP scene update), a few samples each.
+//!
 //! Prints one JSON line per case: median / min / max milliseconds over the samples, and the heap
 //! allocations counted during the measured builds (0 = allocation-free after warm-up).
 //!
 //! `cargo bench -p geometry-node --bench frame_build [-- --samples N]`
 
-use geometry_node::mesh::Affectation;
+use common::payload::{BoundaryFace, Position};
+use geometry_node::export;
+use geometry_node::mesh::{Affectation, Mesh};
+use geometry_node::recording::SceneRecorder;
+use geometry_node::render::{RenderOptions, Renderer, encode_png};
 use geometry_node::synthetic::BoxModel;
+use geometry_node::views::{EntityTable, FrameBuilder, View};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
@@ -81,6 +89,10 @@ fn main() {
         }
         let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
         times.sort_by(f64::total_cmp);
+        if *name == "fully_split_70x70x10" {
+            let mesh = a.mesh().clone();
+            outputs(&mesh, faces, &positions, &block);
+        }
         println!(
             "{{\"bench\":\"frame_build\",\"case\":\"{name}\",\"faces\":{},\"triangles\":{triangles},\"fragments\":{fragments},\"samples\":{samples},\"median_ms\":{:.3},\"min_ms\":{:.3},\"max_ms\":{:.3},\"allocations\":{allocations}}}",
             faces.len(),
@@ -89,4 +101,61 @@ fn main() {
             times[samples - 1],
         );
     }
+}
+
+/// Median milliseconds of `samples` runs of `f`.
+fn median_ms(samples: usize, mut f: impl FnMut()) -> f64 {
+    let mut t: Vec<f64> = (0..samples)
+        .map(|_| {
+            let t0 = Instant::now();
+            f();
+            t0.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[samples / 2]
+}
+
+fn report(what: &str, samples: usize, ms: f64) {
+    println!(
+        "{{\"bench\":\"{what}\",\"case\":\"fully_split_70x70x10\",\"samples\":{samples},\"median_ms\":{ms:.3}}}"
+    );
+}
+
+fn outputs(mesh: &Mesh, faces: &[BoundaryFace], positions: &[Position], block: &BoxModel) {
+    let Ok(entities) = EntityTable::from_model(&block.model_masses(), block.entity_count()) else {
+        return;
+    };
+    for view in [View::Topology, View::Masses] {
+        let mut b = FrameBuilder::new(view, block.edge);
+        let _ = b.build(faces, positions, &entities);
+        let ms = median_ms(5, || {
+            let _ = b.build(faces, positions, &entities);
+        });
+        report(&format!("view_{}", view.name()), 5, ms);
+    }
+    report("mesh_digest", 5, median_ms(5, || drop(mesh.digest())));
+    report(
+        "glb_bytes",
+        3,
+        median_ms(3, || drop(export::glb_bytes(mesh, "bench"))),
+    );
+    let mut r = Renderer::new(RenderOptions::default());
+    report(
+        "render_png_800x600",
+        3,
+        median_ms(3, || drop(encode_png(&r.render(mesh)))),
+    );
+    let Ok(mut rec) = SceneRecorder::new(std::io::Cursor::new(Vec::new()), "bench") else {
+        return;
+    };
+    let mut step = 0;
+    report(
+        "mcap_scene_update",
+        3,
+        median_ms(3, || {
+            step += 21;
+            let _ = rec.record(mesh, step, step as f64 / 1050.0, "geometry", "");
+        }),
+    );
 }

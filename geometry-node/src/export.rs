@@ -76,7 +76,7 @@ pub fn glb_bytes(mesh: &Mesh, generator: &str) -> Result<Vec<u8>, ExportError> {
         materials.insert(class.as_u8(), index);
     }
     let mut local = Vec::new();
-    for f in &mesh.fragments {
+    for (g, f) in mesh.fragments.iter().enumerate() {
         if f.triangle_count == 0 || f.vertex_count == 0 {
             continue;
         }
@@ -173,7 +173,7 @@ pub fn glb_bytes(mesh: &Mesh, generator: &str) -> Result<Vec<u8>, ExportError> {
                 extras: Default::default(),
             });
         }
-        let name = format!("fragment-{}", f.fragment.0);
+        let name = mesh.group_name(g);
         let m = root.push(json::Mesh {
             name: Some(name.clone()),
             primitives,
@@ -345,8 +345,8 @@ pub fn obj_text(mesh: &Mesh, comment: &str, mtl_name: &str) -> String {
     let mut s = String::with_capacity(mesh.positions.len() * 32 + mesh.triangles.len() * 24);
     let _ = writeln!(s, "# {comment}");
     let _ = writeln!(s, "mtllib {mtl_name}");
-    for f in &mesh.fragments {
-        let _ = writeln!(s, "o fragment-{}", f.fragment.0);
+    for (g, f) in mesh.fragments.iter().enumerate() {
+        let _ = writeln!(s, "o {}", mesh.group_name(g));
         for p in &mesh.positions[f.vertices()] {
             let _ = writeln!(s, "v {} {} {}", p[0], p[1], p[2]);
         }

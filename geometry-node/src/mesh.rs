@@ -116,6 +116,9 @@ pub struct Mesh {
     pub fragments: Vec<FragmentRange>,
     /// Number of source faces (quads) the triangles came from.
     pub face_count: usize,
+    /// Whether the groups are fragments (the geometry view). The other views have one group for
+    /// the whole model, which exporters name `model` instead of `fragment-<id>`.
+    pub by_fragment: bool,
 }
 
 impl Mesh {
@@ -128,6 +131,15 @@ impl Mesh {
         self.face_count = 0;
     }
 
+    /// The name exporters give group `g`: `fragment-<id>`, or `model` for a whole-model group.
+    pub fn group_name(&self, g: usize) -> String {
+        if self.by_fragment {
+            format!("fragment-{}", self.fragments[g].fragment.0)
+        } else {
+            "model".to_owned()
+        }
+    }
+
     /// The class of triangle `t`.
     pub fn class(&self, t: usize) -> FaceClass {
         FaceClass::from_u8(self.classes[t]).unwrap_or(FaceClass::Exterior)
@@ -138,7 +150,7 @@ impl Mesh {
     /// id, vertex start, vertex count, triangle start and triangle count as 5 × u32 LE. Hex.
     pub fn digest(&self) -> String {
         let mut h = blake3::Hasher::new();
-        let mut buf = [0u8; 4096];
+        let mut buf = vec![0u8; 1 << 16];
         let mut fill = 0;
         let mut put = |h: &mut blake3::Hasher, bytes: &[u8]| {
             if fill + bytes.len() > buf.len() {
@@ -292,6 +304,7 @@ impl Affectation {
             self.weld.resize(n, 0);
         }
         self.mesh.clear();
+        self.mesh.by_fragment = true;
         self.mesh.triangles.reserve(2 * faces.len());
         self.mesh.classes.reserve(2 * faces.len());
         self.mesh.positions.reserve((4 * faces.len()).min(n));
@@ -306,6 +319,7 @@ impl Affectation {
             max_fragment = max_fragment.max(f.fragment.index());
         }
         self.mesh.clear();
+        self.mesh.by_fragment = true;
         // Counting sort by fragment id: stable, so faces keep their order within a fragment.
         self.counts.clear();
         self.counts.resize(max_fragment + 2, 0);

@@ -188,7 +188,7 @@ impl<W: Write + Seek> SceneRecorder<W> {
         };
         let mut entities = Vec::with_capacity(mesh.fragments.len());
         self.next_live.clear();
-        for f in &mesh.fragments {
+        for (g, f) in mesh.fragments.iter().enumerate() {
             let mut triangles = Vec::new();
             for class in FaceClass::ALL {
                 let mut points = Vec::new();
@@ -233,7 +233,7 @@ impl<W: Write + Seek> SceneRecorder<W> {
             entities.push(fg::SceneEntity {
                 timestamp: Some(timestamp),
                 frame_id: "world".to_owned(),
-                id: format!("fragment-{}", f.fragment.0),
+                id: mesh.group_name(g),
                 lifetime: None,
                 frame_locked: false,
                 metadata: vec![
