@@ -77,8 +77,7 @@ pub fn srgb_to_linear(c: u8) -> f32 {
 /// The vertex and triangle ranges of one fragment inside a [`Mesh`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FragmentRange {
-    /// The fragment (smallest entity id in it). Views that are not grouped by fragment use one range
-    /// with id 0 for the whole model.
+    /// The fragment (smallest entity id in it), or [`INTERIOR`].
     pub fragment: FragmentId,
     /// First vertex.
     pub vertex_start: u32,
@@ -116,9 +115,20 @@ pub struct Mesh {
     pub fragments: Vec<FragmentRange>,
     /// Number of source faces (quads) the triangles came from.
     pub face_count: usize,
-    /// Whether the groups are fragments (the geometry view). The other views have one group for
-    /// the whole model, which exporters name `model` instead of `fragment-<id>`.
-    pub by_fragment: bool,
+}
+
+/// The group of the topology and masses views that holds the entities without a boundary face
+/// (they are inside some fragment, but the topology frame does not say which). Exporters name it
+/// `interior`.
+pub const INTERIOR: FragmentId = FragmentId(u32::MAX);
+
+/// The name exporters give a group: `fragment-<id>`, or `interior` for [`INTERIOR`].
+pub fn group_name(fragment: FragmentId) -> String {
+    if fragment == INTERIOR {
+        "interior".to_owned()
+    } else {
+        format!("fragment-{}", fragment.0)
+    }
 }
 
 impl Mesh {
@@ -131,13 +141,9 @@ impl Mesh {
         self.face_count = 0;
     }
 
-    /// The name exporters give group `g`: `fragment-<id>`, or `model` for a whole-model group.
+    /// The name exporters give group `g` ([`group_name`]).
     pub fn group_name(&self, g: usize) -> String {
-        if self.by_fragment {
-            format!("fragment-{}", self.fragments[g].fragment.0)
-        } else {
-            "model".to_owned()
-        }
+        group_name(self.fragments[g].fragment)
     }
 
     /// The class of triangle `t`.
@@ -304,7 +310,6 @@ impl Affectation {
             self.weld.resize(n, 0);
         }
         self.mesh.clear();
-        self.mesh.by_fragment = true;
         self.mesh.triangles.reserve(2 * faces.len());
         self.mesh.classes.reserve(2 * faces.len());
         self.mesh.positions.reserve((4 * faces.len()).min(n));
@@ -319,7 +324,6 @@ impl Affectation {
             max_fragment = max_fragment.max(f.fragment.index());
         }
         self.mesh.clear();
-        self.mesh.by_fragment = true;
         // Counting sort by fragment id: stable, so faces keep their order within a fragment.
         self.counts.clear();
         self.counts.resize(max_fragment + 2, 0);

@@ -14,6 +14,7 @@
 //! library string: identical runs give identical bytes.
 
 use crate::mesh::{FaceClass, Mesh};
+use common::ids::FragmentId;
 use foxglove::Encode as _;
 use foxglove::messages as fg;
 use std::collections::BTreeMap;
@@ -261,7 +262,7 @@ impl<W: Write + Seek> SceneRecorder<W> {
                 deletions.push(fg::SceneEntityDeletion {
                     timestamp: Some(timestamp),
                     r#type: fg::scene_entity_deletion::Type::MatchingId as i32,
-                    id: format!("fragment-{id}"),
+                    id: crate::mesh::group_name(FragmentId(id)),
                 });
             }
         }

@@ -1,7 +1,7 @@
 //! The three views of a frame, as in the paper's Fig. 7: the masses, the topology (sewn and unsewn
 //! faces in distinct colours), and the geometry (the final surfaces).
 
-use crate::mesh::{Affectation, AffectationError, FaceClass, FragmentRange, Mesh};
+use crate::mesh::{Affectation, AffectationError, FaceClass, FragmentRange, INTERIOR, Mesh};
 use common::ids::{FragmentId, MassId};
 use common::lattice::{CORNERS, FACE_CORNERS, FACES};
 use common::payload::{BoundaryFace, ModelMass, Position, face_kind};
@@ -175,12 +175,22 @@ pub enum FrameError {
 }
 
 /// Builds the mesh of a frame in the chosen [`View`], reusing buffers between frames.
+///
+/// The topology and masses views draw every entity; entities are grouped by the fragment their
+/// boundary faces name, and the entities without a boundary face (fully sewn, so inside some
+/// fragment) form a last group, [`INTERIOR`].
 #[derive(Debug)]
 pub struct FrameBuilder {
     view: View,
     affectation: Affectation,
     mesh: Mesh,
     face_classes: Vec<u8>,
+    /// Per entity: its fragment, or `u32::MAX` when no boundary face names it.
+    entity_fragment: Vec<u32>,
+    /// Entities per group key (fragment id, interior last), then group ends.
+    counts: Vec<u32>,
+    /// Entities grouped by key.
+    order: Vec<u32>,
     /// Fraction of its size a volume keeps in the topology and masses views.
     shrink: f32,
     /// Half-size of a mass marker, metres.
@@ -195,6 +205,9 @@ impl FrameBuilder {
             affectation: Affectation::new(),
             mesh: Mesh::default(),
             face_classes: Vec::new(),
+            entity_fragment: Vec::new(),
+            counts: Vec::new(),
+            order: Vec::new(),
             shrink: 0.8,
             marker: 0.12 * edge_length.abs().max(f32::MIN_POSITIVE),
         }
@@ -227,20 +240,43 @@ impl FrameBuilder {
                 masses,
             });
         }
-        match self.view {
-            View::Geometry => Ok(self.affectation.build(faces, positions)?),
-            View::Topology => {
-                self.classify(faces, entities)?;
-                self.topology(positions, entities);
-                Ok(&self.mesh)
-            }
-            View::Masses => {
-                // Validate the faces the same way, so every view rejects the same bad input.
-                self.classify(faces, entities)?;
-                self.masses(positions, entities);
-                Ok(&self.mesh)
-            }
+        if self.view == View::Geometry {
+            return Ok(self.affectation.build(faces, positions)?);
         }
+        self.classify(faces, entities)?;
+        self.group(entities.len());
+        self.mesh.clear();
+        let order = core::mem::take(&mut self.order);
+        let mut start = 0;
+        while start < order.len() {
+            let key = self.entity_fragment[order[start] as usize];
+            let end = self.counts[(key.min(entities.len() as u32)) as usize] as usize;
+            let range = FragmentRange {
+                fragment: if key == u32::MAX {
+                    INTERIOR
+                } else {
+                    FragmentId(key)
+                },
+                vertex_start: self.mesh.positions.len() as u32,
+                vertex_count: 0,
+                triangle_start: self.mesh.triangles.len() as u32,
+                triangle_count: 0,
+            };
+            for &e in &order[start..end] {
+                match self.view {
+                    View::Topology => self.topology_entity(positions, entities, e as usize),
+                    _ => self.masses_entity(positions, entities, e as usize),
+                }
+            }
+            self.mesh.fragments.push(FragmentRange {
+                vertex_count: self.mesh.positions.len() as u32 - range.vertex_start,
+                triangle_count: self.mesh.triangles.len() as u32 - range.triangle_start,
+                ..range
+            });
+            start = end;
+        }
+        self.order = order;
+        Ok(&self.mesh)
     }
 
     fn classify(
@@ -251,6 +287,8 @@ impl FrameBuilder {
         self.face_classes.clear();
         self.face_classes
             .resize(entities.len() * FACES, FaceClass::Sewn.as_u8());
+        self.entity_fragment.clear();
+        self.entity_fragment.resize(entities.len(), u32::MAX);
         for (i, f) in faces.iter().enumerate() {
             if f.entity.index() >= entities.len() {
                 return Err(FrameError::EntityOutOfRange {
@@ -258,6 +296,14 @@ impl FrameBuilder {
                     entity: f.entity.0,
                     entities: entities.len(),
                 });
+            }
+            if f.fragment.index() >= entities.len() {
+                return Err(AffectationError::FragmentOutOfRange {
+                    face: i,
+                    fragment: f.fragment,
+                    limit: entities.len(),
+                }
+                .into());
             }
             if f.face as usize >= FACES {
                 return Err(FrameError::FaceIndex {
@@ -273,8 +319,29 @@ impl FrameBuilder {
                 }
             };
             self.face_classes[f.entity.index() * FACES + f.face as usize] = class.as_u8();
+            self.entity_fragment[f.entity.index()] = f.fragment.0;
         }
         Ok(())
+    }
+
+    /// Counting sort of the entities by group key (fragment id; interior = `n`, last).
+    fn group(&mut self, n: usize) {
+        let key = |f: u32| (f as usize).min(n);
+        self.counts.clear();
+        self.counts.resize(n + 2, 0);
+        for &f in &self.entity_fragment {
+            self.counts[key(f) + 1] += 1;
+        }
+        for i in 1..self.counts.len() {
+            self.counts[i] += self.counts[i - 1];
+        }
+        self.order.clear();
+        self.order.resize(n, 0);
+        for (e, &f) in self.entity_fragment.iter().enumerate() {
+            let slot = &mut self.counts[key(f)];
+            self.order[*slot as usize] = e as u32;
+            *slot += 1;
+        }
     }
 
     fn shrunk_corners(
@@ -292,22 +359,18 @@ impl FrameBuilder {
         p.map(|q| [0, 1, 2].map(|a| c[a] + self.shrink * (q[a] - c[a])))
     }
 
-    fn topology(&mut self, positions: &[Position], entities: &EntityTable) {
-        self.mesh.clear();
-        for e in 0..entities.len() {
-            let corners = self.shrunk_corners(positions, entities.masses(e));
-            let base = self.mesh.positions.len() as u32;
-            self.mesh.positions.extend_from_slice(&corners);
-            for (f, fc) in FACE_CORNERS.iter().enumerate() {
-                let class =
-                    FaceClass::from_u8(self.face_classes[e * FACES + f]).unwrap_or(FaceClass::Sewn);
-                self.mesh.push_quad(fc.map(|c| base + c as u32), class);
-            }
+    fn topology_entity(&mut self, positions: &[Position], entities: &EntityTable, e: usize) {
+        let corners = self.shrunk_corners(positions, entities.masses(e));
+        let base = self.mesh.positions.len() as u32;
+        self.mesh.positions.extend_from_slice(&corners);
+        for (f, fc) in FACE_CORNERS.iter().enumerate() {
+            let class =
+                FaceClass::from_u8(self.face_classes[e * FACES + f]).unwrap_or(FaceClass::Sewn);
+            self.mesh.push_quad(fc.map(|c| base + c as u32), class);
         }
-        self.whole_model_group();
     }
 
-    fn masses(&mut self, positions: &[Position], entities: &EntityTable) {
+    fn masses_entity(&mut self, positions: &[Position], entities: &EntityTable, e: usize) {
         // Octahedron: +x −x +y −y +z −z, faces counter-clockwise seen from outside.
         const TRIS: [[u32; 3]; 8] = [
             [0, 2, 4],
@@ -319,39 +382,23 @@ impl FrameBuilder {
             [3, 1, 5],
             [0, 3, 5],
         ];
-        self.mesh.clear();
         let r = self.marker;
-        for e in 0..entities.len() {
-            let corners = self.shrunk_corners(positions, entities.masses(e));
-            for [x, y, z] in corners {
-                let base = self.mesh.positions.len() as u32;
-                self.mesh.positions.extend_from_slice(&[
-                    [x + r, y, z],
-                    [x - r, y, z],
-                    [x, y + r, z],
-                    [x, y - r, z],
-                    [x, y, z + r],
-                    [x, y, z - r],
-                ]);
-                for t in TRIS {
-                    self.mesh.triangles.push(t.map(|i| base + i));
-                    self.mesh.classes.push(FaceClass::Mass.as_u8());
-                }
-                self.mesh.face_count += 1;
+        let corners = self.shrunk_corners(positions, entities.masses(e));
+        for [x, y, z] in corners {
+            let base = self.mesh.positions.len() as u32;
+            self.mesh.positions.extend_from_slice(&[
+                [x + r, y, z],
+                [x - r, y, z],
+                [x, y + r, z],
+                [x, y - r, z],
+                [x, y, z + r],
+                [x, y, z - r],
+            ]);
+            for t in TRIS {
+                self.mesh.triangles.push(t.map(|i| base + i));
+                self.mesh.classes.push(FaceClass::Mass.as_u8());
             }
-        }
-        self.whole_model_group();
-    }
-
-    fn whole_model_group(&mut self) {
-        if !self.mesh.triangles.is_empty() {
-            self.mesh.fragments.push(FragmentRange {
-                fragment: FragmentId(0),
-                vertex_start: 0,
-                vertex_count: self.mesh.positions.len() as u32,
-                triangle_start: 0,
-                triangle_count: self.mesh.triangles.len() as u32,
-            });
+            self.mesh.face_count += 1;
         }
     }
 }

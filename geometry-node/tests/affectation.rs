@@ -167,6 +167,28 @@ fn topology_and_masses_views_are_closed_volumes() {
         6 * b.entity_count() - b.intact_faces().len() - 8
     );
 
+    // Grouped by fragment: the entities left of the plane, then the others.
+    let groups: Vec<String> = (0..mesh.fragments.len())
+        .map(|g| mesh.group_name(g))
+        .collect();
+    assert_eq!(groups, ["fragment-0", "fragment-1"]);
+
+    // Entities without a boundary face form the last group.
+    let cube = BoxModel::new(4, 4, 4, 1.0);
+    let cube_entities = EntityTable::from_model(&cube.model_masses(), cube.entity_count()).unwrap();
+    let mesh = FrameBuilder::new(View::Topology, 1.0)
+        .build(&cube.intact_faces(), &cube.rest_positions(), &cube_entities)
+        .unwrap()
+        .clone();
+    let groups: Vec<(String, u32)> = (0..mesh.fragments.len())
+        .map(|g| (mesh.group_name(g), mesh.fragments[g].triangle_count / 12))
+        .collect();
+    assert_eq!(
+        groups,
+        [("fragment-0".into(), 64 - 8), ("interior".into(), 8)]
+    );
+    assert_closed_and_positive(&mesh);
+
     let mut masses = FrameBuilder::new(View::Masses, 1.0);
     let mesh = masses.build(&faces, &positions, &entities).unwrap();
     assert_eq!(mesh.face_count, b.mass_count());

@@ -487,3 +487,28 @@ fn live_mode_takes_the_latest_frame_and_never_acknowledges() {
     remove_leftovers(&run);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn bad_command_lines_fail_with_a_clear_message() {
+    let run = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_geometry-node"))
+            .args(args)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        (o.status, String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (status, err) = run(&["--run-id", "no spaces allowed"]);
+    assert!(!status.success());
+    assert!(
+        err.contains("--run-id") && err.contains("[A-Za-z0-9_-]"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    let (status, err) = run(&["--view", "wireframe"]);
+    assert!(!status.success());
+    assert!(
+        err.contains("wireframe") && err.contains("geometry"),
+        "{err}"
+    );
+}
