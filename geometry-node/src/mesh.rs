@@ -223,7 +223,7 @@ impl Mesh {
 }
 
 /// Why a frame could not be built. Messages name the face and the offending id.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AffectationError {
     /// A face names a mass beyond the evolution sample.
     #[error(
@@ -260,6 +260,16 @@ pub enum AffectationError {
         fragment: FragmentId,
         /// Bound.
         limit: usize,
+    },
+    /// A face's corner has a non-finite position (the physics diverged).
+    #[error("boundary face {face}: mass {mass} has a non-finite position {position:?}")]
+    NonFinite {
+        /// Index of the face.
+        face: usize,
+        /// The mass.
+        mass: MassId,
+        /// Its position.
+        position: [f32; 3],
     },
     /// A face's kind is neither exterior nor crack.
     #[error("boundary face {face}: unknown kind {kind} (expected 0 = exterior or 1 = crack)")]
@@ -320,7 +330,7 @@ impl Affectation {
         }
         let mut max_fragment = 0;
         for (i, f) in faces.iter().enumerate() {
-            validate(i, f, n)?;
+            validate(i, f, positions)?;
             max_fragment = max_fragment.max(f.fragment.index());
         }
         self.mesh.clear();
@@ -365,10 +375,9 @@ impl Affectation {
         faces: &[BoundaryFace],
         positions: &[Position],
     ) -> Result<bool, AffectationError> {
-        let n = positions.len();
         let mut current: Option<(FragmentRange, u64)> = None;
         for (i, f) in faces.iter().enumerate() {
-            validate(i, f, n)?;
+            validate(i, f, positions)?;
             let stamp = match current {
                 Some((range, stamp)) if range.fragment == f.fragment => stamp,
                 Some((range, _)) if range.fragment > f.fragment => return Ok(false),
@@ -439,15 +448,23 @@ impl Affectation {
     }
 }
 
-/// Checks one face's ids against an evolution sample of `n` positions.
+/// Checks one face's ids, and its corners' positions, against an evolution sample.
 #[inline]
-fn validate(i: usize, f: &BoundaryFace, n: usize) -> Result<(), AffectationError> {
+fn validate(i: usize, f: &BoundaryFace, positions: &[Position]) -> Result<(), AffectationError> {
+    let n = positions.len();
     for k in 0..4 {
-        if f.masses[k].index() >= n {
+        let Some(p) = positions.get(f.masses[k].index()) else {
             return Err(AffectationError::MassOutOfRange {
                 face: i,
                 mass: f.masses[k],
                 positions: n,
+            });
+        };
+        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+            return Err(AffectationError::NonFinite {
+                face: i,
+                mass: f.masses[k],
+                position: p.to_array(),
             });
         }
         if f.vertices[k].index() >= n {
@@ -525,6 +542,17 @@ mod tests {
         faces[0].kind = 7;
         let e = Affectation::new().build(&faces, &positions).unwrap_err();
         assert!(e.to_string().contains("kind 7"), "{e}");
+    }
+
+    #[test]
+    fn non_finite_positions_are_refused() {
+        let (faces, mut positions) = quad_faces();
+        positions[5].y = f32::NAN;
+        let e = Affectation::new().build(&faces, &positions).unwrap_err();
+        assert!(
+            e.to_string().contains("mass 5") && e.to_string().contains("non-finite"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -141,7 +141,7 @@ impl EntityTable {
 }
 
 /// A view's frame could not be built.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FrameError {
     /// The geometry could not be built.
     #[error(transparent)]
@@ -163,6 +163,14 @@ pub enum FrameError {
         face: usize,
         /// Its local index.
         index: u8,
+    },
+    /// A mass has a non-finite position (the physics diverged).
+    #[error("mass {mass} has a non-finite position {position:?}")]
+    NonFinite {
+        /// The mass.
+        mass: u32,
+        /// Its position.
+        position: [f32; 3],
     },
     /// The evolution sample has fewer positions than the model has masses.
     #[error("the evolution sample has {positions} positions, the model has {masses} masses")]
@@ -244,6 +252,15 @@ impl FrameBuilder {
             return Ok(self.affectation.build(faces, positions)?);
         }
         self.classify(faces, entities)?;
+        if let Some(m) = positions[..masses]
+            .iter()
+            .position(|p| !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()))
+        {
+            return Err(FrameError::NonFinite {
+                mass: m as u32,
+                position: positions[m].to_array(),
+            });
+        }
         self.group(entities.len());
         self.mesh.clear();
         let order = core::mem::take(&mut self.order);
