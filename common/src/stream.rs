@@ -513,8 +513,11 @@ impl<S: StreamSpec> Writer<S> {
         self.notifier.notify().map_err(|e| self.io("notify", e))
     }
 
-    /// Delivers history to readers that joined since the last send. A writer that sends rarely (the
-    /// model) calls this periodically, or late readers never get the history.
+    /// Delivers history to readers that joined since the last send. iceoryx2 delivers history only
+    /// inside the writer's `send` or `update_connections`: a writer that sends rarely (the model, a
+    /// topology frame while no split happens, positions while the producer waits for frame
+    /// acknowledgements) must call this in every wait loop, or a reader that joins meanwhile waits
+    /// forever for a sample that is already in history.
     pub fn update_connections(&self) -> Result<(), StreamError> {
         self.publisher
             .update_connections()
