@@ -168,6 +168,9 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
     let mut no_writer_since: Option<Instant> = None;
     let mut published = topo.split_events();
     loop {
+        // A geometry node that joins while we idle gets the latest frame from history only when
+        // the writer updates its connections.
+        writer.update_connections()?;
         if stop.load(Ordering::Relaxed) {
             info!(events = topo.split_events(), "stopping on signal");
             break;
