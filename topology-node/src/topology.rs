@@ -346,27 +346,47 @@ impl Topology {
         // n masses, n distinct corners out of n: every corner is claimed.
         check_unions(&unions).map_err(|(mass, union)| ModelError::BadUnion { mass, union })?;
 
-        // Every volume is the same 48-dart template shifted by 48·e (calloc'd, written once).
+        let partner = match_faces(entity_count, &mass_at, &unions)?;
+        // Every volume is the same 48-dart template shifted by 48·e, and α3 links each matched
+        // face to its partner: each array is written once, sequentially, into memory hinted for
+        // huge pages (37.6 MB for 70×70×10: first-touch page faults would dominate otherwise).
         let darts = n * 6;
         let alpha: [Vec<u32>; 4] = core::array::from_fn(|i| {
-            let mut a = vec![0u32; darts];
-            for (e, volume) in a.chunks_exact_mut(DARTS_PER_VOLUME).enumerate() {
-                let base = (e * DARTS_PER_VOLUME) as u32;
-                for (x, t) in volume.iter_mut().zip(&VOLUME_TEMPLATE) {
-                    *x = t[i] + base;
+            let mut a = huge_page_vec(darts);
+            if i < 3 {
+                a.extend((0..darts).map(|d| {
+                    let l = d % DARTS_PER_VOLUME;
+                    VOLUME_TEMPLATE[l][i] + (d - l) as u32
+                }));
+            } else {
+                let mut face = [0u32; DARTS_PER_FACE];
+                for (i, &code) in partner.iter().enumerate() {
+                    link_face(&mut face, (i * DARTS_PER_FACE) as u32, code);
+                    a.extend_from_slice(&face);
                 }
             }
             a
         });
+        let mut free_faces = vec![0b11_1111u8; entity_count];
+        let mut original = vec![0u8; entity_count];
+        let mut boundary_count = entity_count * FACES;
+        for (i, &p) in partner.iter().enumerate() {
+            if p != NO_PARTNER {
+                free_faces[i / FACES] &= !(1 << (i % FACES));
+                original[i / FACES] |= 1 << (i % FACES);
+                boundary_count -= 1;
+            }
+        }
+        drop(partner);
         let mut topo = Self {
             gmap: GMap3::from_arrays(alpha),
             entity_count,
             mass_at,
             corner_of,
             unions,
-            free_faces: vec![0b11_1111; entity_count],
-            original: vec![0; entity_count],
-            boundary_count: entity_count * FACES,
+            free_faces,
+            original,
+            boundary_count,
             next_sequence: 0,
             last_step: 0,
             faces_unsewn: 0,
@@ -377,7 +397,6 @@ impl Topology {
             fragment_count: 0,
             fragments_dirty: true,
         };
-        topo.sew_shared_faces()?;
         topo.refresh();
         Ok(topo)
     }
@@ -385,127 +404,7 @@ impl Topology {
     /// The 4 corner unions of a face.
     #[inline]
     fn face_unions(&self, e: usize, f: usize) -> [u32; 4] {
-        let c = &FACE_CORNERS[f];
-        let u = |k: usize| self.unions[self.mass_at[e * CORNERS + c[k] as usize].index()].0;
-        [u(0), u(1), u(2), u(3)]
-    }
-
-    /// Finds the faces that share their 4 corner unions and sews them. Faces are bucketed by their
-    /// smallest corner union (a counting sort), then matched within each small bucket.
-    fn sew_shared_faces(&mut self) -> Result<(), ModelError> {
-        let faces = self.entity_count * FACES;
-        let n = self.unions.len();
-        let mut keys: Vec<[u32; 4]> = Vec::with_capacity(faces);
-        let mut start = vec![0u32; n + 1];
-        for e in 0..self.entity_count {
-            for f in 0..FACES {
-                let k = sort4(self.face_unions(e, f));
-                if k[0] == k[1] || k[1] == k[2] || k[2] == k[3] {
-                    return Err(ModelError::CollapsedFace {
-                        entity: e as u32,
-                        face: f as u32,
-                    });
-                }
-                start[k[0] as usize + 1] += 1;
-                keys.push(k);
-            }
-        }
-        for i in 0..n {
-            start[i + 1] += start[i];
-        }
-        let mut fill = start.clone();
-        let mut order = vec![0u32; faces];
-        for (i, k) in keys.iter().enumerate() {
-            let slot = &mut fill[k[0] as usize];
-            order[*slot as usize] = i as u32;
-            *slot += 1;
-        }
-        drop(fill);
-        for b in 0..n {
-            let bucket = &order[start[b] as usize..start[b + 1] as usize];
-            for (x, &i) in bucket.iter().enumerate() {
-                let mut partner = None;
-                for &j in &bucket[x + 1..] {
-                    if keys[i as usize] == keys[j as usize] {
-                        if partner.is_some() {
-                            return Err(ModelError::NonManifold {
-                                entity: i / FACES as u32,
-                                face: i % FACES as u32,
-                            });
-                        }
-                        partner = Some(j);
-                    }
-                }
-                if let Some(j) = partner {
-                    // A third face matching `j` would have been caught from `j`'s side only if it
-                    // came after `j`: faces before `i` matching `i` were paired already.
-                    if self.original[i as usize / FACES] & (1 << (i as usize % FACES)) != 0 {
-                        return Err(ModelError::NonManifold {
-                            entity: i / FACES as u32,
-                            face: i % FACES as u32,
-                        });
-                    }
-                    self.sew_pair(i as usize, j as usize)?;
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// Sews face `i = 6·A + f` to face `j = 6·B + g`, which share their 4 corner unions.
-    fn sew_pair(&mut self, i: usize, j: usize) -> Result<(), ModelError> {
-        let (a, f) = (i / FACES, i % FACES);
-        let (b, g) = (j / FACES, j % FACES);
-        let mismatch = ModelError::Mismatch {
-            a_entity: a as u32,
-            a_face: f as u32,
-            b_entity: b as u32,
-            b_face: g as u32,
-        };
-        if a == b {
-            return Err(mismatch);
-        }
-        let ua = self.face_unions(a, f);
-        let ub = self.face_unions(b, g);
-        let pos = |u: u32| ub.iter().position(|&x| x == u);
-        let (Some(p0), Some(p1)) = (pos(ua[0]), pos(ua[1])) else {
-            return Err(mismatch);
-        };
-        // Position in B's face of A's face corner q: B's face runs the other way round seen from
-        // A, or the same way if the model mirrors an entity; anything else is a twisted match.
-        let forward = p1 == (p0 + 1) % 4;
-        if !(forward || p0 == (p1 + 1) % 4) || ub[(p0 + 2) % 4] != ua[2] {
-            return Err(mismatch);
-        }
-        let position = |q: usize| {
-            if forward {
-                (p0 + q) % 4
-            } else {
-                (p0 + 4 - q) % 4
-            }
-        };
-        // The darts are fresh (3-free) and the corners match, so the faces are 3-sewable by
-        // construction: link the 8 pairs directly (what `sew::<3>` would do after its walk).
-        for k in 0..4 {
-            for end in 0..2 {
-                let (q, q_other) = ((k + end) % 4, (k + 1 - end) % 4);
-                let (pb, pb_other) = (position(q), position(q_other));
-                let lb = if pb_other == (pb + 1) % 4 {
-                    local_dart(g, pb, 0)
-                } else {
-                    local_dart(g, pb_other, 1)
-                };
-                let x = DartId(dart_of(a, local_dart(f, k, end)) as u32);
-                let y = DartId(dart_of(b, lb) as u32);
-                self.gmap.link_alpha::<3>(x, y);
-            }
-        }
-        self.free_faces[a] &= !(1 << f);
-        self.free_faces[b] &= !(1 << g);
-        self.original[a] |= 1 << f;
-        self.original[b] |= 1 << g;
-        self.boundary_count -= 2;
-        Ok(())
+        face_unions(&self.mass_at, &self.unions, e, f)
     }
 
     #[inline]
@@ -1214,6 +1113,178 @@ impl Topology {
     }
 }
 
+/// An empty vector with room for `len` elements whose pages the kernel is asked to back with
+/// transparent huge pages (a hint: without them, ordinary pages).
+fn huge_page_vec(len: usize) -> Vec<u32> {
+    let v: Vec<u32> = Vec::with_capacity(len);
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let p = v.as_ptr() as usize;
+        let start = p.next_multiple_of(HUGE);
+        let end = (p + len * core::mem::size_of::<u32>()) & !(HUGE - 1);
+        if end > start
+            && let Some(addr) = core::ptr::NonNull::new(start as *mut core::ffi::c_void)
+        {
+            // SAFETY: [start, end) lies inside the vector's own allocation (capacity `len`), and
+            // MADV_HUGEPAGE is advisory: it changes neither the mapping's contents nor its
+            // validity. A refusal (no THP support) is harmless and ignored.
+            let _ = unsafe {
+                nix::sys::mman::madvise(
+                    addr,
+                    end - start,
+                    nix::sys::mman::MmapAdvise::MADV_HUGEPAGE,
+                )
+            };
+        }
+    }
+    v
+}
+
+/// No α3 partner: the face is on the exterior.
+const NO_PARTNER: u32 = u32::MAX;
+
+/// The 4 corner unions of face `f` of entity `e`.
+#[inline]
+fn face_unions(mass_at: &[MassId], unions: &[UnionId], e: usize, f: usize) -> [u32; 4] {
+    let c = &FACE_CORNERS[f];
+    let u = |k: usize| unions[mass_at[e * CORNERS + c[k] as usize].index()].0;
+    [u(0), u(1), u(2), u(3)]
+}
+
+/// Finds, for every face `6·e + f`, the other entity's face that shares its 4 corner unions, if
+/// any: `NO_PARTNER`, or `(6·b + g) << 3 | p0 << 1 | forward` where `p0` is the position in the
+/// partner's face of this face's corner 0 and `forward` whether the partner's corners run the same
+/// way. Faces are bucketed by their smallest corner union (a counting sort), then matched within
+/// each small bucket.
+fn match_faces(
+    entity_count: usize,
+    mass_at: &[MassId],
+    unions: &[UnionId],
+) -> Result<Vec<u32>, ModelError> {
+    let faces = entity_count * FACES;
+    let n = unions.len();
+    let mut keys: Vec<[u32; 4]> = Vec::with_capacity(faces);
+    let mut start = vec![0u32; n + 1];
+    for e in 0..entity_count {
+        for f in 0..FACES {
+            let k = sort4(face_unions(mass_at, unions, e, f));
+            if k[0] == k[1] || k[1] == k[2] || k[2] == k[3] {
+                return Err(ModelError::CollapsedFace {
+                    entity: e as u32,
+                    face: f as u32,
+                });
+            }
+            start[k[0] as usize + 1] += 1;
+            keys.push(k);
+        }
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut order = vec![0u32; faces];
+    for (i, k) in keys.iter().enumerate() {
+        let slot = &mut fill[k[0] as usize];
+        order[*slot as usize] = i as u32;
+        *slot += 1;
+    }
+    drop(fill);
+    let mut partner = vec![NO_PARTNER; faces];
+    for b in 0..n {
+        let bucket = &order[start[b] as usize..start[b + 1] as usize];
+        for (x, &i) in bucket.iter().enumerate() {
+            let non_manifold = ModelError::NonManifold {
+                entity: i / FACES as u32,
+                face: i % FACES as u32,
+            };
+            let mut found = None;
+            for &j in &bucket[x + 1..] {
+                if keys[i as usize] == keys[j as usize] {
+                    if found.is_some() {
+                        return Err(non_manifold);
+                    }
+                    found = Some(j as usize);
+                }
+            }
+            if let Some(j) = found {
+                // Faces before `i` that match it were paired with it already: a third face.
+                if partner[i as usize] != NO_PARTNER {
+                    return Err(non_manifold);
+                }
+                let i = i as usize;
+                partner[i] = orient(mass_at, unions, i, j)?;
+                partner[j] = orient(mass_at, unions, j, i)?;
+            }
+        }
+    }
+    Ok(partner)
+}
+
+/// The match code of face `i = 6·A + f` against face `j = 6·B + g` (see [`match_faces`]).
+fn orient(mass_at: &[MassId], unions: &[UnionId], i: usize, j: usize) -> Result<u32, ModelError> {
+    let (a, f) = (i / FACES, i % FACES);
+    let (b, g) = (j / FACES, j % FACES);
+    let mismatch = ModelError::Mismatch {
+        a_entity: a as u32,
+        a_face: f as u32,
+        b_entity: b as u32,
+        b_face: g as u32,
+    };
+    if a == b {
+        return Err(mismatch);
+    }
+    let ua = face_unions(mass_at, unions, a, f);
+    let ub = face_unions(mass_at, unions, b, g);
+    let pos = |u: u32| ub.iter().position(|&x| x == u);
+    let (Some(p0), Some(p1)) = (pos(ua[0]), pos(ua[1])) else {
+        return Err(mismatch);
+    };
+    // B's face runs the other way round seen from A (or the same way if the model mirrors an
+    // entity); anything else is a twisted match.
+    let forward = p1 == (p0 + 1) % 4;
+    if !(forward || p0 == (p1 + 1) % 4) || ub[(p0 + 2) % 4] != ua[2] {
+        return Err(mismatch);
+    }
+    Ok(((j as u32) << 3) | ((p0 as u32) << 1) | u32::from(forward))
+}
+
+/// Writes α3 of one face's 8 darts (`first` = the face's first dart): to the partner's darts at the
+/// same nodes and edges, or to themselves (3-free). This is what `sew::<3>` does after its walk,
+/// done arithmetically from the layout.
+#[inline]
+fn link_face(face: &mut [u32], first: u32, code: u32) {
+    if code == NO_PARTNER {
+        for (k, x) in face.iter_mut().enumerate() {
+            *x = first + k as u32;
+        }
+        return;
+    }
+    let j = (code >> 3) as usize;
+    let (b, g) = (j / FACES, j % FACES);
+    let p0 = ((code >> 1) & 3) as usize;
+    let forward = code & 1 == 1;
+    let position = |q: usize| {
+        if forward {
+            (p0 + q) % 4
+        } else {
+            (p0 + 4 - q) % 4
+        }
+    };
+    for k in 0..4 {
+        for end in 0..2 {
+            let (q, q_other) = ((k + end) % 4, (k + 1 - end) % 4);
+            let (pb, pb_other) = (position(q), position(q_other));
+            let lb = if pb_other == (pb + 1) % 4 {
+                local_dart(g, pb, 0)
+            } else {
+                local_dart(g, pb_other, 1)
+            };
+            face[2 * k + end] = dart_of(b, lb) as u32;
+        }
+    }
+}
+
 /// Iterator over the boundary faces (see [`Topology::boundary_faces`]).
 #[derive(Debug, Clone)]
 pub struct BoundaryFaces<'a> {
@@ -1550,6 +1621,33 @@ mod tests {
             topo.is_valid(),
             Err(InvalidTopology::SewnApart { .. }) | Err(InvalidTopology::Union { .. })
         ));
+    }
+
+    #[test]
+    fn construction_links_exactly_what_sew3_links() {
+        // Rebuild the 3×2×2 box's α3 with the G-map vocabulary: free every face, then `sew::<3>`
+        // each originally sewn pair from one dart pair; the arrays must be identical.
+        let model = box_model(3, 2, 2);
+        let topo = build(&model);
+        let mut g = topo.gmap().clone();
+        for d in 0..g.dart_count() as u32 {
+            let d = DartId(d);
+            if !g.is_free::<3>(d) {
+                g.unsew::<3>(d).unwrap();
+            }
+        }
+        for e in 0..topo.entity_count() {
+            for f in 0..FACES {
+                let d = topo.face_dart(EntityId(e as u32), f);
+                let other = topo.gmap().alpha::<3>(d);
+                if other != d && g.is_free::<3>(d) {
+                    assert!(g.is_sewable::<3>(d, other));
+                    g.sew::<3>(d, other).unwrap();
+                }
+            }
+        }
+        assert_eq!(g.alpha_array(3), topo.gmap().alpha_array(3));
+        assert!(g.is_valid().is_ok());
     }
 
     #[test]
