@@ -5,8 +5,8 @@ use common::ids::{EntityId, UnionId};
 use common::lattice::{FACE_CORNERS, FACES, corner_across, face_axis, opposite_face};
 use common::payload::face_kind;
 use proptest::prelude::*;
-use topology_node::Topology;
 use topology_node::fixtures::{Model, UnionTracker, box_model, voxel_model};
+use topology_node::{Orbit, Topology};
 
 /// Reference sewing state: for a voxel model, the neighbour of cell `e` across face `f`, and whether
 /// the face should be sewn given the unions (all 4 corner pairs in the same union).
@@ -178,5 +178,78 @@ proptest! {
         topo.is_valid().expect("valid");
         prop_assert_eq!(topo.boundary_face_count(), 6 * cells.len());
         prop_assert_eq!(topo.fragment_count(), cells.len());
+    }
+
+    #[test]
+    fn a_box_has_the_cells_of_its_lattice(nx in 1u32..6, ny in 1u32..5, nz in 1u32..4) {
+        let model = box_model(nx, ny, nz);
+        let topo = Topology::from_model(&model.header, &model.masses).expect("model builds");
+        prop_assert!(topo.is_valid().is_ok());
+        let mut g = topo.gmap().clone();
+        let (x, y, z) = (nx as usize, ny as usize, nz as usize);
+        let v = (x + 1) * (y + 1) * (z + 1);
+        let e = x * (y + 1) * (z + 1) + (x + 1) * y * (z + 1) + (x + 1) * (y + 1) * z;
+        let f = (x + 1) * y * z + x * (y + 1) * z + x * y * (z + 1);
+        prop_assert_eq!(g.count_orbits(Orbit::VERTEX), Ok(v));
+        prop_assert_eq!(g.count_orbits(Orbit::EDGE), Ok(e));
+        prop_assert_eq!(g.count_orbits(Orbit::CELL_FACE), Ok(f));
+        prop_assert_eq!(g.count_orbits(Orbit::VOLUME), Ok(x * y * z));
+        prop_assert_eq!(topo.boundary_face_count(), 2 * (x * y + y * z + x * z));
+    }
+
+    #[test]
+    fn a_gap_repaired_mid_stream_reaches_the_incremental_state(
+        choices in proptest::collection::vec((any::<u16>(), any::<u8>()), 2..120),
+        cut in any::<proptest::sample::Index>(),
+        resume in any::<proptest::sample::Index>(),
+    ) {
+        let model = box_model(4, 3, 2);
+        let mut tracker = UnionTracker::new(&model.masses);
+        let mut events = Vec::new();
+        let mut snapshots = Vec::new();
+        for (n, &(pick, bits)) in choices.iter().enumerate() {
+            let us = tracker.splittable();
+            if us.is_empty() {
+                break;
+            }
+            let u = us[pick as usize % us.len()];
+            if let Some(ev) = tracker.split(u, n as u64, |i| u32::from((bits >> i) & 1)) {
+                events.push(ev);
+            }
+            snapshots.push((tracker.split_events(), tracker.unions().to_vec()));
+        }
+        prop_assume!(!events.is_empty());
+        let mut full = Topology::from_model(&model.header, &model.masses).expect("model");
+        for ev in &events {
+            full.apply(ev).expect("applies");
+        }
+        // Apply a prefix, miss some events, resync from a snapshot taken later, then go on.
+        let mut gappy = Topology::from_model(&model.header, &model.masses).expect("model");
+        let a = cut.index(events.len());
+        for ev in &events[..a] {
+            gappy.apply(ev).expect("applies");
+        }
+        let later: Vec<_> = snapshots.iter().filter(|s| s.0 as usize > a).collect();
+        prop_assume!(!later.is_empty());
+        let (k, unions) = later[resume.index(later.len())];
+        // The first event after the missed ones is refused as a gap.
+        if (*k as usize) - 1 > a {
+            let gap = gappy.apply(&events[*k as usize - 1]);
+            prop_assert!(
+                matches!(gap, Err(topology_node::topology::ApplyError::Gap { .. })),
+                "{:?}",
+                gap
+            );
+        }
+        gappy.resync(unions, *k, 0).expect("resync");
+        for ev in &events {
+            let r = gappy.apply(ev).expect("skips or applies");
+            prop_assert_eq!(r.skipped, ev.sequence < *k);
+        }
+        full.refresh();
+        gappy.refresh();
+        prop_assert!(gappy.is_valid().is_ok());
+        prop_assert!(full.boundary_faces().eq(gappy.boundary_faces()));
+        prop_assert_eq!(full.split_events(), gappy.split_events());
     }
 }
