@@ -767,6 +767,30 @@ pub struct Recording {
     pub ends_with_end_of_run: bool,
     /// The end-of-run split batch is recorded.
     pub has_end_split_batch: bool,
+    /// The model's masses.
+    masses: Vec<ModelMass>,
+    /// Every split batch and evolution sample, decoded at verification (when they fit
+    /// [`PRELOAD_BUDGET`]), so a replay publishes them with one copy each.
+    preloaded: Option<Vec<Preloaded>>,
+}
+
+/// Recordings whose messages (uncompressed) fit this many bytes are decoded into memory once, at
+/// verification; larger ones are decompressed again while replaying (slower, constant memory).
+pub const PRELOAD_BUDGET: u64 = 4 << 30;
+
+#[derive(Debug)]
+enum Preloaded {
+    Splits(SplitBatchHeader, Vec<SplitEvent>),
+    Evolution(EvolutionHeader, Vec<Position>),
+}
+
+/// A split batch or an evolution sample of a recording, decoded.
+#[derive(Debug)]
+pub enum Sample<'a> {
+    /// A split batch.
+    Splits(SplitBatchHeader, Cow<'a, [SplitEvent]>),
+    /// An evolution sample.
+    Evolution(EvolutionHeader, Cow<'a, [Position]>),
 }
 
 /// One message of a recording, decoded by channel.
@@ -814,12 +838,17 @@ impl Recording {
     /// Reads and fully verifies a recording. Any damage gives one error naming the file and what is
     /// wrong.
     pub fn open(path: &Path) -> Result<Self, RecordingError> {
-        let bytes = std::fs::read(path)
-            .map_err(|e| RecordingError::new(path, format!("cannot read the file: {e}")))?;
-        Self::verify(path, bytes)
+        Self::open_with_budget(path, PRELOAD_BUDGET)
     }
 
-    fn verify(path: &Path, bytes: Vec<u8>) -> Result<Self, RecordingError> {
+    /// As [`Recording::open`], decoding the messages into memory only if they fit `budget` bytes.
+    pub fn open_with_budget(path: &Path, budget: u64) -> Result<Self, RecordingError> {
+        let bytes = std::fs::read(path)
+            .map_err(|e| RecordingError::new(path, format!("cannot read the file: {e}")))?;
+        Self::verify(path, bytes, budget)
+    }
+
+    fn verify(path: &Path, bytes: Vec<u8>, budget: u64) -> Result<Self, RecordingError> {
         let bad = |what: String| RecordingError::new(path, what);
         let len = bytes.len();
         if !bytes.starts_with(MAGIC) {
@@ -943,8 +972,15 @@ impl Recording {
             split_events: 0,
             ends_with_end_of_run: false,
             has_end_split_batch: false,
+            masses: Vec::new(),
+            preloaded: None,
         };
-        this.check_messages(&bytes)?;
+        let uncompressed: u64 = summary
+            .chunk_indexes
+            .iter()
+            .map(|c| c.uncompressed_size)
+            .sum();
+        this.check_messages(&bytes, uncompressed <= budget)?;
         if let Some(stats) = &summary.stats {
             let counted: u64 = this.channels.iter().map(|c| c.messages).sum();
             if stats.message_count != counted {
@@ -959,7 +995,8 @@ impl Recording {
     }
 
     /// Walks every message once, checking layout, versions, order and sequences.
-    fn check_messages(&mut self, bytes: &[u8]) -> Result<(), RecordingError> {
+    fn check_messages(&mut self, bytes: &[u8], preload: bool) -> Result<(), RecordingError> {
+        let mut preloaded = Vec::new();
         let path = self.path.clone();
         let bad = |i: u64, topic: &str, what: String| {
             RecordingError::new(&path, format!("message {i} ({topic}): {what}"))
@@ -1021,6 +1058,7 @@ impl Recording {
                         ));
                     }
                     model = Some(h);
+                    self.masses = d.to_vec();
                     (h.contract_version, (0, 0))
                 }
                 Item::Splits(d) => {
@@ -1085,6 +1123,9 @@ impl Recording {
                     }
                     next_sequence += d.len() as u64;
                     self.split_events = next_sequence;
+                    if preload {
+                        preloaded.push(Preloaded::Splits(h, d.to_vec()));
+                    }
                     let end = h.flags & FLAG_END_OF_RUN != 0;
                     if end {
                         ended = true;
@@ -1132,6 +1173,9 @@ impl Recording {
                         self.frames += 1;
                     }
                     self.ends_with_end_of_run = h.flags & FLAG_END_OF_RUN != 0;
+                    if preload {
+                        preloaded.push(Preloaded::Evolution(h, d.to_vec()));
+                    }
                     (h.contract_version, (h.step, 1))
                 }
             };
@@ -1161,6 +1205,7 @@ impl Recording {
             return Err(RecordingError::new(&path, "holds no model message"));
         };
         self.model = model;
+        self.preloaded = preload.then_some(preloaded);
         self.time_range = times.unwrap_or((0, 0));
         self.step_range = (first_evolution.unwrap_or(0), last_step);
         Ok(())
@@ -1182,14 +1227,45 @@ impl Recording {
     }
 
     /// The model's masses (rest positions, entities, corners, initial unions).
-    pub fn model_masses(&self) -> Result<Vec<ModelMass>, RecordingError> {
-        for item in self.messages() {
-            let item = item?;
-            if let Ok(Item::Model(d)) = item.decode() {
-                return Ok(d.to_vec());
-            }
+    pub fn masses(&self) -> &[ModelMass] {
+        &self.masses
+    }
+
+    /// Whether the samples were decoded into memory at verification.
+    pub fn is_preloaded(&self) -> bool {
+        self.preloaded.is_some()
+    }
+
+    /// Every split batch and evolution sample in file order (the model is [`Recording::masses`]):
+    /// from memory when preloaded, else decompressed and decoded again.
+    pub fn samples(&self) -> Box<dyn Iterator<Item = Result<Sample<'_>, RecordingError>> + '_> {
+        match &self.preloaded {
+            Some(items) => Box::new(items.iter().map(|p| {
+                Ok(match p {
+                    Preloaded::Splits(h, e) => Sample::Splits(*h, Cow::Borrowed(e.as_slice())),
+                    Preloaded::Evolution(h, x) => {
+                        Sample::Evolution(*h, Cow::Borrowed(x.as_slice()))
+                    }
+                })
+            })),
+            None => Box::new(self.messages().filter_map(|m| {
+                let m = match m {
+                    Ok(m) => m,
+                    Err(e) => return Some(Err(e)),
+                };
+                let bad = |e: String| RecordingError::new(&self.path, e);
+                match m.decode() {
+                    Ok(Item::Model(_)) => None,
+                    Ok(Item::Splits(d)) => {
+                        Some(Ok(Sample::Splits(d.header, Cow::Owned(d.to_vec()))))
+                    }
+                    Ok(Item::Evolution(d)) => {
+                        Some(Ok(Sample::Evolution(d.header, Cow::Owned(d.to_vec()))))
+                    }
+                    Err(e) => Some(Err(bad(e))),
+                }
+            })),
         }
-        Err(RecordingError::new(&self.path, "holds no model message"))
     }
 }
 

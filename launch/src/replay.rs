@@ -29,7 +29,7 @@
 //! every frame (the topology they wait for, tagged with all events, is there), so `--loop` works
 //! with `--sync-frames` too.
 
-use crate::recording::{Item, Recording, RecordingError};
+use crate::recording::{Recording, RecordingError, Sample};
 use common::UnionId;
 use common::payload::{
     CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelMass, SplitBatchHeader,
@@ -326,7 +326,7 @@ pub fn run(
 ) -> Result<ReplaySummary, ReplayError> {
     let model = recording.model;
     let n = model.mass_count as usize;
-    let masses = recording.model_masses()?;
+    let masses = recording.masses();
     let node = opts.run.node("replay")?;
     let model_stream = Stream::<ModelStream>::open(&node, &opts.run)?;
     let evolution = Stream::<EvolutionStream>::open(&node, &opts.run)?;
@@ -350,7 +350,7 @@ pub fn run(
     } else {
         None
     };
-    w.model.send_slice(model, &masses)?;
+    w.model.send_slice(model, masses)?;
     w.model.update_connections()?;
     tracing::info!(
         run = %opts.run,
@@ -368,8 +368,8 @@ pub fn run(
     let evolution_messages =
         recording.channels[crate::recording::Kind::Evolution as usize].messages;
     let first_step = recording.step_range.0;
-    let mut unions = Unions::new(&masses);
-    let mut positions = vec![common::payload::Position::default(); n];
+    let mut unions = Unions::new(masses);
+    let mut last_positions = None;
     let mut summary = ReplaySummary {
         steps: 0,
         samples: 0,
@@ -388,33 +388,26 @@ pub fn run(
         summary.passes = pass + 1;
         let offset = pass * span;
         let mut evolution_index = 0u64;
-        for item in recording.messages() {
-            let item = item?;
-            let decoded = item.decode().map_err(|e| RecordingError {
-                path: recording.path.display().to_string(),
-                problem: e,
-            })?;
-            match decoded {
-                Item::Model(_) => {}
-                Item::Splits(d) => {
-                    let end = d.header.flags & FLAG_END_OF_RUN != 0;
+        for sample in recording.samples() {
+            match sample? {
+                Sample::Splits(header, events) => {
+                    let end = header.flags & FLAG_END_OF_RUN != 0;
                     if pass > 0 || (end && opts.looped) {
                         continue;
                     }
-                    let events = d.to_vec();
-                    for e in &events {
+                    for e in events.iter() {
                         unions.apply(e)?;
                     }
-                    w.batch(d.header, &events)?;
+                    w.batch(header, &events)?;
                     summary.split_events += events.len() as u64;
                     if end {
                         ended = true;
                         break 'passes;
                     }
                 }
-                Item::Evolution(d) => {
+                Sample::Evolution(header, positions) => {
                     evolution_index += 1;
-                    let mut h: EvolutionHeader = d.header;
+                    let mut h: EvolutionHeader = header;
                     let stopping = stop.load(Ordering::Relaxed);
                     let last_of_file = evolution_index == evolution_messages;
                     if pass > 0 {
@@ -440,10 +433,8 @@ pub fn run(
                     }
                     let end = h.flags & FLAG_END_OF_RUN != 0;
                     let frame = h.flags & FLAG_FRAME != 0;
-                    for (i, p) in positions.iter_mut().enumerate() {
-                        *p = d.get(i);
-                    }
                     w.evolution.send_slice(h, &positions)?;
+                    last_positions = Some(positions);
                     summary.samples += 1;
                     summary.steps = h.step;
                     if frame {
@@ -511,7 +502,7 @@ pub fn run(
     summary.wall_seconds = started.elapsed().as_secs_f64();
     summary.sim_seconds = summary.steps.saturating_sub(first_step) as f64 * dt;
     summary.split_events_undelivered = w.undelivered;
-    summary.positions_digest = positions_digest(&positions);
+    summary.positions_digest = positions_digest(last_positions.as_deref().unwrap_or(&[]));
     tracing::info!(
         steps = summary.steps,
         frames = summary.frames,

@@ -1,0 +1,119 @@
+//! Recording and replay throughput (a bench binary printing JSON lines; `harness = false`).
+//!
+//! For a box of entities (default the paper's 70 × 70 × 10 = 392,000 masses, and 12 × 12 × 3), it
+//! writes one simulated second of frames (51 frames of every mass's position, with incompressible
+//! low-order bits as real positions have) to a recording, then verifies it ([`Recording::open`]) and
+//! replays it at maximum speed on a fresh run with no consumer waited for. Figures: recording
+//! MB/s, verification time, replay frames/s and the real-time factor (simulated seconds per wall
+//! second; ≥ 10 is the bar, ≥ 50 the goal).
+//!
+//!     cargo bench -p launch --bench replay            (add `-- 12x12x3` for one size only)
+
+use common::RunId;
+use common::payload::*;
+use launch::recording::{Manifest, Recording, RecordingWriter};
+use launch::replay::{Pace, ReplayOptions};
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+fn main() {
+    let filter = std::env::args().skip(1).find(|a| !a.starts_with('-'));
+    for (nx, ny, nz) in [(12u32, 12u32, 3u32), (70, 70, 10)] {
+        let name = format!("{nx}x{ny}x{nz}");
+        if filter.as_ref().is_some_and(|f| *f != name) {
+            continue;
+        }
+        bench(&name, nx, ny, nz);
+    }
+}
+
+fn bench(name: &str, nx: u32, ny: u32, nz: u32) {
+    let model = topology_node::fixtures::box_model(nx, ny, nz);
+    let h = model.header;
+    let n = model.masses.len();
+    let dir = std::env::temp_dir().join(format!("launch-bench-{}", RunId::unique("b")));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("run.mcap");
+    let steps = 1050u64;
+    let spf = u64::from(h.steps_per_frame);
+    let mut positions: Vec<Position> = model.masses.iter().map(|m| m.rest).collect();
+    let mut rng = 0x1234_5678_9abc_def0u64;
+    let t0 = Instant::now();
+    let mut w = RecordingWriter::create(&path).expect("create");
+    w.model(&h, model.masses.iter().copied()).expect("model");
+    let mut frames = 0u64;
+    for s in (0..=steps).step_by(spf as usize) {
+        for p in positions.iter_mut() {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            p.z += ((rng & 0xffff) as f32 - 32768.0) * 1e-9;
+        }
+        let eh = EvolutionHeader {
+            contract_version: CONTRACT_VERSION,
+            mass_count: n as u32,
+            step: s,
+            sim_time: s as f64 * h.time_step,
+            split_events: 0,
+            flags: FLAG_FRAME | if s == steps { FLAG_END_OF_RUN } else { 0 },
+            reserved: 0,
+        };
+        w.evolution(&eh, &positions, h.time_step)
+            .expect("evolution");
+        frames += 1;
+    }
+    let end = SplitBatchHeader {
+        contract_version: CONTRACT_VERSION,
+        first_sequence: 0,
+        step: steps,
+        flags: FLAG_END_OF_RUN,
+        ..Default::default()
+    };
+    w.splits(&end, &[], h.time_step).expect("end batch");
+    let raw: u64 = w.message_bytes().iter().sum();
+    let manifest = Manifest {
+        contract_version: CONTRACT_VERSION,
+        time_step: h.time_step,
+        steps_per_frame: h.steps_per_frame,
+        mass_count: h.mass_count,
+        entity_count: h.entity_count,
+        complete: true,
+        frames,
+        last_step: steps,
+        ..Default::default()
+    };
+    let size = w.finish(&manifest).expect("finish");
+    let record_s = t0.elapsed().as_secs_f64();
+
+    let t1 = Instant::now();
+    let recording = Recording::open(&path).expect("verify");
+    let verify_s = t1.elapsed().as_secs_f64();
+
+    let run = RunId::unique("bench");
+    let opts = ReplayOptions {
+        run: run.clone(),
+        sync_frames: 0,
+        frame_timeout: Duration::from_secs(30),
+        pace: Pace::MaxSpeed,
+        looped: false,
+    };
+    let summary = launch::replay::run(&recording, &opts, &AtomicBool::new(false)).expect("replay");
+    common::run::remove_leftovers(&run);
+    let _ = std::fs::remove_dir_all(&dir);
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "replay",
+            "model": name,
+            "masses": n,
+            "frames": frames,
+            "message_mb": raw as f64 / 1e6,
+            "file_mb": size as f64 / 1e6,
+            "record_mb_per_s": raw as f64 / 1e6 / record_s,
+            "verify_seconds": verify_s,
+            "replay_wall_seconds": summary.wall_seconds,
+            "replay_frames_per_second": summary.frames as f64 / summary.wall_seconds,
+            "realtime_factor": summary.sim_seconds / summary.wall_seconds,
+        })
+    );
+}
