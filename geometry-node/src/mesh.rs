@@ -294,6 +294,8 @@ pub struct Affectation {
     counts: Vec<u32>,
     /// Face indices grouped by fragment (only when the input is not already grouped).
     order: Vec<u32>,
+    /// The first non-finite position met while building.
+    bad: Option<AffectationError>,
 }
 
 impl Affectation {
@@ -325,8 +327,12 @@ impl Affectation {
         self.mesh.positions.reserve((4 * faces.len()).min(n));
         // The common cases (one fragment; every entity its own fragment) arrive grouped by
         // fragment already: one pass validates and builds. Otherwise group first.
+        self.bad = None;
         if self.build_grouped(faces, positions)? {
-            return Ok(&self.mesh);
+            return match self.bad.take() {
+                Some(e) => Err(e),
+                None => Ok(&self.mesh),
+            };
         }
         let mut max_fragment = 0;
         for (i, f) in faces.iter().enumerate() {
@@ -334,6 +340,7 @@ impl Affectation {
             max_fragment = max_fragment.max(f.fragment.index());
         }
         self.mesh.clear();
+        self.bad = None;
         // Counting sort by fragment id: stable, so faces keep their order within a fragment.
         self.counts.clear();
         self.counts.resize(max_fragment + 2, 0);
@@ -359,13 +366,16 @@ impl Affectation {
             let stamp = self.next_stamp();
             let range = self.open_fragment(fragment);
             for &i in &order[start..end] {
-                self.push_face(&faces[i as usize], positions, stamp);
+                self.push_face(i as usize, &faces[i as usize], positions, stamp);
             }
             self.close_fragment(range);
             start = end;
         }
         self.order = order;
-        Ok(&self.mesh)
+        match self.bad.take() {
+            Some(e) => Err(e),
+            None => Ok(&self.mesh),
+        }
     }
 
     /// One pass over faces grouped by fragment (non-decreasing ids). Returns `false`, with a
@@ -390,7 +400,7 @@ impl Affectation {
                     stamp
                 }
             };
-            self.push_face(f, positions, stamp);
+            self.push_face(i, f, positions, stamp);
         }
         if let Some((range, _)) = current {
             self.close_fragment(range);
@@ -424,7 +434,7 @@ impl Affectation {
     }
 
     #[inline]
-    fn push_face(&mut self, f: &BoundaryFace, positions: &[Position], stamp: u64) {
+    fn push_face(&mut self, i: usize, f: &BoundaryFace, positions: &[Position], stamp: u64) {
         let mut q = [0u32; 4];
         for k in 0..4 {
             let slot = &mut self.weld[f.vertices[k].index()];
@@ -433,9 +443,15 @@ impl Affectation {
             } else {
                 let index = self.mesh.positions.len() as u32;
                 *slot = stamp | u64::from(index);
-                self.mesh
-                    .positions
-                    .push(positions[f.masses[k].index()].to_array());
+                let p = positions[f.masses[k].index()];
+                if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) && self.bad.is_none() {
+                    self.bad = Some(AffectationError::NonFinite {
+                        face: i,
+                        mass: f.masses[k],
+                        position: p.to_array(),
+                    });
+                }
+                self.mesh.positions.push(p.to_array());
                 q[k] = index;
             }
         }
@@ -448,23 +464,16 @@ impl Affectation {
     }
 }
 
-/// Checks one face's ids, and its corners' positions, against an evolution sample.
+/// Checks one face's ids against an evolution sample (positions are checked as vertices are made).
 #[inline]
 fn validate(i: usize, f: &BoundaryFace, positions: &[Position]) -> Result<(), AffectationError> {
     let n = positions.len();
     for k in 0..4 {
-        let Some(p) = positions.get(f.masses[k].index()) else {
+        if f.masses[k].index() >= n {
             return Err(AffectationError::MassOutOfRange {
                 face: i,
                 mass: f.masses[k],
                 positions: n,
-            });
-        };
-        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
-            return Err(AffectationError::NonFinite {
-                face: i,
-                mass: f.masses[k],
-                position: p.to_array(),
             });
         }
         if f.vertices[k].index() >= n {
