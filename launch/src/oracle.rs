@@ -541,6 +541,9 @@ pub mod node {
             if stop.load(Ordering::Relaxed) {
                 break;
             }
+            // A geometry node that joins while we idle (the physics waiting on step 0, say) gets
+            // the latest frame from history only when we update our connections.
+            writer.update_connections()?;
             if splits.writer_count() > 0 {
                 had_writer = true;
                 no_writer_since = None;
