@@ -34,6 +34,7 @@
 pub mod ids;
 pub mod lattice;
 pub mod payload;
+pub mod protocol;
 pub mod run;
 pub mod stream;
 pub mod summary;

@@ -609,15 +609,23 @@ impl<S: StreamSpec> Reader<S> {
 
     /// Waits up to `timeout` for a wake-up from a writer. Returns whether one arrived. Wake-ups are
     /// coalesced: after one, drain with [`Reader::receive`] until it returns `None`.
+    ///
+    /// A signal that interrupts the wait counts as a wake-up: the caller's loop checks its
+    /// termination flag next.
     pub fn wait(&self, timeout: Duration) -> Result<bool, StreamError> {
+        use iceoryx2::port::listener::ListenerWaitError;
         let mut woke = false;
-        self.listener
-            .timed_wait(|_| woke = true, timeout)
-            .map_err(|e| StreamError::Io {
-                service: self.service.clone(),
-                op: "wait",
-                reason: format!("{e:?}"),
-            })?;
+        match self.listener.timed_wait(|_| woke = true, timeout) {
+            Ok(_) => {}
+            Err(ListenerWaitError::InterruptSignal) => return Ok(true),
+            Err(e) => {
+                return Err(StreamError::Io {
+                    service: self.service.clone(),
+                    op: "wait",
+                    reason: format!("{e:?}"),
+                });
+            }
+        }
         // Swallow the other coalesced activations so the next wait blocks again.
         let _ = self.listener.try_wait(|_| woke = true);
         Ok(woke)

@@ -1,0 +1,238 @@
+//! The run protocol's moving parts that every producer or consumer needs the same way
+//! (ARCHITECTURE.md, "The run protocol"): split batching with sequence numbers, frame
+//! acknowledgements, and the producer's wait for them on frame steps.
+
+use crate::payload::{CONTRACT_VERSION, FLAG_END_OF_RUN, FrameAck, SplitBatchHeader, SplitEvent};
+use crate::stream::{
+    FrameAckStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, StreamError, Writer,
+};
+use core::time::Duration;
+use iceoryx2::identifiers::UniquePublisherId;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// Sends split events in batches of at most [`SPLIT_BATCH_CAPACITY`], numbering them from 0 without
+/// gaps, and counts (never hides) events no reader took.
+#[derive(Debug)]
+pub struct SplitSender {
+    writer: Writer<SplitStream>,
+    sent: u64,
+    undelivered: u64,
+    warned: bool,
+}
+
+impl SplitSender {
+    /// A sender on `writer` (sized for [`SPLIT_BATCH_CAPACITY`]).
+    pub fn new(writer: Writer<SplitStream>) -> Self {
+        Self {
+            writer,
+            sent: 0,
+            undelivered: 0,
+            warned: false,
+        }
+    }
+
+    /// Sends the events dated `step`; `flags` go on the last batch ([`FLAG_END_OF_RUN`] closes the
+    /// stream, and is the only reason to send an empty batch). Notifies readers once.
+    pub fn send(
+        &mut self,
+        step: u64,
+        events: &[SplitEvent],
+        flags: u32,
+    ) -> Result<(), StreamError> {
+        if events.is_empty() {
+            if flags != 0 {
+                self.batch(step, &[], flags)?;
+                self.writer.notify()?;
+            }
+            return Ok(());
+        }
+        let mut chunks = events.chunks(SPLIT_BATCH_CAPACITY).peekable();
+        while let Some(chunk) = chunks.next() {
+            let f = if chunks.peek().is_none() { flags } else { 0 };
+            self.batch(step, chunk, f)?;
+        }
+        self.writer.notify()?;
+        Ok(())
+    }
+
+    fn batch(&mut self, step: u64, chunk: &[SplitEvent], flags: u32) -> Result<(), StreamError> {
+        let header = SplitBatchHeader {
+            contract_version: CONTRACT_VERSION,
+            event_count: chunk.len() as u32,
+            first_sequence: self.sent,
+            step,
+            flags,
+            reserved: 0,
+        };
+        let first = self.sent;
+        let delivered = match self.writer.send_with(header, chunk.len(), |i| {
+            let mut e = chunk[i];
+            e.sequence = first + i as u64;
+            e
+        }) {
+            Ok(n) => n > 0,
+            Err(StreamError::Undelivered { .. }) => false,
+            Err(e) => return Err(e),
+        };
+        if !delivered && !chunk.is_empty() {
+            self.undelivered += chunk.len() as u64;
+            if !self.warned {
+                self.warned = true;
+                tracing::warn!(
+                    step,
+                    first_sequence = self.sent,
+                    "split events not taken by any reader; readers resynchronise from the unions snapshot"
+                );
+            }
+        }
+        self.sent += chunk.len() as u64;
+        Ok(())
+    }
+
+    /// Events sent so far: the sequence number of the next one.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// Events no reader took (each counted once).
+    pub fn undelivered(&self) -> u64 {
+        self.undelivered
+    }
+
+    /// The writer, e.g. to update its connections while idle.
+    pub fn writer(&self) -> &Writer<SplitStream> {
+        &self.writer
+    }
+}
+
+/// Acknowledges frame step `step` (with [`FLAG_END_OF_RUN`]: this consumer leaves) and notifies.
+pub fn send_frame_ack(
+    writer: &Writer<FrameAckStream>,
+    step: u64,
+    flags: u32,
+) -> Result<(), StreamError> {
+    let header = FrameAck {
+        contract_version: CONTRACT_VERSION,
+        flags,
+        step,
+    };
+    writer.send_slice(header, &[])?;
+    writer.notify()?;
+    Ok(())
+}
+
+/// Frame consumers did not acknowledge a frame step in time.
+#[derive(Debug, thiserror::Error)]
+pub enum FrameWaitError {
+    /// The deadline passed.
+    #[error(
+        "frame step {step}: {acked} of {needed} frame consumers acknowledged within {timeout:?} (--sync-frames)"
+    )]
+    Timeout {
+        /// The frame step.
+        step: u64,
+        /// Consumers that acknowledged it.
+        acked: usize,
+        /// Consumers waited for.
+        needed: usize,
+        /// The deadline.
+        timeout: Duration,
+    },
+    /// The acknowledgement stream failed.
+    #[error(transparent)]
+    Stream(#[from] StreamError),
+}
+
+#[derive(Debug)]
+struct Consumer {
+    id: UniquePublisherId,
+    acked: u64,
+    left: bool,
+}
+
+/// The producer's side of offline back-pressure: on a frame step, wait until `needed` distinct
+/// consumers (told apart by their publisher id) acknowledged a step ≥ it. A consumer that sent
+/// [`FLAG_END_OF_RUN`] is no longer waited for.
+#[derive(Debug)]
+pub struct FrameSync {
+    reader: Reader<FrameAckStream>,
+    needed: usize,
+    consumers: Vec<Consumer>,
+}
+
+impl FrameSync {
+    /// Opens the acknowledgement reader; `needed` consumers are waited for on each frame step.
+    pub fn new(acks: &Stream<FrameAckStream>, needed: usize) -> Result<Self, StreamError> {
+        Ok(Self {
+            reader: acks.reader()?,
+            needed,
+            consumers: Vec::with_capacity(needed + 2),
+        })
+    }
+
+    fn drain(&mut self) -> Result<(), StreamError> {
+        while let Some(sample) = self.reader.receive()? {
+            let id = sample.header().publisher_id();
+            let ack = *sample.user_header();
+            let i = match self.consumers.iter().position(|c| c.id == id) {
+                Some(i) => i,
+                None => {
+                    self.consumers.push(Consumer {
+                        id,
+                        acked: 0,
+                        left: false,
+                    });
+                    self.consumers.len() - 1
+                }
+            };
+            let c = &mut self.consumers[i];
+            c.acked = c.acked.max(ack.step);
+            c.left |= ack.flags & FLAG_END_OF_RUN != 0;
+        }
+        Ok(())
+    }
+
+    /// (acknowledged, needed) for `step`.
+    pub fn status(&self, step: u64) -> (usize, usize) {
+        let left = self.consumers.iter().filter(|c| c.left).count();
+        let acked = self
+            .consumers
+            .iter()
+            .filter(|c| !c.left && c.acked >= step)
+            .count();
+        (acked, self.needed.saturating_sub(left))
+    }
+
+    /// Waits for the acknowledgements of `step`, or until `stop` is set. `keep_alive` runs on every
+    /// round: the producer updates its writers' connections there, so a consumer that joins while
+    /// we wait gets the model and the frame from history.
+    pub fn wait(
+        &mut self,
+        step: u64,
+        timeout: Duration,
+        stop: &AtomicBool,
+        keep_alive: &mut dyn FnMut() -> Result<(), StreamError>,
+    ) -> Result<(), FrameWaitError> {
+        let started = Instant::now();
+        loop {
+            keep_alive()?;
+            self.drain()?;
+            let (acked, needed) = self.status(step);
+            if acked >= needed || stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            let elapsed = started.elapsed();
+            if elapsed >= timeout {
+                return Err(FrameWaitError::Timeout {
+                    step,
+                    acked,
+                    needed,
+                    timeout,
+                });
+            }
+            self.reader
+                .wait((timeout - elapsed).min(Duration::from_millis(20)))?;
+        }
+    }
+}
