@@ -236,3 +236,79 @@ impl FrameSync {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::{RunId, remove_leftovers};
+    use crate::stream::{SplitStream, Stream};
+
+    #[test]
+    fn frame_sync_counts_distinct_consumers_and_lets_leavers_go() {
+        let run = RunId::unique("sync");
+        {
+            let node = run.node("t").unwrap();
+            let acks = Stream::<FrameAckStream>::open(&node, &run).unwrap();
+            let mut sync = FrameSync::new(&acks, 2).unwrap();
+            let a = acks.writer(0).unwrap();
+            let b = acks.writer(0).unwrap();
+            let stop = AtomicBool::new(false);
+            let mut rounds = 0;
+            let mut keep = || {
+                rounds += 1;
+                Ok(())
+            };
+            send_frame_ack(&a, 21, 0).unwrap();
+            // One of two consumers: the wait must time out and say so.
+            let e = sync
+                .wait(21, Duration::from_millis(60), &stop, &mut keep)
+                .unwrap_err();
+            assert!(e.to_string().contains("1 of 2"), "{e}");
+            send_frame_ack(&b, 42, 0).unwrap();
+            sync.wait(21, Duration::from_secs(5), &stop, &mut keep)
+                .unwrap();
+            assert_eq!(sync.status(42), (1, 2));
+            // `a` leaves: only `b` is waited for from now on.
+            send_frame_ack(&a, 21, FLAG_END_OF_RUN).unwrap();
+            sync.wait(42, Duration::from_secs(5), &stop, &mut keep)
+                .unwrap();
+            assert_eq!(sync.status(42), (1, 1));
+            assert!(rounds >= 3);
+        }
+        remove_leftovers(&run);
+    }
+
+    #[test]
+    fn split_sender_numbers_batches_without_gaps() {
+        let run = RunId::unique("split");
+        {
+            let node = run.node("t").unwrap();
+            let splits = Stream::<SplitStream>::open(&node, &run).unwrap();
+            let reader = splits.reader().unwrap();
+            let mut sender = SplitSender::new(splits.writer(SPLIT_BATCH_CAPACITY).unwrap());
+            let events = vec![SplitEvent::default(); SPLIT_BATCH_CAPACITY + 10];
+            sender.send(5, &events, 0).unwrap();
+            sender.send(6, &[], 0).unwrap();
+            sender.send(7, &[], FLAG_END_OF_RUN).unwrap();
+            let mut seen = Vec::new();
+            while let Some(b) = reader.receive().unwrap() {
+                let h = *b.user_header();
+                seen.push((h.first_sequence, h.event_count, h.step, h.flags));
+                for (i, e) in b.payload().iter().enumerate() {
+                    assert_eq!(e.sequence, h.first_sequence + i as u64);
+                }
+            }
+            let n = SPLIT_BATCH_CAPACITY as u64;
+            assert_eq!(
+                seen,
+                vec![
+                    (0, n as u32, 5, 0),
+                    (n, 10, 5, 0),
+                    (n + 10, 0, 7, FLAG_END_OF_RUN)
+                ]
+            );
+            assert_eq!((sender.sent(), sender.undelivered()), (n + 10, 0));
+        }
+        remove_leftovers(&run);
+    }
+}
