@@ -2,8 +2,8 @@
 //! model's hexahedra that follows the physics' Mass-union splits (DESIGN §4; the paper's §2.4).
 //!
 //! Principal types:
-//! - [`gmap::GMap3`]: a 3-G-map with a fixed number of darts, α0..α3 in one flat array, CGAL's
-//!   `Generalized_map` vocabulary (`alpha::<I>`, `link_alpha`, `sew::<I>`, `unsew::<I>`,
+//! - [`gmap::GMap3`]: a 3-G-map with a fixed number of darts, α0..α3 in four flat `u32` arrays,
+//!   CGAL's `Generalized_map` vocabulary (`alpha::<I>`, `link_alpha`, `sew::<I>`, `unsew::<I>`,
 //!   `is_sewable`, orbits by name, marks, `is_valid`);
 //! - [`topology::Topology`]: the map built from the model message (one hexahedron per entity, α3-sewn
 //!   where two entities' faces share their 4 corner unions), the mass ↔ volume-corner association,

@@ -354,10 +354,11 @@ impl Topology {
         let alpha: [Vec<u32>; 4] = core::array::from_fn(|i| {
             let mut a = huge_page_vec(darts);
             if i < 3 {
-                a.extend((0..darts).map(|d| {
-                    let l = d % DARTS_PER_VOLUME;
-                    VOLUME_TEMPLATE[l][i] + (d - l) as u32
-                }));
+                let column: [u32; DARTS_PER_VOLUME] = VOLUME_TEMPLATE.map(|t| t[i]);
+                for e in 0..entity_count {
+                    let base = (e * DARTS_PER_VOLUME) as u32;
+                    a.extend(column.iter().map(|&x| x + base));
+                }
             } else {
                 let mut face = [0u32; DARTS_PER_FACE];
                 for (i, &code) in partner.iter().enumerate() {
