@@ -165,6 +165,17 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
                 Some(o) => o,
                 None => recording.parent().unwrap_or(Path::new(".")).join("replay"),
             };
+            let same = |a: &Path, b: &Path| matches!((std::fs::canonicalize(a), std::fs::canonicalize(b)), (Ok(a), Ok(b)) if a == b);
+            let folder = recording
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            if same(&out, folder) {
+                bail!(
+                    "--out {}: that is the recording's own folder; the replayed run's outputs would overwrite the live run's (and possibly the recording): choose another folder",
+                    out.display()
+                );
+            }
             let file = match with {
                 Some(f) => f,
                 None => launch::replay::stored_launch_file(&verified, &out)?,

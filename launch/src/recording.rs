@@ -36,7 +36,11 @@
 //! is written under a temporary name and renamed only once finished, so a recording that failed or
 //! was killed never looks valid. [`Recording::open`] verifies a file completely (magic, data and
 //! summary CRCs, chunk CRCs, every message's layout, contract version, order and sequence numbers)
-//! before anyone uses it.
+//! before anyone uses it, and keeps the decoded samples in memory when they fit
+//! [`PRELOAD_BUDGET`], so a replay publishes each with a single copy.
+//!
+//! The scene (`foxglove.SceneUpdate`) is not in the recording: the geometry node writes it to its
+//! own MCAP (`geometry-node --mcap`), and a replay regenerates it bit for bit.
 
 use common::payload::{
     CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader, ModelMass,

@@ -134,6 +134,16 @@ fn replay_arguments_and_recordings_are_checked() {
     let (code, err) = launch(&["replay"], &rec);
     assert_eq!(code, Some(1));
     assert!(error_line(&err).contains("--with LAUNCH_FILE"), "{err}");
+    // Replaying into the recording's own folder would overwrite the live run's outputs.
+    let out = Command::new(launch_bin())
+        .arg("replay")
+        .arg(&rec)
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(error_line(&String::from_utf8_lossy(&out.stderr)).contains("own folder"));
     std::fs::write(dir.join("junk.mcap"), b"not a recording").unwrap();
     let (code, err) = launch(&["replay"], &dir.join("junk.mcap"));
     assert_eq!(code, Some(1));
