@@ -408,13 +408,13 @@ impl Topology {
         face_unions(&self.mass_at, &self.unions, e, f)
     }
 
-    #[inline]
+    #[inline(always)]
     fn mass_of_dart_index(&self, d: usize) -> MassId {
         let e = d / DARTS_PER_VOLUME;
         self.mass_at[e * CORNERS + DART_CORNER[d % DARTS_PER_VOLUME] as usize]
     }
 
-    #[inline]
+    #[inline(always)]
     fn union_of_dart(&self, d: usize) -> UnionId {
         self.unions[self.mass_of_dart_index(d).index()]
     }
@@ -968,11 +968,10 @@ impl Topology {
         }
         let alpha3 = self.gmap.alpha_array(3);
         let n = alpha3.len();
-        let local = |a: &[u8; DARTS_PER_VOLUME], d: usize| {
-            d - d % DARTS_PER_VOLUME + a[d % DARTS_PER_VOLUME] as usize
-        };
         for (d, &y) in alpha3.iter().enumerate() {
             let y = y as usize;
+            // α0 flips the last bit (volumes start at even darts); α1 is a table lookup.
+            let (l, yl) = (d % DARTS_PER_VOLUME, y % DARTS_PER_VOLUME);
             let error = if y >= n {
                 Some(ValidityError::OutOfRange {
                     i: 3,
@@ -984,13 +983,13 @@ impl Topology {
                     i: 3,
                     dart: d as u32,
                 })
-            } else if alpha3[local(&ALPHA0, d)] as usize != local(&ALPHA0, y) {
+            } else if alpha3[d ^ 1] as usize != y ^ 1 {
                 Some(ValidityError::CompositionNotInvolution {
                     i: 0,
                     j: 3,
                     dart: d as u32,
                 })
-            } else if alpha3[local(&ALPHA1, d)] as usize != local(&ALPHA1, y) {
+            } else if alpha3[d - l + ALPHA1[l] as usize] as usize != y - yl + ALPHA1[yl] as usize {
                 Some(ValidityError::CompositionNotInvolution {
                     i: 1,
                     j: 3,
