@@ -6,7 +6,7 @@ use common::payload::Position;
 use physics_node::{PhysicsParameters, World};
 use std::time::Instant;
 
-fn world(size: [u32; 3], split: bool) -> World {
+fn world(size: [u32; 3], split: bool, threads: usize) -> World {
     let mut p = PhysicsParameters::boxed(size);
     // Sensors never trip by themselves: the split state is the one forced below.
     p.thresholds.strain = 1e6;
@@ -14,52 +14,61 @@ fn world(size: [u32; 3], split: bool) -> World {
     if split {
         w.inactivate_duplets(|_| true);
     }
+    w.set_threads(threads);
     w
 }
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let sizes: [[u32; 3]; 3] = [[10, 10, 10], [35, 35, 10], [70, 70, 10]];
-    for size in sizes {
-        let mut per_state = [0.0f64; 2];
-        for (i, split) in [false, true].into_iter().enumerate() {
-            let mut w = world(size, split);
-            let mut out = vec![Position::default(); w.mass_count()];
-            let masses = w.mass_count();
-            let steps = if quick {
-                50
-            } else {
-                (20_000_000 / masses).clamp(200, 5000)
-            };
-            for _ in 0..steps / 10 {
-                w.step();
-                w.write_positions(&mut out);
+    let threads: Vec<usize> = std::env::args()
+        .find_map(|a| a.strip_prefix("--threads=").map(str::to_owned))
+        .map(|t| t.split(',').filter_map(|n| n.parse().ok()).collect())
+        .unwrap_or_else(|| vec![1, 2]);
+    for &t in &threads {
+        for size in sizes {
+            let mut per_state = [0.0f64; 2];
+            for (i, split) in [false, true].into_iter().enumerate() {
+                let mut w = world(size, split, t);
+                let mut out = vec![Position::default(); w.mass_count()];
+                let masses = w.mass_count();
+                let steps = if quick {
+                    50
+                } else {
+                    (20_000_000 / masses).clamp(200, 5000)
+                };
+                for _ in 0..steps / 10 {
+                    w.step();
+                    w.write_positions(&mut out);
+                }
+                let started = Instant::now();
+                for _ in 0..steps {
+                    w.step();
+                    w.write_positions(&mut out);
+                }
+                let secs = started.elapsed().as_secs_f64();
+                std::hint::black_box(&out);
+                per_state[i] = secs / steps as f64;
+                println!(
+                    "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"{}\",\"masses\":{},\"steps\":{},\"steps_per_second\":{:.1}}}",
+                    size[0],
+                    size[1],
+                    size[2],
+                    t,
+                    if split { "fully-split" } else { "intact" },
+                    masses,
+                    steps,
+                    steps as f64 / secs
+                );
             }
-            let t = Instant::now();
-            for _ in 0..steps {
-                w.step();
-                w.write_positions(&mut out);
-            }
-            let secs = t.elapsed().as_secs_f64();
-            std::hint::black_box(&out);
-            per_state[i] = secs / steps as f64;
             println!(
-                "{{\"size\":\"{}x{}x{}\",\"state\":\"{}\",\"masses\":{},\"steps\":{},\"steps_per_second\":{:.1}}}",
+                "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"split_over_intact_step_cost\":{:.3}}}",
                 size[0],
                 size[1],
                 size[2],
-                if split { "fully-split" } else { "intact" },
-                masses,
-                steps,
-                steps as f64 / secs
+                t,
+                per_state[1] / per_state[0]
             );
         }
-        println!(
-            "{{\"size\":\"{}x{}x{}\",\"split_over_intact_step_cost\":{:.3}}}",
-            size[0],
-            size[1],
-            size[2],
-            per_state[1] / per_state[0]
-        );
     }
 }

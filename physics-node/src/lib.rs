@@ -65,6 +65,7 @@
 pub mod model;
 pub mod node;
 pub mod params;
+mod pool;
 pub mod scenario;
 pub mod world;
 

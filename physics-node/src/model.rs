@@ -104,7 +104,15 @@ pub(crate) struct Structure {
     pub mass_node: Vec<u32>,
     /// Per entity: its neighbour across the +x, +y, +z face, or NONE.
     pub entity_next: Vec<[u32; 3]>,
+    /// Per face slot `(entity·3 + axis)·4 + k`: the duplet at the node of the entity's `k`-th
+    /// corner (ascending) on its +axis face, or NONE (no neighbour, or not in the minimal set).
+    pub face_dup: Vec<u32>,
+    /// Per duplet: its node.
+    pub dup_node: Vec<u32>,
 }
+
+/// The corners of an entity on its +axis face, ascending: `FACE_PLUS[axis][k]`.
+pub(crate) const FACE_PLUS: [[usize; 4]; 3] = [[1, 3, 5, 7], [2, 3, 6, 7], [4, 5, 6, 7]];
 
 impl Structure {
     pub(crate) fn build(mask: &VoxelMask, duplets: DupletSet) -> Self {
@@ -139,6 +147,8 @@ impl Structure {
         let mut dup_sensor = Vec::new();
         let mut dup_axis = Vec::new();
         let mut mass_node = vec![NONE; masses];
+        let mut face_dup = vec![NONE; entity_cells.len() * 12];
+        let mut dup_node = Vec::new();
         for kk in 0..=nz as i64 {
             for jj in 0..=ny as i64 {
                 for ii in 0..=nx as i64 {
@@ -200,6 +210,12 @@ impl Structure {
                             let cb = 7 - t as u32;
                             let p = ent[s] * 8 + (ca ^ bit as u32);
                             let q = ent[t] * 8 + (cb ^ bit as u32);
+                            let k = FACE_PLUS[axis]
+                                .iter()
+                                .position(|&c| c == ca as usize)
+                                .unwrap_or(0);
+                            face_dup[(ent[s] as usize * 3 + axis) * 4 + k] = dup_slots.len() as u32;
+                            dup_node.push(node);
                             dup_slots.push([local[s] as u8, local[t] as u8]);
                             dup_sensor.push([p, q]);
                             dup_axis.push(axis as u8);
@@ -221,6 +237,8 @@ impl Structure {
             })
             .collect();
         Self {
+            face_dup,
+            dup_node,
             entity_next,
             entity_cells,
             node_coords,
@@ -331,6 +349,36 @@ mod tests {
                 assert_ne!(s.mass_node[s.dup_sensor[d][0] as usize], n as u32);
                 assert_ne!(s.mass_node[s.dup_sensor[d][1] as usize], n as u32);
             }
+        }
+    }
+
+    #[test]
+    fn face_slots_name_the_duplets_of_each_shared_face() {
+        let mask = VoxelMask::from_fn([3, 3, 2], |i, j, k| (i + j + k) % 5 != 0);
+        for set in [DupletSet::FaceAdjacent, DupletSet::Minimal] {
+            let s = Structure::build(&mask, set);
+            let mut seen = vec![false; s.dup_slots.len()];
+            for e in 0..s.entity_cells.len() {
+                for axis in 0..3 {
+                    for k in 0..4 {
+                        let d = s.face_dup[(e * 3 + axis) * 4 + k];
+                        if d == NONE {
+                            continue;
+                        }
+                        let d = d as usize;
+                        assert!(!seen[d]);
+                        seen[d] = true;
+                        let c = FACE_PLUS[axis][k];
+                        let b = s.entity_next[e][axis] as usize;
+                        assert_eq!(s.dup_axis[d] as usize, axis);
+                        assert_eq!(
+                            s.dup_sensor[d],
+                            [(e * 8 + (c ^ (1 << axis))) as u32, (b * 8 + c) as u32]
+                        );
+                    }
+                }
+            }
+            assert!(seen.iter().all(|&x| x), "every duplet has a face slot");
         }
     }
 

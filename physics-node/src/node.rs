@@ -254,9 +254,18 @@ impl FrameSync {
         (acked, self.needed.saturating_sub(ended))
     }
 
-    fn wait(&mut self, step: u64, timeout: Duration, stop: &AtomicBool) -> Result<(), RunError> {
+    fn wait(
+        &mut self,
+        step: u64,
+        timeout: Duration,
+        stop: &AtomicBool,
+        keep_alive: &dyn Fn() -> Result<(), RunError>,
+    ) -> Result<(), RunError> {
         let started = Instant::now();
         loop {
+            // Readers that join while we wait (the topology at step 0, say) get the model and the
+            // latest frame from history only when a writer updates its connections.
+            keep_alive()?;
             self.drain()?;
             let (acked, needed) = self.status(step);
             if acked >= needed || stop.load(Ordering::Relaxed) {
@@ -373,7 +382,13 @@ pub fn run(
             unions_writer.send_slice(h, world.union_ids())?;
             unions_writer.notify()?;
             if let Some(sync) = sync.as_mut() {
-                sync.wait(s, opts.frame_timeout, &stop)?;
+                let keep_alive = || -> Result<(), RunError> {
+                    model_writer.update_connections()?;
+                    evolution_writer.update_connections()?;
+                    unions_writer.update_connections()?;
+                    Ok(())
+                };
+                sync.wait(s, opts.frame_timeout, &stop, &keep_alive)?;
             }
         }
         if last {

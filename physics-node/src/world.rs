@@ -1,10 +1,12 @@
 //! The simulation state and the step: forces, union integration, sensors, splits.
 
-use crate::model::{NONE, Structure, node_components};
+use crate::model::{FACE_PLUS, NONE, Structure, node_components};
 use crate::params::{PhysicsParameters, dot, sub};
+use crate::pool::{Pool, SyncPtr, balanced_ranges};
 use common::ids::{EntityId, MassId, UnionId};
 use common::lattice::{BODY_DIAGONALS, CORNER_OFFSETS, CORNERS, EDGES, MAX_UNION_MASSES};
 use common::payload::{CONTRACT_VERSION, ModelHeader, ModelMass, Position, SplitEvent};
+use std::ops::Range;
 
 /// Why a [`World`] cannot be built from some parameters.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -144,12 +146,38 @@ pub struct World {
     seed: u64,
     material: Material,
     ground: Option<Ground>,
-    /// Positions at step n, per mass.
-    x: Vec<[f64; 3]>,
+    masses: usize,
+    /// Positions at step n, blocked structure-of-arrays (see [`storage`]).
+    x: Vec<f64>,
     /// Positions at step n−1; overwritten with n+1, then swapped with `x`.
-    xp: Vec<[f64; 3]>,
-    /// Force on each mass from its entity's interactions and the ground.
-    f: Vec<[f64; 3]>,
+    xp: Vec<f64>,
+    /// Force on each mass from its entity's interactions and the ground (storage layout).
+    f: Vec<f64>,
+    /// Per mass (storage layout): its union's acceleration for the next step, or, for a clamped
+    /// mass, its next position.
+    acc: Vec<f64>,
+    /// Per node slot: storage index of the slot's mass.
+    slot_idx: Vec<u32>,
+    /// Per mass, lane layout (`storage / 3`): clamped (the next position is `acc`).
+    pinned: Vec<bool>,
+    /// Per face slot (see `Structure::face_dup`): squared trip distance of its duplet's sensor;
+    /// +∞ once inactive, or when there is no duplet.
+    face_thr: Vec<f64>,
+    /// Per duplet: its face slot.
+    dup_face: Vec<u32>,
+    /// Per duplet: still active.
+    dup_active: Vec<bool>,
+    /// Whether the force kernel may use AVX2 (detected once; results are bit-identical either way).
+    avx2: bool,
+    pool: Pool,
+    /// Per part of a job: the entity blocks it computes forces for.
+    block_parts: Vec<Range<usize>>,
+    /// Per part: the nodes it integrates and whose sensors it reads.
+    node_parts: Vec<Range<usize>>,
+    /// Per part: face slots whose sensor tripped this step, stored from the part's first face slot.
+    tripped: Vec<u32>,
+    /// Per part: how many face slots tripped this step.
+    tripped_count: Vec<usize>,
     rest: Vec<[f64; 3]>,
     mass: Vec<f64>,
     /// Per node slot: the union label within the node.
@@ -162,8 +190,6 @@ pub struct World {
     /// Per clamp: displacement at the step being computed (refreshed each step, no allocation).
     clamp_disp: Vec<[f64; 3]>,
     node_rest: Vec<[f64; 3]>,
-    /// Squared trip distance of each duplet; +∞ once inactive.
-    dup_threshold2: Vec<f64>,
     /// The elongation ε each duplet was built with (for inspection and tests).
     dup_strain: Vec<f32>,
     union_of: Vec<UnionId>,
@@ -347,8 +373,21 @@ impl World {
                 node_clamp[n] = i as u32;
             }
         }
-        let x = rest.clone();
-        let mut xp = rest.clone();
+        let blocks = entities.div_ceil(LANES);
+        let mut x = vec![0.0; blocks * BLOCK];
+        // Padding lanes hold a cube at rest: zero force, never integrated.
+        for ghost in entities..blocks * LANES {
+            for (c, off) in CORNER_OFFSETS.iter().enumerate() {
+                let i = storage(ghost * CORNERS + c);
+                for a in 0..3 {
+                    x[i + LANES * a] = f64::from(off[a]) * e;
+                }
+            }
+        }
+        for (m, r) in rest.iter().enumerate() {
+            set3(&mut x, storage(m), *r);
+        }
+        let mut xp = x.clone();
         for n in 0..nodes {
             let r = node_rest[n];
             let mut v = [0.0; 3];
@@ -371,8 +410,9 @@ impl World {
                 v = d.map(|c| c / p.time_step);
             }
             for si in s.node_start[n] as usize..s.node_start[n + 1] as usize {
-                let m = s.slot_mass[si] as usize;
-                xp[m] = [0, 1, 2].map(|a| x[m][a] - v[a] * p.time_step);
+                let i = storage(s.slot_mass[si] as usize);
+                let xm = get3(&x, i);
+                set3(&mut xp, i, [0, 1, 2].map(|a| xm[a] - v[a] * p.time_step));
             }
         }
 
@@ -414,7 +454,52 @@ impl World {
                 zdt: g.damping / p.time_step,
                 fdt: g.friction / p.time_step,
             }),
-            f: vec![[0.0; 3]; masses],
+            f: vec![0.0; blocks * BLOCK],
+            acc: vec![0.0; blocks * BLOCK],
+            slot_idx: s
+                .slot_mass
+                .iter()
+                .map(|&m| storage(m as usize) as u32)
+                .collect(),
+            pinned: {
+                let mut pinned = vec![false; blocks * BLOCK / 3];
+                for (n, &c) in node_clamp.iter().enumerate() {
+                    if c != NONE {
+                        for si in s.node_start[n] as usize..s.node_start[n + 1] as usize {
+                            pinned[lane_index(s.slot_mass[si] as usize)] = true;
+                        }
+                    }
+                }
+                pinned
+            },
+            masses,
+            face_thr: s
+                .face_dup
+                .iter()
+                .map(|&d| {
+                    if d == NONE {
+                        f64::INFINITY
+                    } else {
+                        dup_threshold2[d as usize]
+                    }
+                })
+                .collect(),
+            dup_face: {
+                let mut df = vec![0u32; dups];
+                for (fi, &d) in s.face_dup.iter().enumerate() {
+                    if d != NONE {
+                        df[d as usize] = fi as u32;
+                    }
+                }
+                df
+            },
+            dup_active: vec![true; dups],
+            avx2: avx2_available(),
+            pool: Pool::new(1),
+            block_parts: Vec::new(),
+            node_parts: Vec::new(),
+            tripped: vec![0; entities * 12],
+            tripped_count: Vec::new(),
             mass: vec![p.material.mass; masses],
             slot_label: vec![0; masses],
             part_inv_mass: vec![0.0; masses],
@@ -422,7 +507,6 @@ impl World {
             clamp_disp: vec![[0.0; 3]; p.clamps.len()],
             clamps: p.clamps.clone(),
             node_rest,
-            dup_threshold2,
             dup_strain,
             union_of: vec![UnionId(0); masses],
             node_dirty: vec![false; nodes],
@@ -440,6 +524,10 @@ impl World {
         for n in 0..nodes {
             unions += w.relabel(n) as u64;
         }
+        w.set_threads(1);
+        // The first step integrates with the accelerations of the initial state.
+        forces_portable(&mut w.f, &w.x, &w.xp, &w.material, w.ground.as_ref());
+        w.accelerations();
         let cap = (masses - unions as usize).min(4 * nodes);
         w.events = Vec::with_capacity(cap);
         w.counters = PhysicsCounters {
@@ -452,6 +540,30 @@ impl World {
         Ok(w)
     }
 
+    /// Runs the step's phases on `threads` threads (≥ 1; default 1). Results are bit-identical
+    /// whatever the count: every phase is split into parts whose results do not depend on which
+    /// thread computes them (forces per entity, integration per node, sensors per duplet; tripped
+    /// sensors are merged in node order).
+    pub fn set_threads(&mut self, threads: usize) {
+        let parts = threads.max(1);
+        self.pool = Pool::new(parts);
+        let parts = self.pool.parts();
+        let blocks = self.x.len() / BLOCK;
+        self.block_parts = balanced_ranges(blocks, parts, |_| 1);
+        let s = &self.s;
+        self.node_parts = balanced_ranges(s.node_count(), parts, |n| {
+            (s.node_start[n + 1] - s.node_start[n] + s.node_dup_start[n + 1] - s.node_dup_start[n])
+                as usize
+                + 2
+        });
+        self.tripped_count = vec![0; parts];
+    }
+
+    /// Threads the step runs on.
+    pub fn threads(&self) -> usize {
+        self.pool.parts()
+    }
+
     /// Recomputes node `n`'s union labels from its active duplets, its union masses and the union id
     /// of its masses. Returns the number of unions at the node.
     fn relabel(&mut self, n: usize) -> usize {
@@ -459,9 +571,8 @@ impl World {
         let s1 = self.s.node_start[n + 1] as usize;
         let d0 = self.s.node_dup_start[n] as usize;
         let d1 = self.s.node_dup_start[n + 1] as usize;
-        let thr = &self.dup_threshold2[d0..d1];
-        let (labels, count) =
-            node_components(s1 - s0, &self.s.dup_slots[d0..d1], |d| thr[d].is_finite());
+        let active = &self.dup_active[d0..d1];
+        let (labels, count) = node_components(s1 - s0, &self.s.dup_slots[d0..d1], |d| active[d]);
         let mut sum = [0.0f64; 8];
         let mut first = [NONE; 8];
         for (i, si) in (s0..s1).enumerate() {
@@ -485,101 +596,188 @@ impl World {
     /// tripped. Returns the split events dated with the new step (sequence numbers assigned).
     pub fn step(&mut self) -> &[SplitEvent] {
         self.events.clear();
-        self.forces();
-        self.integrate();
+        // x[n+1] from the accelerations of step n, and at once the forces of step n+1.
+        self.advance();
         self.counters.step += 1;
         self.sensors();
         self.split_dirty();
+        // The unions' accelerations of step n+1 (after the splits): the next step integrates them.
+        self.accelerations();
         &self.events
     }
 
+    /// Entity blocks: `x[n+1] = 2x[n] − x[n−1] + a·Δt²` (or the clamp's position), then the forces of
+    /// the new positions. Contiguous, SIMD across the 4 entities of a block.
     #[inline(never)]
-    fn forces(&mut self) {
+    fn advance(&mut self) {
         let m = self.material;
-        let ground = self.ground;
-        let x = &self.x;
-        let xp = &self.xp;
-        for ((fe, xe), xpe) in self
-            .f
-            .chunks_exact_mut(CORNERS)
-            .zip(x.chunks_exact(CORNERS))
-            .zip(xp.chunks_exact(CORNERS))
-        {
-            entity_forces(fe, xe, xpe, &m, ground.as_ref());
-        }
+        let g = self.ground;
+        let avx2 = self.avx2;
+        let dt2 = self.dt2;
+        let f = SyncPtr(self.f.as_mut_ptr());
+        let xp = SyncPtr(self.xp.as_mut_ptr());
+        let (x, acc, pinned, parts) = (&self.x, &self.acc, &self.pinned, &self.block_parts);
+        self.pool.run(&|part| {
+            let r = parts[part].clone();
+            let (lo, hi) = (r.start * BLOCK, r.end * BLOCK);
+            // SAFETY: the parts' block ranges are disjoint and within `f` and `xp` (both as long
+            // as `x`), and nothing else touches them during the job.
+            let (fs, xps) = unsafe {
+                (
+                    std::slice::from_raw_parts_mut(f.ptr().add(lo), hi - lo),
+                    std::slice::from_raw_parts_mut(xp.ptr().add(lo), hi - lo),
+                )
+            };
+            let (xs, accs, pins) = (&x[lo..hi], &acc[lo..hi], &pinned[lo / 3..hi / 3]);
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: AVX2 was detected at run time (`avx2_available`).
+                unsafe { advance_avx2(fs, xs, xps, accs, pins, dt2, &m, g.as_ref()) };
+                return;
+            }
+            let _ = avx2;
+            advance_portable(fs, xs, xps, accs, pins, dt2, &m, g.as_ref());
+        });
+        std::mem::swap(&mut self.x, &mut self.xp);
     }
 
+    /// Per lattice node: the forces of its masses summed per union, times the union's inverse mass,
+    /// plus gravity, written to every mass of the union (or the clamp's next position).
     #[inline(never)]
-    fn integrate(&mut self) {
+    fn accelerations(&mut self) {
         let g = self.gravity;
-        let dt2 = self.dt2;
         let t_next = (self.counters.step + 1) as f64 * self.dt;
         for (d, c) in self.clamp_disp.iter_mut().zip(&self.clamps) {
             *d = c.displacement(t_next);
         }
-        let nodes = self.s.node_count();
-        for n in 0..nodes {
-            let s0 = self.s.node_start[n] as usize;
-            let s1 = self.s.node_start[n + 1] as usize;
-            let clamp = self.node_clamp[n];
-            if clamp != NONE {
-                let d = self.clamp_disp[clamp as usize];
-                let r = self.node_rest[n];
-                let p = [r[0] + d[0], r[1] + d[1], r[2] + d[2]];
-                for si in s0..s1 {
-                    self.xp[self.s.slot_mass[si] as usize] = p;
+        let acc_len = self.acc.len();
+        let acc = SyncPtr(self.acc.as_mut_ptr());
+        let f = &self.f;
+        let (s, slot_idx, slot_label) = (&self.s, &self.slot_idx, &self.slot_label);
+        let (inv_mass, node_clamp, clamp_disp) =
+            (&self.part_inv_mass, &self.node_clamp, &self.clamp_disp);
+        let (node_rest, parts) = (&self.node_rest, &self.node_parts);
+        self.pool.run(&|part| {
+            // Writes go only to the masses of this part's nodes: every mass belongs to exactly
+            // one node and the parts' node ranges are disjoint.
+            let put = |i: usize, p: [f64; 3]| {
+                assert!(i + 2 * LANES < acc_len);
+                // SAFETY: in bounds (checked) and owned by this part (above).
+                unsafe {
+                    *acc.ptr().add(i) = p[0];
+                    *acc.ptr().add(i + LANES) = p[1];
+                    *acc.ptr().add(i + 2 * LANES) = p[2];
                 }
-                continue;
+            };
+            for n in parts[part].clone() {
+                let s0 = s.node_start[n] as usize;
+                let s1 = s.node_start[n + 1] as usize;
+                let idx = &slot_idx[s0..s1];
+                let labels = &slot_label[s0..s1];
+                let clamp = node_clamp[n];
+                if clamp != NONE {
+                    let d = clamp_disp[clamp as usize];
+                    let r = node_rest[n];
+                    for &i in idx {
+                        put(i as usize, [r[0] + d[0], r[1] + d[1], r[2] + d[2]]);
+                    }
+                    continue;
+                }
+                let mut sum = [[0.0f64; 3]; MAX_UNION_MASSES];
+                for (&i, &l) in idx.iter().zip(labels) {
+                    let l = l as usize & (MAX_UNION_MASSES - 1);
+                    let fm = get3(f, i as usize);
+                    sum[l][0] += fm[0];
+                    sum[l][1] += fm[1];
+                    sum[l][2] += fm[2];
+                }
+                for (&i, &l) in idx.iter().zip(labels) {
+                    let l = l as usize & (MAX_UNION_MASSES - 1);
+                    let inv = inv_mass[s0 + l];
+                    put(
+                        i as usize,
+                        [
+                            sum[l][0] * inv + g[0],
+                            sum[l][1] * inv + g[1],
+                            sum[l][2] * inv + g[2],
+                        ],
+                    );
+                }
             }
-            let mut acc = [[0.0f64; 3]; MAX_UNION_MASSES];
-            for si in s0..s1 {
-                let l = self.slot_label[si] as usize;
-                let f = self.f[self.s.slot_mass[si] as usize];
-                acc[l][0] += f[0];
-                acc[l][1] += f[1];
-                acc[l][2] += f[2];
-            }
-            for si in s0..s1 {
-                let l = self.slot_label[si] as usize;
-                let inv = self.part_inv_mass[s0 + l];
-                let a = [
-                    acc[l][0] * inv + g[0],
-                    acc[l][1] * inv + g[1],
-                    acc[l][2] * inv + g[2],
-                ];
-                let m = self.s.slot_mass[si] as usize;
-                self.xp[m] = verlet(self.x[m], self.xp[m], a, dt2);
-            }
-        }
-        std::mem::swap(&mut self.x, &mut self.xp);
+        });
     }
 
+    /// Reads every sensor, entity by entity: for each of its +x, +y, +z faces with a neighbour, the
+    /// 4 duplets at the face's nodes (inactive ones carry an infinite threshold).
     #[inline(never)]
     fn sensors(&mut self) {
         let x = &self.x;
-        let nodes = self.s.node_count();
-        for n in 0..nodes {
-            let d0 = self.s.node_dup_start[n] as usize;
-            let d1 = self.s.node_dup_start[n + 1] as usize;
-            let mut tripped = false;
-            for d in d0..d1 {
-                let [p, q] = self.s.dup_sensor[d];
-                let a = x[p as usize];
-                let b = x[q as usize];
-                let r = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-                let l2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
-                if l2 > self.dup_threshold2[d] {
-                    self.dup_threshold2[d] = f64::INFINITY;
-                    self.counters.active_duplets -= 1;
-                    self.counters.inactive_duplets += 1;
-                    tripped = true;
+        let (next, parts) = (&self.s.entity_next, &self.block_parts);
+        let entities = self.s.entity_cells.len();
+        let thr_len = self.face_thr.len();
+        let thr = SyncPtr(self.face_thr.as_mut_ptr());
+        let trip_len = self.tripped.len();
+        let tripped = SyncPtr(self.tripped.as_mut_ptr());
+        let counts = SyncPtr(self.tripped_count.as_mut_ptr());
+        let count_len = self.tripped_count.len();
+        self.pool.run(&|part| {
+            let r = parts[part].clone();
+            let (e0, e1) = (
+                (r.start * LANES).min(entities),
+                (r.end * LANES).min(entities),
+            );
+            let mut count = 0usize;
+            for e in e0..e1 {
+                for axis in 0..3 {
+                    let b = next[e][axis];
+                    if b == NONE {
+                        continue;
+                    }
+                    let bit = 1usize << axis;
+                    for (k, &c) in FACE_PLUS[axis].iter().enumerate() {
+                        let fi = (e * 3 + axis) * 4 + k;
+                        let pa = get3(x, storage(e * CORNERS + (c ^ bit)));
+                        let qb = get3(x, storage(b as usize * CORNERS + c));
+                        let d = [pa[0] - qb[0], pa[1] - qb[1], pa[2] - qb[2]];
+                        let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                        assert!(fi < thr_len);
+                        // SAFETY: in bounds (checked); face slots of entity `e` belong to this
+                        // part only (the parts' entity ranges are disjoint).
+                        let t = unsafe { &mut *thr.ptr().add(fi) };
+                        if l2 > *t {
+                            *t = f64::INFINITY;
+                            let i = e0 * 12 + count;
+                            assert!(i < trip_len);
+                            // SAFETY: in bounds (checked); this part's region starts at its
+                            // first face slot and holds at most its 12 slots per entity.
+                            unsafe { *tripped.ptr().add(i) = fi as u32 };
+                            count += 1;
+                        }
+                    }
                 }
             }
-            if tripped && !self.node_dirty[n] {
-                self.node_dirty[n] = true;
-                self.dirty.push(n as u32);
+            assert!(part < count_len);
+            // SAFETY: in bounds (checked); each part writes only its own count.
+            unsafe { *counts.ptr().add(part) = count };
+        });
+        // Merge in part order; then the nodes in ascending order, whatever the thread count.
+        for p in 0..self.tripped_count.len() {
+            let start = (self.block_parts[p].start * LANES).min(entities) * 12;
+            for i in start..start + self.tripped_count[p] {
+                let d = self.s.face_dup[self.tripped[i] as usize] as usize;
+                self.dup_active[d] = false;
+                self.counters.active_duplets -= 1;
+                self.counters.inactive_duplets += 1;
+                let n = self.s.dup_node[d] as usize;
+                if !self.node_dirty[n] {
+                    self.node_dirty[n] = true;
+                    self.dirty.push(n as u32);
+                }
             }
         }
+        // In place, no allocation: node order makes the events' order independent of the sensor
+        // loop's order.
+        self.dirty.sort_unstable();
     }
 
     /// Splits the unions of the dirty nodes, in node order, emitting one event per union that split.
@@ -645,8 +843,9 @@ impl World {
         for n in 0..self.s.node_count() {
             let mut tripped = false;
             for d in self.s.node_dup_start[n] as usize..self.s.node_dup_start[n + 1] as usize {
-                if self.dup_threshold2[d].is_finite() && cut(d) {
-                    self.dup_threshold2[d] = f64::INFINITY;
+                if self.dup_active[d] && cut(d) {
+                    self.dup_active[d] = false;
+                    self.face_thr[self.dup_face[d] as usize] = f64::INFINITY;
                     self.counters.active_duplets -= 1;
                     self.counters.inactive_duplets += 1;
                     tripped = true;
@@ -658,6 +857,8 @@ impl World {
             }
         }
         self.split_dirty();
+        // The next step integrates the new unions.
+        self.accelerations();
         &self.events
     }
 
@@ -670,7 +871,7 @@ impl World {
 
     /// Number of masses.
     pub fn mass_count(&self) -> usize {
-        self.x.len()
+        self.masses
     }
 
     /// Number of entities.
@@ -705,31 +906,36 @@ impl World {
 
     /// Position of mass `m` at the current step, metres.
     pub fn position(&self, m: usize) -> [f64; 3] {
-        self.x[m]
+        get3(&self.x, storage(m))
     }
 
     /// Position of mass `m` at the previous step (the integrator's `x[n−1]`), metres.
     pub fn previous_position(&self, m: usize) -> [f64; 3] {
-        self.xp[m]
+        get3(&self.xp, storage(m))
     }
 
     /// Position of mass `m` at the current step as published (f32).
     #[inline]
     pub fn position_f32(&self, m: usize) -> Position {
-        let p = self.x[m];
-        Position::new(p[0] as f32, p[1] as f32, p[2] as f32)
+        let i = storage(m);
+        Position::new(
+            self.x[i] as f32,
+            self.x[i + LANES] as f32,
+            self.x[i + 2 * LANES] as f32,
+        )
     }
 
     /// Writes every mass's position (f32) into `out` (`out.len()` must be the mass count).
     pub fn write_positions(&self, out: &mut [Position]) {
-        for (o, p) in out.iter_mut().zip(&self.x) {
-            *o = Position::new(p[0] as f32, p[1] as f32, p[2] as f32);
+        // Storage order: per block of 4 entities, per corner, x/y/z rows of 4 lanes.
+        for (m, o) in out.iter_mut().enumerate().take(self.masses) {
+            *o = self.position_f32(m);
         }
     }
 
     /// Velocity of mass `m` (backward difference over the last step), m/s.
     pub fn velocity(&self, m: usize) -> [f64; 3] {
-        let (x, xp) = (self.x[m], self.xp[m]);
+        let (x, xp) = (self.position(m), self.previous_position(m));
         [0, 1, 2].map(|a| (x[a] - xp[a]) / self.dt)
     }
 
@@ -801,7 +1007,7 @@ impl World {
     /// Total momentum `Σ m·v`, kg·m/s.
     pub fn momentum(&self) -> [f64; 3] {
         let mut p = [0.0; 3];
-        for m in 0..self.x.len() {
+        for m in 0..self.masses {
             let v = self.velocity(m);
             for a in 0..3 {
                 p[a] += self.mass[m] * v[a];
@@ -814,7 +1020,7 @@ impl World {
     /// velocity), joules. O(masses): call it at a low rate.
     pub fn kinetic_energy(&self) -> f64 {
         let mut e = 0.0;
-        for m in 0..self.x.len() {
+        for m in 0..self.masses {
             let v = self.velocity(m);
             e += 0.5 * self.mass[m] * dot(v, v);
         }
@@ -823,7 +1029,7 @@ impl World {
 
     /// Whether duplet `d` is still active.
     pub fn duplet_active(&self, d: usize) -> bool {
-        self.dup_threshold2[d].is_finite()
+        self.dup_active[d]
     }
 
     /// Rest position of the node of duplet `d` (where the duplet ties its union).
@@ -854,7 +1060,7 @@ impl World {
     /// The model message's payload: every mass's rest position, entity, corner and initial union.
     /// Call before the first step (the initial unions are the current ones).
     pub fn model_masses(&self) -> Vec<ModelMass> {
-        (0..self.x.len())
+        (0..self.masses)
             .map(|m| {
                 let r = self.rest[m];
                 ModelMass {
@@ -871,7 +1077,7 @@ impl World {
     pub fn model_header(&self, scenario_digest: [u8; 32]) -> ModelHeader {
         ModelHeader {
             contract_version: CONTRACT_VERSION,
-            mass_count: self.x.len() as u32,
+            mass_count: self.masses as u32,
             entity_count: self.entity_count() as u32,
             union_count: self.counters.unions as u32,
             time_step: self.dt,
@@ -885,54 +1091,236 @@ impl World {
     }
 }
 
-/// The forces of one entity's 16 interactions (and the ground) on its 8 masses.
+/// Entities per block of the storage layout (one SIMD lane each).
+const LANES: usize = 4;
+/// f64s per block: 8 corners × 3 coordinates × 4 lanes.
+const BLOCK: usize = CORNERS * 3 * LANES;
+
+/// Storage index of mass `m`'s x coordinate (y and z follow at `+LANES`, `+2·LANES`).
+///
+/// Layout: blocks of 4 entities; in a block, corner-major, then coordinate, then the 4 entities
+/// (lanes). The force kernel then reads each corner coordinate of 4 entities as one vector.
 #[inline(always)]
-fn entity_forces(
-    fe: &mut [[f64; 3]],
-    xe: &[[f64; 3]],
-    xpe: &[[f64; 3]],
-    m: &Material,
-    ground: Option<&Ground>,
-) {
-    let mut p = [[0.0f64; 3]; CORNERS];
-    let mut dv = [[0.0f64; 3]; CORNERS];
-    for c in 0..CORNERS {
-        p[c] = xe[c];
-        dv[c] = [
-            xe[c][0] - xpe[c][0],
-            xe[c][1] - xpe[c][1],
-            xe[c][2] - xpe[c][2],
-        ];
+fn storage(m: usize) -> usize {
+    let e = m / CORNERS;
+    let c = m % CORNERS;
+    ((e / LANES) * CORNERS + c) * 3 * LANES + e % LANES
+}
+
+#[inline(always)]
+fn get3(v: &[f64], i: usize) -> [f64; 3] {
+    [v[i], v[i + LANES], v[i + 2 * LANES]]
+}
+
+#[inline(always)]
+fn set3(v: &mut [f64], i: usize, p: [f64; 3]) {
+    v[i] = p[0];
+    v[i + LANES] = p[1];
+    v[i + 2 * LANES] = p[2];
+}
+
+fn avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
     }
-    let mut acc = [[0.0f64; 3]; CORNERS];
-    let mut pair = |a: usize, b: usize, k: f64, z_dt: f64, l0: f64| {
-        let d = [p[a][0] - p[b][0], p[a][1] - p[b][1], p[a][2] - p[b][2]];
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+fn forces_portable(f: &mut [f64], x: &[f64], xp: &[f64], m: &Material, g: Option<&Ground>) {
+    forces_body(f, x, xp, m, g);
+}
+
+/// Lane-layout index of mass `m` (one entry per mass, in storage order).
+#[inline(always)]
+fn lane_index(m: usize) -> usize {
+    let e = m / CORNERS;
+    let c = m % CORNERS;
+    ((e / LANES) * CORNERS + c) * LANES + e % LANES
+}
+
+/// Forces only (no integration), storage layout: for the initial state.
+fn forces_body(f: &mut [f64], x: &[f64], xp: &[f64], m: &Material, g: Option<&Ground>) {
+    for ((fb, xb), xpb) in f
+        .chunks_exact_mut(BLOCK)
+        .zip(x.chunks_exact(BLOCK))
+        .zip(xp.chunks_exact(BLOCK))
+    {
+        block_forces(fb, xb, xpb, m, g);
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn advance_portable(
+    f: &mut [f64],
+    x: &[f64],
+    xp: &mut [f64],
+    acc: &[f64],
+    pinned: &[bool],
+    dt2: f64,
+    m: &Material,
+    g: Option<&Ground>,
+) {
+    advance_body(f, x, xp, acc, pinned, dt2, m, g);
+}
+
+/// The same code compiled with AVX2 enabled (4 entities per vector instead of 2). No FMA: every
+/// operation rounds as in the portable build, so results are bit-identical.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn advance_avx2(
+    f: &mut [f64],
+    x: &[f64],
+    xp: &mut [f64],
+    acc: &[f64],
+    pinned: &[bool],
+    dt2: f64,
+    m: &Material,
+    g: Option<&Ground>,
+) {
+    advance_body(f, x, xp, acc, pinned, dt2, m, g);
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn advance_body(
+    f: &mut [f64],
+    x: &[f64],
+    xp: &mut [f64],
+    acc: &[f64],
+    pinned: &[bool],
+    dt2: f64,
+    m: &Material,
+    g: Option<&Ground>,
+) {
+    const ROWS: usize = CORNERS * 3;
+    for ((((fb, xb), xpb), ab), pb) in f
+        .chunks_exact_mut(BLOCK)
+        .zip(x.chunks_exact(BLOCK))
+        .zip(xp.chunks_exact_mut(BLOCK))
+        .zip(acc.chunks_exact(BLOCK))
+        .zip(pinned.chunks_exact(BLOCK / 3))
+    {
+        let mut p = [[0.0f64; LANES]; ROWS];
+        let mut dv = [[0.0f64; LANES]; ROWS];
+        for r in 0..ROWS {
+            let c = r / 3;
+            for l in 0..LANES {
+                let i = r * LANES + l;
+                let x0 = xb[i];
+                let free = 2.0 * x0 - xpb[i] + ab[i] * dt2;
+                let x1 = if pb[c * LANES + l] { ab[i] } else { free };
+                xpb[i] = x1;
+                p[r][l] = x1;
+                dv[r][l] = x1 - x0;
+            }
+        }
+        block_forces_of(fb, &p, &dv, m, g);
+    }
+}
+
+/// The forces of 4 entities' 16 interactions (and the ground) on their 8 masses each.
+#[inline(always)]
+fn block_forces(fb: &mut [f64], xb: &[f64], xpb: &[f64], m: &Material, ground: Option<&Ground>) {
+    const ROWS: usize = CORNERS * 3;
+    let mut p = [[0.0f64; LANES]; ROWS];
+    let mut dv = [[0.0f64; LANES]; ROWS];
+    for r in 0..ROWS {
+        for l in 0..LANES {
+            p[r][l] = xb[r * LANES + l];
+            dv[r][l] = xb[r * LANES + l] - xpb[r * LANES + l];
+        }
+    }
+    block_forces_of(fb, &p, &dv, m, ground);
+}
+
+/// One interaction between corners `a` and `b` of the 4 entities of a block (one per lane).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn block_pair(
+    acc: &mut [[f64; LANES]; CORNERS * 3],
+    p: &[[f64; LANES]; CORNERS * 3],
+    dv: &[[f64; LANES]; CORNERS * 3],
+    a: usize,
+    b: usize,
+    k: f64,
+    z_dt: f64,
+    l0: f64,
+) {
+    let (a, b) = (a * 3, b * 3);
+    for l in 0..LANES {
+        let d = [
+            p[a][l] - p[b][l],
+            p[a + 1][l] - p[b + 1][l],
+            p[a + 2][l] - p[b + 2][l],
+        ];
         let dd = [
-            dv[a][0] - dv[b][0],
-            dv[a][1] - dv[b][1],
-            dv[a][2] - dv[b][2],
+            dv[a][l] - dv[b][l],
+            dv[a + 1][l] - dv[b + 1][l],
+            dv[a + 2][l] - dv[b + 2][l],
         ];
         let f = interaction_force(d, dd, k, z_dt, l0);
         for i in 0..3 {
-            acc[a][i] += f[i];
-            acc[b][i] -= f[i];
+            acc[a + i][l] += f[i];
+            acc[b + i][l] -= f[i];
         }
-    };
+    }
+}
+
+/// The forces from positions `p` and last-step displacements `dv` (rows: corner × coordinate).
+#[inline(always)]
+fn block_forces_of(
+    fb: &mut [f64],
+    p: &[[f64; LANES]; CORNERS * 3],
+    dv: &[[f64; LANES]; CORNERS * 3],
+    m: &Material,
+    ground: Option<&Ground>,
+) {
+    let acc = block_forces_rows(p, dv, m, ground);
+    for r in 0..CORNERS * 3 {
+        for l in 0..LANES {
+            fb[r * LANES + l] = acc[r][l];
+        }
+    }
+}
+
+/// The forces from positions `p` and last-step displacements `dv`, as rows.
+#[inline(always)]
+fn block_forces_rows(
+    p: &[[f64; LANES]; CORNERS * 3],
+    dv: &[[f64; LANES]; CORNERS * 3],
+    m: &Material,
+    ground: Option<&Ground>,
+) -> [[f64; LANES]; CORNERS * 3] {
+    let mut acc = [[0.0f64; LANES]; CORNERS * 3];
     for [a, b] in EDGES {
-        pair(a as usize, b as usize, m.k_e, m.zdt_e, m.l0_e);
+        block_pair(
+            &mut acc, p, dv, a as usize, b as usize, m.k_e, m.zdt_e, m.l0_e,
+        );
     }
     for [a, b] in BODY_DIAGONALS {
-        pair(a as usize, b as usize, m.k_d, m.zdt_d, m.l0_d);
+        block_pair(
+            &mut acc, p, dv, a as usize, b as usize, m.k_d, m.zdt_d, m.l0_d,
+        );
     }
     if let Some(g) = ground {
         for c in 0..CORNERS {
-            let pen = g.height - p[c][2];
-            if pen > 0.0 {
-                acc[c][2] += g.k * pen - g.zdt * dv[c][2];
-                acc[c][0] -= g.fdt * dv[c][0];
-                acc[c][1] -= g.fdt * dv[c][1];
+            let r = c * 3;
+            for l in 0..LANES {
+                let pen = g.height - p[r + 2][l];
+                let contact = pen > 0.0;
+                let fz = acc[r + 2][l] + (g.k * pen - g.zdt * dv[r + 2][l]);
+                let fx = acc[r][l] - g.fdt * dv[r][l];
+                let fy = acc[r + 1][l] - g.fdt * dv[r + 1][l];
+                acc[r + 2][l] = if contact { fz } else { acc[r + 2][l] };
+                acc[r][l] = if contact { fx } else { acc[r][l] };
+                acc[r + 1][l] = if contact { fy } else { acc[r + 1][l] };
             }
         }
     }
-    fe.copy_from_slice(&acc);
+    acc
 }
