@@ -230,14 +230,14 @@ struct Stats {
 }
 
 /// Everything a frame needs after the samples are in hand.
-struct Renderer<'a> {
+struct FrameSink<'a> {
     builder: FrameBuilder,
     outputs: Outputs,
     entities: &'a EntityTable,
     stats: Stats,
 }
 
-impl Renderer<'_> {
+impl FrameSink<'_> {
     fn frame(
         &mut self,
         evolution: &Received<EvolutionStream>,
@@ -433,7 +433,7 @@ fn run_with(
         every,
         "model received"
     );
-    let mut r = Renderer {
+    let mut r = FrameSink {
         builder: FrameBuilder::new(options.view, model.edge_length),
         outputs: Outputs::open(options.outputs.clone(), generator)?,
         entities: &entities,
@@ -493,7 +493,7 @@ enum TopologyWait {
 
 fn offline(
     s: &Streams,
-    r: &mut Renderer<'_>,
+    r: &mut FrameSink<'_>,
     stop: &AtomicBool,
     every: u64,
 ) -> Result<(Ending, u64), NodeError> {
@@ -584,7 +584,7 @@ fn offline(
     }
 }
 
-fn live(s: &Streams, r: &mut Renderer<'_>, stop: &AtomicBool) -> Result<Ending, NodeError> {
+fn live(s: &Streams, r: &mut FrameSink<'_>, stop: &AtomicBool) -> Result<Ending, NodeError> {
     let masses = r.entities.len() * common::lattice::CORNERS;
     let mut evolution: Option<Received<EvolutionStream>> = None;
     let mut topology: Option<Received<TopologyStream>> = None;

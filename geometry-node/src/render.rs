@@ -1,13 +1,15 @@
 //! Headless pictures: a z-buffered software rasterizer (pure Rust, no GPU, no display) and PNG
 //! encoding.
 //!
-//! The camera frames the mesh's bounding box automatically (leaving out fragments with less than
-//! 10 % of the largest one's vertices, so stray debris does not shrink the body): a three-quarter view from above
-//! (azimuth −60°, elevation 35°, +z up), perspective with a 28° vertical field of view. Triangles are
-//! flat-shaded by a key light from above, a weak fill light, a headlight and ambient, so exterior faces
-//! read light grey and crack surfaces warm orange. Faces are drawn two-sided (an element the
-//! physics turned inside out does not show as a hole). Rendering is single-threaded f32 arithmetic in a fixed order, and the PNG
-//! encoder settings are pinned: identical meshes give identical bytes.
+//! The camera frames the mesh's bounding box automatically, leaving out fragments with less than
+//! 10 % of the largest one's vertices (stray debris must not shrink the body to a speck): a
+//! three-quarter view from above (azimuth −60°, elevation 35°, +z up), perspective with a 28°
+//! vertical field of view. Triangles are Gouraud-shaded (vertex normals within 35° of the face's,
+//! else the face's: smooth bends, crisp edges) by a key light from above, a weak fill light, a
+//! headlight and ambient, so exterior faces read light grey and crack surfaces warm orange. Faces
+//! are drawn two-sided (an element the physics turned inside out does not show as a hole).
+//! Rendering is single-threaded f32 arithmetic in a fixed order and the PNG encoder settings are
+//! pinned: identical meshes give identical bytes.
 
 use crate::mesh::{FaceClass, Mesh, srgb_to_linear};
 
@@ -58,6 +60,7 @@ pub struct Renderer {
     color: Vec<[f32; 3]>,
     depth: Vec<f32>,
     projected: Vec<[f32; 3]>,
+    normals: Vec<[f32; 3]>,
 }
 
 type V3 = [f32; 3];
@@ -238,23 +241,49 @@ impl Renderer {
         let key = normalize([-0.35, -0.55, 0.85]);
         let fill = normalize([0.7, 0.3, 0.25]);
         let base: [V3; 4] = FaceClass::ALL.map(FaceClass::linear);
+        // Area-weighted vertex normals: a corner is shaded with its vertex's normal when that is
+        // within SMOOTH of the face's (a gently bent surface reads smooth, without the stripes of
+        // slightly twisted quads), and with the face's normal otherwise (box edges stay crisp).
+        const SMOOTH: f32 = 0.82; // cos 35°
+        self.normals.clear();
+        self.normals.resize(mesh.positions.len(), [0.0; 3]);
+        for tri in &mesh.triangles {
+            let [a, b, c] = tri.map(|i| mesh.positions[i as usize]);
+            let n = cross(sub(b, a), sub(c, a));
+            for &i in tri {
+                let v = &mut self.normals[i as usize];
+                for k in 0..3 {
+                    v[k] += n[k];
+                }
+            }
+        }
+        for v in &mut self.normals {
+            *v = normalize(*v);
+        }
+        let shade = |n: V3| {
+            // Ambient, a key light from above, a weak fill, and a headlight so that faces seen
+            // edge-on to the key (crack walls) still read.
+            0.22 + 0.50 * dot(n, key).max(0.0)
+                + 0.12 * dot(n, fill).max(0.0)
+                + 0.30 * (-dot(n, cam.forward)).max(0.0)
+        };
         for (t, tri) in mesh.triangles.iter().enumerate() {
             let [a, b, c] = tri.map(|i| mesh.positions[i as usize]);
             let mut n = cross(sub(b, a), sub(c, a));
             // Two-sided: on a closed outward surface the depth test hides back faces anyway, but
             // an element the physics turned inside out must not show as a hole.
-            if dot(n, sub(a, cam.eye)) > 0.0 {
+            let flip = dot(n, sub(a, cam.eye)) > 0.0;
+            if flip {
                 n = n.map(|c| -c);
             }
             let n = normalize(n);
-            // Ambient, a key light from above, a weak fill, and a headlight so that faces seen
-            // edge-on to the key (crack walls) still read.
-            let light = 0.22
-                + 0.50 * dot(n, key).max(0.0)
-                + 0.12 * dot(n, fill).max(0.0)
-                + 0.30 * (-dot(n, cam.forward)).max(0.0);
             let class = mesh.classes[t] as usize;
-            let colour = base[class.min(3)].map(|c| c * light);
+            let albedo = base[class.min(3)];
+            let [l0, l1, l2] = tri.map(|i| {
+                let v = self.normals[i as usize];
+                let v = if flip { v.map(|c| -c) } else { v };
+                shade(if dot(v, n) >= SMOOTH { v } else { n })
+            });
             let [p0, p1, p2] = tri.map(|i| self.projected[i as usize]);
             if p0[2] == 0.0 || p1[2] == 0.0 || p2[2] == 0.0 {
                 continue;
@@ -287,7 +316,8 @@ impl Renderer {
                     let i = y * w + x;
                     if z > self.depth[i] {
                         self.depth[i] = z;
-                        self.color[i] = colour;
+                        let light = w0 * l0 + w1 * l1 + w2 * l2;
+                        self.color[i] = albedo.map(|c| c * light);
                     }
                 }
             }
