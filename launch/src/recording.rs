@@ -1001,6 +1001,7 @@ impl Recording {
     /// Walks every message once, checking layout, versions, order and sequences.
     fn check_messages(&mut self, bytes: &[u8], preload: bool) -> Result<(), RecordingError> {
         let mut preloaded = Vec::new();
+        let mut unions: Vec<UnionId> = Vec::new();
         let path = self.path.clone();
         let bad = |i: u64, topic: &str, what: String| {
             RecordingError::new(&path, format!("message {i} ({topic}): {what}"))
@@ -1063,6 +1064,7 @@ impl Recording {
                     }
                     model = Some(h);
                     self.masses = d.to_vec();
+                    unions = self.masses.iter().map(|m| m.initial_union).collect();
                     (h.contract_version, (0, 0))
                 }
                 Item::Splits(d) => {
@@ -1123,6 +1125,33 @@ impl Recording {
                                     e.sequence
                                 ),
                             ));
+                        }
+                        // The event must split a union that exists, as the membership so far says.
+                        let ms = e.masses();
+                        if ms[0].0 != e.union.0 || ms.windows(2).any(|w| w[0] >= w[1]) {
+                            return Err(bad(
+                                index,
+                                topic,
+                                format!(
+                                    "event {}: masses must be ascending from the union's id {}",
+                                    e.sequence, e.union
+                                ),
+                            ));
+                        }
+                        if let Some(m) = ms.iter().find(|m| unions[m.index()] != e.union) {
+                            return Err(bad(
+                                index,
+                                topic,
+                                format!(
+                                    "event {} splits union {}, but mass {m} is in union {} by then",
+                                    e.sequence,
+                                    e.union,
+                                    unions[m.index()]
+                                ),
+                            ));
+                        }
+                        for (i, m) in ms.iter().enumerate() {
+                            unions[m.index()] = e.new_union_of(i);
                         }
                     }
                     next_sequence += d.len() as u64;

@@ -193,6 +193,31 @@ fn protocol_violations_are_refused_by_name() {
     });
     let e = Recording::open(&p).unwrap_err().to_string();
     assert!(e.contains("expected 0 (events missing)"), "{e}");
+    // An event that does not fit the union membership.
+    let p = dir.join("membership.mcap");
+    write_bad(&p, |w, _| {
+        let mut e = SplitEvent {
+            sequence: 0,
+            step: 1,
+            union: common::UnionId(1),
+            mass_count: 2,
+            ..Default::default()
+        };
+        e.masses[0] = common::MassId(1);
+        e.masses[1] = common::MassId(9);
+        e.parts[1] = 1;
+        let b = SplitBatchHeader {
+            contract_version: CONTRACT_VERSION,
+            event_count: 1,
+            first_sequence: 0,
+            step: 1,
+            flags: 0,
+            reserved: 0,
+        };
+        w.splits(&b, &[e], dt).unwrap();
+    });
+    let e = Recording::open(&p).unwrap_err().to_string();
+    assert!(e.contains("mass 9 is in union 9"), "{e}");
     // An evolution sample counting events that are not in the file.
     let p = dir.join("count.mcap");
     write_bad(&p, |w, s| {
