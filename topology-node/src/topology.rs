@@ -537,10 +537,12 @@ impl Topology {
         let a3 = self.gmap.alpha_array_mut(3);
         let other = a3[d] as usize;
         let bd = other - other % DARTS_PER_FACE;
-        for k in 0..DARTS_PER_FACE {
-            a3[d + k] = (d + k) as u32;
-            a3[bd + k] = (bd + k) as u32;
-        }
+        // Two 32-byte block writes (vector stores: fewer store-buffer entries per unsew).
+        let free = |first: usize| -> [u32; DARTS_PER_FACE] {
+            core::array::from_fn(|k| (first + k) as u32)
+        };
+        a3[d..d + DARTS_PER_FACE].copy_from_slice(&free(d));
+        a3[bd..bd + DARTS_PER_FACE].copy_from_slice(&free(bd));
         let (b, g) = (
             other / DARTS_PER_VOLUME,
             (other % DARTS_PER_VOLUME) / DARTS_PER_FACE,
