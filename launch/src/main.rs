@@ -159,8 +159,9 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
             out,
         } => {
             pace(rate, max_speed)?;
-            // Refuse a damaged recording before anything starts.
-            let verified = launch::recording::Recording::open(&recording)?;
+            // Refuse a damaged recording before anything starts (the replay node verifies it again
+            // and loads it; here it is only checked).
+            let verified = launch::recording::Recording::open_with_budget(&recording, 0)?;
             let out = match out {
                 Some(o) => o,
                 None => recording.parent().unwrap_or(Path::new(".")).join("replay"),
@@ -199,7 +200,7 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
             launch::execute(&plan, terminate)
         }
         Cmd::Info { recording } => {
-            let r = launch::recording::Recording::open(&recording)?;
+            let r = launch::recording::Recording::open_with_budget(&recording, 0)?;
             print!("{}", launch::info::report(&r));
             Ok(0)
         }
