@@ -411,6 +411,61 @@ fn a_late_start_resynchronises_from_the_unions_snapshot() {
 }
 
 #[test]
+fn a_restarted_node_reaches_the_same_state() {
+    let run = RunId::unique("topo-restart");
+    let _guard = RunGuard(run.clone());
+    let summary = std::env::temp_dir().join(format!("{run}.summary.json"));
+    let model = box_model(4, 3, 2);
+    let physics = Physics::start(&run, &model);
+    let observer = observer(&run);
+    let reader = &observer.reader;
+    let mut tracker = UnionTracker::new(&model.masses);
+    let mut all = Vec::new();
+
+    // The first node applies a few batches, then dies without a word (SIGKILL).
+    let mut first = spawn_node(&run, &summary);
+    let _ = wait_frame(reader, &mut first, |h| h.split_events == 0);
+    for batch in make_events(&mut tracker, 1..4) {
+        physics.batch(
+            &batch,
+            all.len() as u64,
+            batch.first().map_or(0, |e| e.step),
+            0,
+        );
+        all.extend_from_slice(&batch);
+    }
+    let applied = all.len() as u64;
+    let _ = wait_frame(reader, &mut first, |h| h.split_events == applied);
+    first.kill().expect("kill");
+    let _ = first.wait();
+
+    // Meanwhile the physics goes on: more batches than the stream's history, then a snapshot.
+    for step in 4..44u64 {
+        let us = tracker.splittable();
+        let u = us[(step as usize * 5) % us.len()];
+        if let Some(ev) = tracker.split(u, step, |i| (i % 2) as u32) {
+            physics.batch(&[ev], all.len() as u64, step, 0);
+            all.push(ev);
+        }
+    }
+    physics.unions(&tracker, 43);
+    let mut second = spawn_node(&run, &summary);
+    let total = all.len() as u64;
+    let (h, faces) = wait_frame(reader, &mut second, |h| h.split_events == total);
+    check_frame(&h, &faces, &expected(&model, &all));
+    physics.batch(&[], total, 44, FLAG_END_OF_RUN);
+    let _ = wait_frame(reader, &mut second, |h| h.flags & FLAG_END_OF_RUN != 0);
+    let (status, err) = wait_exit(&mut second);
+    assert!(status.success(), "{status}\n{err}");
+    let s = read_summary(&summary);
+    assert_eq!(s["split_events_applied"], total);
+    assert_eq!(s["resyncs"], 1);
+    physics.finish();
+    drop(observer);
+    let _ = std::fs::remove_file(&summary);
+}
+
+#[test]
 fn sigterm_stops_cleanly_with_a_summary() {
     let run = RunId::unique("topo-term");
     let _guard = RunGuard(run.clone());
