@@ -72,7 +72,6 @@ fn digest(summary: &serde_json::Value) -> String {
 }
 
 #[test]
-#[ignore = "needs physics-node to call update_connections while it waits for frame acks: consumers started after it never get the model (see the launch report)"]
 fn record_run_then_replay_reproduces_the_meshes() {
     stage_bins();
     let dir = temp_dir("e2e-replay");
@@ -137,7 +136,6 @@ fn record_run_then_replay_reproduces_the_meshes() {
 }
 
 #[test]
-#[ignore = "needs physics-node to call update_connections while it waits for frame acks: consumers started after it never get the model (see the launch report)"]
 fn swapped_stages_run_by_changing_one_line() {
     stage_bins();
     let dir = temp_dir("e2e-swap");
