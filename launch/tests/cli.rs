@@ -150,3 +150,35 @@ fn replay_arguments_and_recordings_are_checked() {
     assert!(error_line(&err).contains("junk.mcap"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_stored_launch_file_is_made_usable_from_the_output_folder() {
+    let dir = temp_dir("cli-stored");
+    let rec = dir.join("run.mcap");
+    let text = "# recorded\n[run]\nscenario = \"../scenarios/x.toml\"\nout = \"../out\"\nrecord = true\nsteps = 42\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"./bins/my-topology\"\n\n[geometry]\nbin = \"geometry-node\"\nargs = [\"--glb\"]\n";
+    write_recording_with(
+        &rec,
+        &Script::new(1, 1, 1, 4, 2, 1),
+        text,
+        "/somewhere/launch/l.toml",
+    );
+    let r = launch::recording::Recording::open(&rec).unwrap();
+    let out = dir.join("replay");
+    let path = launch::replay::stored_launch_file(&r, &out).unwrap();
+    let written: toml::Table = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let run = written["run"].as_table().unwrap();
+    let scenario = std::path::PathBuf::from(run["scenario"].as_str().unwrap());
+    assert_eq!(std::fs::read_to_string(&scenario).unwrap(), SCENARIO);
+    assert!(scenario.is_absolute() && scenario.starts_with(out.canonicalize().unwrap()));
+    assert!(run.get("out").is_none() && run.get("record").is_none());
+    assert_eq!(run["steps"].as_integer(), Some(42));
+    assert_eq!(
+        written["topology"]["bin"].as_str(),
+        Some("/somewhere/launch/./bins/my-topology")
+    );
+    assert_eq!(written["geometry"]["bin"].as_str(), Some("geometry-node"));
+    // It loads as a launch file (the binaries are resolved only when a plan is made).
+    let f = launch::file::LaunchFile::load(&path).unwrap();
+    assert_eq!(f.geometry.args, vec!["--glb".to_owned()]);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -434,6 +434,16 @@ impl Consumer {
 
 /// Writes `script`'s run straight to a recording (frame steps only), as the recorder would.
 pub fn write_recording(path: &Path, script: &Script) -> Vec<Sent> {
+    write_recording_with(path, script, "", "")
+}
+
+/// As [`write_recording`], storing a launch file (text and original path) in the manifest.
+pub fn write_recording_with(
+    path: &Path,
+    script: &Script,
+    launch_text: &str,
+    launch_path: &str,
+) -> Vec<Sent> {
     use launch::recording::{Manifest, RecordingWriter};
     let run = RunId::unique("offline");
     let sent = simulate(script);
@@ -472,6 +482,8 @@ pub fn write_recording(path: &Path, script: &Script) -> Vec<Sent> {
         frames,
         split_events: script.total_events(),
         last_step: script.steps,
+        launch_file_text: launch_text.into(),
+        launch_file_path: launch_path.into(),
         ..Default::default()
     };
     w.finish(&manifest).unwrap();
