@@ -1,6 +1,8 @@
 //! Mesh files: glTF binary (`.glb`), PLY and OBJ (+ MTL).
 //!
-//! - **glb**: one node and one mesh per fragment (named `fragment-<id>`), one primitive per face
+//! - **glb**: one node and one mesh per fragment (named `fragment-<id>`), children of a root node
+//!   `world (z up)` whose rotation turns the pipeline's +z-up frame into glTF's +y-up one; one
+//!   primitive per face
 //!   class present in the fragment (all of a fragment's primitives share its `POSITION` accessor),
 //!   one material per class (exterior, crack, …); `u32` indices; no normals, so viewers shade flat
 //!   from the outward winding, as glTF prescribes. The JSON is built with `gltf-json` and packed
@@ -181,17 +183,27 @@ pub fn glb_bytes(mesh: &Mesh, generator: &str) -> Result<Vec<u8>, ExportError> {
             extensions: Default::default(),
             extras: Default::default(),
         });
-        let node = root.push(json::Node {
+        root.push(json::Node {
             mesh: Some(m),
             name: Some(name),
             ..Default::default()
         });
-        local.clear();
-        let _ = node;
     }
     align4(&mut bin);
-    let nodes: Vec<json::Index<json::Node>> =
+    let children: Vec<json::Index<json::Node>> =
         (0..root.nodes.len() as u32).map(json::Index::new).collect();
+    let mut nodes = Vec::new();
+    if !children.is_empty() {
+        // glTF is +y up; the pipeline is +z up. One root rotation (−90° about x) makes viewers
+        // show the model upright and keeps the vertex data as the pipeline wrote it.
+        let h = core::f32::consts::FRAC_1_SQRT_2;
+        nodes.push(root.push(json::Node {
+            name: Some("world (z up)".to_owned()),
+            rotation: Some(json::scene::UnitQuaternion([-h, 0.0, 0.0, h])),
+            children: Some(children),
+            ..Default::default()
+        }));
+    }
     if !bin.is_empty() {
         root.push(json::Buffer {
             byte_length: USize64::from(bin.len()),

@@ -64,13 +64,20 @@ fn glb_passes_a_strict_reader_and_round_trips() {
         assert!(view.offset() + view.length() <= blob.len());
     }
     assert_eq!(gltf.meshes().count(), mesh.fragments.len());
-    assert_eq!(gltf.nodes().count(), mesh.fragments.len());
+    assert_eq!(gltf.nodes().count(), mesh.fragments.len() + 1);
+    let scene = gltf.default_scene().unwrap();
+    let world: Vec<_> = scene.nodes().collect();
+    assert_eq!(world.len(), 1);
+    // +z up turned into glTF's +y up.
+    let [x, y, z, w] = world[0].transform().decomposed().1;
+    let h = std::f32::consts::FRAC_1_SQRT_2;
+    assert!((x + h).abs() < 1e-6 && y == 0.0 && z == 0.0 && (w - h).abs() < 1e-6);
     let materials: Vec<_> = gltf
         .materials()
         .filter_map(|m| m.name().map(str::to_owned))
         .collect();
     assert_eq!(materials, ["exterior", "crack"]);
-    for (node, f) in gltf.nodes().zip(&mesh.fragments) {
+    for (node, f) in world[0].children().zip(&mesh.fragments) {
         assert_eq!(
             node.name(),
             Some(format!("fragment-{}", f.fragment.0).as_str())

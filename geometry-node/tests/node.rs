@@ -319,7 +319,7 @@ fn offline_run_acknowledges_every_frame_and_writes_consistent_outputs() {
     // The frame of step 9 used the split topology (held since step 6, not re-sent).
     let glb = std::fs::read(out.join("frame_000009.glb")).unwrap();
     let gltf = gltf::Gltf::from_slice(&glb).unwrap();
-    assert_eq!(gltf.nodes().count(), 2);
+    assert_eq!(gltf.meshes().count(), 2);
 
     // MCAP: one scene and one statistics message per rendered frame, log time = simulated time.
     let mut scene_times = Vec::new();
