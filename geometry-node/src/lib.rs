@@ -32,6 +32,16 @@
 //! # Ok::<(), geometry_node::mesh::AffectationError>(())
 //! ```
 //!
+//! # The binary
+//!
+//! `geometry-node [--run-id ID] [--view geometry|topology|masses] [--every K] [--live] [--out DIR]
+//! [--glb] [--ply] [--obj] [--png-every N] [--mcap FILE] [--summary FILE]` plays the geometry stage
+//! of a run ([`node`]). In `--out` it writes `frame_<step:06>.glb/.ply/.obj` per rendered frame when
+//! asked, a PNG every N rendered frames and always the last frame's, and the MCAP recording
+//! ([`recording`]); `--summary` gets `frames`, `boundary_faces_last`, `fragments_last`,
+//! `frame_build_ms_mean`, `frame_build_ms_max`, `mesh_digest_last` ([`mesh::Mesh::digest`]) and
+//! `mcap_bytes`, among others.
+//!
 //! # Conventions
 //!
 //! SI units (metres, seconds), right-handed axes, +z up. Faces arrive with their corners

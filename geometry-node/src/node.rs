@@ -439,6 +439,9 @@ fn run_with(
         entities: &entities,
         stats: Stats::default(),
     };
+    if options.live && options.every.is_some() {
+        warn!("--every applies offline only; live mode renders the latest frame every 20 ms");
+    }
     let (ending, acked) = if options.live {
         (live(s, &mut r, stop)?, 0)
     } else {
