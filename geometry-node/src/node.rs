@@ -592,6 +592,7 @@ fn live(s: &Streams, r: &mut FrameSink<'_>, stop: &AtomicBool) -> Result<Ending,
     let mut evolution: Option<Received<EvolutionStream>> = None;
     let mut topology: Option<Received<TopologyStream>> = None;
     let mut last_step: Option<u64> = None;
+    let mut gone: Option<Instant> = None;
     let mut next = Instant::now();
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -615,6 +616,19 @@ fn live(s: &Streams, r: &mut FrameSink<'_>, stop: &AtomicBool) -> Result<Ending,
             if h.flags & FLAG_END_OF_RUN != 0 {
                 return Ok(Ending::EndOfRun);
             }
+        }
+        // Live, a producer that left without an end-of-run sample ends the run, not the node.
+        if s.evolution.writer_count() == 0 {
+            let since = *gone.get_or_insert_with(Instant::now);
+            if since.elapsed() > UPSTREAM_GRACE {
+                warn!(
+                    grace = ?UPSTREAM_GRACE,
+                    "the evolution stream has no writer any more; finishing"
+                );
+                return Ok(Ending::Stopped);
+            }
+        } else {
+            gone = None;
         }
         next += LIVE_PERIOD;
         let now = Instant::now();
