@@ -182,3 +182,14 @@ fn the_stored_launch_file_is_made_usable_from_the_output_folder() {
     assert_eq!(f.geometry.args, vec!["--glb".to_owned()]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn geometry_csv_refuses_arguments_it_does_not_know() {
+    let csv = std::path::Path::new(launch_bin()).with_file_name("geometry-csv");
+    let out = Command::new(csv)
+        .args(["--live", "--run-id", "x"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--live"));
+}

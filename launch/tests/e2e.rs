@@ -315,3 +315,74 @@ fn the_launch_files_load() {
     let q = launch::file::LaunchFile::load(&dir.join("quickstart.toml")).unwrap();
     assert!(q.run.record, "the quick start leaves a recording");
 }
+
+fn shm_entries(prefix: &str) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+#[test]
+fn run_trio_sh_runs_the_three_binaries_and_cleans_up() {
+    stage_bins();
+    let dir = temp_dir("e2e-trio");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("run-trio.sh");
+    let bins = Path::new(launch_bin()).parent().unwrap();
+    let before = shm_entries("frac_trio-");
+    let out = Command::new("bash")
+        .arg(&script)
+        .arg(scenarios().join("small.toml"))
+        .arg(dir.join("out"))
+        .env("BIN", bins)
+        .env("STEPS", "42")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let g = json(&dir.join("out/geometry.summary.json"));
+    assert_eq!(g["frames"], 3);
+    assert_eq!(json(&dir.join("out/physics.summary.json"))["steps"], 42);
+    assert!(files_with(&dir.join("out"), "glb") >= 1 && files_with(&dir.join("out"), "png") >= 1);
+    assert_eq!(
+        shm_entries("frac_trio-"),
+        before,
+        "run-trio.sh left shared memory behind"
+    );
+    // A node that fails makes the script fail (and still clean up).
+    let out = Command::new("bash")
+        .arg(&script)
+        .arg(dir.join("no-such-scenario.toml"))
+        .arg(dir.join("bad"))
+        .env("BIN", bins)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no such scenario"));
+    std::fs::write(dir.join("broken.toml"), "[model]\nsize = [\n").unwrap();
+    let out = Command::new("bash")
+        .arg(&script)
+        .arg(dir.join("broken.toml"))
+        .arg(dir.join("broken"))
+        .env("BIN", bins)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("physics failed"), "{err}");
+    assert_eq!(
+        shm_entries("frac_trio-"),
+        before,
+        "run-trio.sh left shared memory behind"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
