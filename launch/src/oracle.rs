@@ -355,6 +355,7 @@ impl Oracle {
 pub mod node {
     use super::{Oracle, OracleError};
     use common::UnionId;
+    use common::payload::face_kind;
     use common::payload::{FLAG_END_OF_RUN, SplitBatchHeader, SplitEvent, UnionsHeader};
     use common::run::{RunError, RunId};
     use common::stream::{
@@ -400,6 +401,8 @@ pub mod node {
         pub boundary_faces: u64,
         /// Fragments of the last frame.
         pub fragments: u64,
+        /// Face pairs unsewn (crack faces / 2) in the last frame.
+        pub faces_unsewn: u64,
         /// BLAKE3 (hex) of the last frame's faces (the raw 44-byte faces, little-endian).
         pub faces_digest: String,
         /// The end of the run was applied.
@@ -416,6 +419,7 @@ pub mod node {
                 "resyncs": self.resyncs,
                 "boundary_faces": self.boundary_faces,
                 "fragments": self.fragments,
+                "faces_unsewn": self.faces_unsewn,
                 "faces_digest": self.faces_digest,
                 "end_of_run": self.end_of_run,
             })
@@ -460,6 +464,7 @@ pub mod node {
             resyncs: 0,
             boundary_faces: 0,
             fragments: 0,
+            faces_unsewn: 0,
             faces_digest: String::new(),
             end_of_run: false,
         };
@@ -481,6 +486,8 @@ pub mod node {
             s.boundary_faces = u64::from(h.face_count);
             s.fragments = u64::from(h.fragment_count);
             s.split_events_applied = h.split_events;
+            let cracks = faces.iter().filter(|f| f.kind == face_kind::CRACK).count() as u64;
+            s.faces_unsewn = cracks / 2;
             if end {
                 s.faces_digest = faces_digest(faces);
             }

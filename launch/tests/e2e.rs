@@ -179,6 +179,18 @@ fn swapped_stages_run_by_changing_one_line() {
             .ends_with("topology-oracle")
     );
     assert_eq!(digest(&o), digest(&reference));
+    for k in [
+        "boundary_faces",
+        "fragments",
+        "split_events_applied",
+        "faces_unsewn",
+    ] {
+        let (a, b) = (
+            &o["nodes"]["topology"]["summary"][k],
+            &reference["nodes"]["topology"]["summary"][k],
+        );
+        assert!(a.is_u64() && a == b, "topology {k}: oracle {a}, G-map {b}");
+    }
     // The CSV geometry in place of the mesh geometry.
     let csv = dir.join("csv");
     let l = launch_file(&dir, "csv.toml", "topology-node", "geometry-csv", "");
