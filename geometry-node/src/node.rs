@@ -13,9 +13,8 @@
 use crate::mesh::Mesh;
 use crate::output::{OutputError, OutputFigures, OutputOptions, Outputs};
 use crate::views::{EntityTable, FrameBuilder, FrameError, ModelError, View};
-use common::payload::{
-    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, FrameAck, ModelHeader,
-};
+use common::payload::{EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader};
+use common::protocol::send_frame_ack;
 use common::run::{RunError, RunId};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Reader, Received, Stream, StreamError,
@@ -288,35 +287,11 @@ fn check_evolution(h: &EvolutionHeader, len: usize, masses: usize) -> Result<(),
     Ok(())
 }
 
-fn send_ack(acks: &Writer<FrameAckStream>, step: u64, flags: u32) -> Result<(), NodeError> {
-    let ack = FrameAck {
-        contract_version: CONTRACT_VERSION,
-        flags,
-        step,
-    };
-    acks.send_slice(ack, &[])?;
-    acks.notify()?;
-    Ok(())
-}
-
 /// Tells the producer this consumer leaves, and gives it time to read that.
 fn goodbye(acks: &Writer<FrameAckStream>, step: u64) -> Result<(), NodeError> {
-    send_ack(acks, step, FLAG_END_OF_RUN)?;
+    send_frame_ack(acks, step, FLAG_END_OF_RUN)?;
     std::thread::sleep(GOODBYE_LINGER);
     Ok(())
-}
-
-/// Waits for a wake-up on `reader`; a signal interrupting the wait counts as a wake-up (the
-/// caller checks the termination flag next).
-fn wait<S: common::stream::StreamSpec>(
-    reader: &Reader<S>,
-    timeout: Duration,
-) -> Result<bool, NodeError> {
-    match reader.wait(timeout) {
-        Ok(woke) => Ok(woke),
-        Err(StreamError::Io { reason, .. }) if reason.contains("Interrupt") => Ok(true),
-        Err(e) => Err(e.into()),
-    }
 }
 
 fn open_streams(
@@ -366,7 +341,7 @@ fn wait_model(
         if stop.load(Ordering::Relaxed) {
             return Ok(None);
         }
-        wait(&s.model_reader, POLL)?;
+        s.model_reader.wait(POLL)?;
     }
 }
 
@@ -509,7 +484,7 @@ fn offline(
             return Ok((Ending::Stopped, acked));
         }
         if !s.evolution_reader.has_samples() {
-            wait(&s.evolution_reader, POLL)?;
+            s.evolution_reader.wait(POLL)?;
             if !s.evolution_reader.has_samples() {
                 evolution_up.check(
                     s.evolution.writer_count(),
@@ -547,7 +522,7 @@ fn offline(
             if stop.load(Ordering::Relaxed) {
                 break TopologyWait::Stopped;
             }
-            wait(&s.topology_reader, POLL)?;
+            s.topology_reader.wait(POLL)?;
             topology_up.check(
                 s.topology.writer_count(),
                 s.topology.service_name(),
@@ -568,11 +543,11 @@ fn offline(
                     tagged,
                     "topology is ahead of the positions; frame skipped (is the physics run with --sync-frames?)"
                 );
-                send_ack(&s.acks, h.step, 0)?;
+                send_frame_ack(&s.acks, h.step, 0)?;
                 acked += 1;
             }
             TopologyWait::Matched => {
-                send_ack(&s.acks, h.step, 0)?;
+                send_frame_ack(&s.acks, h.step, 0)?;
                 acked += 1;
                 if let Some(t) = &topology
                     && (h.step.is_multiple_of(every) || end)
