@@ -720,22 +720,30 @@ impl Topology {
     /// The volume corners of a topological vertex, from one of them: ≤ 8 corners linked through sewn
     /// faces (the vertex orbit ⟨α1, α2, α3⟩ read corner by corner).
     fn vertex_corners(&self, vc: usize, out: &mut [u32; 8]) -> usize {
+        let alpha3 = self.gmap.alpha_array(3);
         out[0] = vc as u32;
+        // Per queued corner, the faces not to follow: the one it was reached through leads back.
+        let mut skip = [0u8; 8];
         let mut len = 1;
         let mut head = 0;
         while head < len {
             let x = out[head] as usize;
-            head += 1;
             let (e, c) = (x / CORNERS, x % CORNERS);
+            let open = !self.free_faces[e] & !skip[head] & CORNER_FACE_MASK[c];
+            head += 1;
+            if open == 0 {
+                continue;
+            }
             for &l in &CORNER_FACE_DARTS[c] {
-                if self.free_faces[e] & (1 << (l as usize / DARTS_PER_FACE)) != 0 {
+                if open & (1 << (l as usize / DARTS_PER_FACE)) == 0 {
                     continue;
                 }
-                let y = self.gmap.alpha_array(3)[dart_of(e, l as usize)] as usize;
-                let yc = (y / DARTS_PER_VOLUME * CORNERS
-                    + DART_CORNER[y % DARTS_PER_VOLUME] as usize) as u32;
+                let y = alpha3[dart_of(e, l as usize)] as usize;
+                let yl = y % DARTS_PER_VOLUME;
+                let yc = (y / DARTS_PER_VOLUME * CORNERS + DART_CORNER[yl] as usize) as u32;
                 if !out[..len].contains(&yc) && len < out.len() {
                     out[len] = yc;
+                    skip[len] = 1 << (yl / DARTS_PER_FACE);
                     len += 1;
                 }
             }
