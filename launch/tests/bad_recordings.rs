@@ -261,3 +261,20 @@ fn an_unfinished_writer_leaves_nothing() {
     assert!(left.is_empty(), "{left:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+const GOLDEN: &str = "277fa3c67040b81841bd411c0c09bf553cfbfd637e3252d2727934bb7913b95c";
+
+/// The same messages and manifest give the same bytes, pinned by a golden digest (a change of the
+/// recording format, the compression settings or the MCAP writer shows up here).
+#[test]
+fn recordings_are_byte_identical_and_pinned() {
+    let dir = temp_dir("golden");
+    let script = Script::new(3, 2, 2, 40, 4, 11);
+    let (a, b) = (dir.join("a.mcap"), dir.join("b.mcap"));
+    write_recording(&a, &script);
+    write_recording(&b, &script);
+    let (a, b) = (std::fs::read(a).unwrap(), std::fs::read(b).unwrap());
+    assert!(a == b, "two writes of the same run differ");
+    assert_eq!(blake3::hash(&a).to_hex().as_str(), GOLDEN);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -445,7 +445,6 @@ pub fn write_recording_with(
     launch_path: &str,
 ) -> Vec<Sent> {
     use launch::recording::{Manifest, RecordingWriter};
-    let run = RunId::unique("offline");
     let sent = simulate(script);
     let h = script.model.header;
     let mut w = RecordingWriter::create(path).unwrap();
@@ -467,7 +466,7 @@ pub fn write_recording_with(
         }
     }
     let manifest = Manifest {
-        run_id: run.to_string(),
+        run_id: "scripted".into(),
         scenario_path: "/nowhere/scripted.toml".into(),
         scenario_text: SCENARIO.into(),
         scenario_digest: launch::recording::hex(&h.scenario_digest),
