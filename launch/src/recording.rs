@@ -31,7 +31,8 @@
 //!
 //! # Bytes on disk
 //!
-//! zstd chunks at level [`ZSTD_LEVEL`] on one thread, [`CHUNK_SIZE`] bytes per chunk, every index,
+//! zstd chunks at level [`ZSTD_LEVEL`] in the writing thread (no zstd workers), [`CHUNK_SIZE`]
+//! bytes per chunk, every index,
 //! CRC and summary record, a pinned library string: the same messages give the same bytes. The file
 //! is written under a temporary name and renamed only once finished, so a recording that failed or
 //! was killed never looks valid. [`Recording::open`] verifies a file completely (magic, data and
@@ -576,7 +577,7 @@ impl RecordingWriter {
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(ZSTD_LEVEL)
-            .compression_threads(1)
+            .compression_threads(0)
             .chunk_size(Some(CHUNK_SIZE))
             .library(LIBRARY)
             .profile("");
