@@ -32,10 +32,9 @@
 //! # Bytes on disk
 //!
 //! zstd chunks at level [`ZSTD_LEVEL`] in the writing thread (no zstd workers), [`CHUNK_SIZE`]
-//! bytes per chunk, every index,
-//! CRC and summary record, a pinned library string: the same messages give the same bytes. The file
-//! is written under a temporary name and renamed only once finished, so a recording that failed or
-//! was killed never looks valid. [`Recording::open`] verifies a file completely (magic, data and
+//! bytes per chunk, every index, CRC and summary record, a pinned library string: the same messages
+//! give the same bytes. The file is written under a temporary name and renamed only once finished,
+//! so a recording that failed or was killed never looks valid. [`Recording::open`] verifies a file completely (magic, data and
 //! summary CRCs, chunk CRCs, every message's layout, contract version, order and sequence numbers)
 //! before anyone uses it, and keeps the decoded samples in memory when they fit
 //! [`PRELOAD_BUDGET`], so a replay publishes each with a single copy.
