@@ -34,10 +34,11 @@
 //! zstd chunks at level [`ZSTD_LEVEL`] in the writing thread (no zstd workers), [`CHUNK_SIZE`]
 //! bytes per chunk, every index, CRC and summary record, a pinned library string: the same messages
 //! give the same bytes. The file is written under a temporary name and renamed only once finished,
-//! so a recording that failed or was killed never looks valid. [`Recording::open`] verifies a file completely (magic, data and
-//! summary CRCs, chunk CRCs, every message's layout, contract version, order and sequence numbers)
-//! before anyone uses it, and keeps the decoded samples in memory when they fit
-//! [`PRELOAD_BUDGET`], so a replay publishes each with a single copy.
+//! so a recording that failed or was killed never looks valid. [`Recording::open`] verifies a file
+//! completely (magic, data and summary CRCs, chunk CRCs, every message's layout, contract version,
+//! order, sequence numbers, and that every split event fits the union membership) before anyone
+//! uses it, and keeps the decoded samples in memory when they fit [`PRELOAD_BUDGET`], so a replay
+//! publishes each with a single copy.
 //!
 //! The scene (`foxglove.SceneUpdate`) is not in the recording: the geometry node writes it to its
 //! own MCAP (`geometry-node --mcap`), and a replay regenerates it bit for bit.
