@@ -20,6 +20,16 @@ const SPLIT_STEP: u64 = 6;
 const SPLIT_EVENTS: u64 = 5;
 const TIMEOUT: Duration = Duration::from_secs(120);
 
+/// Removes the run's iceoryx2 leftovers when dropped, also when the test panics. Declared before
+/// the ports, so it drops after them.
+struct Leftovers(RunId);
+
+impl Drop for Leftovers {
+    fn drop(&mut self) {
+        remove_leftovers(&self.0);
+    }
+}
+
 fn block() -> BoxModel {
     BoxModel::new(3, 2, 2, 0.01)
 }
@@ -195,6 +205,7 @@ impl Upstream {
 /// its output folder and the acks seen.
 fn play(tag: &str, extra: &[&str]) -> (PathBuf, Vec<FrameAck>) {
     let run = RunId::unique(tag);
+    let _leftovers = Leftovers(run.clone());
     let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join("geometry-node-runs")
         .join(run.as_str());
@@ -243,7 +254,6 @@ fn play(tag: &str, extra: &[&str]) -> (PathBuf, Vec<FrameAck>) {
     assert!(status.success(), "geometry-node failed: {stderr}");
     drop(up);
     drop(node);
-    remove_leftovers(&run);
     (out, acks)
 }
 
@@ -359,6 +369,7 @@ fn offline_run_acknowledges_every_frame_and_writes_consistent_outputs() {
 #[test]
 fn every_must_be_a_multiple_of_the_frame_period() {
     let run = RunId::unique("geom-every");
+    let _leftovers = Leftovers(run.clone());
     let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join("geometry-node-runs")
         .join(run.as_str());
@@ -383,13 +394,13 @@ fn every_must_be_a_multiple_of_the_frame_period() {
     assert!(acks.iter().any(|a| a.flags & FLAG_END_OF_RUN != 0));
     drop(up);
     drop(node);
-    remove_leftovers(&run);
     let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
 fn sigterm_finalizes_the_recording_and_the_summary() {
     let run = RunId::unique("geom-term");
+    let _leftovers = Leftovers(run.clone());
     let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join("geometry-node-runs")
         .join(run.as_str());
@@ -441,13 +452,13 @@ fn sigterm_finalizes_the_recording_and_the_summary() {
     assert!(out.join("frame_000000.png").is_file());
     drop(up);
     drop(node);
-    remove_leftovers(&run);
     let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
 fn live_mode_takes_the_latest_frame_and_never_acknowledges() {
     let run = RunId::unique("geom-live");
+    let _leftovers = Leftovers(run.clone());
     let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join("geometry-node-runs")
         .join(run.as_str());
@@ -484,7 +495,6 @@ fn live_mode_takes_the_latest_frame_and_never_acknowledges() {
     assert!(out.join(format!("frame_{LAST:06}.png")).is_file());
     drop(up);
     drop(node);
-    remove_leftovers(&run);
     let _ = std::fs::remove_dir_all(&out);
 }
 
