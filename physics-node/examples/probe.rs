@@ -75,6 +75,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         bins[b.min(11)] += 1;
     }
     println!("{{\"inactive_by_x\":{bins:?}}}");
+    // A top view of the cracks: per (i, j) column, '#' if any x- or y-face through it is unsewn,
+    // '.' otherwise (2×2 columns per character when wider than 80).
+    if std::env::var_os("PROBE_MAP").is_some() {
+        let mut nx = 0;
+        let mut ny = 0;
+        for e in 0..world.entity_count() {
+            let c = world.entity_cell(e);
+            nx = nx.max(c[0] as usize + 1);
+            ny = ny.max(c[1] as usize + 1);
+        }
+        let step = if nx > 80 { 2 } else { 1 };
+        let mut map = vec![vec![false; nx.div_ceil(step)]; ny.div_ceil(step)];
+        for e in 0..world.entity_count() {
+            let c = world.entity_cell(e);
+            for axis in 0..2 {
+                if world.face_sewn(e, axis) == Some(false) {
+                    map[c[1] as usize / step][c[0] as usize / step] = true;
+                }
+            }
+        }
+        for row in map.iter().rev() {
+            let line: String = row.iter().map(|&b| if b { '#' } else { '.' }).collect();
+            println!("{line}");
+        }
+    }
     let wall = started.elapsed().as_secs_f64();
     println!(
         "{{\"wall_seconds\":{wall:.3},\"steps_per_second\":{:.1}}}",

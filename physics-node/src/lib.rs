@@ -44,20 +44,28 @@
 //! unions add up M, K and Z alike, so they keep the margin. That bound is the one of a mass against a
 //! fixed anchor; coupled masses need about half of it, so the shipped scenarios keep ≥ 40 % margin.
 //!
-//! Per step: (1) forces, per entity, on its own 8 masses (contiguous), plus the ground contact;
-//! (2) per lattice node, forces are summed per union label and every mass moves with its union's
-//! acceleration (the masses of a union therefore hold bit-identical positions); (3) every duplet's
-//! sensor is read, inactive duplets carrying an infinite threshold; (4) the nodes whose duplets
-//! tripped are relabelled and one [`common::payload::SplitEvent`] is emitted per union that split. A
-//! step therefore costs the same whatever has split, and allocates nothing.
+//! Per step: (1) per block of 4 entities (SIMD lanes), every mass moves with the acceleration its
+//! union had at the end of the last step (clamped masses to the clamp's position), and the block's
+//! 16 × 4 interactions and ground contacts give the forces at the new positions; (2) every sensor is
+//! read, face by face (inactive duplets carry an infinite threshold); (3) the nodes whose duplets
+//! tripped are relabelled in node order, and one [`common::payload::SplitEvent`] is emitted per union
+//! that split; (4) per lattice node, the forces are summed per union and turned into the union's
+//! acceleration, written to each of its masses (so a union moves as one mass and its masses hold
+//! bit-identical positions). A step costs the same whatever has split, and allocates nothing.
+//!
+//! State is f64 in a blocked structure-of-arrays layout (per 4 entities: corner, coordinate, lane).
+//! The force kernel is compiled twice, portable and with AVX2 (chosen at run time); neither uses
+//! fused multiply-add, so both round every operation identically.
 //!
 //! # Conventions
 //!
 //! SI units (metres, seconds, kilograms, N/m, N·s/m), right-handed axes, +z up. Mass ids are
 //! `8·entity + corner` (corner order of [`common::lattice`]), entities in x-fastest order of the voxel
-//! grid, empty voxels skipped. A union's id is its smallest mass id. Determinism: single-threaded,
-//! fixed iteration orders, no fused multiply-add: the same scenario and build give bit-identical
-//! positions and split events, whatever the machine load.
+//! grid, empty voxels skipped. A union's id is its smallest mass id. Determinism: fixed iteration
+//! orders and no fused multiply-add, so the same scenario gives bit-identical positions and split
+//! events whatever the machine load, the CPU's SIMD width and the thread count
+//! ([`World::set_threads`]: every phase is split into fixed parts whose results do not depend on the
+//! thread that computes them; tripped sensors are merged in node order).
 
 // Index loops over fixed-size corner/axis arrays mirror the maths better than iterator chains.
 #![allow(clippy::needless_range_loop)]

@@ -37,6 +37,10 @@ struct Args {
     /// Offline: how long to wait for the frame consumers on one frame step, seconds.
     #[arg(long, default_value_t = 30.0)]
     frame_timeout: f64,
+    /// Threads the physics step runs on (results are bit-identical for any count; default: the
+    /// available cores, at most 2).
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 fn main() -> ExitCode {
@@ -51,7 +55,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let world = match scenario.build() {
+    let mut world = match scenario.build() {
         Ok(w) => w,
         Err(e) => {
             eprintln!("error: {e}");
@@ -88,6 +92,17 @@ fn main() -> ExitCode {
             r
         }
     };
+    let threads = args.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+            .min(2)
+    });
+    if threads == 0 {
+        eprintln!("error: --threads: expected an integer ≥ 1, found 0");
+        return ExitCode::from(2);
+    }
+    world.set_threads(threads);
     let opts = RunOptions {
         steps,
         realtime: args.realtime,
@@ -95,7 +110,13 @@ fn main() -> ExitCode {
         frame_timeout: Duration::from_secs_f64(args.frame_timeout),
         scenario_digest: scenario.digest,
     };
-    match go(world, &run_id, &opts, stop, args.summary.as_deref()) {
+    let result = go(world, &run_id, &opts, stop, args.summary.as_deref());
+    // Our ports are gone: if no other process of the run is left (a standalone run), remove the
+    // run's last iceoryx2 files too; under a launcher, the launcher does it at the end.
+    if run_id.alive_nodes().map(|n| n.is_empty()).unwrap_or(false) {
+        common::run::remove_leftovers(&run_id);
+    }
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");

@@ -130,11 +130,9 @@ struct Ground {
 
 /// The Splitting-MAT simulation: masses, interactions, Mass-unions, duplets and their sensors.
 ///
-/// Every step costs the same whatever has split: forces are computed per entity (16 interactions on
-/// its own 8 masses), each lattice node sums the forces of its masses per union label and moves every
-/// mass with its union's acceleration (so a union moves as one mass, and the masses of a union hold
-/// bit-identical positions), then every duplet's sensor is read (inactive duplets carry an infinite
-/// threshold, so the loop has no data-dependent length). A split only relabels the masses of one node.
+/// Every step costs the same whatever has split (see the crate docs for the phases): a split only
+/// relabels the masses of one node; inactive duplets keep being read, with an infinite threshold.
+/// All memory is allocated by [`World::new`]; [`World::step`] allocates nothing.
 #[derive(Debug)]
 pub struct World {
     s: Structure,
@@ -1120,6 +1118,10 @@ fn set3(v: &mut [f64], i: usize, p: [f64; 3]) {
 }
 
 fn avx2_available() -> bool {
+    // `PHYSICS_NODE_PORTABLE=1` forces the portable kernel (to compare; results are identical).
+    if std::env::var_os("PHYSICS_NODE_PORTABLE").is_some() {
+        return false;
+    }
     #[cfg(target_arch = "x86_64")]
     {
         std::arch::is_x86_feature_detected!("avx2")

@@ -145,3 +145,76 @@ fn a_stop_request_ends_the_run_at_a_step_boundary() {
     assert!(summary.interrupted);
     remove_leftovers(&run_id);
 }
+
+/// A frame consumer like the geometry node's offline mode: acknowledges every frame step it sees,
+/// until the end of the run or `leave_after` (then it sends an end-of-run acknowledgement).
+fn frame_consumer(
+    run_id: RunId,
+    leave_after: Option<u64>,
+    ready: std::sync::mpsc::Sender<()>,
+) -> Vec<u64> {
+    use common::payload::{CONTRACT_VERSION, FrameAck};
+    use common::stream::FrameAckStream;
+    let node = run_id.node("geometry").unwrap();
+    let evolution = Stream::<EvolutionStream>::open(&node, &run_id)
+        .unwrap()
+        .reader()
+        .unwrap();
+    let acks = Stream::<FrameAckStream>::open(&node, &run_id)
+        .unwrap()
+        .writer(1)
+        .unwrap();
+    ready.send(()).unwrap();
+    let mut frames = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < deadline {
+        let Some(sample) = evolution.latest().unwrap() else {
+            std::thread::sleep(Duration::from_micros(200));
+            continue;
+        };
+        let h = *sample.user_header();
+        if h.flags & FLAG_FRAME == 0 || frames.last() == Some(&h.step) {
+            continue;
+        }
+        frames.push(h.step);
+        let leaving = leave_after.is_some_and(|s| h.step >= s);
+        let end = h.flags & FLAG_END_OF_RUN != 0;
+        let ack = FrameAck {
+            contract_version: CONTRACT_VERSION,
+            flags: if leaving { FLAG_END_OF_RUN } else { 0 },
+            step: h.step,
+        };
+        acks.send_slice(ack, &[]).unwrap();
+        acks.notify().unwrap();
+        if leaving || end {
+            break;
+        }
+    }
+    frames
+}
+
+#[test]
+fn sync_frames_waits_for_every_frame_and_stops_waiting_for_a_consumer_that_left() {
+    for leave_after in [None, Some(42)] {
+        let run_id = RunId::unique("pn-acks");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let id = run_id.clone();
+        let consumer = std::thread::spawn(move || frame_consumer(id, leave_after, tx));
+        rx.recv().unwrap();
+        let world = small().build().unwrap();
+        let mut opts = options(100);
+        opts.sync_frames = 1;
+        let summary = run(world, &run_id, &opts, Arc::new(AtomicBool::new(false))).unwrap();
+        assert_eq!(summary.steps, 100);
+        let frames = consumer.join().unwrap();
+        match leave_after {
+            None => assert_eq!(
+                frames,
+                vec![0, 21, 42, 63, 84, 100],
+                "every frame step, in order"
+            ),
+            Some(_) => assert_eq!(frames, vec![0, 21, 42]),
+        }
+        remove_leftovers(&run_id);
+    }
+}

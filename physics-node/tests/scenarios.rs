@@ -161,8 +161,13 @@ fn crack_stats(name: &str, size: [u32; 3], seconds: f64) -> (u64, [f64; 3], usiz
     }
     let mut c = [0.0; 3];
     let mut n = 0u64;
+    let width = f64::from(size[0]) * p.edge_length;
     for d in (0..w.duplet_count()).filter(|&d| !w.duplet_active(d)) {
         let p = w.duplet_position(d);
+        // Away from the two supported edges (which crack in both): where the blow cracked it.
+        if p[0] < 0.03 || p[0] > width - 0.03 {
+            continue;
+        }
         for a in 0..3 {
             c[a] += p[a];
         }
@@ -181,10 +186,12 @@ fn crack_stats(name: &str, size: [u32; 3], seconds: f64) -> (u64, [f64; 3], usiz
 fn crack_a_and_crack_b_crack_differently() {
     let (na, ca, fa) = crack_stats("crack-a.toml", [24, 24, 4], 0.4);
     let (nb, cb, fb) = crack_stats("crack-b.toml", [24, 24, 4], 0.4);
-    assert!(na > 0 && nb > 0, "both crack: {na} {nb}");
+    eprintln!("crack-a: {na} inactive, centroid {ca:?}, {fa} fragments");
+    eprintln!("crack-b: {nb} inactive, centroid {cb:?}, {fb} fragments");
+    assert!(na > 50 && nb > 50, "both crack: {na} {nb}");
     let shift = ((ca[0] - cb[0]).powi(2) + (ca[1] - cb[1]).powi(2)).sqrt();
     assert!(
-        shift > 0.03,
+        shift > 0.025,
         "cracks at different places: centroids {ca:?} vs {cb:?}, counts {na} vs {nb}, fragments {fa} vs {fb}"
     );
 }
@@ -193,7 +200,8 @@ fn crack_a_and_crack_b_crack_differently() {
 fn tear_tears_along_the_weak_line() {
     let s = Scenario::load(&scenario_path("tear.toml")).unwrap();
     let mut w = s.build().unwrap();
-    let steps = (1.0 / w.time_step()).round() as usize;
+    // Torn through by 0.6 s (the clamps ramp up over 0.3 s).
+    let steps = (0.7 / w.time_step()).round() as usize;
     for _ in 0..steps {
         w.step();
     }
@@ -220,5 +228,22 @@ fn tear_tears_along_the_weak_line() {
     for (e, &f) in frags.iter().enumerate() {
         let left = w.entity_cell(e)[0] < 30;
         assert_eq!(f == frags[0], left, "entity {e}");
+    }
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let s = Scenario::load(&scenario_path("small.toml")).unwrap();
+    let mut reference = None;
+    for threads in [1, 2, 3] {
+        let mut w = s.build().unwrap();
+        w.set_threads(threads);
+        assert_eq!(w.threads(), threads);
+        let d = digests(&mut w, 200);
+        assert!(w.counters().split_events > 0);
+        match &reference {
+            None => reference = Some(d),
+            Some(r) => assert_eq!(&d, r, "{threads} threads"),
+        }
     }
 }

@@ -1,0 +1,135 @@
+//! The `physics-node` binary: exit codes, messages, summary, signals.
+
+#![allow(clippy::unwrap_used)] // tests: panics are failures
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_physics-node"))
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("physics-node-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn small() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/small.toml")
+}
+
+#[test]
+fn a_bad_scenario_gives_one_clear_error_and_exit_2() {
+    let file = tmp("bad.toml");
+    std::fs::write(
+        &file,
+        "[model]\nsize = [2, 2, 2]\n[material]\nmass = \"heavy\"\n",
+    )
+    .unwrap();
+    let out = bin().arg("--scenario").arg(&file).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&format!("{}:4:", file.display())), "{err}");
+    assert_eq!(
+        err.trim().lines().count(),
+        1,
+        "one line, no backtrace: {err}"
+    );
+    let out = bin()
+        .args(["--scenario", "/nonexistent.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = bin()
+        .arg("--scenario")
+        .arg(small())
+        .args(["--run-id", "bad id"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn a_run_writes_its_summary() {
+    let summary = tmp("summary.json");
+    let run_id = common::RunId::unique("pn-cli");
+    let out = bin()
+        .arg("--scenario")
+        .arg(small())
+        .args(["--steps", "50", "--run-id", run_id.as_str(), "--summary"])
+        .arg(&summary)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    for key in [
+        "steps",
+        "wall_seconds",
+        "steps_per_second",
+        "split_events",
+        "split_events_undelivered",
+        "unions_final",
+        "active_duplets_final",
+        "kinetic_energy_final",
+        "positions_digest",
+        "splits_digest",
+    ] {
+        assert!(v.get(key).is_some(), "{key} in {v}");
+    }
+    assert_eq!(v["steps"], 50);
+    assert_eq!(v["positions_digest"].as_str().unwrap().len(), 64);
+    assert!(
+        common::run::leftovers(&run_id).is_empty(),
+        "nothing left in shared memory"
+    );
+}
+
+#[test]
+fn sigterm_stops_at_a_step_boundary_and_still_writes_the_summary() {
+    let summary = tmp("summary-term.json");
+    let run_id = common::RunId::unique("pn-term");
+    let mut child = bin()
+        .arg("--scenario")
+        .arg(small())
+        .args([
+            "--steps",
+            "100000000",
+            "--run-id",
+            run_id.as_str(),
+            "--summary",
+        ])
+        .arg(&summary)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until the node is up (its iceoryx2 node appears in the run's domain).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !run_id.alive_nodes().unwrap().iter().any(|n| n == "physics") {
+        assert!(Instant::now() < deadline, "physics node never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let code = child.wait().unwrap();
+    assert_eq!(code.code(), Some(0));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(v["interrupted"], true);
+    assert!(v["steps"].as_u64().unwrap() > 0);
+    assert!(
+        common::run::leftovers(&run_id).is_empty(),
+        "nothing left in shared memory"
+    );
+}
