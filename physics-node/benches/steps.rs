@@ -18,6 +18,25 @@ fn world(size: [u32; 3], split: bool, threads: usize) -> World {
     w
 }
 
+/// CPU time of this process so far (user + system), seconds, from `/proc/self/stat` (Linux; 0
+/// elsewhere). With a loaded machine, wall-clock steps/s understate the engine; CPU time per step
+/// does not (for one thread).
+fn cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    // Fields after the parenthesised command name: state is field 3, utime 14, stime 15.
+    let Some(rest) = stat.rsplit(')').next() else {
+        return 0.0;
+    };
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = [11, 12]
+        .iter()
+        .filter_map(|&i| fields.get(i).and_then(|f| f.parse::<f64>().ok()))
+        .sum();
+    ticks / 100.0
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let sizes: [[u32; 3]; 3] = [[10, 10, 10], [35, 35, 10], [70, 70, 10]];
@@ -41,16 +60,18 @@ fn main() {
                     w.step();
                     w.write_positions(&mut out);
                 }
+                let cpu = cpu_seconds();
                 let started = Instant::now();
                 for _ in 0..steps {
                     w.step();
                     w.write_positions(&mut out);
                 }
                 let secs = started.elapsed().as_secs_f64();
+                let cpu = cpu_seconds() - cpu;
                 std::hint::black_box(&out);
                 per_state[i] = secs / steps as f64;
                 println!(
-                    "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"{}\",\"masses\":{},\"steps\":{},\"steps_per_second\":{:.1}}}",
+                    "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"{}\",\"masses\":{},\"steps\":{},\"steps_per_second\":{:.1},\"cpu_ms_per_step\":{:.2}}}",
                     size[0],
                     size[1],
                     size[2],
@@ -58,7 +79,8 @@ fn main() {
                     if split { "fully-split" } else { "intact" },
                     masses,
                     steps,
-                    steps as f64 / secs
+                    steps as f64 / secs,
+                    1000.0 * cpu / steps as f64
                 );
             }
             println!(

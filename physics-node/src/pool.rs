@@ -25,6 +25,8 @@ unsafe impl Send for JobPtr {}
 unsafe impl Sync for JobPtr {}
 
 struct Shared {
+    /// A worker's part panicked (the caller re-raises it).
+    panicked: AtomicBool,
     epoch: AtomicU64,
     pending: AtomicUsize,
     quit: AtomicBool,
@@ -52,6 +54,7 @@ impl Pool {
     /// A pool running jobs in `parts` parts (≥ 1; 1 means no threads at all).
     pub(crate) fn new(parts: usize) -> Self {
         let shared = Arc::new(Shared {
+            panicked: AtomicBool::new(false),
             epoch: AtomicU64::new(0),
             pending: AtomicUsize::new(0),
             quit: AtomicBool::new(false),
@@ -110,6 +113,10 @@ impl Pool {
                 std::thread::yield_now();
             }
         }
+        assert!(
+            !self.shared.panicked.load(Ordering::Acquire),
+            "a physics worker thread panicked"
+        );
     }
 }
 
@@ -135,7 +142,11 @@ fn worker(sh: &Shared, part: usize) {
         if let Some(JobPtr(ptr)) = job {
             // SAFETY: `Pool::run` keeps the job alive until `pending` reaches zero (below).
             let job = unsafe { &*ptr };
-            job(part);
+            // A panicking part must still count as done, or the caller would wait forever.
+            let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(part)));
+            if run.is_err() {
+                sh.panicked.store(true, Ordering::Release);
+            }
         }
         sh.pending.fetch_sub(1, Ordering::AcqRel);
     }
