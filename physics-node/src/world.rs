@@ -726,29 +726,39 @@ impl World {
             );
             let mut count = 0usize;
             for e in e0..e1 {
+                // The entity's corner rows (lane `e % 4` of its block) and its 12 face slots, as
+                // fixed-size arrays: constant indices below, no bounds checks in the loop.
+                let Some(xa) = block_of(x, e) else { continue };
+                let la = e % LANES;
+                let fi0 = e * 12;
+                assert!(fi0 + 12 <= thr_len);
+                // SAFETY: in bounds (checked); the face slots of entity `e` belong to this part
+                // only (the parts' entity ranges are disjoint).
+                let t = unsafe { &mut *(thr.ptr().add(fi0) as *mut [f64; 12]) };
                 for axis in 0..3 {
                     let b = next[e][axis];
                     if b == NONE {
                         continue;
                     }
+                    let Some(xb) = block_of(x, b as usize) else { continue };
+                    let lb = b as usize % LANES;
                     let bit = 1usize << axis;
                     for (k, &c) in FACE_PLUS[axis].iter().enumerate() {
-                        let fi = (e * 3 + axis) * 4 + k;
-                        let pa = get3(x, storage(e * CORNERS + (c ^ bit)));
-                        let qb = get3(x, storage(b as usize * CORNERS + c));
-                        let d = [pa[0] - qb[0], pa[1] - qb[1], pa[2] - qb[2]];
+                        let (ra, rb) = ((c ^ bit) * 3 * LANES + la, c * 3 * LANES + lb);
+                        let d = [
+                            xa[ra] - xb[rb],
+                            xa[ra + LANES] - xb[rb + LANES],
+                            xa[ra + 2 * LANES] - xb[rb + 2 * LANES],
+                        ];
                         let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                        assert!(fi < thr_len);
-                        // SAFETY: in bounds (checked); face slots of entity `e` belong to this
-                        // part only (the parts' entity ranges are disjoint).
-                        let t = unsafe { &mut *thr.ptr().add(fi) };
-                        if l2 > *t {
-                            *t = f64::INFINITY;
+                        let slot = axis * 4 + k;
+                        if l2 > t[slot] {
+                            t[slot] = f64::INFINITY;
                             let i = e0 * 12 + count;
                             assert!(i < trip_len);
                             // SAFETY: in bounds (checked); this part's region starts at its
                             // first face slot and holds at most its 12 slots per entity.
-                            unsafe { *tripped.ptr().add(i) = fi as u32 };
+                            unsafe { *tripped.ptr().add(i) = (fi0 + slot) as u32 };
                             count += 1;
                         }
                     }
@@ -1105,9 +1115,18 @@ fn storage(m: usize) -> usize {
     ((e / LANES) * CORNERS + c) * 3 * LANES + e % LANES
 }
 
+/// The storage block (4 entities) holding entity `e`, as a fixed-size array.
+#[inline(always)]
+fn block_of(x: &[f64], e: usize) -> Option<&[f64; BLOCK]> {
+    let start = (e / LANES) * BLOCK;
+    x.get(start..start + BLOCK).and_then(|b| b.try_into().ok())
+}
+
 #[inline(always)]
 fn get3(v: &[f64], i: usize) -> [f64; 3] {
-    [v[i], v[i + LANES], v[i + 2 * LANES]]
+    // One bounds check for the three coordinates.
+    let s = &v[i..i + 2 * LANES + 1];
+    [s[0], s[LANES], s[2 * LANES]]
 }
 
 #[inline(always)]
