@@ -1,6 +1,11 @@
-//! Steps per second of the engine, intact and fully split, with the publish write (every mass's
-//! position as f32 into a buffer of the evolution sample's size) every step. Prints one JSON line
-//! per case: `cargo bench -p physics-node --bench steps` (`-- --quick` for fewer steps).
+//! Steps per second of the engine for 10×10×10, 35×35×10 and 70×70×10 boxes, intact and fully split
+//! (every duplet inactivated before timing), each step followed by the publish write (every mass's
+//! position as f32 into a buffer the size of an evolution sample: 4.7 MB at 70×70×10).
+//!
+//! `cargo bench -p physics-node --bench steps` prints one JSON line per case (`-- --quick` for a
+//! short run, `-- --threads=1,2` to choose thread counts): wall-clock `steps_per_second`, process
+//! `cpu_ms_per_step` (on a shared machine the wall clock understates the engine), and the
+//! fully-split / intact step-cost ratio.
 
 use common::payload::Position;
 use physics_node::{PhysicsParameters, World};

@@ -740,7 +740,9 @@ impl World {
                     if b == NONE {
                         continue;
                     }
-                    let Some(xb) = block_of(x, b as usize) else { continue };
+                    let Some(xb) = block_of(x, b as usize) else {
+                        continue;
+                    };
                     let lb = b as usize % LANES;
                     let bit = 1usize << axis;
                     for (k, &c) in FACE_PLUS[axis].iter().enumerate() {
