@@ -17,13 +17,13 @@
 
 use crate::world::World;
 use common::payload::{
-    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, SplitBatchHeader, SplitEvent,
-    UnionsHeader,
+    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, SplitEvent, UnionsHeader,
 };
+use common::protocol::{FrameSync, FrameWaitError, SplitSender};
 use common::run::RunId;
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, SPLIT_BATCH_CAPACITY, SplitStream, Stream,
-    StreamError, UnionsStream, Writer,
+    StreamError, UnionsStream,
 };
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -54,19 +54,8 @@ pub enum RunError {
     #[error(transparent)]
     Stream(#[from] StreamError),
     /// Frame consumers did not acknowledge a frame step in time.
-    #[error(
-        "frame step {step}: {acked} of {needed} frame consumers acknowledged within {timeout:?} (--sync-frames)"
-    )]
-    FrameTimeout {
-        /// The frame step.
-        step: u64,
-        /// Consumers that acknowledged it.
-        acked: usize,
-        /// Consumers waited for.
-        needed: usize,
-        /// The bound.
-        timeout: Duration,
-    },
+    #[error(transparent)]
+    FrameWait(#[from] FrameWaitError),
 }
 
 /// What a run did (the `--summary` JSON).
@@ -160,132 +149,6 @@ pub fn positions_digest(world: &World) -> String {
     h.finalize().to_hex().to_string()
 }
 
-struct SplitSender {
-    writer: Writer<SplitStream>,
-    sent: u64,
-    undelivered: u64,
-    warned: bool,
-}
-
-impl SplitSender {
-    fn send(&mut self, step: u64, events: &[SplitEvent], flags: u32) -> Result<(), StreamError> {
-        let mut chunks = events.chunks(SPLIT_BATCH_CAPACITY).peekable();
-        if events.is_empty() {
-            // Only the end-of-run marker is ever sent empty.
-            self.batch(step, &[], flags)?;
-        }
-        while let Some(chunk) = chunks.next() {
-            let f = if chunks.peek().is_none() { flags } else { 0 };
-            self.batch(step, chunk, f)?;
-        }
-        if !events.is_empty() || flags != 0 {
-            self.writer.notify()?;
-        }
-        Ok(())
-    }
-
-    fn batch(&mut self, step: u64, chunk: &[SplitEvent], flags: u32) -> Result<(), StreamError> {
-        let header = SplitBatchHeader {
-            contract_version: CONTRACT_VERSION,
-            event_count: chunk.len() as u32,
-            first_sequence: self.sent,
-            step,
-            flags,
-            reserved: 0,
-        };
-        let delivered = match self.writer.send_slice(header, chunk) {
-            Ok(n) => n > 0,
-            Err(StreamError::Undelivered { .. }) => false,
-            Err(e) => return Err(e),
-        };
-        if !delivered && !chunk.is_empty() {
-            self.undelivered += chunk.len() as u64;
-            if !self.warned {
-                self.warned = true;
-                tracing::warn!(
-                    step,
-                    first_sequence = self.sent,
-                    "split events not taken by any reader; readers resynchronise from the unions snapshot (counted in split_events_undelivered)"
-                );
-            }
-        }
-        self.sent += chunk.len() as u64;
-        Ok(())
-    }
-}
-
-/// Tracks frame acknowledgements by publisher.
-struct FrameSync {
-    reader: common::stream::Reader<FrameAckStream>,
-    needed: usize,
-    /// (publisher, highest step acknowledged, left the run)
-    consumers: Vec<(iceoryx2::identifiers::UniquePublisherId, u64, bool)>,
-}
-
-impl FrameSync {
-    fn drain(&mut self) -> Result<(), StreamError> {
-        while let Some(sample) = self.reader.receive()? {
-            let id = sample.header().publisher_id();
-            let ack = *sample.user_header();
-            let i = match self.consumers.iter().position(|c| c.0 == id) {
-                Some(i) => i,
-                None => {
-                    self.consumers.push((id, 0, false));
-                    self.consumers.len() - 1
-                }
-            };
-            let c = &mut self.consumers[i];
-            c.1 = c.1.max(ack.step);
-            if ack.flags & FLAG_END_OF_RUN != 0 {
-                c.2 = true;
-            }
-        }
-        Ok(())
-    }
-
-    /// (acknowledged, needed) for `step`.
-    fn status(&self, step: u64) -> (usize, usize) {
-        let ended = self.consumers.iter().filter(|c| c.2).count();
-        let acked = self
-            .consumers
-            .iter()
-            .filter(|c| !c.2 && c.1 >= step)
-            .count();
-        (acked, self.needed.saturating_sub(ended))
-    }
-
-    fn wait(
-        &mut self,
-        step: u64,
-        timeout: Duration,
-        stop: &AtomicBool,
-        keep_alive: &dyn Fn() -> Result<(), RunError>,
-    ) -> Result<(), RunError> {
-        let started = Instant::now();
-        loop {
-            // Readers that join while we wait (the topology at step 0, say) get the model and the
-            // latest frame from history only when a writer updates its connections.
-            keep_alive()?;
-            self.drain()?;
-            let (acked, needed) = self.status(step);
-            if acked >= needed || stop.load(Ordering::Relaxed) {
-                return Ok(());
-            }
-            let elapsed = started.elapsed();
-            if elapsed >= timeout {
-                return Err(RunError::FrameTimeout {
-                    step,
-                    acked,
-                    needed,
-                    timeout,
-                });
-            }
-            self.reader
-                .wait((timeout - elapsed).min(Duration::from_millis(20)))?;
-        }
-    }
-}
-
 /// Runs `world` for `opts.steps` steps on `run`'s streams. Stops early, at a step boundary, when
 /// `stop` is set (still sending the end-of-run markers).
 pub fn run(
@@ -303,19 +166,10 @@ pub fn run(
     let model_writer = model.writer(n)?;
     let evolution_writer = evolution.writer(n)?;
     let unions_writer = unions.writer(n)?;
-    let mut split_sender = SplitSender {
-        writer: splits.writer(SPLIT_BATCH_CAPACITY)?,
-        sent: 0,
-        undelivered: 0,
-        warned: false,
-    };
+    let mut split_sender = SplitSender::new(splits.writer(SPLIT_BATCH_CAPACITY)?);
     let mut sync = if opts.sync_frames > 0 {
         let acks = Stream::<FrameAckStream>::open(&node, run)?;
-        Some(FrameSync {
-            reader: acks.reader()?,
-            needed: opts.sync_frames,
-            consumers: Vec::with_capacity(opts.sync_frames + 2),
-        })
+        Some(FrameSync::new(&acks, opts.sync_frames)?)
     } else {
         None
     };
@@ -382,13 +236,13 @@ pub fn run(
             unions_writer.send_slice(h, world.union_ids())?;
             unions_writer.notify()?;
             if let Some(sync) = sync.as_mut() {
-                let keep_alive = || -> Result<(), RunError> {
+                let mut keep_alive = || -> Result<(), StreamError> {
                     model_writer.update_connections()?;
                     evolution_writer.update_connections()?;
                     unions_writer.update_connections()?;
-                    Ok(())
+                    split_sender.writer().update_connections()
                 };
-                sync.wait(s, opts.frame_timeout, &stop, &keep_alive)?;
+                sync.wait(s, opts.frame_timeout, &stop, &mut keep_alive)?;
             }
         }
         if last {
@@ -410,7 +264,7 @@ pub fn run(
         steps: s,
         wall_seconds,
         split_events: c.split_events,
-        split_events_undelivered: split_sender.undelivered,
+        split_events_undelivered: split_sender.undelivered(),
         unions_final: c.unions,
         active_duplets_final: c.active_duplets,
         kinetic_energy_final: world.kinetic_energy(),

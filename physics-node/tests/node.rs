@@ -130,7 +130,13 @@ fn sync_frames_times_out_naming_the_step() {
     opts.sync_frames = 1;
     opts.frame_timeout = Duration::from_millis(200);
     let e = run(world, &run_id, &opts, Arc::new(AtomicBool::new(false))).unwrap_err();
-    assert!(matches!(e, RunError::FrameTimeout { step: 0, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            RunError::FrameWait(common::protocol::FrameWaitError::Timeout { step: 0, .. })
+        ),
+        "{e}"
+    );
     assert!(e.to_string().contains("frame step 0"), "{e}");
     remove_leftovers(&run_id);
 }
