@@ -475,7 +475,7 @@ pub mod node {
             if stop.load(Ordering::Relaxed) {
                 return Ok(summary);
             }
-            crate::record::wait(&model_reader, POLL)?;
+            model_reader.wait(POLL)?;
         };
         let writer = topology.writer(oracle.entity_count() * common::lattice::FACES)?;
         let publish = |o: &mut Oracle, end: bool, s: &mut NodeSummary| -> Result<(), NodeError> {
@@ -560,7 +560,7 @@ pub mod node {
                     return Err(NodeError::UpstreamGone(splits.service_name().to_owned()));
                 }
             }
-            crate::record::wait(&split_reader, POLL)?;
+            split_reader.wait(POLL)?;
         }
         Ok(summary)
     }

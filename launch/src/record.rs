@@ -18,9 +18,10 @@
 
 use crate::recording::{Kind, Manifest, RecordingError, RecordingWriter, hex};
 use common::payload::{
-    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, FrameAck, ModelHeader,
-    SplitBatchHeader, SplitEvent,
+    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader, SplitBatchHeader,
+    SplitEvent,
 };
+use common::protocol::send_frame_ack;
 use common::run::{RunError, RunId};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Reader, SplitStream, Stream, StreamError, Writer,
@@ -182,31 +183,6 @@ fn read_text(path: &Option<PathBuf>) -> Result<(String, String), RecordError> {
     }
 }
 
-/// [`Reader::wait`], with a wait interrupted by a signal (SIGINT/SIGTERM, which the caller's
-/// termination flag records) taken as a plain wake-up instead of an error.
-pub fn wait<S: common::stream::StreamSpec>(
-    reader: &Reader<S>,
-    timeout: Duration,
-) -> Result<bool, StreamError> {
-    match reader.wait(timeout) {
-        Err(StreamError::Io {
-            op: "wait", reason, ..
-        }) if reason.contains("Interrupt") => Ok(false),
-        other => other,
-    }
-}
-
-fn send_ack(acks: &Writer<FrameAckStream>, step: u64, flags: u32) -> Result<(), StreamError> {
-    let ack = FrameAck {
-        contract_version: CONTRACT_VERSION,
-        flags,
-        step,
-    };
-    acks.send_slice(ack, &[])?;
-    acks.notify()?;
-    Ok(())
-}
-
 /// Records `opts.run` until its end of run or `stop`. Returns the summary.
 pub fn run(opts: &RecordOptions, stop: &AtomicBool) -> Result<RecordSummary, RecordError> {
     let (scenario_path, scenario_text) = read_text(&opts.scenario)?;
@@ -243,7 +219,7 @@ pub fn run(opts: &RecordOptions, stop: &AtomicBool) -> Result<RecordSummary, Rec
     };
     let result = record(opts, &s, manifest, stop);
     // Whatever happened, the physics must not wait for us any more.
-    let _ = send_ack(&s.acks, u64::MAX, FLAG_END_OF_RUN);
+    let _ = send_frame_ack(&s.acks, u64::MAX, FLAG_END_OF_RUN);
     result
 }
 
@@ -324,7 +300,7 @@ impl Recorder<'_> {
                     timeout: SPLIT_WAIT,
                 });
             }
-            wait(&self.s.split_reader, Duration::from_millis(5))?;
+            self.s.split_reader.wait(Duration::from_millis(5))?;
         }
     }
 
@@ -364,7 +340,7 @@ impl Recorder<'_> {
             }
             self.last_frame = Some(h.step);
             self.frames += 1;
-            send_ack(&self.s.acks, h.step, 0)?;
+            send_frame_ack(&self.s.acks, h.step, 0)?;
         }
         Ok(end)
     }
@@ -401,7 +377,7 @@ fn record(
         if stop.load(Ordering::Relaxed) {
             break None;
         }
-        wait(&s.model_reader, POLL)?;
+        s.model_reader.wait(POLL)?;
     };
     let Some(model) = model else {
         // Stopped before the run began: nothing worth keeping.
@@ -458,7 +434,7 @@ fn record(
         } else {
             no_writer_since = None;
         }
-        wait(&s.evolution_reader, poll)?;
+        s.evolution_reader.wait(poll)?;
     }
     if complete {
         // The producer sends the end-of-run split batch right after its last sample.
@@ -466,7 +442,7 @@ fn record(
         while !r.end_batch && t0.elapsed() < SPLIT_WAIT && !stop.load(Ordering::Relaxed) {
             r.drain_splits()?;
             if !r.end_batch {
-                wait(&s.split_reader, Duration::from_millis(5))?;
+                s.split_reader.wait(Duration::from_millis(5))?;
             }
         }
         if !r.end_batch {

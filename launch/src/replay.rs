@@ -35,10 +35,11 @@ use common::payload::{
     CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelMass, SplitBatchHeader,
     UnionsHeader,
 };
+use common::protocol::FrameSync;
 use common::run::{RunError, RunId};
 use common::stream::{
-    EvolutionStream, FrameAckStream, ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream,
-    Stream, StreamError, UnionsStream, Writer,
+    EvolutionStream, FrameAckStream, ModelStream, SPLIT_BATCH_CAPACITY, SplitStream, Stream,
+    StreamError, UnionsStream, Writer,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -80,19 +81,8 @@ pub enum ReplayError {
     #[error(transparent)]
     Recording(#[from] RecordingError),
     /// Frame consumers did not acknowledge a frame step in time.
-    #[error(
-        "frame step {step}: {acked} of {needed} frame consumers acknowledged within {timeout:?} (--sync-frames)"
-    )]
-    FrameTimeout {
-        /// The frame step.
-        step: u64,
-        /// Consumers that acknowledged it.
-        acked: usize,
-        /// Consumers waited for.
-        needed: usize,
-        /// The bound.
-        timeout: Duration,
-    },
+    #[error(transparent)]
+    FrameWait(#[from] common::protocol::FrameWaitError),
     /// A recorded split event does not fit the union membership.
     #[error("recording: split event {sequence}: {what}")]
     Inconsistent {
@@ -155,80 +145,6 @@ impl ReplaySummary {
             "positions_digest": self.positions_digest,
             "interrupted": self.interrupted,
         })
-    }
-}
-
-/// Tracks frame acknowledgements by publisher (the physics' rule: a consumer counts for step `s`
-/// once it acknowledged a step ≥ `s`; one that flagged [`FLAG_END_OF_RUN`] is no longer waited for).
-struct FrameSync {
-    reader: Reader<FrameAckStream>,
-    needed: usize,
-    consumers: Vec<(iceoryx2::identifiers::UniquePublisherId, u64, bool)>,
-}
-
-impl FrameSync {
-    fn drain(&mut self) -> Result<(), StreamError> {
-        while let Some(sample) = self.reader.receive()? {
-            let id = sample.header().publisher_id();
-            let ack = *sample.user_header();
-            let i = match self.consumers.iter().position(|c| c.0 == id) {
-                Some(i) => i,
-                None => {
-                    self.consumers.push((id, 0, false));
-                    self.consumers.len() - 1
-                }
-            };
-            let c = &mut self.consumers[i];
-            c.1 = c.1.max(ack.step);
-            c.2 |= ack.flags & FLAG_END_OF_RUN != 0;
-        }
-        Ok(())
-    }
-
-    fn status(&self, step: u64) -> (usize, usize) {
-        let ended = self.consumers.iter().filter(|c| c.2).count();
-        let acked = self
-            .consumers
-            .iter()
-            .filter(|c| !c.2 && c.1 >= step)
-            .count();
-        (acked, self.needed.saturating_sub(ended))
-    }
-
-    fn wait(
-        &mut self,
-        step: u64,
-        timeout: Duration,
-        stop: &AtomicBool,
-        writers: &[&dyn Fn() -> Result<(), StreamError>],
-    ) -> Result<(), ReplayError> {
-        let started = Instant::now();
-        loop {
-            self.drain()?;
-            let (acked, needed) = self.status(step);
-            if acked >= needed || stop.load(Ordering::Relaxed) {
-                return Ok(());
-            }
-            let elapsed = started.elapsed();
-            if elapsed >= timeout {
-                return Err(ReplayError::FrameTimeout {
-                    step,
-                    acked,
-                    needed,
-                    timeout,
-                });
-            }
-            // Late joiners get the model and the last samples from history only when a writer
-            // updates its connections: do it while waiting, or a consumer that starts now would
-            // wait for the model forever.
-            for w in writers {
-                w()?;
-            }
-            crate::record::wait(
-                &self.reader,
-                (timeout - elapsed).min(Duration::from_millis(20)),
-            )?;
-        }
     }
 }
 
@@ -342,11 +258,7 @@ pub fn run(
     };
     let mut sync = if opts.sync_frames > 0 {
         let acks = Stream::<FrameAckStream>::open(&node, &opts.run)?;
-        Some(FrameSync {
-            reader: acks.reader()?,
-            needed: opts.sync_frames,
-            consumers: Vec::new(),
-        })
+        Some(FrameSync::new(&acks, opts.sync_frames)?)
     } else {
         None
     };
@@ -452,17 +364,13 @@ pub fn run(
                         w.unions.send_slice(uh, unions.as_slice())?;
                         w.unions.notify()?;
                         if let Some(sync) = sync.as_mut() {
-                            sync.wait(
-                                h.step,
-                                opts.frame_timeout,
-                                stop,
-                                &[
-                                    &|| w.model.update_connections(),
-                                    &|| w.evolution.update_connections(),
-                                    &|| w.unions.update_connections(),
-                                    &|| w.splits.update_connections(),
-                                ],
-                            )?;
+                            let mut keep_alive = || -> Result<(), StreamError> {
+                                w.model.update_connections()?;
+                                w.evolution.update_connections()?;
+                                w.unions.update_connections()?;
+                                w.splits.update_connections()
+                            };
+                            sync.wait(h.step, opts.frame_timeout, stop, &mut keep_alive)?;
                         }
                     }
                     // A complete recording's own end batch follows; otherwise close the split

@@ -6,7 +6,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use common::payload::{CONTRACT_VERSION, FLAG_END_OF_RUN, FLAG_FRAME, FrameAck, face_kind};
+use common::payload::{FLAG_END_OF_RUN, FLAG_FRAME, face_kind};
 use common::stream::{EvolutionStream, FrameAckStream, ModelStream, Stream, TopologyStream};
 use std::io::Write;
 use std::path::PathBuf;
@@ -38,18 +38,7 @@ fn main() -> Result<()> {
     let evolution = Stream::<EvolutionStream>::open(&node, &run)?.reader()?;
     let topology = Stream::<TopologyStream>::open(&node, &run)?.reader()?;
     let acks = Stream::<FrameAckStream>::open(&node, &run)?.writer(1)?;
-    let ack = |step, flags| -> Result<()> {
-        acks.send_slice(
-            FrameAck {
-                contract_version: CONTRACT_VERSION,
-                flags,
-                step,
-            },
-            &[],
-        )?;
-        acks.notify()?;
-        Ok(())
-    };
+    let ack = |step, flags| common::protocol::send_frame_ack(&acks, step, flags);
     let poll = Duration::from_millis(20);
     let entities = loop {
         if let Some(m) = model.receive()? {
@@ -58,7 +47,7 @@ fn main() -> Result<()> {
         if stop.load(Ordering::Relaxed) {
             return Ok(());
         }
-        launch::record::wait(&model, poll)?;
+        model.wait(poll)?;
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -75,7 +64,7 @@ fn main() -> Result<()> {
     let mut held = None;
     'run: while !stop.load(Ordering::Relaxed) {
         let Some(e) = evolution.latest()? else {
-            launch::record::wait(&evolution, poll)?;
+            evolution.wait(poll)?;
             continue;
         };
         let h = *e.user_header();
@@ -91,7 +80,7 @@ fn main() -> Result<()> {
             match &held {
                 Some(t) if t.user_header().split_events >= h.split_events => break t,
                 _ if stop.load(Ordering::Relaxed) => break 'run,
-                _ => launch::record::wait(&topology, poll)?,
+                _ => topology.wait(poll)?,
             };
         };
         let (th, faces) = (*t.user_header(), t.payload());
