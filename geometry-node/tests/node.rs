@@ -427,11 +427,11 @@ fn sigterm_finalizes_the_recording_and_the_summary() {
     let got = up.acks_within(TIMEOUT, |a| a.step == 0 && a.flags == 0);
     assert!(got.iter().any(|a| a.step == 0), "{got:?}");
     // The node now waits for the next frame step; the physics is "slow". Stop it.
-    let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .expect("SIGTERM to the node");
     let start = Instant::now();
     let mut acks = Vec::new();
     while child.try_wait().unwrap().is_none() && start.elapsed() < TIMEOUT {

@@ -128,8 +128,10 @@ fn pace(rate: Option<f64>, max_speed: bool) -> Result<launch::replay::Pace> {
         return Ok(launch::replay::Pace::MaxSpeed);
     }
     let rate = rate.unwrap_or(1.0);
-    if !(rate.is_finite() && rate > 0.0) {
-        bail!("--rate {rate}: expected a positive number of simulated seconds per wall second");
+    if !(1e-6..=1e6).contains(&rate) {
+        bail!(
+            "--rate {rate}: expected simulated seconds per wall second between 1e-6 and 1e6 (or --max-speed)"
+        );
     }
     Ok(launch::replay::Pace::Rate(rate))
 }

@@ -117,11 +117,11 @@ fn sigterm_stops_at_a_step_boundary_and_still_writes_the_summary() {
         std::thread::sleep(Duration::from_millis(20));
     }
     std::thread::sleep(Duration::from_millis(200));
-    let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .expect("SIGTERM to the node");
     let code = child.wait().unwrap();
     assert_eq!(code.code(), Some(0));
     let v: serde_json::Value =

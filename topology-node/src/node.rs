@@ -15,8 +15,8 @@ use common::payload::{
 };
 use common::run::RunId;
 use common::stream::{
-    ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, StreamError, TopologyStream,
-    UnionsStream, Writer,
+    ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, TopologyStream, UnionsStream,
+    Writer,
 };
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -245,9 +245,9 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
             no_writer_since = None;
         }
         if need.is_some() && !resynced {
-            wait(unions_reader.wait(POLL))?;
+            unions_reader.wait(POLL)?;
         } else if !split_reader.has_samples() {
-            wait(split_reader.wait(POLL))?;
+            split_reader.wait(POLL)?;
         }
     }
     summary.record(&topo);
@@ -277,7 +277,7 @@ fn wait_model(
             return Ok(Some(topo));
         }
         idle(summary)?;
-        wait(reader.wait(POLL))?;
+        reader.wait(POLL)?;
     }
 }
 
@@ -313,14 +313,6 @@ fn drain(
         }
     }
     Ok(())
-}
-
-/// A wait interrupted by a signal is a normal wake-up: the loop then checks the termination flag.
-fn wait(result: Result<bool, StreamError>) -> Result<(), StreamError> {
-    match result {
-        Err(StreamError::Io { reason, .. }) if reason.contains("Interrupt") => Ok(()),
-        other => other.map(|_| ()),
-    }
 }
 
 /// Resynchronises from the newest snapshot if it reflects at least `need` events.

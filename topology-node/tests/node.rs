@@ -476,11 +476,11 @@ fn sigterm_stops_cleanly_with_a_summary() {
     let reader = &observer.reader;
     let mut child = spawn_node(&run, &summary);
     let _ = wait_frame(reader, &mut child, |h| h.split_events == 0);
-    let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .expect("kill");
-    assert!(status.success());
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .expect("SIGTERM to the node");
     let (status, err) = wait_exit(&mut child);
     assert!(status.success(), "{status}\n{err}");
     let s = read_summary(&summary);

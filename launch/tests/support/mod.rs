@@ -595,6 +595,14 @@ pub fn expected_unions(script: &Script) -> Vec<(u64, u64, Vec<UnionId>)> {
 pub fn stage_bins() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
+        // `cargo test --workspace` has built them already: a nested cargo would only re-resolve
+        // features for a subset of the workspace and may rebuild.
+        if ["physics-node", "topology-node", "geometry-node"]
+            .iter()
+            .all(|b| bin(b).is_file())
+        {
+            return;
+        }
         let mut cmd = Command::new(env!("CARGO"));
         cmd.args([
             "build",
