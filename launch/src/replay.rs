@@ -338,9 +338,16 @@ pub fn run(
                     }
                     if let Pace::Rate(rate) = opts.pace {
                         let due = h.step.saturating_sub(first_step) as f64 * dt / rate;
-                        let now = started.elapsed().as_secs_f64();
-                        if due > now {
-                            std::thread::sleep(Duration::from_secs_f64(due - now));
+                        // In short slices: a stop request or a late joiner is served
+                        // within 20 ms, however slow the rate.
+                        while !stop.load(Ordering::Relaxed) {
+                            let now = started.elapsed().as_secs_f64();
+                            if due <= now {
+                                break;
+                            }
+                            std::thread::sleep(Duration::from_secs_f64((due - now).min(0.02)));
+                            w.model.update_connections()?;
+                            w.evolution.update_connections()?;
                         }
                     }
                     let end = h.flags & FLAG_END_OF_RUN != 0;
