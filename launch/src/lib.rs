@@ -208,6 +208,15 @@ impl Plan {
     }
 }
 
+impl Plan {
+    /// The geometry stage's `--mcap FILE` (relative to the output folder), if it writes one.
+    pub fn scene_file(&self) -> Option<PathBuf> {
+        let geometry = self.nodes.iter().find(|n| n.stage == "geometry")?;
+        let i = geometry.args.iter().position(|a| a == "--mcap")?;
+        geometry.args.get(i + 1).map(|f| self.out.join(f))
+    }
+}
+
 /// Runs a plan; returns the process exit code. Writes `out/summary.json` whatever the outcome.
 pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
     std::fs::create_dir_all(&plan.out)
@@ -218,8 +227,12 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
     {
         let _ = std::fs::remove_file(plan.out.join(format!("{stale}.json")));
     }
+    let scene = plan.record.then(|| plan.scene_file()).flatten();
     if plan.record {
         let _ = std::fs::remove_file(plan.out.join("run.mcap"));
+        if let Some(scene) = &scene {
+            let _ = std::fs::remove_file(scene);
+        }
     }
     eprintln!("launch: run {} → {}", plan.run, plan.out.display());
     let stop = Duration::from_secs_f64(plan.file.run.stop_timeout_s.unwrap_or(5.0));
@@ -235,6 +248,25 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
     // Every child is reaped by now: what is left of the run in shared memory can go.
     common::run::remove_leftovers(&plan.run);
     let outcome = outcome?;
+    let ok = outcome.failure.is_none()
+        && !outcome.interrupted
+        && outcome.nodes.iter().all(|n| n.success());
+    if ok && let Some(scene) = scene.filter(|p| p.is_file()) {
+        // One file for the run and its scene: the geometry's Foxglove channels join the recording.
+        let run_mcap = plan.out.join("run.mcap");
+        let added = recording::add_scene(&run_mcap, &scene).with_context(|| {
+            format!(
+                "adding the scene of {} to {}",
+                scene.display(),
+                run_mcap.display()
+            )
+        })?;
+        eprintln!(
+            "launch: {added} scene messages of {} added to {}",
+            scene.display(),
+            run_mcap.display()
+        );
+    }
     let summary = gather(plan, &outcome);
     let path = plan.out.join("summary.json");
     common::summary::write_json(&path, &summary)

@@ -22,6 +22,10 @@
 //! the evolution sample of the same step)`; the end-of-run split batch, sent by the producer after
 //! its last evolution sample, is the file's last message.
 //!
+//! Other channels (*foreign* ones) may follow: [`add_scene`] copies the geometry node's Foxglove
+//! scene (`/fracture/scene`, `foxglove.SceneUpdate`) into a finished recording. Readers list and count
+//! them, and replay ignores them.
+//!
 //! # Manifest
 //!
 //! One MCAP metadata record named [`MANIFEST`] holds the run's manifest ([`Manifest`]): scenario
@@ -671,6 +675,71 @@ impl RecordingWriter {
         self.write(Kind::Evolution, log_time(header.step, time_step))
     }
 
+    /// Writes one recorded message again, unchanged.
+    fn raw(&mut self, kind: Kind, log_time: u64, data: &[u8]) -> Result<(), RecordingError> {
+        self.buf.clear();
+        self.buf.extend_from_slice(data);
+        self.write(kind, log_time)
+    }
+
+    /// Copies every channel and message of another MCAP file (the geometry's scene) into this
+    /// recording, unchanged. Returns the number of messages copied.
+    fn append_foreign(&mut self, source: &Path) -> Result<u64, RecordingError> {
+        let bad = |what: String| RecordingError::new(source, what);
+        let bytes = std::fs::read(source).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let Some(writer) = self.writer.as_mut() else {
+            return Err(RecordingError::new(&self.path, "already finished"));
+        };
+        let stream = mcap::MessageStream::new_with_options(
+            &bytes,
+            mcap::read::Options::ValidateChunkCrcs.into(),
+        )
+        .map_err(|e| bad(format!("not a readable MCAP file: {e}")))?;
+        let mut ids: BTreeMap<u16, u16> = BTreeMap::new();
+        let mut copied = 0u64;
+        for m in stream {
+            let m = m.map_err(|e| bad(format!("corrupt: {e}")))?;
+            if Kind::from_topic(&m.channel.topic).is_some() {
+                return Err(bad(format!(
+                    "channel {} would shadow the recording's own",
+                    m.channel.topic
+                )));
+            }
+            let channel_id = match ids.get(&m.channel.id) {
+                Some(&id) => id,
+                None => {
+                    let schema = match &m.channel.schema {
+                        Some(sc) => writer
+                            .add_schema(&sc.name, &sc.encoding, &sc.data)
+                            .map_err(|e| bad(format!("cannot copy a schema: {e}")))?,
+                        None => 0,
+                    };
+                    let id = writer
+                        .add_channel(
+                            schema,
+                            &m.channel.topic,
+                            &m.channel.message_encoding,
+                            &m.channel.metadata,
+                        )
+                        .map_err(|e| bad(format!("cannot copy a channel: {e}")))?;
+                    ids.insert(m.channel.id, id);
+                    id
+                }
+            };
+            let header = mcap::records::MessageHeader {
+                channel_id,
+                sequence: m.sequence,
+                log_time: m.log_time,
+                publish_time: m.publish_time,
+            };
+            writer
+                .write_to_known_channel(&header, &m.data)
+                .map_err(|e| bad(format!("cannot copy a message: {e}")))?;
+            copied += 1;
+        }
+        Ok(copied)
+    }
+
     /// Messages written per channel.
     pub fn counts(&self) -> [u64; 3] {
         self.counts
@@ -945,10 +1014,30 @@ impl Recording {
             .collect();
         for c in summary.channels.values() {
             let Some(kind) = Kind::from_topic(&c.topic) else {
-                return Err(bad(format!(
-                    "unexpected channel {:?}: a recording has {TOPIC_MODEL}, {TOPIC_SPLITS} and {TOPIC_EVOLUTION}",
-                    c.topic
-                )));
+                // Another writer's channel, e.g. the geometry's scene merged in by
+                // `launch record` ([`add_scene`]): listed, counted, never replayed.
+                let messages = summary
+                    .stats
+                    .as_ref()
+                    .and_then(|st| st.channel_message_counts.get(&c.id).copied())
+                    .unwrap_or(0);
+                channels.push(ChannelInfo {
+                    topic: c.topic.clone(),
+                    schema: c
+                        .schema
+                        .as_ref()
+                        .map(|s| s.name.clone())
+                        .unwrap_or_default(),
+                    schema_encoding: c
+                        .schema
+                        .as_ref()
+                        .map(|s| s.encoding.clone())
+                        .unwrap_or_default(),
+                    message_encoding: c.message_encoding.clone(),
+                    messages,
+                    bytes: 0,
+                });
+                continue;
             };
             if c.message_encoding != MESSAGE_ENCODING {
                 return Err(bad(format!(
@@ -1303,6 +1392,22 @@ impl Recording {
     }
 }
 
+/// Re-writes the finished recording `recording` with every channel of `scene` (the geometry node's
+/// Foxglove MCAP) added, so one file holds the run and its scene. The recording's own messages and
+/// manifest are copied unchanged and the file is replaced only once the new one is complete.
+/// Returns the number of scene messages added.
+pub fn add_scene(recording: &Path, scene: &Path) -> Result<u64, RecordingError> {
+    let rec = Recording::open(recording)?;
+    let mut writer = RecordingWriter::create(recording)?;
+    for item in raw_messages(&rec.bytes) {
+        let item = item.map_err(|e| RecordingError::new(recording, e))?;
+        writer.raw(item.kind, item.log_time, &item.data)?;
+    }
+    let added = writer.append_foreign(scene)?;
+    writer.finish(&rec.manifest)?;
+    Ok(added)
+}
+
 /// Every message of an MCAP buffer with its channel; chunk CRCs checked.
 fn raw_messages(bytes: &[u8]) -> impl Iterator<Item = Result<RawItem<'_>, String>> + '_ {
     let stream =
@@ -1314,15 +1419,18 @@ fn raw_messages(bytes: &[u8]) -> impl Iterator<Item = Result<RawItem<'_>, String
     first_err
         .map(Err)
         .into_iter()
-        .chain(stream.into_iter().flatten().map(|m| {
-            let m = m.map_err(|e| e.to_string())?;
-            let kind = Kind::from_topic(&m.channel.topic)
-                .ok_or_else(|| format!("message on unexpected channel {:?}", m.channel.topic))?;
-            Ok(RawItem {
+        .chain(stream.into_iter().flatten().filter_map(|m| {
+            let m = match m {
+                Ok(m) => m,
+                Err(e) => return Some(Err(e.to_string())),
+            };
+            // Foreign channels (the merged scene) are not part of the replayed streams.
+            let kind = Kind::from_topic(&m.channel.topic)?;
+            Some(Ok(RawItem {
                 kind,
                 log_time: m.log_time,
                 data: m.data,
-            })
+            }))
         }))
 }
 

@@ -101,6 +101,13 @@ fn record_run_then_replay_reproduces_the_meshes() {
         info.contains("small.toml") && info.contains("Complete:         yes"),
         "{info}"
     );
+    // One file holds the run and its scene: the geometry's Foxglove channel was merged in.
+    let scene_line = info
+        .lines()
+        .find(|l| l.contains("/fracture/scene"))
+        .unwrap_or_else(|| panic!("no scene channel in run.mcap: {info}"));
+    assert!(scene_line.contains("foxglove.SceneUpdate"), "{scene_line}");
+    assert!(!scene_line.contains("Count:       0 "), "{scene_line}");
 
     // Replay with the stored launch file, and with --with: the same meshes bit for bit.
     let replayed = dir.join("replayed");
