@@ -34,11 +34,13 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use std::mem::MaybeUninit;
 
 /// Service attribute that carries [`CONTRACT_VERSION`].
 pub const CONTRACT_ATTRIBUTE: &str = "contract-version";
@@ -490,6 +492,26 @@ impl<S: StreamSpec> Writer<S> {
         sample.send().map_err(|e| self.send_err(e))
     }
 
+    /// Loans a sample of `len` elements to be written in place (e.g. by a computation that
+    /// produces them on the way), then sent with [`Loan::send`]. Dropping the loan sends nothing.
+    pub fn loan(&self, len: usize) -> Result<Loan<'_, S>, StreamError> {
+        if len > self.capacity {
+            return Err(StreamError::TooLong {
+                service: self.service.clone(),
+                len,
+                capacity: self.capacity,
+            });
+        }
+        let sample = self
+            .publisher
+            .loan_slice_uninit(len)
+            .map_err(|e| self.io("loan", e))?;
+        Ok(Loan {
+            writer: self,
+            sample,
+        })
+    }
+
     /// Sends a copy of `data`.
     pub fn send_slice(&self, header: S::Header, data: &[S::Payload]) -> Result<usize, StreamError> {
         if data.len() > self.capacity {
@@ -552,6 +574,40 @@ impl<S: StreamSpec> Writer<S> {
                 reason,
             }
         }
+    }
+}
+
+/// A sample loaned from a [`Writer`], written in place, then sent.
+pub struct Loan<'w, S: StreamSpec> {
+    writer: &'w Writer<S>,
+    sample: SampleMutUninit<ipc::Service, [MaybeUninit<S::Payload>], S::Header>,
+}
+
+impl<S: StreamSpec> Debug for Loan<'_, S> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Loan")
+            .field("service", &self.writer.service)
+            .field("len", &self.sample.payload().len())
+            .finish()
+    }
+}
+
+impl<S: StreamSpec> Loan<'_, S> {
+    /// The sample's elements, uninitialised, in shared memory.
+    pub fn payload_mut(&mut self) -> &mut [MaybeUninit<S::Payload>] {
+        self.sample.payload_mut()
+    }
+
+    /// Sends the sample with `header`. Returns the number of readers that received it. Does not
+    /// notify: call [`Writer::notify`].
+    ///
+    /// # Safety
+    /// Every element of [`Loan::payload_mut`] has been written.
+    pub unsafe fn send(mut self, header: S::Header) -> Result<usize, StreamError> {
+        *self.sample.user_header_mut() = header;
+        // SAFETY: every element is initialised (the caller's contract).
+        let sample = unsafe { self.sample.assume_init() };
+        sample.send().map_err(|e| self.writer.send_err(e))
     }
 }
 

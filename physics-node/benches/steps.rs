@@ -9,6 +9,7 @@
 
 use common::payload::Position;
 use physics_node::{PhysicsParameters, World};
+use std::mem::MaybeUninit;
 use std::time::Instant;
 
 fn world(size: [u32; 3], split: bool, threads: usize) -> World {
@@ -44,17 +45,29 @@ fn cpu_seconds() -> f64 {
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
-    let sizes: [[u32; 3]; 3] = [[10, 10, 10], [35, 35, 10], [70, 70, 10]];
+    let all: [[u32; 3]; 3] = [[10, 10, 10], [35, 35, 10], [70, 70, 10]];
+    // `--sizes=70x70x10,10x10x10` picks some of the sizes.
+    let sizes: Vec<[u32; 3]> =
+        match std::env::args().find_map(|a| a.strip_prefix("--sizes=").map(str::to_owned)) {
+            Some(list) => all
+                .into_iter()
+                .filter(|s| {
+                    list.split(',')
+                        .any(|n| n == format!("{}x{}x{}", s[0], s[1], s[2]))
+                })
+                .collect(),
+            None => all.to_vec(),
+        };
     let threads: Vec<usize> = std::env::args()
         .find_map(|a| a.strip_prefix("--threads=").map(str::to_owned))
         .map(|t| t.split(',').filter_map(|n| n.parse().ok()).collect())
         .unwrap_or_else(|| vec![1, 2]);
     for &t in &threads {
-        for size in sizes {
+        for &size in &sizes {
             let mut per_state = [0.0f64; 2];
             for (i, split) in [false, true].into_iter().enumerate() {
                 let mut w = world(size, split, t);
-                let mut out = vec![Position::default(); w.mass_count()];
+                let mut out = vec![MaybeUninit::<Position>::uninit(); w.mass_count()];
                 let masses = w.mass_count();
                 let steps = if quick {
                     50
@@ -62,14 +75,12 @@ fn main() {
                     (20_000_000 / masses).clamp(200, 5000)
                 };
                 for _ in 0..steps / 10 {
-                    w.step();
-                    w.write_positions(&mut out);
+                    w.step_publishing(&mut out);
                 }
                 let cpu = cpu_seconds();
                 let started = Instant::now();
                 for _ in 0..steps {
-                    w.step();
-                    w.write_positions(&mut out);
+                    w.step_publishing(&mut out);
                 }
                 let secs = started.elapsed().as_secs_f64();
                 let cpu = cpu_seconds() - cpu;

@@ -70,6 +70,7 @@
 // Index loops over fixed-size corner/axis arrays mirror the maths better than iterator chains.
 #![allow(clippy::needless_range_loop)]
 
+mod kernel;
 pub mod model;
 pub mod node;
 pub mod params;

@@ -107,8 +107,6 @@ pub(crate) struct Structure {
     /// Per face slot `(entity·3 + axis)·4 + k`: the duplet at the node of the entity's `k`-th
     /// corner (ascending) on its +axis face, or NONE (no neighbour, or not in the minimal set).
     pub face_dup: Vec<u32>,
-    /// Per duplet: its node.
-    pub dup_node: Vec<u32>,
 }
 
 /// The corners of an entity on its +axis face, ascending: `FACE_PLUS[axis][k]`.
@@ -148,7 +146,6 @@ impl Structure {
         let mut dup_axis = Vec::new();
         let mut mass_node = vec![NONE; masses];
         let mut face_dup = vec![NONE; entity_cells.len() * 12];
-        let mut dup_node = Vec::new();
         for kk in 0..=nz as i64 {
             for jj in 0..=ny as i64 {
                 for ii in 0..=nx as i64 {
@@ -215,7 +212,6 @@ impl Structure {
                                 .position(|&c| c == ca as usize)
                                 .unwrap_or(0);
                             face_dup[(ent[s] as usize * 3 + axis) * 4 + k] = dup_slots.len() as u32;
-                            dup_node.push(node);
                             dup_slots.push([local[s] as u8, local[t] as u8]);
                             dup_sensor.push([p, q]);
                             dup_axis.push(axis as u8);
@@ -238,7 +234,6 @@ impl Structure {
             .collect();
         Self {
             face_dup,
-            dup_node,
             entity_next,
             entity_cells,
             node_coords,

@@ -17,7 +17,8 @@
 
 use crate::world::World;
 use common::payload::{
-    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, SplitEvent, UnionsHeader,
+    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, Position, SplitEvent,
+    UnionsHeader,
 };
 use common::protocol::{FrameSync, FrameWaitError, SplitSender};
 use common::run::RunId;
@@ -25,6 +26,7 @@ use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, SPLIT_BATCH_CAPACITY, SplitStream, Stream,
     StreamError, UnionsStream,
 };
+use std::mem::MaybeUninit;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -73,9 +75,9 @@ pub struct RunSummary {
     pub unions_final: u64,
     /// Active duplets at the end.
     pub active_duplets_final: u64,
-    /// Kinetic energy at the end, joules.
+    /// Kinetic energy at the end (of the state the last step integrated to), joules.
     pub kinetic_energy_final: f64,
-    /// BLAKE3 (hex) of the final published positions (f32 x, y, z per mass, little-endian).
+    /// BLAKE3 (hex) of the last published positions (f32 x, y, z per mass, little-endian).
     pub positions_digest: String,
     /// BLAKE3 (hex) of every split event in order (see [`SplitsDigest`]).
     pub splits_digest: String,
@@ -135,18 +137,36 @@ impl SplitsDigest {
     }
 }
 
-/// BLAKE3 (hex) of positions as published: f32 x, y, z per mass, little-endian.
+/// BLAKE3 (hex) of `world`'s current positions as they would be published: f32 x, y, z per mass,
+/// little-endian.
 pub fn positions_digest(world: &World) -> String {
+    let positions: Vec<Position> = (0..world.mass_count())
+        .map(|m| world.position_f32(m))
+        .collect();
+    digest_of_positions(&positions)
+}
+
+/// BLAKE3 (hex) of published positions: f32 x, y, z per mass, little-endian.
+pub fn digest_of_positions(positions: &[Position]) -> String {
     let mut h = blake3::Hasher::new();
-    let mut buf = Vec::with_capacity(world.mass_count() * 12);
-    for m in 0..world.mass_count() {
-        let p = world.position_f32(m);
+    let mut buf = Vec::with_capacity(positions.len() * 12);
+    for p in positions {
         for c in p.to_array() {
             buf.extend_from_slice(&c.to_le_bytes());
         }
     }
     h.update(&buf);
     h.finalize().to_hex().to_string()
+}
+
+/// The written elements of a loaned sample.
+///
+/// # Safety
+/// Every element of `s` is initialised.
+unsafe fn assume_written(s: &mut [MaybeUninit<Position>]) -> &[Position] {
+    // SAFETY: `MaybeUninit<T>` has `T`'s layout, and every element is initialised (the caller's
+    // contract).
+    unsafe { std::slice::from_raw_parts(s.as_ptr().cast::<Position>(), s.len()) }
 }
 
 /// Runs `world` for `opts.steps` steps on `run`'s streams. Stops early, at a step boundary, when
@@ -193,12 +213,8 @@ pub fn run(
     let started = Instant::now();
     let mut s = 0u64;
     let mut interrupted = false;
+    let mut final_positions = String::new();
     loop {
-        if s > 0 {
-            let events = world.step();
-            digest.update(events);
-            split_sender.send(s, events, 0)?;
-        }
         let stopping = stop.load(Ordering::Relaxed);
         interrupted |= stopping && s < opts.steps;
         let last = s >= opts.steps || stopping;
@@ -210,6 +226,17 @@ pub fn run(
         if last {
             flags |= FLAG_END_OF_RUN;
         }
+        // The step writes the positions of step `s` straight into the sample (no copy), reads the
+        // sensors there and integrates to s + 1; the events it returns are dated `s`.
+        let mut sample = evolution_writer.loan(n)?;
+        let events = world.step_publishing(sample.payload_mut());
+        digest.update(events);
+        split_sender.send(s, events, 0)?;
+        if last {
+            // SAFETY: `step_publishing` wrote every element.
+            let written = unsafe { assume_written(sample.payload_mut()) };
+            final_positions = digest_of_positions(written);
+        }
         let c = world.counters();
         let header = EvolutionHeader {
             contract_version: CONTRACT_VERSION,
@@ -220,8 +247,8 @@ pub fn run(
             flags,
             reserved: 0,
         };
-        let w = &world;
-        evolution_writer.send_with(header, n, |i| w.position_f32(i))?;
+        // SAFETY: `step_publishing` wrote every element.
+        unsafe { sample.send(header) }?;
         if frame {
             evolution_writer.notify()?;
             model_writer.update_connections()?;
@@ -268,7 +295,7 @@ pub fn run(
         unions_final: c.unions,
         active_duplets_final: c.active_duplets,
         kinetic_energy_final: world.kinetic_energy(),
-        positions_digest: positions_digest(&world),
+        positions_digest: final_positions,
         splits_digest: digest.hex(),
         interrupted,
     };

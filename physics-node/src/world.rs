@@ -1,12 +1,15 @@
 //! The simulation state and the step: forces, union integration, sensors, splits.
 
+use crate::kernel::{self, DUP_SLOTS, EMPTY, Ground, Layout, Material, Pass, Scratch, Shared};
 use crate::model::{FACE_PLUS, NONE, Structure, node_components};
 use crate::params::{PhysicsParameters, dot, sub};
-use crate::pool::{Pool, SyncPtr, balanced_ranges};
+use crate::pool::Pool;
 use common::ids::{EntityId, MassId, UnionId};
-use common::lattice::{BODY_DIAGONALS, CORNER_OFFSETS, CORNERS, EDGES, MAX_UNION_MASSES};
+use common::lattice::{CORNER_OFFSETS, CORNERS};
 use common::payload::{CONTRACT_VERSION, ModelHeader, ModelMass, Position, SplitEvent};
+use std::mem::MaybeUninit;
 use std::ops::Range;
+use std::sync::Mutex;
 
 /// Why a [`World`] cannot be built from some parameters.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -110,80 +113,65 @@ pub fn verlet(x: [f64; 3], xp: [f64; 3], a: [f64; 3], dt2: f64) -> [f64; 3] {
     ]
 }
 
-#[derive(Debug, Clone, Copy)]
-struct Material {
-    k_e: f64,
-    zdt_e: f64,
-    l0_e: f64,
-    k_d: f64,
-    zdt_d: f64,
-    l0_d: f64,
-}
-
-#[derive(Debug, Clone, Copy)]
-struct Ground {
-    height: f64,
-    k: f64,
-    zdt: f64,
-    fdt: f64,
-}
-
 /// The Splitting-MAT simulation: masses, interactions, Mass-unions, duplets and their sensors.
 ///
-/// Every step costs the same whatever has split (see the crate docs for the phases): a split only
-/// relabels the masses of one node; inactive duplets keep being read, with an infinite threshold.
-/// All memory is allocated by [`World::new`]; [`World::step`] allocates nothing.
+/// Every step costs the same whatever has split (see the crate docs and `kernel`): a split only
+/// changes the union codes of one node; inactive duplets keep being read, with an infinite
+/// threshold. All memory is allocated by [`World::new`] (and [`World::set_threads`]);
+/// [`World::step`] allocates nothing.
 #[derive(Debug)]
 pub struct World {
     s: Structure,
+    lay: Layout,
     dt: f64,
     dt2: f64,
     gravity: [f64; 3],
     steps_per_frame: u32,
     edge_length: f64,
+    origin: [f64; 3],
     seed: u64,
     material: Material,
     ground: Option<Ground>,
     masses: usize,
-    /// Positions at step n, blocked structure-of-arrays (see [`storage`]).
+    /// Positions at step n (node-pencil layout, see `kernel`).
     x: Vec<f64>,
-    /// Positions at step n−1; overwritten with n+1, then swapped with `x`.
+    /// Positions at step n−1; overwritten with n+1 by the pass, then swapped with `x`.
     xp: Vec<f64>,
-    /// Force on each mass from its entity's interactions and the ground (storage layout).
-    f: Vec<f64>,
-    /// Per mass (storage layout): its union's acceleration for the next step, or, for a clamped
-    /// mass, its next position.
-    acc: Vec<f64>,
-    /// Per node slot: storage index of the slot's mass.
-    slot_idx: Vec<u32>,
-    /// Per mass, lane layout (`storage / 3`): clamped (the next position is `acc`).
-    pinned: Vec<bool>,
-    /// Per face slot (see `Structure::face_dup`): squared trip distance of its duplet's sensor;
-    /// +∞ once inactive, or when there is no duplet.
-    face_thr: Vec<f64>,
-    /// Per duplet: its face slot.
-    dup_face: Vec<u32>,
+    /// Per dense node and duplet slot: squared trip distance of the duplet's sensor; +∞ once
+    /// inactive, or when there is no duplet.
+    thr: Vec<f64>,
+    /// Per dense node and corner slot: the union code (`kernel::code`).
+    codes: Vec<u8>,
+    /// Per dense node: clamp index, or NONE.
+    dense_clamp: Vec<u32>,
+    /// Per pencil: some node of it is clamped.
+    pencil_clamped: Vec<bool>,
+    /// Per dense cell: `8·entity`, or NONE for a ghost cell.
+    cell_mass: Vec<u32>,
+    /// Per dense node: its structure node, or NONE.
+    dense_struct: Vec<u32>,
+    /// Per structure node: its dense node.
+    struct_dense: Vec<u32>,
+    /// Per dense node and duplet slot: the duplet, or NONE.
+    dense_dup: Vec<u32>,
+    /// Per duplet: index of its threshold in `thr`.
+    dup_thr: Vec<u32>,
+    /// Per mass: index of its x coordinate in `x` (y, z at `+stride`, `+2·stride`).
+    mass_index: Vec<u32>,
     /// Per duplet: still active.
     dup_active: Vec<bool>,
-    /// Whether the force kernel may use AVX2 (detected once; results are bit-identical either way).
-    avx2: bool,
+    /// `1 / (m + … + m)` per union size.
+    inv_count: [f64; 16],
     pool: Pool,
-    /// Per part of a job: the entity blocks it computes forces for.
-    block_parts: Vec<Range<usize>>,
-    /// Per part: the nodes it integrates and whose sensors it reads.
-    node_parts: Vec<Range<usize>>,
-    /// Per part: face slots whose sensor tripped this step, stored from the part's first face slot.
-    tripped: Vec<u32>,
-    /// Per part: how many face slots tripped this step.
-    tripped_count: Vec<usize>,
+    /// Per part: its node slow rows.
+    part_rows: Vec<Range<usize>>,
+    scratch: Vec<Mutex<Scratch>>,
+    /// This step's tripped nodes of every part: (structure node, dense node, duplet slots).
+    trips: Vec<(u32, u32, u16)>,
     rest: Vec<[f64; 3]>,
     mass: Vec<f64>,
     /// Per node slot: the union label within the node.
     slot_label: Vec<u8>,
-    /// Per node slot index `start + l`: 1 / summed mass of the node's union `l`.
-    part_inv_mass: Vec<f64>,
-    /// Per node: clamp index, or NONE.
-    node_clamp: Vec<u32>,
     clamps: Vec<crate::params::Clamp>,
     /// Per clamp: displacement at the step being computed (refreshed each step, no allocation).
     clamp_disp: Vec<[f64; 3]>,
@@ -352,6 +340,15 @@ impl World {
             return Err(BuildError::TooLarge { entities, max });
         }
 
+        // The dense layout spans the bounding box; its size must fit the u32 indices.
+        let lay = Layout::new(p.mask.size());
+        if lay.len() >= u32::MAX as usize || lay.dense_nodes() * DUP_SLOTS >= u32::MAX as usize {
+            return Err(BuildError::TooLarge {
+                entities,
+                max: entities * (u32::MAX as usize) / lay.len().max(1),
+            });
+        }
+
         let s = Structure::build(&p.mask, p.duplets);
         let masses = entities * CORNERS;
         let e = p.edge_length;
@@ -371,19 +368,38 @@ impl World {
                 node_clamp[n] = i as u32;
             }
         }
-        let blocks = entities.div_ceil(LANES);
-        let mut x = vec![0.0; blocks * BLOCK];
-        // Padding lanes hold a cube at rest: zero force, never integrated.
-        for ghost in entities..blocks * LANES {
-            for (c, off) in CORNER_OFFSETS.iter().enumerate() {
-                let i = storage(ghost * CORNERS + c);
+
+        // Every slot of the box, ghosts and guards included, starts at its node's lattice position:
+        // ghost cells are cubes at rest (zero force), never integrated.
+        let mut x = vec![0.0; lay.len()];
+        for pencil in 0..lay.pencils() {
+            let (js, km) = (pencil / lay.nmid, pencil % lay.nmid);
+            for q in 0..CORNERS {
                 for a in 0..3 {
-                    x[i + LANES * a] = f64::from(off[a]) * e;
+                    let row = lay.row(pencil, q, a);
+                    for g in 0..lay.stride {
+                        let i = g as f64 - kernel::ORIGIN as f64;
+                        let c = match a {
+                            0 => i,
+                            _ if a == lay.slow => js as f64,
+                            _ => km as f64,
+                        };
+                        x[row - kernel::ORIGIN + g] = p.origin[a] + c * e;
+                    }
                 }
             }
         }
-        for (m, r) in rest.iter().enumerate() {
-            set3(&mut x, storage(m), *r);
+        let mut mass_index = vec![0u32; masses];
+        let mut cell_mass = vec![NONE; lay.dense_cells()];
+        for (ent, cell) in s.entity_cells.iter().enumerate() {
+            let cell = cell.map(|c| c as usize);
+            cell_mass[lay.dense_cell(cell)] = (ent * CORNERS) as u32;
+            for (q, off) in CORNER_OFFSETS.iter().enumerate() {
+                let node = [0, 1, 2].map(|a| cell[a] + usize::from(off[a]));
+                let i = lay.slot(node, q);
+                mass_index[ent * CORNERS + q] = i as u32;
+                debug_assert_eq!(get3(&x, i, lay.stride), rest[ent * CORNERS + q]);
+            }
         }
         let mut xp = x.clone();
         for n in 0..nodes {
@@ -408,13 +424,35 @@ impl World {
                 v = d.map(|c| c / p.time_step);
             }
             for si in s.node_start[n] as usize..s.node_start[n + 1] as usize {
-                let i = storage(s.slot_mass[si] as usize);
-                let xm = get3(&x, i);
-                set3(&mut xp, i, [0, 1, 2].map(|a| xm[a] - v[a] * p.time_step));
+                let i = mass_index[s.slot_mass[si] as usize] as usize;
+                let xm = get3(&x, i, lay.stride);
+                set3(
+                    &mut xp,
+                    i,
+                    lay.stride,
+                    [0, 1, 2].map(|a| xm[a] - v[a] * p.time_step),
+                );
             }
         }
 
-        // Duplet thresholds.
+        let dense_nodes = lay.dense_nodes();
+        let mut dense_struct = vec![NONE; dense_nodes];
+        let mut struct_dense = vec![0u32; nodes];
+        let mut dense_clamp = vec![NONE; dense_nodes];
+        let mut pencil_clamped = vec![false; lay.pencils()];
+        for (n, c) in s.node_coords.iter().enumerate() {
+            let node = c.map(|v| v as usize);
+            let dn = lay.dense_node(node);
+            dense_struct[dn] = n as u32;
+            struct_dense[n] = dn as u32;
+            if node_clamp[n] != NONE {
+                dense_clamp[dn] = node_clamp[n];
+                pencil_clamped[lay.pencil_of(node)] = true;
+            }
+        }
+
+        // Duplet thresholds, at the duplet slot of their node: (axis, k) with A's corner
+        // `FACE_PLUS[axis][k]` at the node.
         let dups = s.dup_slots.len();
         let mut dup_threshold2 = Vec::with_capacity(dups);
         let mut dup_strain = Vec::with_capacity(dups);
@@ -430,13 +468,43 @@ impl World {
                 dup_strain.push(eps as f32);
             }
         }
+        let mut thr = vec![f64::INFINITY; lay.thr_len()];
+        let mut dense_dup = vec![NONE; dense_nodes * DUP_SLOTS];
+        let mut dup_thr = vec![0u32; dups];
+        for (ent, cell) in s.entity_cells.iter().enumerate() {
+            let cell = cell.map(|c| c as usize);
+            for axis in 0..3 {
+                for (k, &c) in FACE_PLUS[axis].iter().enumerate() {
+                    let d = s.face_dup[(ent * 3 + axis) * 4 + k];
+                    if d == NONE {
+                        continue;
+                    }
+                    let off = CORNER_OFFSETS[c];
+                    let node = [0, 1, 2].map(|a| cell[a] + usize::from(off[a]));
+                    let ds = axis * 4 + k;
+                    let dn = lay.dense_node(node);
+                    let ti = lay.thr_row(lay.pencil_of(node), ds) + node[0];
+                    dense_dup[dn * DUP_SLOTS + ds] = d;
+                    dup_thr[d as usize] = ti as u32;
+                    thr[ti] = dup_threshold2[d as usize];
+                }
+            }
+        }
+        let mut inv_count = [0.0f64; 16];
+        let mut total = 0.0f64;
+        for c in 1..=CORNERS {
+            total += p.material.mass;
+            inv_count[c] = 1.0 / total;
+        }
 
         let mut w = Self {
+            lay,
             dt: p.time_step,
             dt2: p.time_step * p.time_step,
             gravity: p.gravity,
             steps_per_frame: p.steps_per_frame,
             edge_length: e,
+            origin: p.origin,
             seed: th.seed,
             material: Material {
                 k_e: p.material.edge_stiffness,
@@ -452,56 +520,27 @@ impl World {
                 zdt: g.damping / p.time_step,
                 fdt: g.friction / p.time_step,
             }),
-            f: vec![0.0; blocks * BLOCK],
-            acc: vec![0.0; blocks * BLOCK],
-            slot_idx: s
-                .slot_mass
-                .iter()
-                .map(|&m| storage(m as usize) as u32)
-                .collect(),
-            pinned: {
-                let mut pinned = vec![false; blocks * BLOCK / 3];
-                for (n, &c) in node_clamp.iter().enumerate() {
-                    if c != NONE {
-                        for si in s.node_start[n] as usize..s.node_start[n + 1] as usize {
-                            pinned[lane_index(s.slot_mass[si] as usize)] = true;
-                        }
-                    }
-                }
-                pinned
-            },
             masses,
-            face_thr: s
-                .face_dup
-                .iter()
-                .map(|&d| {
-                    if d == NONE {
-                        f64::INFINITY
-                    } else {
-                        dup_threshold2[d as usize]
-                    }
-                })
-                .collect(),
-            dup_face: {
-                let mut df = vec![0u32; dups];
-                for (fi, &d) in s.face_dup.iter().enumerate() {
-                    if d != NONE {
-                        df[d as usize] = fi as u32;
-                    }
-                }
-                df
-            },
+            x,
+            xp,
+            thr,
+            codes: vec![EMPTY; dense_nodes * CORNERS],
+            dense_clamp,
+            pencil_clamped,
+            cell_mass,
+            dense_struct,
+            struct_dense,
+            dense_dup,
+            dup_thr,
+            mass_index,
             dup_active: vec![true; dups],
-            avx2: avx2_available(),
+            inv_count,
             pool: Pool::new(1),
-            block_parts: Vec::new(),
-            node_parts: Vec::new(),
-            tripped: vec![0; entities * 12],
-            tripped_count: Vec::new(),
+            part_rows: Vec::new(),
+            scratch: Vec::new(),
+            trips: Vec::with_capacity(nodes),
             mass: vec![p.material.mass; masses],
             slot_label: vec![0; masses],
-            part_inv_mass: vec![0.0; masses],
-            node_clamp,
             clamp_disp: vec![[0.0; 3]; p.clamps.len()],
             clamps: p.clamps.clone(),
             node_rest,
@@ -513,8 +552,6 @@ impl World {
             // and a step at most 4 per node (8 masses make at most 4 unions of ≥ 2 masses).
             events: Vec::new(),
             counters: PhysicsCounters::default(),
-            x,
-            xp,
             rest,
             s,
         };
@@ -523,9 +560,6 @@ impl World {
             unions += w.relabel(n) as u64;
         }
         w.set_threads(1);
-        // The first step integrates with the accelerations of the initial state.
-        forces_portable(&mut w.f, &w.x, &w.xp, &w.material, w.ground.as_ref());
-        w.accelerations();
         let cap = (masses - unions as usize).min(4 * nodes);
         w.events = Vec::with_capacity(cap);
         w.counters = PhysicsCounters {
@@ -538,23 +572,28 @@ impl World {
         Ok(w)
     }
 
-    /// Runs the step's phases on `threads` threads (≥ 1; default 1). Results are bit-identical
-    /// whatever the count: every phase is split into parts whose results do not depend on which
-    /// thread computes them (forces per entity, integration per node, sensors per duplet; tripped
-    /// sensors are merged in node order).
+    /// Runs the step on `threads` threads (≥ 1; default 1). Results are bit-identical whatever the
+    /// count: each part takes a fixed range of node rows and computes exactly what one thread
+    /// would for them (the forces of the entity row it shares with the part before are computed by
+    /// both, identically); tripped sensors are merged in node order.
     pub fn set_threads(&mut self, threads: usize) {
         let parts = threads.max(1);
         self.pool = Pool::new(parts);
         let parts = self.pool.parts();
-        let blocks = self.x.len() / BLOCK;
-        self.block_parts = balanced_ranges(blocks, parts, |_| 1);
-        let s = &self.s;
-        self.node_parts = balanced_ranges(s.node_count(), parts, |n| {
-            (s.node_start[n + 1] - s.node_start[n] + s.node_dup_start[n + 1] - s.node_dup_start[n])
-                as usize
-                + 2
-        });
-        self.tripped_count = vec![0; parts];
+        let rows = self.lay.nslow;
+        self.part_rows = (0..parts)
+            .map(|p| p * rows / parts..(p + 1) * rows / parts)
+            .collect();
+        self.scratch = self
+            .part_rows
+            .iter()
+            .map(|r| {
+                Mutex::new(Scratch::new(
+                    &self.lay,
+                    r.len() * self.lay.nmid * self.lay.lp,
+                ))
+            })
+            .collect();
     }
 
     /// Threads the step runs on.
@@ -562,8 +601,8 @@ impl World {
         self.pool.parts()
     }
 
-    /// Recomputes node `n`'s union labels from its active duplets, its union masses and the union id
-    /// of its masses. Returns the number of unions at the node.
+    /// Recomputes node `n`'s union labels from its active duplets, its slots' codes and the union
+    /// id of its masses. Returns the number of unions at the node.
     fn relabel(&mut self, n: usize) -> usize {
         let s0 = self.s.node_start[n] as usize;
         let s1 = self.s.node_start[n + 1] as usize;
@@ -571,227 +610,117 @@ impl World {
         let d1 = self.s.node_dup_start[n + 1] as usize;
         let active = &self.dup_active[d0..d1];
         let (labels, count) = node_components(s1 - s0, &self.s.dup_slots[d0..d1], |d| active[d]);
-        let mut sum = [0.0f64; 8];
         let mut first = [NONE; 8];
         for (i, si) in (s0..s1).enumerate() {
             let l = labels[i] as usize;
             self.slot_label[si] = labels[i];
-            let m = self.s.slot_mass[si];
-            sum[l] += self.mass[m as usize];
             if first[l] == NONE {
-                first[l] = m;
+                first[l] = self.s.slot_mass[si];
             }
         }
         for (i, si) in (s0..s1).enumerate() {
             let m = self.s.slot_mass[si] as usize;
             self.union_of[m] = UnionId(first[labels[i] as usize]);
-            self.part_inv_mass[si] = if i < count { 1.0 / sum[i] } else { 0.0 };
         }
+        let dn = self.struct_dense[n] as usize;
+        let codes = kernel::node_codes(&self.s, n, &labels, count);
+        self.codes[dn * CORNERS..(dn + 1) * CORNERS].copy_from_slice(&codes);
         count
     }
 
-    /// Advances one step (`x[n] → x[n+1]`), reads every sensor and splits the unions whose duplets
-    /// tripped. Returns the split events dated with the new step (sequence numbers assigned).
+    /// Advances one step: reads every sensor at the current state (step `s`) and splits the unions
+    /// whose duplets tripped, then moves every union with its summed force to step `s + 1`.
+    /// Returns the split events, dated `s` (sequence numbers assigned).
     pub fn step(&mut self) -> &[SplitEvent] {
+        self.advance(None)
+    }
+
+    /// [`World::step`], writing on the way the positions of step `s` (f32, every mass, by mass id)
+    /// into `out`, e.g. a loaned shared-memory sample: the positions that the returned events are
+    /// dated with. Every element of `out` is written.
+    ///
+    /// # Panics
+    /// If `out.len()` is not the mass count.
+    pub fn step_publishing(&mut self, out: &mut [MaybeUninit<Position>]) -> &[SplitEvent] {
+        assert_eq!(out.len(), self.masses, "one position per mass");
+        self.advance(Some(Shared::new(out)))
+    }
+
+    fn advance(&mut self, out: Option<Shared<MaybeUninit<Position>>>) -> &[SplitEvent] {
         self.events.clear();
-        // x[n+1] from the accelerations of step n, and at once the forces of step n+1.
-        self.advance();
-        self.counters.step += 1;
-        self.sensors();
-        self.split_dirty();
-        // The unions' accelerations of step n+1 (after the splits): the next step integrates them.
-        self.accelerations();
-        &self.events
-    }
-
-    /// Entity blocks: `x[n+1] = 2x[n] − x[n−1] + a·Δt²` (or the clamp's position), then the forces of
-    /// the new positions. Contiguous, SIMD across the 4 entities of a block.
-    #[inline(never)]
-    fn advance(&mut self) {
-        let m = self.material;
-        let g = self.ground;
-        let avx2 = self.avx2;
-        let dt2 = self.dt2;
-        let f = SyncPtr(self.f.as_mut_ptr());
-        let xp = SyncPtr(self.xp.as_mut_ptr());
-        let (x, acc, pinned, parts) = (&self.x, &self.acc, &self.pinned, &self.block_parts);
-        self.pool.run(&|part| {
-            let r = parts[part].clone();
-            let (lo, hi) = (r.start * BLOCK, r.end * BLOCK);
-            // SAFETY: the parts' block ranges are disjoint and within `f` and `xp` (both as long
-            // as `x`), and nothing else touches them during the job.
-            let (fs, xps) = unsafe {
-                (
-                    std::slice::from_raw_parts_mut(f.ptr().add(lo), hi - lo),
-                    std::slice::from_raw_parts_mut(xp.ptr().add(lo), hi - lo),
-                )
-            };
-            let (xs, accs, pins) = (&x[lo..hi], &acc[lo..hi], &pinned[lo / 3..hi / 3]);
-            #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                // SAFETY: AVX2 was detected at run time (`avx2_available`).
-                unsafe { advance_avx2(fs, xs, xps, accs, pins, dt2, &m, g.as_ref()) };
-                return;
-            }
-            let _ = avx2;
-            advance_portable(fs, xs, xps, accs, pins, dt2, &m, g.as_ref());
-        });
-        std::mem::swap(&mut self.x, &mut self.xp);
-    }
-
-    /// Per lattice node: the forces of its masses summed per union, times the union's inverse mass,
-    /// plus gravity, written to every mass of the union (or the clamp's next position).
-    #[inline(never)]
-    fn accelerations(&mut self) {
-        let g = self.gravity;
         let t_next = (self.counters.step + 1) as f64 * self.dt;
         for (d, c) in self.clamp_disp.iter_mut().zip(&self.clamps) {
             *d = c.displacement(t_next);
         }
-        let acc_len = self.acc.len();
-        let acc = SyncPtr(self.acc.as_mut_ptr());
-        let f = &self.f;
-        let (s, slot_idx, slot_label) = (&self.s, &self.slot_idx, &self.slot_label);
-        let (inv_mass, node_clamp, clamp_disp) =
-            (&self.part_inv_mass, &self.node_clamp, &self.clamp_disp);
-        let (node_rest, parts) = (&self.node_rest, &self.node_parts);
-        self.pool.run(&|part| {
-            // Writes go only to the masses of this part's nodes: every mass belongs to exactly
-            // one node and the parts' node ranges are disjoint.
-            let put = |i: usize, p: [f64; 3]| {
-                assert!(i + 2 * LANES < acc_len);
-                // SAFETY: in bounds (checked) and owned by this part (above).
-                unsafe {
-                    *acc.ptr().add(i) = p[0];
-                    *acc.ptr().add(i + LANES) = p[1];
-                    *acc.ptr().add(i + 2 * LANES) = p[2];
-                }
+        {
+            let pass = Pass {
+                lay: &self.lay,
+                s: &self.s,
+                x: &self.x,
+                xp: Shared::new(&mut self.xp),
+                thr: &self.thr,
+                codes: &self.codes,
+                clamp: &self.dense_clamp,
+                pencil_clamped: &self.pencil_clamped,
+                clamp_disp: &self.clamp_disp,
+                origin: self.origin,
+                edge: self.edge_length,
+                cell_mass: &self.cell_mass,
+                out,
+                material: self.material,
+                ground: self.ground,
+                gravity: self.gravity,
+                dt2: self.dt2,
+                inv_count: self.inv_count,
+                dup_active: &self.dup_active,
+                dense_struct: &self.dense_struct,
+                dense_dup: &self.dense_dup,
             };
-            for n in parts[part].clone() {
-                let s0 = s.node_start[n] as usize;
-                let s1 = s.node_start[n + 1] as usize;
-                let idx = &slot_idx[s0..s1];
-                let labels = &slot_label[s0..s1];
-                let clamp = node_clamp[n];
-                if clamp != NONE {
-                    let d = clamp_disp[clamp as usize];
-                    let r = node_rest[n];
-                    for &i in idx {
-                        put(i as usize, [r[0] + d[0], r[1] + d[1], r[2] + d[2]]);
-                    }
-                    continue;
-                }
-                let mut sum = [[0.0f64; 3]; MAX_UNION_MASSES];
-                for (&i, &l) in idx.iter().zip(labels) {
-                    let l = l as usize & (MAX_UNION_MASSES - 1);
-                    let fm = get3(f, i as usize);
-                    sum[l][0] += fm[0];
-                    sum[l][1] += fm[1];
-                    sum[l][2] += fm[2];
-                }
-                for (&i, &l) in idx.iter().zip(labels) {
-                    let l = l as usize & (MAX_UNION_MASSES - 1);
-                    let inv = inv_mass[s0 + l];
-                    put(
-                        i as usize,
-                        [
-                            sum[l][0] * inv + g[0],
-                            sum[l][1] * inv + g[1],
-                            sum[l][2] * inv + g[2],
-                        ],
-                    );
-                }
+            let (rows, scratch) = (&self.part_rows, &self.scratch);
+            self.pool.run(&|part| {
+                let mut sc = scratch[part].lock().unwrap_or_else(|p| p.into_inner());
+                kernel::run(&pass, rows[part].clone(), &mut sc);
+            });
+        }
+        // The rows shared with a neighbouring part get their x[n+1] now that every part is done.
+        let blk = kernel::pencil_block(&self.lay);
+        self.trips.clear();
+        for (part, rows) in self.part_rows.iter().enumerate() {
+            let sc = self.scratch[part].lock().unwrap_or_else(|p| p.into_inner());
+            for (row, b) in Scratch::deferred(&self.lay, rows).into_iter().flatten() {
+                let from = b * self.lay.nmid * blk;
+                let to = row * self.lay.nmid * blk;
+                let n = self.lay.nmid * blk;
+                self.xp[to..to + n].copy_from_slice(&sc.side[from..from + n]);
             }
-        });
-    }
-
-    /// Reads every sensor, entity by entity: for each of its +x, +y, +z faces with a neighbour, the
-    /// 4 duplets at the face's nodes (inactive ones carry an infinite threshold).
-    #[inline(never)]
-    fn sensors(&mut self) {
-        let x = &self.x;
-        let (next, parts) = (&self.s.entity_next, &self.block_parts);
-        let entities = self.s.entity_cells.len();
-        let thr_len = self.face_thr.len();
-        let thr = SyncPtr(self.face_thr.as_mut_ptr());
-        let trip_len = self.tripped.len();
-        let tripped = SyncPtr(self.tripped.as_mut_ptr());
-        let counts = SyncPtr(self.tripped_count.as_mut_ptr());
-        let count_len = self.tripped_count.len();
-        self.pool.run(&|part| {
-            let r = parts[part].clone();
-            let (e0, e1) = (
-                (r.start * LANES).min(entities),
-                (r.end * LANES).min(entities),
-            );
-            let mut count = 0usize;
-            for e in e0..e1 {
-                // The entity's corner rows (lane `e % 4` of its block) and its 12 face slots, as
-                // fixed-size arrays: constant indices below, no bounds checks in the loop.
-                let Some(xa) = block_of(x, e) else { continue };
-                let la = e % LANES;
-                let fi0 = e * 12;
-                assert!(fi0 + 12 <= thr_len);
-                // SAFETY: in bounds (checked); the face slots of entity `e` belong to this part
-                // only (the parts' entity ranges are disjoint).
-                let t = unsafe { &mut *(thr.ptr().add(fi0) as *mut [f64; 12]) };
-                for axis in 0..3 {
-                    let b = next[e][axis];
-                    if b == NONE {
-                        continue;
-                    }
-                    let Some(xb) = block_of(x, b as usize) else {
-                        continue;
-                    };
-                    let lb = b as usize % LANES;
-                    let bit = 1usize << axis;
-                    for (k, &c) in FACE_PLUS[axis].iter().enumerate() {
-                        let (ra, rb) = ((c ^ bit) * 3 * LANES + la, c * 3 * LANES + lb);
-                        let d = [
-                            xa[ra] - xb[rb],
-                            xa[ra + LANES] - xb[rb + LANES],
-                            xa[ra + 2 * LANES] - xb[rb + 2 * LANES],
-                        ];
-                        let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                        let slot = axis * 4 + k;
-                        if l2 > t[slot] {
-                            t[slot] = f64::INFINITY;
-                            let i = e0 * 12 + count;
-                            assert!(i < trip_len);
-                            // SAFETY: in bounds (checked); this part's region starts at its
-                            // first face slot and holds at most its 12 slots per entity.
-                            unsafe { *tripped.ptr().add(i) = (fi0 + slot) as u32 };
-                            count += 1;
-                        }
-                    }
-                }
-            }
-            assert!(part < count_len);
-            // SAFETY: in bounds (checked); each part writes only its own count.
-            unsafe { *counts.ptr().add(part) = count };
-        });
-        // Merge in part order; then the nodes in ascending order, whatever the thread count.
-        for p in 0..self.tripped_count.len() {
-            let start = (self.block_parts[p].start * LANES).min(entities) * 12;
-            for i in start..start + self.tripped_count[p] {
-                let d = self.s.face_dup[self.tripped[i] as usize] as usize;
-                self.dup_active[d] = false;
-                self.counters.active_duplets -= 1;
-                self.counters.inactive_duplets += 1;
-                let n = self.s.dup_node[d] as usize;
-                if !self.node_dirty[n] {
-                    self.node_dirty[n] = true;
-                    self.dirty.push(n as u32);
-                }
+            for &(dn, mask) in &sc.trips {
+                self.trips.push((self.dense_struct[dn as usize], dn, mask));
             }
         }
-        // In place, no allocation: node order makes the events' order independent of the sensor
-        // loop's order.
-        self.dirty.sort_unstable();
+        std::mem::swap(&mut self.x, &mut self.xp);
+        // Splits in node order, whatever the thread count (no allocation: sorts in place).
+        self.trips.sort_unstable();
+        for i in 0..self.trips.len() {
+            let (n, dn, mask) = self.trips[i];
+            for ds in 0..DUP_SLOTS {
+                if mask & (1 << ds) == 0 {
+                    continue;
+                }
+                let d = self.dense_dup[dn as usize * DUP_SLOTS + ds] as usize;
+                self.dup_active[d] = false;
+                self.thr[self.dup_thr[d] as usize] = f64::INFINITY;
+                self.counters.active_duplets -= 1;
+                self.counters.inactive_duplets += 1;
+            }
+            self.split_node(n as usize);
+        }
+        self.counters.step += 1;
+        &self.events
     }
 
     /// Splits the unions of the dirty nodes, in node order, emitting one event per union that split.
     fn split_dirty(&mut self) {
+        self.dirty.sort_unstable();
         let mut i = 0;
         while i < self.dirty.len() {
             let n = self.dirty[i] as usize;
@@ -814,6 +743,7 @@ impl World {
             return;
         }
         self.counters.unions += (new_count - old_count) as u64;
+        // Events are dated with the state the sensors read.
         let step = self.counters.step;
         for ol in 0..old_count as u8 {
             let mut ev = SplitEvent {
@@ -846,8 +776,9 @@ impl World {
         }
     }
 
-    /// Inactivates every duplet for which `cut(duplet_index)` holds (as if its sensor tripped now)
-    /// and splits the unions. Returns the events, dated with the current step.
+    /// Inactivates every duplet for which `cut(duplet_index)` holds (as if its sensor tripped at
+    /// the current state) and splits the unions. Returns the events, dated with the current step;
+    /// the next [`World::step`] moves the new unions. Positions are untouched.
     pub fn inactivate_duplets(&mut self, mut cut: impl FnMut(usize) -> bool) -> &[SplitEvent] {
         self.events.clear();
         for n in 0..self.s.node_count() {
@@ -855,20 +786,18 @@ impl World {
             for d in self.s.node_dup_start[n] as usize..self.s.node_dup_start[n + 1] as usize {
                 if self.dup_active[d] && cut(d) {
                     self.dup_active[d] = false;
-                    self.face_thr[self.dup_face[d] as usize] = f64::INFINITY;
+                    self.thr[self.dup_thr[d] as usize] = f64::INFINITY;
                     self.counters.active_duplets -= 1;
                     self.counters.inactive_duplets += 1;
                     tripped = true;
                 }
             }
-            if tripped {
+            if tripped && !self.node_dirty[n] {
                 self.dirty.push(n as u32);
                 self.node_dirty[n] = true;
             }
         }
         self.split_dirty();
-        // The next step integrates the new unions.
-        self.accelerations();
         &self.events
     }
 
@@ -916,28 +845,23 @@ impl World {
 
     /// Position of mass `m` at the current step, metres.
     pub fn position(&self, m: usize) -> [f64; 3] {
-        get3(&self.x, storage(m))
+        get3(&self.x, self.mass_index[m] as usize, self.lay.stride)
     }
 
     /// Position of mass `m` at the previous step (the integrator's `x[n−1]`), metres.
     pub fn previous_position(&self, m: usize) -> [f64; 3] {
-        get3(&self.xp, storage(m))
+        get3(&self.xp, self.mass_index[m] as usize, self.lay.stride)
     }
 
     /// Position of mass `m` at the current step as published (f32).
     #[inline]
     pub fn position_f32(&self, m: usize) -> Position {
-        let i = storage(m);
-        Position::new(
-            self.x[i] as f32,
-            self.x[i + LANES] as f32,
-            self.x[i + 2 * LANES] as f32,
-        )
+        let p = self.position(m);
+        Position::new(p[0] as f32, p[1] as f32, p[2] as f32)
     }
 
     /// Writes every mass's position (f32) into `out` (`out.len()` must be the mass count).
     pub fn write_positions(&self, out: &mut [Position]) {
-        // Storage order: per block of 4 entities, per corner, x/y/z rows of 4 lanes.
         for (m, o) in out.iter_mut().enumerate().take(self.masses) {
             *o = self.position_f32(m);
         }
@@ -1101,249 +1025,33 @@ impl World {
     }
 }
 
-/// Entities per block of the storage layout (one SIMD lane each).
-const LANES: usize = 4;
-/// f64s per block: 8 corners × 3 coordinates × 4 lanes.
-const BLOCK: usize = CORNERS * 3 * LANES;
-
-/// Storage index of mass `m`'s x coordinate (y and z follow at `+LANES`, `+2·LANES`).
-///
-/// Layout: blocks of 4 entities; in a block, corner-major, then coordinate, then the 4 entities
-/// (lanes). The force kernel then reads each corner coordinate of 4 entities as one vector.
 #[inline(always)]
-fn storage(m: usize) -> usize {
-    let e = m / CORNERS;
-    let c = m % CORNERS;
-    ((e / LANES) * CORNERS + c) * 3 * LANES + e % LANES
-}
-
-/// The storage block (4 entities) holding entity `e`, as a fixed-size array.
-#[inline(always)]
-fn block_of(x: &[f64], e: usize) -> Option<&[f64; BLOCK]> {
-    let start = (e / LANES) * BLOCK;
-    x.get(start..start + BLOCK).and_then(|b| b.try_into().ok())
+fn get3(v: &[f64], i: usize, stride: usize) -> [f64; 3] {
+    [v[i], v[i + stride], v[i + 2 * stride]]
 }
 
 #[inline(always)]
-fn get3(v: &[f64], i: usize) -> [f64; 3] {
-    // One bounds check for the three coordinates.
-    let s = &v[i..i + 2 * LANES + 1];
-    [s[0], s[LANES], s[2 * LANES]]
-}
-
-#[inline(always)]
-fn set3(v: &mut [f64], i: usize, p: [f64; 3]) {
+fn set3(v: &mut [f64], i: usize, stride: usize, p: [f64; 3]) {
     v[i] = p[0];
-    v[i + LANES] = p[1];
-    v[i + 2 * LANES] = p[2];
+    v[i + stride] = p[1];
+    v[i + 2 * stride] = p[2];
 }
 
-fn avx2_available() -> bool {
-    // `PHYSICS_NODE_PORTABLE=1` forces the portable kernel (to compare; results are identical).
-    if std::env::var_os("PHYSICS_NODE_PORTABLE").is_some() {
-        return false;
-    }
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-fn forces_portable(f: &mut [f64], x: &[f64], xp: &[f64], m: &Material, g: Option<&Ground>) {
-    forces_body(f, x, xp, m, g);
-}
-
-/// Lane-layout index of mass `m` (one entry per mass, in storage order).
-#[inline(always)]
-fn lane_index(m: usize) -> usize {
-    let e = m / CORNERS;
-    let c = m % CORNERS;
-    ((e / LANES) * CORNERS + c) * LANES + e % LANES
-}
-
-/// Forces only (no integration), storage layout: for the initial state.
-fn forces_body(f: &mut [f64], x: &[f64], xp: &[f64], m: &Material, g: Option<&Ground>) {
-    for ((fb, xb), xpb) in f
-        .chunks_exact_mut(BLOCK)
-        .zip(x.chunks_exact(BLOCK))
-        .zip(xp.chunks_exact(BLOCK))
-    {
-        block_forces(fb, xb, xpb, m, g);
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn advance_portable(
-    f: &mut [f64],
-    x: &[f64],
-    xp: &mut [f64],
-    acc: &[f64],
-    pinned: &[bool],
-    dt2: f64,
-    m: &Material,
-    g: Option<&Ground>,
-) {
-    advance_body(f, x, xp, acc, pinned, dt2, m, g);
-}
-
-/// The same code compiled with AVX2 enabled (4 entities per vector instead of 2). No FMA: every
-/// operation rounds as in the portable build, so results are bit-identical.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn advance_avx2(
-    f: &mut [f64],
-    x: &[f64],
-    xp: &mut [f64],
-    acc: &[f64],
-    pinned: &[bool],
-    dt2: f64,
-    m: &Material,
-    g: Option<&Ground>,
-) {
-    advance_body(f, x, xp, acc, pinned, dt2, m, g);
-}
-
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn advance_body(
-    f: &mut [f64],
-    x: &[f64],
-    xp: &mut [f64],
-    acc: &[f64],
-    pinned: &[bool],
-    dt2: f64,
-    m: &Material,
-    g: Option<&Ground>,
-) {
-    const ROWS: usize = CORNERS * 3;
-    for ((((fb, xb), xpb), ab), pb) in f
-        .chunks_exact_mut(BLOCK)
-        .zip(x.chunks_exact(BLOCK))
-        .zip(xp.chunks_exact_mut(BLOCK))
-        .zip(acc.chunks_exact(BLOCK))
-        .zip(pinned.chunks_exact(BLOCK / 3))
-    {
-        let mut p = [[0.0f64; LANES]; ROWS];
-        let mut dv = [[0.0f64; LANES]; ROWS];
-        for r in 0..ROWS {
-            let c = r / 3;
-            for l in 0..LANES {
-                let i = r * LANES + l;
-                let x0 = xb[i];
-                let free = 2.0 * x0 - xpb[i] + ab[i] * dt2;
-                let x1 = if pb[c * LANES + l] { ab[i] } else { free };
-                xpb[i] = x1;
-                p[r][l] = x1;
-                dv[r][l] = x1 - x0;
-            }
+/// Whether the kernel may use AVX2 (detected once; results are bit-identical either way).
+/// `PHYSICS_NODE_PORTABLE=1` forces the portable kernel, to compare.
+pub(crate) fn avx2_available() -> bool {
+    static AVX2: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *AVX2.get_or_init(|| {
+        if std::env::var_os("PHYSICS_NODE_PORTABLE").is_some() {
+            return false;
         }
-        block_forces_of(fb, &p, &dv, m, g);
-    }
-}
-
-/// The forces of 4 entities' 16 interactions (and the ground) on their 8 masses each.
-#[inline(always)]
-fn block_forces(fb: &mut [f64], xb: &[f64], xpb: &[f64], m: &Material, ground: Option<&Ground>) {
-    const ROWS: usize = CORNERS * 3;
-    let mut p = [[0.0f64; LANES]; ROWS];
-    let mut dv = [[0.0f64; LANES]; ROWS];
-    for r in 0..ROWS {
-        for l in 0..LANES {
-            p[r][l] = xb[r * LANES + l];
-            dv[r][l] = xb[r * LANES + l] - xpb[r * LANES + l];
+        #[cfg(target_arch = "x86_64")]
+        {
+            std::arch::is_x86_feature_detected!("avx2")
         }
-    }
-    block_forces_of(fb, &p, &dv, m, ground);
-}
-
-/// One interaction between corners `a` and `b` of the 4 entities of a block (one per lane).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn block_pair(
-    acc: &mut [[f64; LANES]; CORNERS * 3],
-    p: &[[f64; LANES]; CORNERS * 3],
-    dv: &[[f64; LANES]; CORNERS * 3],
-    a: usize,
-    b: usize,
-    k: f64,
-    z_dt: f64,
-    l0: f64,
-) {
-    let (a, b) = (a * 3, b * 3);
-    for l in 0..LANES {
-        let d = [
-            p[a][l] - p[b][l],
-            p[a + 1][l] - p[b + 1][l],
-            p[a + 2][l] - p[b + 2][l],
-        ];
-        let dd = [
-            dv[a][l] - dv[b][l],
-            dv[a + 1][l] - dv[b + 1][l],
-            dv[a + 2][l] - dv[b + 2][l],
-        ];
-        let f = interaction_force(d, dd, k, z_dt, l0);
-        for i in 0..3 {
-            acc[a + i][l] += f[i];
-            acc[b + i][l] -= f[i];
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
         }
-    }
-}
-
-/// The forces from positions `p` and last-step displacements `dv` (rows: corner × coordinate).
-#[inline(always)]
-fn block_forces_of(
-    fb: &mut [f64],
-    p: &[[f64; LANES]; CORNERS * 3],
-    dv: &[[f64; LANES]; CORNERS * 3],
-    m: &Material,
-    ground: Option<&Ground>,
-) {
-    let acc = block_forces_rows(p, dv, m, ground);
-    for r in 0..CORNERS * 3 {
-        for l in 0..LANES {
-            fb[r * LANES + l] = acc[r][l];
-        }
-    }
-}
-
-/// The forces from positions `p` and last-step displacements `dv`, as rows.
-#[inline(always)]
-fn block_forces_rows(
-    p: &[[f64; LANES]; CORNERS * 3],
-    dv: &[[f64; LANES]; CORNERS * 3],
-    m: &Material,
-    ground: Option<&Ground>,
-) -> [[f64; LANES]; CORNERS * 3] {
-    let mut acc = [[0.0f64; LANES]; CORNERS * 3];
-    for [a, b] in EDGES {
-        block_pair(
-            &mut acc, p, dv, a as usize, b as usize, m.k_e, m.zdt_e, m.l0_e,
-        );
-    }
-    for [a, b] in BODY_DIAGONALS {
-        block_pair(
-            &mut acc, p, dv, a as usize, b as usize, m.k_d, m.zdt_d, m.l0_d,
-        );
-    }
-    if let Some(g) = ground {
-        for c in 0..CORNERS {
-            let r = c * 3;
-            for l in 0..LANES {
-                let pen = g.height - p[r + 2][l];
-                let contact = pen > 0.0;
-                let fz = acc[r + 2][l] + (g.k * pen - g.zdt * dv[r + 2][l]);
-                let fx = acc[r][l] - g.fdt * dv[r][l];
-                let fy = acc[r + 1][l] - g.fdt * dv[r + 1][l];
-                acc[r + 2][l] = if contact { fz } else { acc[r + 2][l] };
-                acc[r][l] = if contact { fx } else { acc[r][l] };
-                acc[r + 1][l] = if contact { fy } else { acc[r + 1][l] };
-            }
-        }
-    }
-    acc
+    })
 }

@@ -1,0 +1,981 @@
+//! The step's data layout and its fused, vectorised pass.
+//!
+//! # Layout: node pencils
+//!
+//! Every mass is addressed by its lattice node and its *corner slot* `q` there: the entity whose
+//! corner `q` sits at node `N` is the cell `N − offset(q)`, so `(node, q)` ↔ `(entity, corner)` is a
+//! bijection over the model's bounding box. Positions are stored per **pencil** (a line of nodes
+//! along x, at one (slow, mid) coordinate; slow and mid are y and z, the longer one slow), then per
+//! slot `q`, per coordinate, as a contiguous row over x: `x[((pencil·8 + q)·3 + a)·stride + 4 + i]`.
+//! Rows are padded to a multiple of 4 nodes plus 4 guard elements on each side.
+//!
+//! Then both halves of the step read whole rows:
+//! * an entity block (4 entities along x) reads its corner `q` as the 4-element row of node pencil
+//!   `entity pencil + offset(q)`, starting at `i + q_x` (an unaligned load);
+//! * a node group (4 nodes along x) reads its slot `q` as an aligned row, and every sensor as rows of
+//!   the neighbouring pencils (or elements `i ± 1`).
+//!
+//! Cells of the bounding box without an entity are *ghosts*: their corner slots are at rest, never
+//! integrated and never published; their forces land in ghost slots only. A step costs the same
+//! whatever has split, and it is proportional to the bounding box.
+//!
+//! # The fused pass
+//!
+//! Pencils are visited in order (slow, then mid). For each: the entity blocks of that pencil compute
+//! their 16 interactions (and ground contact) at the current state and write the forces into a
+//! small ring of node pencils, and publish their positions; then the node pencil with the same index,
+//! whose 4 surrounding entity pencils are now done, reads its sensors, splits, sums the forces per
+//! union and integrates `x[n+1] = 2x[n] − x[n−1] + a·Δt²` into the `x[n−1]` array. The ring and the
+//! state of the pencils in flight stay in cache: every mass's state crosses the memory bus once per
+//! step. With several threads each part takes a range of slow rows (and recomputes the forces of
+//! the entity row just before it, so no part waits for another).
+
+use crate::model::{FACE_PLUS, NONE, Structure, node_components};
+use common::lattice::{BODY_DIAGONALS, CORNERS, EDGES};
+use common::payload::Position;
+use std::mem::MaybeUninit;
+use std::ops::{Add, Mul, Neg, Range, Sub};
+
+/// Guard elements before a row's first node.
+pub(crate) const ORIGIN: usize = 4;
+/// Duplet slots per node: 3 axes × the 4 corners of a face.
+pub(crate) const DUP_SLOTS: usize = 12;
+/// The code of an empty corner slot (see [`code`]).
+pub(crate) const EMPTY: u8 = 8;
+
+/// A slot's union code: the union's label at the node (low nibble; [`EMPTY`] for no mass) and the
+/// union's mass count (high nibble).
+#[inline(always)]
+pub(crate) fn code(label: u8, count: u8) -> u8 {
+    label | (count << 4)
+}
+
+/// The model's bounding box in pencils.
+#[derive(Debug, Clone)]
+pub(crate) struct Layout {
+    /// Cells per physical axis.
+    pub cells: [usize; 3],
+    /// Physical axis of the pencils' slow coordinate.
+    pub slow: usize,
+    /// Physical axis of the pencils' mid coordinate.
+    pub mid: usize,
+    /// Nodes along x, padded to a multiple of 4.
+    pub lp: usize,
+    /// Elements per row: `lp` plus the guards.
+    pub stride: usize,
+    /// Nodes along the mid axis.
+    pub nmid: usize,
+    /// Nodes along the slow axis.
+    pub nslow: usize,
+}
+
+impl Layout {
+    pub(crate) fn new(size: [u32; 3]) -> Self {
+        let cells = size.map(|s| s as usize);
+        let (slow, mid) = if cells[1] >= cells[2] { (1, 2) } else { (2, 1) };
+        let lp = (cells[0] + 1).next_multiple_of(4);
+        Self {
+            cells,
+            slow,
+            mid,
+            lp,
+            stride: lp + 2 * ORIGIN,
+            nmid: cells[mid] + 1,
+            nslow: cells[slow] + 1,
+        }
+    }
+
+    /// Node pencils.
+    pub(crate) fn pencils(&self) -> usize {
+        self.nslow * self.nmid
+    }
+
+    /// Pencil of a node (or of a cell, in node-pencil numbering).
+    #[inline]
+    pub(crate) fn pencil_of(&self, node: [usize; 3]) -> usize {
+        node[self.slow] * self.nmid + node[self.mid]
+    }
+
+    /// Start (node 0) of row `(pencil, q, a)`.
+    #[inline(always)]
+    pub(crate) fn row(&self, pencil: usize, q: usize, a: usize) -> usize {
+        ((pencil * CORNERS + q) * 3 + a) * self.stride + ORIGIN
+    }
+
+    /// Index of the x coordinate of slot `q` at `node` (y at `+stride`, z at `+2·stride`).
+    #[inline]
+    pub(crate) fn slot(&self, node: [usize; 3], q: usize) -> usize {
+        self.row(self.pencil_of(node), q, 0) + node[0]
+    }
+
+    /// Length of a position array.
+    pub(crate) fn len(&self) -> usize {
+        self.pencils() * CORNERS * 3 * self.stride
+    }
+
+    /// Dense node index (`pencil·lp + i`).
+    #[inline]
+    pub(crate) fn dense_node(&self, node: [usize; 3]) -> usize {
+        self.pencil_of(node) * self.lp + node[0]
+    }
+
+    /// Dense nodes.
+    pub(crate) fn dense_nodes(&self) -> usize {
+        self.pencils() * self.lp
+    }
+
+    /// Dense cell index (`entity pencil · lp + i`, entity pencils numbered over the cells).
+    #[inline]
+    pub(crate) fn dense_cell(&self, cell: [usize; 3]) -> usize {
+        (cell[self.slow] * self.cells[self.mid] + cell[self.mid]) * self.lp + cell[0]
+    }
+
+    /// Dense cells.
+    pub(crate) fn dense_cells(&self) -> usize {
+        self.cells[self.slow] * self.cells[self.mid] * self.lp
+    }
+
+    /// Start of the threshold row of duplet slot `ds` of `pencil`.
+    #[inline(always)]
+    pub(crate) fn thr_row(&self, pencil: usize, ds: usize) -> usize {
+        (pencil * DUP_SLOTS + ds) * self.stride + ORIGIN
+    }
+
+    /// Length of the threshold array.
+    pub(crate) fn thr_len(&self) -> usize {
+        self.pencils() * DUP_SLOTS * self.stride
+    }
+
+    /// Node-pencil offset of corner `q` from its entity's pencil.
+    #[inline(always)]
+    fn corner_pencil(&self, q: usize) -> usize {
+        ((q >> self.slow) & 1) * self.nmid + ((q >> self.mid) & 1)
+    }
+
+    /// Pencils in a part's force ring: the node pencils that receive forces before they are read.
+    pub(crate) fn ring_pencils(&self) -> usize {
+        self.nmid + 3
+    }
+}
+
+/// Four f64 lanes (4 entities or 4 nodes along x) and the few operations the pass needs. Two
+/// implementations: [`V4`] (portable arrays) and, on x86_64, [`A4`] (AVX2 intrinsics). Both do
+/// the same IEEE operations in the same order (no fused multiply-add), so they give bit-identical
+/// results.
+pub(crate) trait Lanes:
+    Copy + Default + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self>
+{
+    fn splat(v: f64) -> Self;
+    /// Elements `i..i + 4` of `s`.
+    fn load(s: &[f64], i: usize) -> Self;
+    /// Into elements `i..i + 4` of `s`.
+    fn store(self, s: &mut [f64], i: usize);
+    fn sqrt(self) -> Self;
+    /// `if v > c { v } else { c }` per lane.
+    fn max_c(self, c: f64) -> Self;
+    /// `1 / v` per lane.
+    fn recip(self) -> Self;
+    /// Bit `l` set where lane `l` of `self` > `o`.
+    fn gt_mask(self, o: Self) -> u32;
+    /// `a` where `cond > 0`, else `b`, per lane.
+    fn select_pos(cond: Self, a: Self, b: Self) -> Self;
+    fn to_array(self) -> [f64; 4];
+    fn from_array(v: [f64; 4]) -> Self;
+    /// All-ones lanes where `a == b`, zero elsewhere (a mask for [`Lanes::and`]).
+    fn eq_mask(a: Self, b: Self) -> Self;
+    /// `v` where `mask` is all-ones, `+0.0` where it is zero.
+    fn and(mask: Self, v: Self) -> Self;
+}
+
+/// Portable lanes: plain arrays.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct V4(pub [f64; 4]);
+
+impl Lanes for V4 {
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        Self([v; 4])
+    }
+    #[inline(always)]
+    fn load(s: &[f64], i: usize) -> Self {
+        let s = &s[i..i + 4];
+        Self([s[0], s[1], s[2], s[3]])
+    }
+    #[inline(always)]
+    fn store(self, s: &mut [f64], i: usize) {
+        s[i..i + 4].copy_from_slice(&self.0);
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        Self(self.0.map(f64::sqrt))
+    }
+    #[inline(always)]
+    fn max_c(self, c: f64) -> Self {
+        Self(self.0.map(|v| if v > c { v } else { c }))
+    }
+    #[inline(always)]
+    fn recip(self) -> Self {
+        Self(self.0.map(|v| 1.0 / v))
+    }
+    #[inline(always)]
+    fn gt_mask(self, o: Self) -> u32 {
+        let mut m = 0;
+        for l in 0..4 {
+            m |= u32::from(self.0[l] > o.0[l]) << l;
+        }
+        m
+    }
+    #[inline(always)]
+    fn select_pos(cond: Self, a: Self, b: Self) -> Self {
+        Self([0, 1, 2, 3].map(|l| if cond.0[l] > 0.0 { a.0[l] } else { b.0[l] }))
+    }
+    #[inline(always)]
+    fn to_array(self) -> [f64; 4] {
+        self.0
+    }
+    #[inline(always)]
+    fn from_array(v: [f64; 4]) -> Self {
+        Self(v)
+    }
+    #[inline(always)]
+    fn eq_mask(a: Self, b: Self) -> Self {
+        Self([0, 1, 2, 3].map(|l| f64::from_bits(if a.0[l] == b.0[l] { u64::MAX } else { 0 })))
+    }
+    #[inline(always)]
+    fn and(mask: Self, v: Self) -> Self {
+        Self([0, 1, 2, 3].map(|l| f64::from_bits(mask.0[l].to_bits() & v.0[l].to_bits())))
+    }
+}
+
+macro_rules! lanewise {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl $tr for V4 {
+            type Output = V4;
+            #[inline(always)]
+            fn $f(self, o: V4) -> V4 {
+                V4([
+                    self.0[0] $op o.0[0],
+                    self.0[1] $op o.0[1],
+                    self.0[2] $op o.0[2],
+                    self.0[3] $op o.0[3],
+                ])
+            }
+        }
+    };
+}
+lanewise!(Add, add, +);
+lanewise!(Sub, sub, -);
+lanewise!(Mul, mul, *);
+
+impl Neg for V4 {
+    type Output = V4;
+    #[inline(always)]
+    fn neg(self) -> V4 {
+        V4(self.0.map(|v| -v))
+    }
+}
+
+/// AVX2 lanes. Only ever constructed inside [`run_avx2`], i.e. after AVX2 was detected; its
+/// methods are inlined there, so the intrinsics compile to single instructions.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct A4(std::arch::x86_64::__m256d);
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    // SAFETY (every `unsafe` block of this module): `A4` values exist only inside `run_avx2`,
+    // which runs only where AVX2 was detected at run time, so the AVX intrinsics are available;
+    // loads and stores go through bounds-checked slices.
+    #![allow(clippy::undocumented_unsafe_blocks)]
+    use super::{A4, Lanes};
+    use std::arch::x86_64::*;
+    use std::ops::{Add, Mul, Neg, Sub};
+
+    impl Default for A4 {
+        #[inline(always)]
+        fn default() -> Self {
+            A4(unsafe { _mm256_setzero_pd() })
+        }
+    }
+    impl Add for A4 {
+        type Output = A4;
+        #[inline(always)]
+        fn add(self, o: A4) -> A4 {
+            A4(unsafe { _mm256_add_pd(self.0, o.0) })
+        }
+    }
+    impl Sub for A4 {
+        type Output = A4;
+        #[inline(always)]
+        fn sub(self, o: A4) -> A4 {
+            A4(unsafe { _mm256_sub_pd(self.0, o.0) })
+        }
+    }
+    impl Mul for A4 {
+        type Output = A4;
+        #[inline(always)]
+        fn mul(self, o: A4) -> A4 {
+            A4(unsafe { _mm256_mul_pd(self.0, o.0) })
+        }
+    }
+    impl Neg for A4 {
+        type Output = A4;
+        #[inline(always)]
+        fn neg(self) -> A4 {
+            A4(unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) })
+        }
+    }
+    impl Lanes for A4 {
+        #[inline(always)]
+        fn splat(v: f64) -> Self {
+            A4(unsafe { _mm256_set1_pd(v) })
+        }
+        #[inline(always)]
+        fn load(s: &[f64], i: usize) -> Self {
+            let s = &s[i..i + 4];
+            A4(unsafe { _mm256_loadu_pd(s.as_ptr()) })
+        }
+        #[inline(always)]
+        fn store(self, s: &mut [f64], i: usize) {
+            let s = &mut s[i..i + 4];
+            unsafe { _mm256_storeu_pd(s.as_mut_ptr(), self.0) }
+        }
+        #[inline(always)]
+        fn sqrt(self) -> Self {
+            A4(unsafe { _mm256_sqrt_pd(self.0) })
+        }
+        #[inline(always)]
+        fn max_c(self, c: f64) -> Self {
+            // MAXPD(a, b) = a > b ? a : b.
+            A4(unsafe { _mm256_max_pd(self.0, _mm256_set1_pd(c)) })
+        }
+        #[inline(always)]
+        fn recip(self) -> Self {
+            A4(unsafe { _mm256_div_pd(_mm256_set1_pd(1.0), self.0) })
+        }
+        #[inline(always)]
+        fn gt_mask(self, o: Self) -> u32 {
+            unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(self.0, o.0)) as u32 }
+        }
+        #[inline(always)]
+        fn select_pos(cond: Self, a: Self, b: Self) -> Self {
+            unsafe {
+                let m = _mm256_cmp_pd::<_CMP_GT_OQ>(cond.0, _mm256_setzero_pd());
+                A4(_mm256_blendv_pd(b.0, a.0, m))
+            }
+        }
+        #[inline(always)]
+        fn to_array(self) -> [f64; 4] {
+            let mut v = [0.0; 4];
+            unsafe { _mm256_storeu_pd(v.as_mut_ptr(), self.0) };
+            v
+        }
+        #[inline(always)]
+        fn from_array(v: [f64; 4]) -> Self {
+            A4(unsafe { _mm256_loadu_pd(v.as_ptr()) })
+        }
+        #[inline(always)]
+        fn eq_mask(a: Self, b: Self) -> Self {
+            A4(unsafe { _mm256_cmp_pd::<_CMP_EQ_OQ>(a.0, b.0) })
+        }
+        #[inline(always)]
+        fn and(mask: Self, v: Self) -> Self {
+            A4(unsafe { _mm256_and_pd(mask.0, v.0) })
+        }
+    }
+}
+
+/// Interaction constants: stiffness, damping / Δt, rest length, for edges and body diagonals.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Material {
+    pub k_e: f64,
+    pub zdt_e: f64,
+    pub l0_e: f64,
+    pub k_d: f64,
+    pub zdt_d: f64,
+    pub l0_d: f64,
+}
+
+/// Unilateral ground contact: height, stiffness, damping / Δt, tangential friction / Δt.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Ground {
+    pub height: f64,
+    pub k: f64,
+    pub zdt: f64,
+    pub fdt: f64,
+}
+
+/// Rows of one entity block: corner × coordinate, 4 lanes.
+type Rows<L> = [L; CORNERS * 3];
+
+/// One interaction between corners `a` and `b` of the 4 entities of a block, in exactly the
+/// operation order of [`crate::world::interaction_force`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn pair<L: Lanes>(
+    acc: &mut Rows<L>,
+    p: &Rows<L>,
+    dv: &Rows<L>,
+    a: usize,
+    b: usize,
+    k: f64,
+    z_dt: f64,
+    l0: f64,
+) {
+    let (a, b) = (a * 3, b * 3);
+    let d = [p[a] - p[b], p[a + 1] - p[b + 1], p[a + 2] - p[b + 2]];
+    let dd = [dv[a] - dv[b], dv[a + 1] - dv[b + 1], dv[a + 2] - dv[b + 2]];
+    let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let l = l2.sqrt().max_c(1e-300);
+    let inv = l.recip();
+    let u = [d[0] * inv, d[1] * inv, d[2] * inv];
+    let m = -(L::splat(k) * (l - L::splat(l0))
+        + L::splat(z_dt) * (dd[0] * u[0] + dd[1] * u[1] + dd[2] * u[2]));
+    for i in 0..3 {
+        let f = u[i] * m;
+        acc[a + i] = acc[a + i] + f;
+        acc[b + i] = acc[b + i] - f;
+    }
+}
+
+/// The forces of 4 entities' 16 interactions (and the ground) on their 8 masses each, from
+/// positions `p` and last-step displacements `dv`.
+#[inline(always)]
+pub(crate) fn block_forces<L: Lanes>(
+    p: &Rows<L>,
+    dv: &Rows<L>,
+    m: &Material,
+    ground: Option<&Ground>,
+) -> Rows<L> {
+    let mut acc = [L::default(); CORNERS * 3];
+    for [a, b] in EDGES {
+        pair(
+            &mut acc, p, dv, a as usize, b as usize, m.k_e, m.zdt_e, m.l0_e,
+        );
+    }
+    for [a, b] in BODY_DIAGONALS {
+        pair(
+            &mut acc, p, dv, a as usize, b as usize, m.k_d, m.zdt_d, m.l0_d,
+        );
+    }
+    if let Some(g) = ground {
+        for c in 0..CORNERS {
+            let r = c * 3;
+            let pen = L::splat(g.height) - p[r + 2];
+            let fz = acc[r + 2] + (L::splat(g.k) * pen - L::splat(g.zdt) * dv[r + 2]);
+            let fx = acc[r] - L::splat(g.fdt) * dv[r];
+            let fy = acc[r + 1] - L::splat(g.fdt) * dv[r + 1];
+            acc[r + 2] = L::select_pos(pen, fz, acc[r + 2]);
+            acc[r] = L::select_pos(pen, fx, acc[r]);
+            acc[r + 1] = L::select_pos(pen, fy, acc[r + 1]);
+        }
+    }
+    acc
+}
+
+/// Hints the cache to load `s[range]` (no effect where unsupported).
+#[inline(always)]
+fn prefetch<T>(s: &[T], range: Range<usize>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let bytes = &s[range];
+        let (p, n) = (bytes.as_ptr().cast::<u8>(), std::mem::size_of_val(bytes));
+        for off in (0..n).step_by(64) {
+            // SAFETY: a prefetch is only a hint; the address is inside `s`.
+            unsafe {
+                std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                    p.add(off).cast::<i8>(),
+                )
+            };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (s, range);
+}
+
+/// A pointer shared by the parts of a pass; each part writes only its own elements.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Shared<T> {
+    ptr: *mut T,
+    len: usize,
+}
+// SAFETY: parts write disjoint elements (see each use) and the pass ends before the owner is used
+// again.
+unsafe impl<T> Send for Shared<T> {}
+// SAFETY: as above.
+unsafe impl<T> Sync for Shared<T> {}
+
+impl<T> Shared<T> {
+    pub(crate) fn new(s: &mut [T]) -> Self {
+        Self {
+            ptr: s.as_mut_ptr(),
+            len: s.len(),
+        }
+    }
+
+    /// The elements `range`, read only.
+    ///
+    /// # Safety
+    /// Nobody writes `range` while the slice lives.
+    #[inline(always)]
+    unsafe fn get(&self, range: Range<usize>) -> &[T] {
+        assert!(range.start <= range.end && range.end <= self.len);
+        // SAFETY: in bounds (checked); not written per the caller's contract.
+        unsafe { std::slice::from_raw_parts(self.ptr.add(range.start), range.len()) }
+    }
+
+    /// The elements `range` as a mutable slice.
+    ///
+    /// # Safety
+    /// No other part touches `range` during the pass, and the slice is dropped before it ends.
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn slice(&self, range: Range<usize>) -> &mut [T] {
+        assert!(range.start <= range.end && range.end <= self.len);
+        // SAFETY: in bounds (checked); exclusive per the caller's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(range.start), range.len()) }
+    }
+}
+
+/// What a pass reads, and where it writes.
+pub(crate) struct Pass<'a> {
+    pub lay: &'a Layout,
+    pub s: &'a Structure,
+    /// Positions `x[n]`.
+    pub x: &'a [f64],
+    /// Positions `x[n−1]`, overwritten with `x[n+1]` node by node.
+    pub xp: Shared<f64>,
+    /// Squared trip distance per dense node and duplet slot (+∞: no duplet, or inactive).
+    pub thr: &'a [f64],
+    /// Union codes per dense node and slot.
+    pub codes: &'a [u8],
+    /// Per dense node: clamp index, or NONE.
+    pub clamp: &'a [u32],
+    /// Per pencil: some node of it is clamped.
+    pub pencil_clamped: &'a [bool],
+    /// Per clamp: the position offset from rest at step n+1.
+    pub clamp_disp: &'a [[f64; 3]],
+    pub origin: [f64; 3],
+    pub edge: f64,
+    /// Mass id base (`8·entity`) per dense cell, or NONE for a ghost.
+    pub cell_mass: &'a [u32],
+    /// Where the positions of step n go (every mass's), if anywhere.
+    pub out: Option<Shared<MaybeUninit<Position>>>,
+    pub material: Material,
+    pub ground: Option<Ground>,
+    pub gravity: [f64; 3],
+    pub dt2: f64,
+    /// `1 / (m + m + … + m)` for a union of `c` masses; 0 for `c = 0`.
+    pub inv_count: [f64; 16],
+    pub dup_active: &'a [bool],
+    /// Per dense node: its structure node, or NONE.
+    pub dense_struct: &'a [u32],
+    /// Per dense node and duplet slot: the duplet, or NONE.
+    pub dense_dup: &'a [u32],
+}
+
+/// A part's own working memory.
+#[derive(Debug)]
+pub(crate) struct Scratch {
+    /// Forces of the node pencils in flight.
+    pub ring: Vec<f64>,
+    /// `x[n+1]` of the part's first and last node rows (see [`Scratch::deferred`]).
+    pub side: Vec<f64>,
+    /// Dense nodes whose sensors tripped this step, with the tripped duplet slots, in pass order.
+    pub trips: Vec<(u32, u16)>,
+}
+
+impl Scratch {
+    pub(crate) fn new(lay: &Layout, nodes: usize) -> Self {
+        Self {
+            ring: vec![0.0; lay.ring_pencils() * pencil_block(lay)],
+            side: vec![0.0; 2 * lay.nmid * pencil_block(lay)],
+            trips: Vec::with_capacity(nodes),
+        }
+    }
+
+    /// Where the rows of `rows` whose `x[n+1]` went to [`Scratch::side`] are (`(row, side block)`):
+    /// a part's first and last node rows are read by its neighbours' shared entity rows during the
+    /// pass, so their `x[n−1]` may only be overwritten once every part is done.
+    pub(crate) fn deferred(lay: &Layout, rows: &Range<usize>) -> [Option<(usize, usize)>; 2] {
+        if rows.is_empty() {
+            return [None, None];
+        }
+        let first = (rows.start > 0).then_some((rows.start, 0));
+        let last = (rows.end < lay.nslow && (rows.end - 1 != rows.start || first.is_none()))
+            .then_some((rows.end - 1, 1));
+        [first, last]
+    }
+}
+
+/// f64s per pencil in a position array (8 slots × 3 coordinates × one row).
+#[inline(always)]
+pub(crate) fn pencil_block(lay: &Layout) -> usize {
+    CORNERS * 3 * lay.stride
+}
+
+/// Start of node pencil `pencil`'s block in a part's force ring.
+#[inline(always)]
+fn ring_base(lay: &Layout, pencil: usize) -> usize {
+    (pencil % lay.ring_pencils()) * pencil_block(lay)
+}
+
+/// Runs the fused pass over node slow rows `rows` (see the module docs).
+pub(crate) fn run(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::world::avx2_available() {
+        // SAFETY: AVX2 was detected at run time.
+        unsafe { run_avx2(pass, rows, scratch) };
+        return;
+    }
+    run_body::<V4>(pass, rows, scratch);
+}
+
+/// The same code compiled with AVX2 enabled. No FMA: results are bit-identical to the portable
+/// build.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn run_avx2(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch) {
+    run_body::<A4>(pass, rows, scratch);
+}
+
+#[inline(always)]
+fn run_body<L: Lanes>(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch) {
+    let lay = pass.lay;
+    scratch.trips.clear();
+    if rows.is_empty() {
+        return;
+    }
+    let deferred = Scratch::deferred(lay, &rows);
+    let ecells_slow = lay.cells[lay.slow];
+    let ecells_mid = lay.cells[lay.mid];
+    let blk = pencil_block(lay);
+    let thr_blk = DUP_SLOTS * lay.stride;
+    for js in rows.start.saturating_sub(1)..rows.end {
+        for km in 0..lay.nmid {
+            // Ask for what the next pencil reads first (the hardware prefetchers do not follow 48
+            // interleaved rows): the node pencil only the next entity pencil touches, and the
+            // thresholds and codes of the next node pencil.
+            let next = js * lay.nmid + km + 1;
+            let fresh = next + lay.nmid + 1;
+            if fresh < lay.pencils() {
+                prefetch(pass.x, fresh * blk..(fresh + 1) * blk);
+                // SAFETY: read only (a hint), see `entity_pencil`.
+                prefetch(
+                    unsafe { pass.xp.get(fresh * blk..(fresh + 1) * blk) },
+                    0..blk,
+                );
+            }
+            if next < lay.pencils() {
+                prefetch(pass.thr, next * thr_blk..(next + 1) * thr_blk);
+                prefetch(
+                    pass.codes,
+                    next * lay.lp * CORNERS..(next + 1) * lay.lp * CORNERS,
+                );
+            }
+            if js < ecells_slow && km < ecells_mid {
+                entity_pencil::<L>(pass, js, km, js >= rows.start, &mut scratch.ring);
+            }
+            if js < rows.start {
+                continue;
+            }
+            let pencil = js * lay.nmid + km;
+            let side = deferred.iter().flatten().find(|d| d.0 == js).map(|d| d.1);
+            match side {
+                Some(b) => {
+                    let o = (b * lay.nmid + km) * blk;
+                    // SAFETY: read only; nobody writes a deferred row during the pass.
+                    let old = unsafe { pass.xp.get(pencil * blk..(pencil + 1) * blk) };
+                    let dst = &mut scratch.side[o..o + blk];
+                    node_pencil::<L>(
+                        pass,
+                        pencil,
+                        Some(old),
+                        dst,
+                        &scratch.ring,
+                        &mut scratch.trips,
+                    );
+                }
+                None => {
+                    // SAFETY: a pencil of this part's own rows, not read by any other part (only
+                    // deferred rows are), and every entity of this part around it is done.
+                    let dst = unsafe { pass.xp.slice(pencil * blk..(pencil + 1) * blk) };
+                    node_pencil::<L>(pass, pencil, None, dst, &scratch.ring, &mut scratch.trips);
+                }
+            }
+        }
+    }
+}
+
+/// Forces (and published positions) of the entity blocks of cell pencil `(js, km)`.
+#[inline(always)]
+fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool, ring: &mut [f64]) {
+    let lay = pass.lay;
+    let base = js * lay.nmid + km;
+    let cell_row = (js * lay.cells[lay.mid] + km) * lay.lp;
+    let x = pass.x;
+    let mut rows = [0usize; CORNERS];
+    let mut ring_bases = [0usize; CORNERS];
+    for q in 0..CORNERS {
+        let pq = base + lay.corner_pencil(q);
+        rows[q] = lay.row(pq, q, 0) + (q & 1);
+        ring_bases[q] = ring_base(lay, pq);
+    }
+    for i0 in (0..lay.cells[0]).step_by(4) {
+        let mut p = [L::default(); CORNERS * 3];
+        let mut dv = [L::default(); CORNERS * 3];
+        for q in 0..CORNERS {
+            for a in 0..3 {
+                let i = rows[q] + a * lay.stride + i0;
+                let xr = L::load(x, i);
+                // SAFETY: read only: a slot's x[n−1] is overwritten only after every entity of
+                // the part around its node has read it (pass order), and never during the pass in
+                // the rows that neighbouring parts share (deferred rows).
+                let xpr = L::load(unsafe { pass.xp.get(i..i + 4) }, 0);
+                p[q * 3 + a] = xr;
+                dv[q * 3 + a] = xr - xpr;
+            }
+        }
+        let f = block_forces(&p, &dv, &pass.material, pass.ground.as_ref());
+        for q in 0..CORNERS {
+            let rb = ring_bases[q];
+            for a in 0..3 {
+                let i = rb + (q * 3 + a) * lay.stride + ORIGIN + i0 + (q & 1);
+                f[q * 3 + a].store(ring, i);
+            }
+        }
+        if let (true, Some(out)) = (publish, pass.out.as_ref()) {
+            let ids = &pass.cell_mass[cell_row + i0..cell_row + i0 + 4];
+            let rows: [[f64; 4]; CORNERS * 3] = p.map(L::to_array);
+            for l in 0..4 {
+                let m0 = ids[l];
+                if m0 == NONE {
+                    continue;
+                }
+                // SAFETY: the masses of this part's own entity rows (only the part that owns a
+                // row publishes it).
+                let dst = unsafe { out.slice(m0 as usize..m0 as usize + CORNERS) };
+                for q in 0..CORNERS {
+                    dst[q].write(Position::new(
+                        rows[q * 3][l] as f32,
+                        rows[q * 3 + 1][l] as f32,
+                        rows[q * 3 + 2][l] as f32,
+                    ));
+                }
+            }
+        }
+    }
+}
+
+/// Sensors, splits, union sums and integration of node pencil `pencil`. `dst` is the pencil's block
+/// of `x[n+1]`; it holds `x[n−1]` on entry unless `old` (then `x[n−1]`) is given.
+#[inline(always)]
+fn node_pencil<L: Lanes>(
+    pass: &Pass<'_>,
+    pencil: usize,
+    old: Option<&[f64]>,
+    dst: &mut [f64],
+    ring: &[f64],
+    trips: &mut Vec<(u32, u16)>,
+) {
+    let lay = pass.lay;
+    let (ns, nm) = (pencil / lay.nmid, pencil % lay.nmid);
+    // Duplets along slow / mid exist only between two entity rows (and x guards are at +∞).
+    let along = [
+        true,
+        ns >= 1 && ns + 1 < lay.nslow,
+        nm >= 1 && nm + 1 < lay.nmid,
+    ];
+    let mut axes = [(0usize, 0isize, 0usize, 0isize); 3];
+    for a in 0..3 {
+        axes[a] = if a == 0 {
+            (pencil, -1, pencil, 1)
+        } else if !along[a] {
+            (pencil, 0, pencil, 0)
+        } else if a == lay.slow {
+            (pencil - lay.nmid, 0, pencil + lay.nmid, 0)
+        } else {
+            (pencil - 1, 0, pencil + 1, 0)
+        };
+    }
+    let x = pass.x;
+    let dt2 = L::splat(pass.dt2);
+    let two = L::splat(2.0);
+    let base = pencil * pencil_block(lay);
+    let rb = ring_base(lay, pencil);
+    let st = lay.stride;
+    let [ncx, _, _] = lay.cells;
+    for i0 in (0..=ncx).step_by(4) {
+        let dn0 = pencil * lay.lp + i0;
+        // 1. Sensors at x[n].
+        let mut tripped = [0u16; 4];
+        let mut any = 0u32;
+        for (axis, &(pa, oa, pb, ob)) in axes.iter().enumerate() {
+            if !along[axis] {
+                continue;
+            }
+            let bit = 1usize << axis;
+            for (k, &c) in FACE_PLUS[axis].iter().enumerate() {
+                let ds = axis * 4 + k;
+                let thr = L::load(pass.thr, lay.thr_row(pencil, ds) + i0);
+                let ia = ((lay.row(pa, c ^ bit, 0) + i0) as isize + oa) as usize;
+                let ib = ((lay.row(pb, c, 0) + i0) as isize + ob) as usize;
+                let d0 = L::load(x, ia) - L::load(x, ib);
+                let d1 = L::load(x, ia + st) - L::load(x, ib + st);
+                let d2 = L::load(x, ia + 2 * st) - L::load(x, ib + 2 * st);
+                let l2 = d0 * d0 + d1 * d1 + d2 * d2;
+                let m = l2.gt_mask(thr);
+                if m != 0 {
+                    any |= m;
+                    for l in 0..4 {
+                        if m & (1 << l) != 0 {
+                            tripped[l] |= 1 << ds;
+                        }
+                    }
+                }
+            }
+        }
+        // 2. Union codes, after this step's splits.
+        let mut codes = [[0u8; CORNERS]; 4];
+        for l in 0..4 {
+            let c = &pass.codes[(dn0 + l) * CORNERS..(dn0 + l + 1) * CORNERS];
+            codes[l].copy_from_slice(c);
+        }
+        if any != 0 {
+            for l in 0..4 {
+                if tripped[l] != 0 {
+                    let dn = dn0 + l;
+                    codes[l] = split_codes(pass, dn, tripped[l]);
+                    trips.push((dn as u32, tripped[l]));
+                }
+            }
+        }
+        // 3. Summed force per union → acceleration per slot. Every slot sums the forces of its
+        // union's slots in descending corner order (= ascending mass id), adding exact zeros for
+        // the others, so all the masses of a union get bit-identical accelerations.
+        let mut lab = [L::default(); CORNERS];
+        let mut inv = [L::default(); CORNERS];
+        let mut real = [L::default(); CORNERS];
+        for q in 0..CORNERS {
+            let mut lv = [0.0; 4];
+            let mut iv = [0.0; 4];
+            let mut rv = [0.0; 4];
+            for l in 0..4 {
+                let c = codes[l][q];
+                lv[l] = f64::from(c & 15);
+                iv[l] = pass.inv_count[usize::from(c >> 4)];
+                rv[l] = if c & 15 == EMPTY { 0.0 } else { 1.0 };
+            }
+            lab[q] = L::from_array(lv);
+            inv[q] = L::from_array(iv);
+            real[q] = L::from_array(rv);
+        }
+        let mut f = [L::default(); CORNERS * 3];
+        for q in 0..CORNERS {
+            for a in 0..3 {
+                f[q * 3 + a] = L::load(ring, rb + (q * 3 + a) * st + ORIGIN + i0);
+            }
+        }
+        let mut acc = [L::default(); CORNERS * 3];
+        for q in 0..CORNERS {
+            let mut sum = [L::default(); 3];
+            for q2 in (0..CORNERS).rev() {
+                let same = L::eq_mask(lab[q], lab[q2]);
+                for a in 0..3 {
+                    sum[a] = sum[a] + L::and(same, f[q2 * 3 + a]);
+                }
+            }
+            for a in 0..3 {
+                let g = L::splat(pass.gravity[a]);
+                acc[q * 3 + a] = L::select_pos(real[q], sum[a] * inv[q] + g, L::default());
+            }
+        }
+        // 4. x[n+1] = 2·x[n] − x[n−1] + a·Δt².
+        for q in 0..CORNERS {
+            for a in 0..3 {
+                let j = (q * 3 + a) * st + ORIGIN + i0;
+                let prev = match old {
+                    Some(o) => L::load(o, j),
+                    None => L::load(dst, j),
+                };
+                let next = two * L::load(x, base + j) - prev + acc[q * 3 + a] * dt2;
+                next.store(dst, j);
+            }
+        }
+        if pass.pencil_clamped[pencil] {
+            clamp_group(pass, pencil, i0, &codes, dst);
+        }
+    }
+}
+
+/// Clamped nodes of a group: every mass at the clamp's position.
+#[cold]
+fn clamp_group(
+    pass: &Pass<'_>,
+    pencil: usize,
+    i0: usize,
+    codes: &[[u8; CORNERS]; 4],
+    dst: &mut [f64],
+) {
+    let lay = pass.lay;
+    let (ns, nm) = (pencil / lay.nmid, pencil % lay.nmid);
+    let base = pencil * pencil_block(lay);
+    for l in 0..4 {
+        let c = pass.clamp[pencil * lay.lp + i0 + l];
+        if c == NONE {
+            continue;
+        }
+        let mut node = [0usize; 3];
+        node[0] = i0 + l;
+        node[lay.slow] = ns;
+        node[lay.mid] = nm;
+        let d = pass.clamp_disp[c as usize];
+        for q in 0..CORNERS {
+            if codes[l][q] & 15 == EMPTY {
+                continue;
+            }
+            for a in 0..3 {
+                let rest = pass.origin[a] + node[a] as f64 * pass.edge;
+                dst[lay.row(pencil, q, a) + i0 + l - base] = rest + d[a];
+            }
+        }
+    }
+}
+
+/// The union codes of dense node `dn` once the duplets of `tripped` (duplet slots) are cut.
+#[cold]
+fn split_codes(pass: &Pass<'_>, dn: usize, tripped: u16) -> [u8; CORNERS] {
+    let s = pass.s;
+    let n = pass.dense_struct[dn] as usize;
+    let (s0, s1) = (s.node_start[n] as usize, s.node_start[n + 1] as usize);
+    let (d0, d1) = (
+        s.node_dup_start[n] as usize,
+        s.node_dup_start[n + 1] as usize,
+    );
+    let mut cut = [NONE; DUP_SLOTS];
+    for (ds, c) in cut.iter_mut().enumerate() {
+        if tripped & (1 << ds) != 0 {
+            *c = pass.dense_dup[dn * DUP_SLOTS + ds];
+        }
+    }
+    let (labels, count) = node_components(s1 - s0, &s.dup_slots[d0..d1], |i| {
+        pass.dup_active[d0 + i] && !cut.contains(&((d0 + i) as u32))
+    });
+    node_codes(s, n, &labels, count)
+}
+
+/// The codes of structure node `n`'s corner slots from its slots' union labels.
+pub(crate) fn node_codes(s: &Structure, n: usize, labels: &[u8; 8], count: usize) -> [u8; CORNERS] {
+    let (s0, s1) = (s.node_start[n] as usize, s.node_start[n + 1] as usize);
+    let mut members = [0u8; 8];
+    for &l in &labels[..s1 - s0] {
+        members[usize::from(l)] += 1;
+    }
+    debug_assert!(count <= 8);
+    let mut codes = [EMPTY; CORNERS];
+    for (i, si) in (s0..s1).enumerate() {
+        let q = s.slot_mass[si] as usize % CORNERS;
+        codes[q] = code(labels[i], members[usize::from(labels[i])]);
+    }
+    codes
+}
