@@ -166,10 +166,6 @@ pub(crate) trait Lanes:
     Copy + Default + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self>
 {
     fn splat(v: f64) -> Self;
-    /// Elements `i..i + 4` of `s`.
-    fn load(s: &[f64], i: usize) -> Self;
-    /// Into elements `i..i + 4` of `s`.
-    fn store(self, s: &mut [f64], i: usize);
     fn sqrt(self) -> Self;
     /// `if v > c { v } else { c }` per lane.
     fn max_c(self, c: f64) -> Self;
@@ -181,6 +177,16 @@ pub(crate) trait Lanes:
     fn select_pos(cond: Self, a: Self, b: Self) -> Self;
     fn to_array(self) -> [f64; 4];
     fn from_array(v: [f64; 4]) -> Self;
+    /// Elements `p..p + 4`.
+    ///
+    /// # Safety
+    /// `p..p + 4` is readable.
+    unsafe fn load_ptr(p: *const f64) -> Self;
+    /// Into elements `p..p + 4`.
+    ///
+    /// # Safety
+    /// `p..p + 4` is writable and nobody else accesses it meanwhile.
+    unsafe fn store_ptr(self, p: *mut f64);
     /// All-ones lanes where `a == b`, zero elsewhere (a mask for [`Lanes::and`]).
     fn eq_mask(a: Self, b: Self) -> Self;
     /// `v` where `mask` is all-ones, `+0.0` where it is zero.
@@ -195,15 +201,6 @@ impl Lanes for V4 {
     #[inline(always)]
     fn splat(v: f64) -> Self {
         Self([v; 4])
-    }
-    #[inline(always)]
-    fn load(s: &[f64], i: usize) -> Self {
-        let s = &s[i..i + 4];
-        Self([s[0], s[1], s[2], s[3]])
-    }
-    #[inline(always)]
-    fn store(self, s: &mut [f64], i: usize) {
-        s[i..i + 4].copy_from_slice(&self.0);
     }
     #[inline(always)]
     fn sqrt(self) -> Self {
@@ -236,6 +233,16 @@ impl Lanes for V4 {
     #[inline(always)]
     fn from_array(v: [f64; 4]) -> Self {
         Self(v)
+    }
+    #[inline(always)]
+    unsafe fn load_ptr(p: *const f64) -> Self {
+        // SAFETY: readable (the caller's contract); `[f64; 4]` has no alignment beyond f64's.
+        Self(unsafe { p.cast::<[f64; 4]>().read() })
+    }
+    #[inline(always)]
+    unsafe fn store_ptr(self, p: *mut f64) {
+        // SAFETY: writable and exclusive (the caller's contract).
+        unsafe { p.cast::<[f64; 4]>().write(self.0) }
     }
     #[inline(always)]
     fn eq_mask(a: Self, b: Self) -> Self {
@@ -331,16 +338,6 @@ mod avx2 {
             A4(unsafe { _mm256_set1_pd(v) })
         }
         #[inline(always)]
-        fn load(s: &[f64], i: usize) -> Self {
-            let s = &s[i..i + 4];
-            A4(unsafe { _mm256_loadu_pd(s.as_ptr()) })
-        }
-        #[inline(always)]
-        fn store(self, s: &mut [f64], i: usize) {
-            let s = &mut s[i..i + 4];
-            unsafe { _mm256_storeu_pd(s.as_mut_ptr(), self.0) }
-        }
-        #[inline(always)]
         fn sqrt(self) -> Self {
             A4(unsafe { _mm256_sqrt_pd(self.0) })
         }
@@ -373,6 +370,14 @@ mod avx2 {
         #[inline(always)]
         fn from_array(v: [f64; 4]) -> Self {
             A4(unsafe { _mm256_loadu_pd(v.as_ptr()) })
+        }
+        #[inline(always)]
+        unsafe fn load_ptr(p: *const f64) -> Self {
+            A4(unsafe { _mm256_loadu_pd(p) })
+        }
+        #[inline(always)]
+        unsafe fn store_ptr(self, p: *mut f64) {
+            unsafe { _mm256_storeu_pd(p, self.0) }
         }
         #[inline(always)]
         fn eq_mask(a: Self, b: Self) -> Self {
@@ -473,6 +478,18 @@ pub(crate) fn block_forces<L: Lanes>(
     acc
 }
 
+/// The start of `len` elements of `s` from `start`, checked once, for unchecked loads after.
+#[inline(always)]
+fn row_ptr(s: &[f64], start: usize, len: usize) -> *const f64 {
+    s[start..start + len].as_ptr()
+}
+
+/// As [`row_ptr`], writable.
+#[inline(always)]
+fn row_ptr_mut(s: &mut [f64], start: usize, len: usize) -> *mut f64 {
+    s[start..start + len].as_mut_ptr()
+}
+
 /// Hints the cache to load `s[range]` (no effect where unsupported).
 #[inline(always)]
 fn prefetch<T>(s: &[T], range: Range<usize>) {
@@ -511,6 +528,14 @@ impl<T> Shared<T> {
             ptr: s.as_mut_ptr(),
             len: s.len(),
         }
+    }
+
+    /// A pointer to `len` elements from `start` (checked), to read without further checks.
+    #[inline(always)]
+    fn row_ptr(&self, start: usize, len: usize) -> *const T {
+        assert!(start <= self.len && len <= self.len - start);
+        // SAFETY: in bounds (checked).
+        unsafe { self.ptr.add(start) }
     }
 
     /// The elements `range`, read only.
@@ -714,35 +739,38 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
     let base = js * lay.nmid + km;
     let cell_row = (js * lay.cells[lay.mid] + km) * lay.lp;
     let x = pass.x;
-    let mut rows = [0usize; CORNERS];
-    let mut ring_bases = [0usize; CORNERS];
+    // Every row read or written below, checked once: blocks start at i0 ≤ lp − 4.
+    let (n, st) = (lay.lp, lay.stride);
+    let mut xr = [std::ptr::null::<f64>(); CORNERS * 3];
+    let mut xpr = [std::ptr::null::<f64>(); CORNERS * 3];
+    let mut fr = [std::ptr::null_mut::<f64>(); CORNERS * 3];
     for q in 0..CORNERS {
         let pq = base + lay.corner_pencil(q);
-        rows[q] = lay.row(pq, q, 0) + (q & 1);
-        ring_bases[q] = ring_base(lay, pq);
+        let rb = ring_base(lay, pq);
+        for a in 0..3 {
+            let i = lay.row(pq, q, a) + (q & 1);
+            xr[q * 3 + a] = row_ptr(x, i, n);
+            xpr[q * 3 + a] = pass.xp.row_ptr(i, n);
+            fr[q * 3 + a] = row_ptr_mut(ring, rb + (q * 3 + a) * st + ORIGIN + (q & 1), n);
+        }
     }
     for i0 in (0..lay.cells[0]).step_by(4) {
-        let mut p = [L::default(); CORNERS * 3];
-        let mut dv = [L::default(); CORNERS * 3];
-        for q in 0..CORNERS {
-            for a in 0..3 {
-                let i = rows[q] + a * lay.stride + i0;
-                let xr = L::load(x, i);
-                // SAFETY: read only: a slot's x[n−1] is overwritten only after every entity of
-                // the part around its node has read it (pass order), and never during the pass in
-                // the rows that neighbouring parts share (deferred rows).
-                let xpr = L::load(unsafe { pass.xp.get(i..i + 4) }, 0);
-                p[q * 3 + a] = xr;
-                dv[q * 3 + a] = xr - xpr;
+        let mut p: Rows<L> = [L::default(); CORNERS * 3];
+        let mut dv: Rows<L> = [L::default(); CORNERS * 3];
+        for r in 0..CORNERS * 3 {
+            // SAFETY: i0 + 4 ≤ lp, the checked length of every row. x[n−1] is read only: a
+            // slot's x[n−1] is overwritten only after every entity of the part around its node
+            // has read it (pass order), and never during the pass in the rows that neighbouring
+            // parts share (deferred rows).
+            unsafe {
+                p[r] = L::load_ptr(xr[r].add(i0));
+                dv[r] = p[r] - L::load_ptr(xpr[r].add(i0));
             }
         }
         let f = block_forces(&p, &dv, &pass.material, pass.ground.as_ref());
-        for q in 0..CORNERS {
-            let rb = ring_bases[q];
-            for a in 0..3 {
-                let i = rb + (q * 3 + a) * lay.stride + ORIGIN + i0 + (q & 1);
-                f[q * 3 + a].store(ring, i);
-            }
+        for r in 0..CORNERS * 3 {
+            // SAFETY: see above; the ring is this part's own.
+            unsafe { f[r].store_ptr(fr[r].add(i0)) };
         }
         if let (true, Some(out)) = (publish, pass.out.as_ref()) {
             let ids = &pass.cell_mass[cell_row + i0..cell_row + i0 + 4];
@@ -801,36 +829,63 @@ fn node_pencil<L: Lanes>(
     let x = pass.x;
     let dt2 = L::splat(pass.dt2);
     let two = L::splat(2.0);
-    let base = pencil * pencil_block(lay);
     let rb = ring_base(lay, pencil);
-    let st = lay.stride;
+    let (n, st) = (lay.lp, lay.stride);
+    // Every row read or written below, checked once: groups start at i0 ≤ lp − 4.
+    let mut sensors = [(
+        0usize,
+        std::ptr::null::<f64>(),
+        std::ptr::null::<f64>(),
+        std::ptr::null::<f64>(),
+    ); DUP_SLOTS];
+    let mut ns_count = 0;
+    for (axis, &(pa, oa, pb, ob)) in axes.iter().enumerate() {
+        if !along[axis] {
+            continue;
+        }
+        let bit = 1usize << axis;
+        for (k, &c) in FACE_PLUS[axis].iter().enumerate() {
+            let ds = axis * 4 + k;
+            let ia = (lay.row(pa, c ^ bit, 0) as isize + oa) as usize;
+            let ib = (lay.row(pb, c, 0) as isize + ob) as usize;
+            sensors[ns_count] = (
+                ds,
+                row_ptr(pass.thr, lay.thr_row(pencil, ds), n),
+                row_ptr(x, ia, 2 * st + n),
+                row_ptr(x, ib, 2 * st + n),
+            );
+            ns_count += 1;
+        }
+    }
+    assert_eq!(dst.len(), pencil_block(lay));
+    assert!(old.is_none_or(|o| o.len() == dst.len()));
+    let dptr = dst.as_mut_ptr();
+    let optr = old.map_or(dptr.cast_const(), |o| o.as_ptr());
+    let xr = row_ptr(x, pencil * pencil_block(lay), pencil_block(lay));
+    let fr = row_ptr(ring, rb, pencil_block(lay));
     let [ncx, _, _] = lay.cells;
     for i0 in (0..=ncx).step_by(4) {
         let dn0 = pencil * lay.lp + i0;
         // 1. Sensors at x[n].
         let mut tripped = [0u16; 4];
         let mut any = 0u32;
-        for (axis, &(pa, oa, pb, ob)) in axes.iter().enumerate() {
-            if !along[axis] {
-                continue;
-            }
-            let bit = 1usize << axis;
-            for (k, &c) in FACE_PLUS[axis].iter().enumerate() {
-                let ds = axis * 4 + k;
-                let thr = L::load(pass.thr, lay.thr_row(pencil, ds) + i0);
-                let ia = ((lay.row(pa, c ^ bit, 0) + i0) as isize + oa) as usize;
-                let ib = ((lay.row(pb, c, 0) + i0) as isize + ob) as usize;
-                let d0 = L::load(x, ia) - L::load(x, ib);
-                let d1 = L::load(x, ia + st) - L::load(x, ib + st);
-                let d2 = L::load(x, ia + 2 * st) - L::load(x, ib + 2 * st);
-                let l2 = d0 * d0 + d1 * d1 + d2 * d2;
-                let m = l2.gt_mask(thr);
-                if m != 0 {
-                    any |= m;
-                    for l in 0..4 {
-                        if m & (1 << l) != 0 {
-                            tripped[l] |= 1 << ds;
-                        }
+        for &(ds, tp, pa, pb) in &sensors[..ns_count] {
+            // SAFETY: i0 + 4 ≤ lp and the rows were checked for lp (+ 2 strides).
+            let (thr, d0, d1, d2) = unsafe {
+                (
+                    L::load_ptr(tp.add(i0)),
+                    L::load_ptr(pa.add(i0)) - L::load_ptr(pb.add(i0)),
+                    L::load_ptr(pa.add(i0 + st)) - L::load_ptr(pb.add(i0 + st)),
+                    L::load_ptr(pa.add(i0 + 2 * st)) - L::load_ptr(pb.add(i0 + 2 * st)),
+                )
+            };
+            let l2 = d0 * d0 + d1 * d1 + d2 * d2;
+            let m = l2.gt_mask(thr);
+            if m != 0 {
+                any |= m;
+                for l in 0..4 {
+                    if m & (1 << l) != 0 {
+                        tripped[l] |= 1 << ds;
                     }
                 }
             }
@@ -870,11 +925,10 @@ fn node_pencil<L: Lanes>(
             inv[q] = L::from_array(iv);
             real[q] = L::from_array(rv);
         }
-        let mut f = [L::default(); CORNERS * 3];
-        for q in 0..CORNERS {
-            for a in 0..3 {
-                f[q * 3 + a] = L::load(ring, rb + (q * 3 + a) * st + ORIGIN + i0);
-            }
+        let mut f: Rows<L> = [L::default(); CORNERS * 3];
+        for r in 0..CORNERS * 3 {
+            // SAFETY: i0 + 4 ≤ lp within every row of the checked ring block.
+            f[r] = unsafe { L::load_ptr(fr.add(r * st + ORIGIN + i0)) };
         }
         let mut acc = [L::default(); CORNERS * 3];
         for q in 0..CORNERS {
@@ -891,18 +945,18 @@ fn node_pencil<L: Lanes>(
             }
         }
         // 4. x[n+1] = 2·x[n] − x[n−1] + a·Δt².
-        for q in 0..CORNERS {
-            for a in 0..3 {
-                let j = (q * 3 + a) * st + ORIGIN + i0;
-                let prev = match old {
-                    Some(o) => L::load(o, j),
-                    None => L::load(dst, j),
-                };
-                let next = two * L::load(x, base + j) - prev + acc[q * 3 + a] * dt2;
-                next.store(dst, j);
+        for r in 0..CORNERS * 3 {
+            let j = r * st + ORIGIN + i0;
+            // SAFETY: i0 + 4 ≤ lp within every row of the checked pencil blocks; `dst` is this
+            // part's own (or its side buffer), `old` is not written by anyone during the pass.
+            unsafe {
+                let next = two * L::load_ptr(xr.add(j)) - L::load_ptr(optr.add(j)) + acc[r] * dt2;
+                next.store_ptr(dptr.add(j));
             }
         }
         if pass.pencil_clamped[pencil] {
+            // SAFETY: `dptr` is `dst`, a whole pencil block (checked), exclusively ours.
+            let dst = unsafe { std::slice::from_raw_parts_mut(dptr, pencil_block(lay)) };
             clamp_group(pass, pencil, i0, &codes, dst);
         }
     }

@@ -44,18 +44,21 @@
 //! unions add up M, K and Z alike, so they keep the margin. That bound is the one of a mass against a
 //! fixed anchor; coupled masses need about half of it, so the shipped scenarios keep ≥ 40 % margin.
 //!
-//! Per step: (1) per block of 4 entities (SIMD lanes), every mass moves with the acceleration its
-//! union had at the end of the last step (clamped masses to the clamp's position), and the block's
-//! 16 × 4 interactions and ground contacts give the forces at the new positions; (2) every sensor is
-//! read, face by face (inactive duplets carry an infinite threshold); (3) the nodes whose duplets
-//! tripped are relabelled in node order, and one [`common::payload::SplitEvent`] is emitted per union
-//! that split; (4) per lattice node, the forces are summed per union and turned into the union's
-//! acceleration, written to each of its masses (so a union moves as one mass and its masses hold
-//! bit-identical positions). A step costs the same whatever has split, and allocates nothing.
+//! A step from state `s` (positions `x[s]`, `x[s−1]`) to `s + 1` is one fused pass over the model
+//! (details in the `kernel` module): (1) per block of 4 entities (SIMD lanes), the 16 × 4 interactions
+//! and ground contacts at `x[s]` give the forces on their masses, and `x[s]` is written as f32 into the
+//! published sample; (2) per group of 4 lattice nodes, every sensor is read at `x[s]` (inactive
+//! duplets carry an infinite threshold), the unions whose duplets tripped split (one
+//! [`common::payload::SplitEvent`] per union that split, dated `s`, in node order), and the forces are
+//! summed per union, turned into the union's acceleration and integrated to `x[s+1]` for each of its
+//! masses (so a union moves as one mass and its masses hold bit-identical positions); clamped masses go
+//! to the clamp's position. A step costs the same whatever has split, and allocates nothing.
 //!
-//! State is f64 in a blocked structure-of-arrays layout (per 4 entities: corner, coordinate, lane).
-//! The force kernel is compiled twice, portable and with AVX2 (chosen at run time); neither uses
-//! fused multiply-add, so both round every operation identically.
+//! State is f64, stored by lattice node and corner slot in rows along x (one row per pencil of
+//! nodes, slot and coordinate), so that both halves of the pass read whole vectors; the model's
+//! bounding box is stored, empty cells as ghosts. The pass is compiled twice, portable and with AVX2
+//! intrinsics (chosen at run time); neither uses fused multiply-add, so both round every operation
+//! identically.
 //!
 //! # Conventions
 //!
