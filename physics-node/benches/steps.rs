@@ -3,7 +3,8 @@
 //! position as f32 into a buffer the size of an evolution sample: 4.7 MB at 70×70×10).
 //!
 //! `cargo bench -p physics-node --bench steps` prints one JSON line per case (`-- --quick` for a
-//! short run, `-- --threads=1,2` to choose thread counts): wall-clock `steps_per_second`, process
+//! short run, `--steps=N` for exactly N timed steps, `--sizes=70x70x10,…` and `--threads=1,2` to
+//! choose sizes and thread counts): wall-clock `steps_per_second`, process
 //! `cpu_ms_per_step` (on a shared machine the wall clock understates the engine), and the
 //! fully-split / intact step-cost ratio.
 
@@ -45,7 +46,7 @@ fn cpu_seconds() -> f64 {
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
-    let all: [[u32; 3]; 3] = [[10, 10, 10], [35, 35, 10], [70, 70, 10]];
+    let all: [[u32; 3]; 4] = [[10, 10, 10], [35, 35, 10], [70, 70, 10], [15, 8, 2]];
     // `--sizes=70x70x10,10x10x10` picks some of the sizes.
     let sizes: Vec<[u32; 3]> =
         match std::env::args().find_map(|a| a.strip_prefix("--sizes=").map(str::to_owned)) {
@@ -56,7 +57,7 @@ fn main() {
                         .any(|n| n == format!("{}x{}x{}", s[0], s[1], s[2]))
                 })
                 .collect(),
-            None => all.to_vec(),
+            None => all[..3].to_vec(),
         };
     let threads: Vec<usize> = std::env::args()
         .find_map(|a| a.strip_prefix("--threads=").map(str::to_owned))
@@ -69,7 +70,11 @@ fn main() {
                 let mut w = world(size, split, t);
                 let mut out = vec![MaybeUninit::<Position>::uninit(); w.mass_count()];
                 let masses = w.mass_count();
-                let steps = if quick {
+                let fixed: Option<usize> = std::env::args()
+                    .find_map(|a| a.strip_prefix("--steps=").and_then(|n| n.parse().ok()));
+                let steps = if let Some(n) = fixed {
+                    n
+                } else if quick {
                     50
                 } else {
                     (20_000_000 / masses).clamp(200, 5000)

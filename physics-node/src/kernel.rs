@@ -73,7 +73,7 @@ impl Layout {
     pub(crate) fn new(size: [u32; 3]) -> Self {
         let cells = size.map(|s| s as usize);
         let (slow, mid) = if cells[1] >= cells[2] { (1, 2) } else { (2, 1) };
-        let lp = (cells[0] + 1).next_multiple_of(4);
+        let lp = (cells[0] + 1).next_multiple_of(LANES);
         Self {
             cells,
             slow,
@@ -158,10 +158,13 @@ impl Layout {
     }
 }
 
-/// Four f64 lanes (4 entities or 4 nodes along x) and the few operations the pass needs. Two
-/// implementations: [`V4`] (portable arrays) and, on x86_64, [`A4`] (AVX2 intrinsics). Both do
-/// the same IEEE operations in the same order (no fused multiply-add), so they give bit-identical
-/// results.
+/// Lanes per vector: entities (or nodes) along x handled together.
+pub(crate) const LANES: usize = 8;
+
+/// [`LANES`] f64 lanes and the few operations the pass needs. Three implementations: [`Portable`]
+/// (plain arrays), and on x86_64 [`Avx2`] (two 256-bit registers) and [`Avx512`] (one 512-bit
+/// register), chosen at run time. All do the same IEEE operations in the same order (no fused
+/// multiply-add), so they give bit-identical results.
 pub(crate) trait Lanes:
     Copy + Default + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self>
 {
@@ -175,32 +178,67 @@ pub(crate) trait Lanes:
     fn gt_mask(self, o: Self) -> u32;
     /// `a` where `cond > 0`, else `b`, per lane.
     fn select_pos(cond: Self, a: Self, b: Self) -> Self;
-    fn to_array(self) -> [f64; 4];
-    fn from_array(v: [f64; 4]) -> Self;
-    /// Elements `p..p + 4`.
+    fn to_array(self) -> [f64; LANES];
+    fn from_array(v: [f64; LANES]) -> Self;
+    /// Elements `p..p + LANES`.
     ///
     /// # Safety
-    /// `p..p + 4` is readable.
+    /// `p..p + LANES` is readable.
     unsafe fn load_ptr(p: *const f64) -> Self;
-    /// Into elements `p..p + 4`.
+    /// Into elements `p..p + LANES`.
     ///
     /// # Safety
-    /// `p..p + 4` is writable and nobody else accesses it meanwhile.
+    /// `p..p + LANES` is writable and nobody else accesses it meanwhile.
     unsafe fn store_ptr(self, p: *mut f64);
-    /// All-ones lanes where `a == b`, zero elsewhere (a mask for [`Lanes::and`]).
-    fn eq_mask(a: Self, b: Self) -> Self;
-    /// `v` where `mask` is all-ones, `+0.0` where it is zero.
-    fn and(mask: Self, v: Self) -> Self;
+    /// Per slot `q`: the union labels of the lanes' slot `q` as numbers, and
+    /// `inv_count[union size]` (0 for an empty slot), from the lanes' union codes.
+    #[inline(always)]
+    fn decode(
+        codes: &[[u8; CORNERS]; LANES],
+        inv_count: &[f64; 16],
+    ) -> ([Self; CORNERS], [Self; CORNERS]) {
+        let mut lab = [Self::default(); CORNERS];
+        let mut inv = [Self::default(); CORNERS];
+        for q in 0..CORNERS {
+            let mut lv = [0.0; LANES];
+            let mut iv = [0.0; LANES];
+            for l in 0..LANES {
+                let c = codes[l][q];
+                lv[l] = f64::from(c & 15);
+                iv[l] = inv_count[usize::from(c >> 4)];
+            }
+            lab[q] = Self::from_array(lv);
+            inv[q] = Self::from_array(iv);
+        }
+        (lab, inv)
+    }
+    /// Per lane, whether `a == b`.
+    type Mask: Copy;
+    fn eq(a: Self, b: Self) -> Self::Mask;
+    /// `sum + v` where `mask`, `sum` elsewhere. (Adding `+0.0` instead would give the same bits:
+    /// the pass's sums start at `+0.0` and so are never `−0.0`.)
+    fn add_masked(sum: Self, mask: Self::Mask, v: Self) -> Self;
 }
 
 /// Portable lanes: plain arrays.
 #[derive(Clone, Copy, Debug, Default)]
-pub(crate) struct V4(pub [f64; 4]);
+pub(crate) struct Portable(pub [f64; LANES]);
 
-impl Lanes for V4 {
+impl Portable {
+    #[inline(always)]
+    fn zip(self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        let mut r = [0.0; LANES];
+        for l in 0..LANES {
+            r[l] = f(self.0[l], o.0[l]);
+        }
+        Self(r)
+    }
+}
+
+impl Lanes for Portable {
     #[inline(always)]
     fn splat(v: f64) -> Self {
-        Self([v; 4])
+        Self([v; LANES])
     }
     #[inline(always)]
     fn sqrt(self) -> Self {
@@ -217,175 +255,355 @@ impl Lanes for V4 {
     #[inline(always)]
     fn gt_mask(self, o: Self) -> u32 {
         let mut m = 0;
-        for l in 0..4 {
+        for l in 0..LANES {
             m |= u32::from(self.0[l] > o.0[l]) << l;
         }
         m
     }
     #[inline(always)]
     fn select_pos(cond: Self, a: Self, b: Self) -> Self {
-        Self([0, 1, 2, 3].map(|l| if cond.0[l] > 0.0 { a.0[l] } else { b.0[l] }))
+        let mut r = [0.0; LANES];
+        for l in 0..LANES {
+            r[l] = if cond.0[l] > 0.0 { a.0[l] } else { b.0[l] };
+        }
+        Self(r)
     }
     #[inline(always)]
-    fn to_array(self) -> [f64; 4] {
+    fn to_array(self) -> [f64; LANES] {
         self.0
     }
     #[inline(always)]
-    fn from_array(v: [f64; 4]) -> Self {
+    fn from_array(v: [f64; LANES]) -> Self {
         Self(v)
     }
     #[inline(always)]
     unsafe fn load_ptr(p: *const f64) -> Self {
-        // SAFETY: readable (the caller's contract); `[f64; 4]` has no alignment beyond f64's.
-        Self(unsafe { p.cast::<[f64; 4]>().read() })
+        // SAFETY: readable (the caller's contract); the array has no alignment beyond f64's.
+        Self(unsafe { p.cast::<[f64; LANES]>().read() })
     }
     #[inline(always)]
     unsafe fn store_ptr(self, p: *mut f64) {
         // SAFETY: writable and exclusive (the caller's contract).
-        unsafe { p.cast::<[f64; 4]>().write(self.0) }
+        unsafe { p.cast::<[f64; LANES]>().write(self.0) }
+    }
+    type Mask = [bool; LANES];
+    #[inline(always)]
+    fn eq(a: Self, b: Self) -> [bool; LANES] {
+        let mut m = [false; LANES];
+        for l in 0..LANES {
+            m[l] = a.0[l] == b.0[l];
+        }
+        m
     }
     #[inline(always)]
-    fn eq_mask(a: Self, b: Self) -> Self {
-        Self([0, 1, 2, 3].map(|l| f64::from_bits(if a.0[l] == b.0[l] { u64::MAX } else { 0 })))
-    }
-    #[inline(always)]
-    fn and(mask: Self, v: Self) -> Self {
-        Self([0, 1, 2, 3].map(|l| f64::from_bits(mask.0[l].to_bits() & v.0[l].to_bits())))
-    }
-}
-
-macro_rules! lanewise {
-    ($tr:ident, $f:ident, $op:tt) => {
-        impl $tr for V4 {
-            type Output = V4;
-            #[inline(always)]
-            fn $f(self, o: V4) -> V4 {
-                V4([
-                    self.0[0] $op o.0[0],
-                    self.0[1] $op o.0[1],
-                    self.0[2] $op o.0[2],
-                    self.0[3] $op o.0[3],
-                ])
+    fn add_masked(sum: Self, mask: [bool; LANES], v: Self) -> Self {
+        let mut r = sum.0;
+        for l in 0..LANES {
+            if mask[l] {
+                r[l] += v.0[l];
             }
         }
-    };
-}
-lanewise!(Add, add, +);
-lanewise!(Sub, sub, -);
-lanewise!(Mul, mul, *);
-
-impl Neg for V4 {
-    type Output = V4;
-    #[inline(always)]
-    fn neg(self) -> V4 {
-        V4(self.0.map(|v| -v))
+        Self(r)
     }
 }
 
-/// AVX2 lanes. Only ever constructed inside [`run_avx2`], i.e. after AVX2 was detected; its
-/// methods are inlined there, so the intrinsics compile to single instructions.
+impl Add for Portable {
+    type Output = Self;
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        self.zip(o, |a, b| a + b)
+    }
+}
+impl Sub for Portable {
+    type Output = Self;
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        self.zip(o, |a, b| a - b)
+    }
+}
+impl Mul for Portable {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        self.zip(o, |a, b| a * b)
+    }
+}
+impl Neg for Portable {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        Self(self.0.map(|v| -v))
+    }
+}
+
+/// AVX2 lanes: two 256-bit registers. Only ever constructed inside [`run_avx2`], i.e. after AVX2
+/// was detected; its methods are inlined there, so the intrinsics compile to single instructions.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy, Debug)]
-pub(crate) struct A4(std::arch::x86_64::__m256d);
+pub(crate) struct Avx2(std::arch::x86_64::__m256d, std::arch::x86_64::__m256d);
+
+/// AVX-512 lanes: one 512-bit register. Only ever constructed inside [`run_avx512`], i.e. after
+/// AVX-512F was detected.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Avx512(std::arch::x86_64::__m512d);
 
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
-    // SAFETY (every `unsafe` block of this module): `A4` values exist only inside `run_avx2`,
-    // which runs only where AVX2 was detected at run time, so the AVX intrinsics are available;
-    // loads and stores go through bounds-checked slices.
+mod simd {
+    // SAFETY (every `unsafe` block of this module): `Avx2` values exist only inside `run_avx2`
+    // and `Avx512` values only inside `run_avx512`, which run only where those features were
+    // detected at run time, so their intrinsics are available; loads and stores go through
+    // pointers whose ranges the callers checked (`Lanes::load_ptr`'s contract).
     #![allow(clippy::undocumented_unsafe_blocks)]
-    use super::{A4, Lanes};
+    use super::{Avx2, Avx512, CORNERS, LANES, Lanes};
     use std::arch::x86_64::*;
     use std::ops::{Add, Mul, Neg, Sub};
 
-    impl Default for A4 {
+    macro_rules! avx2_op {
+        ($tr:ident, $f:ident, $i:ident) => {
+            impl $tr for Avx2 {
+                type Output = Avx2;
+                #[inline(always)]
+                fn $f(self, o: Avx2) -> Avx2 {
+                    unsafe { Avx2($i(self.0, o.0), $i(self.1, o.1)) }
+                }
+            }
+        };
+    }
+    avx2_op!(Add, add, _mm256_add_pd);
+    avx2_op!(Sub, sub, _mm256_sub_pd);
+    avx2_op!(Mul, mul, _mm256_mul_pd);
+
+    impl Default for Avx2 {
         #[inline(always)]
         fn default() -> Self {
-            A4(unsafe { _mm256_setzero_pd() })
+            unsafe { Avx2(_mm256_setzero_pd(), _mm256_setzero_pd()) }
         }
     }
-    impl Add for A4 {
-        type Output = A4;
+    impl Neg for Avx2 {
+        type Output = Avx2;
         #[inline(always)]
-        fn add(self, o: A4) -> A4 {
-            A4(unsafe { _mm256_add_pd(self.0, o.0) })
+        fn neg(self) -> Avx2 {
+            unsafe {
+                let s = _mm256_set1_pd(-0.0);
+                Avx2(_mm256_xor_pd(self.0, s), _mm256_xor_pd(self.1, s))
+            }
         }
     }
-    impl Sub for A4 {
-        type Output = A4;
-        #[inline(always)]
-        fn sub(self, o: A4) -> A4 {
-            A4(unsafe { _mm256_sub_pd(self.0, o.0) })
-        }
-    }
-    impl Mul for A4 {
-        type Output = A4;
-        #[inline(always)]
-        fn mul(self, o: A4) -> A4 {
-            A4(unsafe { _mm256_mul_pd(self.0, o.0) })
-        }
-    }
-    impl Neg for A4 {
-        type Output = A4;
-        #[inline(always)]
-        fn neg(self) -> A4 {
-            A4(unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) })
-        }
-    }
-    impl Lanes for A4 {
+    impl Lanes for Avx2 {
         #[inline(always)]
         fn splat(v: f64) -> Self {
-            A4(unsafe { _mm256_set1_pd(v) })
+            unsafe { Avx2(_mm256_set1_pd(v), _mm256_set1_pd(v)) }
         }
         #[inline(always)]
         fn sqrt(self) -> Self {
-            A4(unsafe { _mm256_sqrt_pd(self.0) })
+            unsafe { Avx2(_mm256_sqrt_pd(self.0), _mm256_sqrt_pd(self.1)) }
         }
         #[inline(always)]
         fn max_c(self, c: f64) -> Self {
             // MAXPD(a, b) = a > b ? a : b.
-            A4(unsafe { _mm256_max_pd(self.0, _mm256_set1_pd(c)) })
+            unsafe {
+                let c = _mm256_set1_pd(c);
+                Avx2(_mm256_max_pd(self.0, c), _mm256_max_pd(self.1, c))
+            }
         }
         #[inline(always)]
         fn recip(self) -> Self {
-            A4(unsafe { _mm256_div_pd(_mm256_set1_pd(1.0), self.0) })
+            unsafe {
+                let one = _mm256_set1_pd(1.0);
+                Avx2(_mm256_div_pd(one, self.0), _mm256_div_pd(one, self.1))
+            }
         }
         #[inline(always)]
         fn gt_mask(self, o: Self) -> u32 {
-            unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(self.0, o.0)) as u32 }
+            unsafe {
+                let lo = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(self.0, o.0)) as u32;
+                let hi = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(self.1, o.1)) as u32;
+                lo | (hi << 4)
+            }
         }
         #[inline(always)]
         fn select_pos(cond: Self, a: Self, b: Self) -> Self {
             unsafe {
-                let m = _mm256_cmp_pd::<_CMP_GT_OQ>(cond.0, _mm256_setzero_pd());
-                A4(_mm256_blendv_pd(b.0, a.0, m))
+                let z = _mm256_setzero_pd();
+                let m0 = _mm256_cmp_pd::<_CMP_GT_OQ>(cond.0, z);
+                let m1 = _mm256_cmp_pd::<_CMP_GT_OQ>(cond.1, z);
+                Avx2(
+                    _mm256_blendv_pd(b.0, a.0, m0),
+                    _mm256_blendv_pd(b.1, a.1, m1),
+                )
             }
         }
         #[inline(always)]
-        fn to_array(self) -> [f64; 4] {
-            let mut v = [0.0; 4];
-            unsafe { _mm256_storeu_pd(v.as_mut_ptr(), self.0) };
+        fn to_array(self) -> [f64; LANES] {
+            let mut v = [0.0; LANES];
+            unsafe {
+                _mm256_storeu_pd(v.as_mut_ptr(), self.0);
+                _mm256_storeu_pd(v.as_mut_ptr().add(4), self.1);
+            }
             v
         }
         #[inline(always)]
-        fn from_array(v: [f64; 4]) -> Self {
-            A4(unsafe { _mm256_loadu_pd(v.as_ptr()) })
+        fn from_array(v: [f64; LANES]) -> Self {
+            unsafe {
+                Avx2(
+                    _mm256_loadu_pd(v.as_ptr()),
+                    _mm256_loadu_pd(v.as_ptr().add(4)),
+                )
+            }
         }
         #[inline(always)]
         unsafe fn load_ptr(p: *const f64) -> Self {
-            A4(unsafe { _mm256_loadu_pd(p) })
+            unsafe { Avx2(_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4))) }
         }
         #[inline(always)]
         unsafe fn store_ptr(self, p: *mut f64) {
-            unsafe { _mm256_storeu_pd(p, self.0) }
+            unsafe {
+                _mm256_storeu_pd(p, self.0);
+                _mm256_storeu_pd(p.add(4), self.1);
+            }
+        }
+        type Mask = (__m256d, __m256d);
+        #[inline(always)]
+        fn eq(a: Self, b: Self) -> (__m256d, __m256d) {
+            unsafe {
+                (
+                    _mm256_cmp_pd::<_CMP_EQ_OQ>(a.0, b.0),
+                    _mm256_cmp_pd::<_CMP_EQ_OQ>(a.1, b.1),
+                )
+            }
         }
         #[inline(always)]
-        fn eq_mask(a: Self, b: Self) -> Self {
-            A4(unsafe { _mm256_cmp_pd::<_CMP_EQ_OQ>(a.0, b.0) })
+        fn add_masked(sum: Self, m: (__m256d, __m256d), v: Self) -> Self {
+            unsafe {
+                Avx2(
+                    _mm256_add_pd(sum.0, _mm256_and_pd(m.0, v.0)),
+                    _mm256_add_pd(sum.1, _mm256_and_pd(m.1, v.1)),
+                )
+            }
+        }
+    }
+
+    macro_rules! avx512_op {
+        ($tr:ident, $f:ident, $i:ident) => {
+            impl $tr for Avx512 {
+                type Output = Avx512;
+                #[inline(always)]
+                fn $f(self, o: Avx512) -> Avx512 {
+                    unsafe { Avx512($i(self.0, o.0)) }
+                }
+            }
+        };
+    }
+    avx512_op!(Add, add, _mm512_add_pd);
+    avx512_op!(Sub, sub, _mm512_sub_pd);
+    avx512_op!(Mul, mul, _mm512_mul_pd);
+
+    impl Default for Avx512 {
+        #[inline(always)]
+        fn default() -> Self {
+            unsafe { Avx512(_mm512_setzero_pd()) }
+        }
+    }
+    impl Neg for Avx512 {
+        type Output = Avx512;
+        #[inline(always)]
+        fn neg(self) -> Avx512 {
+            unsafe {
+                let s = _mm512_castpd_si512(_mm512_set1_pd(-0.0));
+                Avx512(_mm512_castsi512_pd(_mm512_xor_si512(
+                    _mm512_castpd_si512(self.0),
+                    s,
+                )))
+            }
+        }
+    }
+    impl Lanes for Avx512 {
+        #[inline(always)]
+        fn splat(v: f64) -> Self {
+            unsafe { Avx512(_mm512_set1_pd(v)) }
         }
         #[inline(always)]
-        fn and(mask: Self, v: Self) -> Self {
-            A4(unsafe { _mm256_and_pd(mask.0, v.0) })
+        fn sqrt(self) -> Self {
+            unsafe { Avx512(_mm512_sqrt_pd(self.0)) }
+        }
+        #[inline(always)]
+        fn max_c(self, c: f64) -> Self {
+            // VMAXPD(a, b) = a > b ? a : b, as MAXPD.
+            unsafe { Avx512(_mm512_max_pd(self.0, _mm512_set1_pd(c))) }
+        }
+        #[inline(always)]
+        fn recip(self) -> Self {
+            unsafe { Avx512(_mm512_div_pd(_mm512_set1_pd(1.0), self.0)) }
+        }
+        #[inline(always)]
+        fn gt_mask(self, o: Self) -> u32 {
+            unsafe { u32::from(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn select_pos(cond: Self, a: Self, b: Self) -> Self {
+            unsafe {
+                let m = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(cond.0, _mm512_setzero_pd());
+                Avx512(_mm512_mask_blend_pd(m, b.0, a.0))
+            }
+        }
+        #[inline(always)]
+        fn to_array(self) -> [f64; LANES] {
+            let mut v = [0.0; LANES];
+            unsafe { _mm512_storeu_pd(v.as_mut_ptr(), self.0) };
+            v
+        }
+        #[inline(always)]
+        fn from_array(v: [f64; LANES]) -> Self {
+            unsafe { Avx512(_mm512_loadu_pd(v.as_ptr())) }
+        }
+        #[inline(always)]
+        unsafe fn load_ptr(p: *const f64) -> Self {
+            unsafe { Avx512(_mm512_loadu_pd(p)) }
+        }
+        #[inline(always)]
+        unsafe fn store_ptr(self, p: *mut f64) {
+            unsafe { _mm512_storeu_pd(p, self.0) }
+        }
+        #[inline(always)]
+        fn decode(
+            codes: &[[u8; CORNERS]; LANES],
+            inv_count: &[f64; 16],
+        ) -> ([Self; CORNERS], [Self; CORNERS]) {
+            // Lane l's 8 codes are one u64 (byte q = slot q); both look-ups are permutations of
+            // 16-entry tables (labels 0..=8 as numbers, inv_count), so the values are exact.
+            unsafe {
+                let v = _mm512_loadu_si512(codes.as_ptr().cast());
+                let numbers: [f64; 16] = std::array::from_fn(|i| i as f64);
+                let (n0, n1) = (
+                    _mm512_loadu_pd(numbers.as_ptr()),
+                    _mm512_loadu_pd(numbers.as_ptr().add(8)),
+                );
+                let (i0, i1) = (
+                    _mm512_loadu_pd(inv_count.as_ptr()),
+                    _mm512_loadu_pd(inv_count.as_ptr().add(8)),
+                );
+                let nib = _mm512_set1_epi64(15);
+                let mut lab = [Avx512(_mm512_setzero_pd()); CORNERS];
+                let mut inv = [Avx512(_mm512_setzero_pd()); CORNERS];
+                for q in 0..CORNERS {
+                    let b = _mm512_srlv_epi64(v, _mm512_set1_epi64(8 * q as i64));
+                    let label = _mm512_and_si512(b, nib);
+                    let count = _mm512_and_si512(_mm512_srli_epi64::<4>(b), nib);
+                    lab[q] = Avx512(_mm512_permutex2var_pd(n0, label, n1));
+                    inv[q] = Avx512(_mm512_permutex2var_pd(i0, count, i1));
+                }
+                (lab, inv)
+            }
+        }
+        type Mask = __mmask8;
+        #[inline(always)]
+        fn eq(a: Self, b: Self) -> __mmask8 {
+            unsafe { _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a.0, b.0) }
+        }
+        #[inline(always)]
+        fn add_masked(sum: Self, m: __mmask8, v: Self) -> Self {
+            unsafe { Avx512(_mm512_mask_add_pd(sum.0, m, sum.0, v.0)) }
         }
     }
 }
@@ -648,12 +866,27 @@ fn ring_base(lay: &Layout, pencil: usize) -> usize {
 /// Runs the fused pass over node slow rows `rows` (see the module docs).
 pub(crate) fn run(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch) {
     #[cfg(target_arch = "x86_64")]
-    if crate::world::avx2_available() {
-        // SAFETY: AVX2 was detected at run time.
-        unsafe { run_avx2(pass, rows, scratch) };
-        return;
+    match crate::world::simd_level() {
+        crate::world::Simd::Avx512 => {
+            // SAFETY: AVX-512F was detected at run time.
+            unsafe { run_avx512(pass, rows, scratch) };
+            return;
+        }
+        crate::world::Simd::Avx2 => {
+            // SAFETY: AVX2 was detected at run time.
+            unsafe { run_avx2(pass, rows, scratch) };
+            return;
+        }
+        crate::world::Simd::Portable => {}
     }
-    run_body::<V4>(pass, rows, scratch);
+    run_body::<Portable>(pass, rows, scratch);
+}
+
+/// The same code compiled with AVX-512F enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn run_avx512(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch) {
+    run_body::<Avx512>(pass, rows, scratch);
 }
 
 /// The same code compiled with AVX2 enabled. No FMA: results are bit-identical to the portable
@@ -661,7 +894,7 @@ pub(crate) fn run(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn run_avx2(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch) {
-    run_body::<A4>(pass, rows, scratch);
+    run_body::<Avx2>(pass, rows, scratch);
 }
 
 #[inline(always)]
@@ -739,7 +972,7 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
     let base = js * lay.nmid + km;
     let cell_row = (js * lay.cells[lay.mid] + km) * lay.lp;
     let x = pass.x;
-    // Every row read or written below, checked once: blocks start at i0 ≤ lp − 4.
+    // Every row read or written below, checked once: blocks start at i0 ≤ lp − LANES.
     let (n, st) = (lay.lp, lay.stride);
     let mut xr = [std::ptr::null::<f64>(); CORNERS * 3];
     let mut xpr = [std::ptr::null::<f64>(); CORNERS * 3];
@@ -754,11 +987,11 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
             fr[q * 3 + a] = row_ptr_mut(ring, rb + (q * 3 + a) * st + ORIGIN + (q & 1), n);
         }
     }
-    for i0 in (0..lay.cells[0]).step_by(4) {
+    for i0 in (0..lay.cells[0]).step_by(LANES) {
         let mut p: Rows<L> = [L::default(); CORNERS * 3];
         let mut dv: Rows<L> = [L::default(); CORNERS * 3];
         for r in 0..CORNERS * 3 {
-            // SAFETY: i0 + 4 ≤ lp, the checked length of every row. x[n−1] is read only: a
+            // SAFETY: i0 + LANES ≤ lp, the checked length of every row. x[n−1] is read only: a
             // slot's x[n−1] is overwritten only after every entity of the part around its node
             // has read it (pass order), and never during the pass in the rows that neighbouring
             // parts share (deferred rows).
@@ -773,9 +1006,9 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
             unsafe { f[r].store_ptr(fr[r].add(i0)) };
         }
         if let (true, Some(out)) = (publish, pass.out.as_ref()) {
-            let ids = &pass.cell_mass[cell_row + i0..cell_row + i0 + 4];
-            let rows: [[f64; 4]; CORNERS * 3] = p.map(L::to_array);
-            for l in 0..4 {
+            let ids = &pass.cell_mass[cell_row + i0..cell_row + i0 + LANES];
+            let rows: [[f64; LANES]; CORNERS * 3] = p.map(L::to_array);
+            for l in 0..LANES {
                 let m0 = ids[l];
                 if m0 == NONE {
                     continue;
@@ -831,7 +1064,7 @@ fn node_pencil<L: Lanes>(
     let two = L::splat(2.0);
     let rb = ring_base(lay, pencil);
     let (n, st) = (lay.lp, lay.stride);
-    // Every row read or written below, checked once: groups start at i0 ≤ lp − 4.
+    // Every row read or written below, checked once: groups start at i0 ≤ lp − LANES.
     let mut sensors = [(
         0usize,
         std::ptr::null::<f64>(),
@@ -864,13 +1097,13 @@ fn node_pencil<L: Lanes>(
     let xr = row_ptr(x, pencil * pencil_block(lay), pencil_block(lay));
     let fr = row_ptr(ring, rb, pencil_block(lay));
     let [ncx, _, _] = lay.cells;
-    for i0 in (0..=ncx).step_by(4) {
+    for i0 in (0..=ncx).step_by(LANES) {
         let dn0 = pencil * lay.lp + i0;
         // 1. Sensors at x[n].
-        let mut tripped = [0u16; 4];
+        let mut tripped = [0u16; LANES];
         let mut any = 0u32;
         for &(ds, tp, pa, pb) in &sensors[..ns_count] {
-            // SAFETY: i0 + 4 ≤ lp and the rows were checked for lp (+ 2 strides).
+            // SAFETY: i0 + LANES ≤ lp and the rows were checked for lp (+ 2 strides).
             let (thr, d0, d1, d2) = unsafe {
                 (
                     L::load_ptr(tp.add(i0)),
@@ -883,7 +1116,7 @@ fn node_pencil<L: Lanes>(
             let m = l2.gt_mask(thr);
             if m != 0 {
                 any |= m;
-                for l in 0..4 {
+                for l in 0..LANES {
                     if m & (1 << l) != 0 {
                         tripped[l] |= 1 << ds;
                     }
@@ -891,13 +1124,13 @@ fn node_pencil<L: Lanes>(
             }
         }
         // 2. Union codes, after this step's splits.
-        let mut codes = [[0u8; CORNERS]; 4];
-        for l in 0..4 {
+        let mut codes = [[0u8; CORNERS]; LANES];
+        for l in 0..LANES {
             let c = &pass.codes[(dn0 + l) * CORNERS..(dn0 + l + 1) * CORNERS];
             codes[l].copy_from_slice(c);
         }
         if any != 0 {
-            for l in 0..4 {
+            for l in 0..LANES {
                 if tripped[l] != 0 {
                     let dn = dn0 + l;
                     codes[l] = split_codes(pass, dn, tripped[l]);
@@ -908,46 +1141,39 @@ fn node_pencil<L: Lanes>(
         // 3. Summed force per union → acceleration per slot. Every slot sums the forces of its
         // union's slots in descending corner order (= ascending mass id), adding exact zeros for
         // the others, so all the masses of a union get bit-identical accelerations.
-        let mut lab = [L::default(); CORNERS];
-        let mut inv = [L::default(); CORNERS];
-        let mut real = [L::default(); CORNERS];
-        for q in 0..CORNERS {
-            let mut lv = [0.0; 4];
-            let mut iv = [0.0; 4];
-            let mut rv = [0.0; 4];
-            for l in 0..4 {
-                let c = codes[l][q];
-                lv[l] = f64::from(c & 15);
-                iv[l] = pass.inv_count[usize::from(c >> 4)];
-                rv[l] = if c & 15 == EMPTY { 0.0 } else { 1.0 };
-            }
-            lab[q] = L::from_array(lv);
-            inv[q] = L::from_array(iv);
-            real[q] = L::from_array(rv);
-        }
+        // Labels as numbers, and 1 / union mass (0 for an empty slot) per slot.
+        let (lab, inv) = L::decode(&codes, &pass.inv_count);
         let mut f: Rows<L> = [L::default(); CORNERS * 3];
         for r in 0..CORNERS * 3 {
-            // SAFETY: i0 + 4 ≤ lp within every row of the checked ring block.
+            // SAFETY: i0 + LANES ≤ lp within every row of the checked ring block.
             f[r] = unsafe { L::load_ptr(fr.add(r * st + ORIGIN + i0)) };
         }
         let mut acc = [L::default(); CORNERS * 3];
+        // same[q][q2]: the 28 distinct pairs, computed once (the relation is symmetric).
+        let mut same = [[L::eq(lab[0], lab[0]); CORNERS]; CORNERS];
+        for q in 0..CORNERS {
+            for q2 in q..CORNERS {
+                let m = L::eq(lab[q], lab[q2]);
+                same[q][q2] = m;
+                same[q2][q] = m;
+            }
+        }
         for q in 0..CORNERS {
             let mut sum = [L::default(); 3];
             for q2 in (0..CORNERS).rev() {
-                let same = L::eq_mask(lab[q], lab[q2]);
                 for a in 0..3 {
-                    sum[a] = sum[a] + L::and(same, f[q2 * 3 + a]);
+                    sum[a] = L::add_masked(sum[a], same[q][q2], f[q2 * 3 + a]);
                 }
             }
             for a in 0..3 {
                 let g = L::splat(pass.gravity[a]);
-                acc[q * 3 + a] = L::select_pos(real[q], sum[a] * inv[q] + g, L::default());
+                acc[q * 3 + a] = L::select_pos(inv[q], sum[a] * inv[q] + g, L::default());
             }
         }
         // 4. x[n+1] = 2·x[n] − x[n−1] + a·Δt².
         for r in 0..CORNERS * 3 {
             let j = r * st + ORIGIN + i0;
-            // SAFETY: i0 + 4 ≤ lp within every row of the checked pencil blocks; `dst` is this
+            // SAFETY: i0 + LANES ≤ lp within every row of the checked pencil blocks; `dst` is this
             // part's own (or its side buffer), `old` is not written by anyone during the pass.
             unsafe {
                 let next = two * L::load_ptr(xr.add(j)) - L::load_ptr(optr.add(j)) + acc[r] * dt2;
@@ -968,13 +1194,13 @@ fn clamp_group(
     pass: &Pass<'_>,
     pencil: usize,
     i0: usize,
-    codes: &[[u8; CORNERS]; 4],
+    codes: &[[u8; CORNERS]; LANES],
     dst: &mut [f64],
 ) {
     let lay = pass.lay;
     let (ns, nm) = (pencil / lay.nmid, pencil % lay.nmid);
     let base = pencil * pencil_block(lay);
-    for l in 0..4 {
+    for l in 0..LANES {
         let c = pass.clamp[pencil * lay.lp + i0 + l];
         if c == NONE {
             continue;

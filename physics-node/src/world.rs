@@ -1037,21 +1037,34 @@ fn set3(v: &mut [f64], i: usize, stride: usize, p: [f64; 3]) {
     v[i + 2 * stride] = p[2];
 }
 
-/// Whether the kernel may use AVX2 (detected once; results are bit-identical either way).
-/// `PHYSICS_NODE_PORTABLE=1` forces the portable kernel, to compare.
-pub(crate) fn avx2_available() -> bool {
-    static AVX2: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *AVX2.get_or_init(|| {
-        if std::env::var_os("PHYSICS_NODE_PORTABLE").is_some() {
-            return false;
-        }
+/// The vector instructions the step uses (detected once; results are bit-identical whichever).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Simd {
+    /// No vector extension beyond the target's baseline.
+    Portable,
+    /// x86_64 AVX2.
+    Avx2,
+    /// x86_64 AVX-512F.
+    Avx512,
+}
+
+/// The vector instructions of this machine. `PHYSICS_NODE_SIMD=portable|avx2` caps them, to
+/// compare (results are identical).
+pub(crate) fn simd_level() -> Simd {
+    static LEVEL: std::sync::OnceLock<Simd> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        let cap = std::env::var("PHYSICS_NODE_SIMD").unwrap_or_default();
         #[cfg(target_arch = "x86_64")]
         {
-            std::arch::is_x86_feature_detected!("avx2")
+            if cap != "portable" && cap != "avx2" && std::arch::is_x86_feature_detected!("avx512f")
+            {
+                return Simd::Avx512;
+            }
+            if cap != "portable" && std::arch::is_x86_feature_detected!("avx2") {
+                return Simd::Avx2;
+            }
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            false
-        }
+        let _ = cap;
+        Simd::Portable
     })
 }
