@@ -212,6 +212,19 @@ pub(crate) trait Lanes:
         }
         (lab, inv)
     }
+    /// The 24 rows (corner × coordinate) of a block as f32, regrouped per lane (entity): lane
+    /// `l`'s corner positions in mass order, ready to publish.
+    #[inline(always)]
+    fn to_f32_by_lane(rows: &[Self; CORNERS * 3]) -> [[f32; CORNERS * 3]; LANES] {
+        let mut out = [[0.0f32; CORNERS * 3]; LANES];
+        for (r, row) in rows.iter().enumerate() {
+            let v = row.to_array();
+            for l in 0..LANES {
+                out[l][r] = v[l] as f32;
+            }
+        }
+        out
+    }
     /// Per lane, whether `a == b`.
     type Mask: Copy;
     fn eq(a: Self, b: Self) -> Self::Mask;
@@ -359,6 +372,50 @@ mod simd {
     use std::arch::x86_64::*;
     use std::ops::{Add, Mul, Neg, Sub};
 
+    /// Rows of 8 f32 lanes → per lane, the 24 rows: three 8 × 8 transposes.
+    ///
+    /// # Safety
+    /// AVX is available.
+    #[inline(always)]
+    unsafe fn by_lane(f: &[__m256; CORNERS * 3]) -> [[f32; CORNERS * 3]; LANES] {
+        let mut out = [[0.0f32; CORNERS * 3]; LANES];
+        for g in 0..3 {
+            let r = &f[g * 8..g * 8 + 8];
+            unsafe {
+                let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+                let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+                let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+                let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+                let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+                let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+                let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+                let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+                let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+                let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+                let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+                let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+                let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+                let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+                let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+                let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+                let lanes = [
+                    _mm256_permute2f128_ps::<0x20>(u0, u4),
+                    _mm256_permute2f128_ps::<0x20>(u1, u5),
+                    _mm256_permute2f128_ps::<0x20>(u2, u6),
+                    _mm256_permute2f128_ps::<0x20>(u3, u7),
+                    _mm256_permute2f128_ps::<0x31>(u0, u4),
+                    _mm256_permute2f128_ps::<0x31>(u1, u5),
+                    _mm256_permute2f128_ps::<0x31>(u2, u6),
+                    _mm256_permute2f128_ps::<0x31>(u3, u7),
+                ];
+                for (l, v) in lanes.iter().enumerate() {
+                    _mm256_storeu_ps(out[l].as_mut_ptr().add(g * 8), *v);
+                }
+            }
+        }
+        out
+    }
+
     macro_rules! avx2_op {
         ($tr:ident, $f:ident, $i:ident) => {
             impl $tr for Avx2 {
@@ -462,6 +519,13 @@ mod simd {
                 _mm256_storeu_pd(p, self.0);
                 _mm256_storeu_pd(p.add(4), self.1);
             }
+        }
+        #[inline(always)]
+        fn to_f32_by_lane(rows: &[Self; CORNERS * 3]) -> [[f32; CORNERS * 3]; LANES] {
+            let f: [__m256; CORNERS * 3] = std::array::from_fn(|r| unsafe {
+                _mm256_set_m128(_mm256_cvtpd_ps(rows[r].1), _mm256_cvtpd_ps(rows[r].0))
+            });
+            unsafe { by_lane(&f) }
         }
         type Mask = (__m256d, __m256d);
         #[inline(always)]
@@ -595,6 +659,12 @@ mod simd {
                 }
                 (lab, inv)
             }
+        }
+        #[inline(always)]
+        fn to_f32_by_lane(rows: &[Self; CORNERS * 3]) -> [[f32; CORNERS * 3]; LANES] {
+            let f: [__m256; CORNERS * 3] =
+                std::array::from_fn(|r| unsafe { _mm512_cvtpd_ps(rows[r].0) });
+            unsafe { by_lane(&f) }
         }
         type Mask = __mmask8;
         #[inline(always)]
@@ -1007,7 +1077,7 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
         }
         if let (true, Some(out)) = (publish, pass.out.as_ref()) {
             let ids = &pass.cell_mass[cell_row + i0..cell_row + i0 + LANES];
-            let rows: [[f64; LANES]; CORNERS * 3] = p.map(L::to_array);
+            let per_lane = L::to_f32_by_lane(&p);
             for l in 0..LANES {
                 let m0 = ids[l];
                 if m0 == NONE {
@@ -1016,12 +1086,9 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
                 // SAFETY: the masses of this part's own entity rows (only the part that owns a
                 // row publishes it).
                 let dst = unsafe { out.slice(m0 as usize..m0 as usize + CORNERS) };
+                let v = &per_lane[l];
                 for q in 0..CORNERS {
-                    dst[q].write(Position::new(
-                        rows[q * 3][l] as f32,
-                        rows[q * 3 + 1][l] as f32,
-                        rows[q * 3 + 2][l] as f32,
-                    ));
+                    dst[q].write(Position::new(v[q * 3], v[q * 3 + 1], v[q * 3 + 2]));
                 }
             }
         }

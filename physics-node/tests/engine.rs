@@ -516,3 +516,35 @@ fn the_ground_holds_a_falling_block() {
     let ke = w.kinetic_energy();
     assert!(ke < 1e-7, "at rest, kinetic energy {ke}");
 }
+
+#[test]
+fn step_publishing_writes_every_mass_position_of_the_step() {
+    use common::payload::Position;
+    use std::mem::MaybeUninit;
+    // A holed shape (ghost cells inside the box) that cracks, on 1 and 2 threads.
+    let mut p = PhysicsParameters::boxed([13, 6, 3]);
+    p.mask = VoxelMask::from_fn([13, 6, 3], |i, j, k| (i * 7 + j * 3 + k) % 11 != 0);
+    p.thresholds.strain = 0.002;
+    p.initial_velocities = vec![InitialVelocity {
+        centre: [0.06, 0.03, 0.0],
+        radius: 0.03,
+        velocity: [0.0, 0.0, 2.0],
+        smooth: false,
+    }];
+    for threads in [1, 2] {
+        let mut w = World::new(&p).unwrap();
+        w.set_threads(threads);
+        let mut out = vec![MaybeUninit::<Position>::uninit(); w.mass_count()];
+        let mut events = 0;
+        for _ in 0..60 {
+            let expected: Vec<Position> = (0..w.mass_count()).map(|m| w.position_f32(m)).collect();
+            events += w.step_publishing(&mut out).len();
+            for (m, o) in out.iter().enumerate() {
+                // SAFETY: `step_publishing` writes every element (checked here).
+                let got = unsafe { o.assume_init() };
+                assert_eq!(got, expected[m], "mass {m}, {threads} threads");
+            }
+        }
+        assert!(events > 0, "the test must cover splits");
+    }
+}
