@@ -169,11 +169,18 @@ pub(crate) trait Lanes:
     Copy + Default + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self>
 {
     fn splat(v: f64) -> Self;
-    fn sqrt(self) -> Self;
+    /// `f64(1 / √f32(v))` per lane, in f32 arithmetic (the seed of [`Lanes::inv_sqrt`]).
+    fn rsqrt_seed(self) -> Self;
+    /// [`crate::world::inv_sqrt`] per lane, with the same operations in the same order.
+    #[inline(always)]
+    fn inv_sqrt(q: Self) -> Self {
+        let (half, three_halves) = (Self::splat(0.5), Self::splat(1.5));
+        let y0 = q.rsqrt_seed();
+        let y1 = y0 * (three_halves - half * q * y0 * y0);
+        y1 * (three_halves - half * q * y1 * y1)
+    }
     /// `if v > c { v } else { c }` per lane.
     fn max_c(self, c: f64) -> Self;
-    /// `1 / v` per lane.
-    fn recip(self) -> Self;
     /// Bit `l` set where lane `l` of `self` > `o`.
     fn gt_mask(self, o: Self) -> u32;
     /// `a` where `cond > 0`, else `b`, per lane.
@@ -185,6 +192,11 @@ pub(crate) trait Lanes:
     /// # Safety
     /// `p..p + LANES` is readable.
     unsafe fn load_ptr(p: *const f64) -> Self;
+    /// Elements `p..p + LANES` of f32s, widened (exactly).
+    ///
+    /// # Safety
+    /// `p..p + LANES` is readable.
+    unsafe fn load_f32_ptr(p: *const f32) -> Self;
     /// Into elements `p..p + LANES`.
     ///
     /// # Safety
@@ -254,16 +266,12 @@ impl Lanes for Portable {
         Self([v; LANES])
     }
     #[inline(always)]
-    fn sqrt(self) -> Self {
-        Self(self.0.map(f64::sqrt))
+    fn rsqrt_seed(self) -> Self {
+        Self(self.0.map(crate::world::rsqrt_seed))
     }
     #[inline(always)]
     fn max_c(self, c: f64) -> Self {
         Self(self.0.map(|v| if v > c { v } else { c }))
-    }
-    #[inline(always)]
-    fn recip(self) -> Self {
-        Self(self.0.map(|v| 1.0 / v))
     }
     #[inline(always)]
     fn gt_mask(self, o: Self) -> u32 {
@@ -293,6 +301,11 @@ impl Lanes for Portable {
     unsafe fn load_ptr(p: *const f64) -> Self {
         // SAFETY: readable (the caller's contract); the array has no alignment beyond f64's.
         Self(unsafe { p.cast::<[f64; LANES]>().read() })
+    }
+    #[inline(always)]
+    unsafe fn load_f32_ptr(p: *const f32) -> Self {
+        // SAFETY: readable (the caller's contract).
+        Self(unsafe { p.cast::<[f32; LANES]>().read() }.map(f64::from))
     }
     #[inline(always)]
     unsafe fn store_ptr(self, p: *mut f64) {
@@ -453,8 +466,15 @@ mod simd {
             unsafe { Avx2(_mm256_set1_pd(v), _mm256_set1_pd(v)) }
         }
         #[inline(always)]
-        fn sqrt(self) -> Self {
-            unsafe { Avx2(_mm256_sqrt_pd(self.0), _mm256_sqrt_pd(self.1)) }
+        fn rsqrt_seed(self) -> Self {
+            unsafe {
+                let f = _mm256_set_m128(_mm256_cvtpd_ps(self.1), _mm256_cvtpd_ps(self.0));
+                let y = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(f));
+                Avx2(
+                    _mm256_cvtps_pd(_mm256_castps256_ps128(y)),
+                    _mm256_cvtps_pd(_mm256_extractf128_ps::<1>(y)),
+                )
+            }
         }
         #[inline(always)]
         fn max_c(self, c: f64) -> Self {
@@ -462,13 +482,6 @@ mod simd {
             unsafe {
                 let c = _mm256_set1_pd(c);
                 Avx2(_mm256_max_pd(self.0, c), _mm256_max_pd(self.1, c))
-            }
-        }
-        #[inline(always)]
-        fn recip(self) -> Self {
-            unsafe {
-                let one = _mm256_set1_pd(1.0);
-                Avx2(_mm256_div_pd(one, self.0), _mm256_div_pd(one, self.1))
             }
         }
         #[inline(always)]
@@ -512,6 +525,15 @@ mod simd {
         #[inline(always)]
         unsafe fn load_ptr(p: *const f64) -> Self {
             unsafe { Avx2(_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4))) }
+        }
+        #[inline(always)]
+        unsafe fn load_f32_ptr(p: *const f32) -> Self {
+            unsafe {
+                Avx2(
+                    _mm256_cvtps_pd(_mm_loadu_ps(p)),
+                    _mm256_cvtps_pd(_mm_loadu_ps(p.add(4))),
+                )
+            }
         }
         #[inline(always)]
         unsafe fn store_ptr(self, p: *mut f64) {
@@ -588,17 +610,17 @@ mod simd {
             unsafe { Avx512(_mm512_set1_pd(v)) }
         }
         #[inline(always)]
-        fn sqrt(self) -> Self {
-            unsafe { Avx512(_mm512_sqrt_pd(self.0)) }
+        fn rsqrt_seed(self) -> Self {
+            unsafe {
+                let f = _mm512_cvtpd_ps(self.0);
+                let y = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(f));
+                Avx512(_mm512_cvtps_pd(y))
+            }
         }
         #[inline(always)]
         fn max_c(self, c: f64) -> Self {
             // VMAXPD(a, b) = a > b ? a : b, as MAXPD.
             unsafe { Avx512(_mm512_max_pd(self.0, _mm512_set1_pd(c))) }
-        }
-        #[inline(always)]
-        fn recip(self) -> Self {
-            unsafe { Avx512(_mm512_div_pd(_mm512_set1_pd(1.0), self.0)) }
         }
         #[inline(always)]
         fn gt_mask(self, o: Self) -> u32 {
@@ -624,6 +646,10 @@ mod simd {
         #[inline(always)]
         unsafe fn load_ptr(p: *const f64) -> Self {
             unsafe { Avx512(_mm512_loadu_pd(p)) }
+        }
+        #[inline(always)]
+        unsafe fn load_f32_ptr(p: *const f32) -> Self {
+            unsafe { Avx512(_mm512_cvtps_pd(_mm256_loadu_ps(p))) }
         }
         #[inline(always)]
         unsafe fn store_ptr(self, p: *mut f64) {
@@ -719,8 +745,9 @@ fn pair<L: Lanes>(
     let d = [p[a] - p[b], p[a + 1] - p[b + 1], p[a + 2] - p[b + 2]];
     let dd = [dv[a] - dv[b], dv[a + 1] - dv[b + 1], dv[a + 2] - dv[b + 2]];
     let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-    let l = l2.sqrt().max_c(1e-300);
-    let inv = l.recip();
+    let q = l2.max_c(crate::world::MIN_SQUARED_LENGTH);
+    let inv = L::inv_sqrt(q);
+    let l = q * inv;
     let u = [d[0] * inv, d[1] * inv, d[2] * inv];
     let m = -(L::splat(k) * (l - L::splat(l0))
         + L::splat(z_dt) * (dd[0] * u[0] + dd[1] * u[1] + dd[2] * u[2]));
@@ -859,7 +886,7 @@ pub(crate) struct Pass<'a> {
     /// Positions `x[n−1]`, overwritten with `x[n+1]` node by node.
     pub xp: Shared<f64>,
     /// Squared trip distance per dense node and duplet slot (+∞: no duplet, or inactive).
-    pub thr: &'a [f64],
+    pub thr: &'a [f32],
     /// Union codes per dense node and slot.
     pub codes: &'a [u8],
     /// Per dense node: clamp index, or NONE.
@@ -1134,7 +1161,7 @@ fn node_pencil<L: Lanes>(
     // Every row read or written below, checked once: groups start at i0 ≤ lp − LANES.
     let mut sensors = [(
         0usize,
-        std::ptr::null::<f64>(),
+        std::ptr::null::<f32>(),
         std::ptr::null::<f64>(),
         std::ptr::null::<f64>(),
     ); DUP_SLOTS];
@@ -1150,7 +1177,7 @@ fn node_pencil<L: Lanes>(
             let ib = (lay.row(pb, c, 0) as isize + ob) as usize;
             sensors[ns_count] = (
                 ds,
-                row_ptr(pass.thr, lay.thr_row(pencil, ds), n),
+                pass.thr[lay.thr_row(pencil, ds)..lay.thr_row(pencil, ds) + n].as_ptr(),
                 row_ptr(x, ia, 2 * st + n),
                 row_ptr(x, ib, 2 * st + n),
             );
@@ -1173,7 +1200,7 @@ fn node_pencil<L: Lanes>(
             // SAFETY: i0 + LANES ≤ lp and the rows were checked for lp (+ 2 strides).
             let (thr, d0, d1, d2) = unsafe {
                 (
-                    L::load_ptr(tp.add(i0)),
+                    L::load_f32_ptr(tp.add(i0)),
                     L::load_ptr(pa.add(i0)) - L::load_ptr(pb.add(i0)),
                     L::load_ptr(pa.add(i0 + st)) - L::load_ptr(pb.add(i0 + st)),
                     L::load_ptr(pa.add(i0 + 2 * st)) - L::load_ptr(pb.add(i0 + 2 * st)),

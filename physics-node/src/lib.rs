@@ -84,5 +84,6 @@ pub mod world;
 pub use model::{DupletSet, VoxelMask, node_components};
 pub use params::*;
 pub use world::{
-    BuildError, PhysicsCounters, StabilityReport, World, interaction_force, stability, verlet,
+    BuildError, MIN_SQUARED_LENGTH, PhysicsCounters, StabilityReport, World, interaction_force,
+    inv_sqrt, rsqrt_seed, stability, verlet,
 };

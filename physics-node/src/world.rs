@@ -86,18 +86,44 @@ impl StabilityReport {
     }
 }
 
+/// Squared interaction lengths are clamped to at least this (m²) before [`inv_sqrt`]: a
+/// zero-length interaction has no axis, and its force comes out as 0.
+pub const MIN_SQUARED_LENGTH: f64 = 1e-30;
+
+/// `f64(1 / √f32(q))`: an estimate to about 1e-7, in f32 arithmetic (IEEE, correctly rounded, so
+/// the same everywhere).
+#[inline(always)]
+pub fn rsqrt_seed(q: f64) -> f64 {
+    f64::from(1.0f32 / (q as f32).sqrt())
+}
+
+/// `1/√q` for `q` ≥ [`MIN_SQUARED_LENGTH`], as the interaction kernel computes it: [`rsqrt_seed`]
+/// refined by two Newton steps in f64, `y ← y·(1.5 − 0.5·q·y²)`. Relative error a few f64 ulps;
+/// only plain IEEE operations (no square root or division in f64, no fused multiply-add), so every
+/// build and SIMD level gives the same bits.
+#[inline(always)]
+pub fn inv_sqrt(q: f64) -> f64 {
+    let y0 = rsqrt_seed(q);
+    let y1 = y0 * (1.5 - 0.5 * q * y0 * y0);
+    y1 * (1.5 - 0.5 * q * y1 * y1)
+}
+
 /// The spring-damper force on mass `a` of an interaction between `a` and `b` (the force on `b` is its
 /// opposite), directed along the axis.
 ///
 /// `d = x_a − x_b`, `dd = (x_a − x_a[n−1]) − (x_b − x_b[n−1])` (the relative displacement over the last
 /// step, i.e. relative velocity · Δt), `k` stiffness N/m, `z_dt = z/Δt` with `z` in N·s/m, `l0` rest
-/// length. `F_a = −(k(|d| − l0) + z·(v_rel·u))·u`, `u = d/|d|`.
+/// length. `F_a = −(k(|d| − l0) + z·(v_rel·u))·u`, `u = d/|d|`, with `1/|d|` from [`inv_sqrt`].
 #[inline(always)]
 pub fn interaction_force(d: [f64; 3], dd: [f64; 3], k: f64, z_dt: f64, l0: f64) -> [f64; 3] {
     let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-    // A zero-length interaction has no axis; `max` keeps it finite (force 0 · garbage = 0).
-    let l = l2.sqrt().max(1e-300);
-    let inv = 1.0 / l;
+    let q = if l2 > MIN_SQUARED_LENGTH {
+        l2
+    } else {
+        MIN_SQUARED_LENGTH
+    };
+    let inv = inv_sqrt(q);
+    let l = q * inv;
     let u = [d[0] * inv, d[1] * inv, d[2] * inv];
     let m = -(k * (l - l0) + z_dt * (dd[0] * u[0] + dd[1] * u[1] + dd[2] * u[2]));
     [u[0] * m, u[1] * m, u[2] * m]
@@ -137,9 +163,10 @@ pub struct World {
     x: Vec<f64>,
     /// Positions at step n−1; overwritten with n+1 by the pass, then swapped with `x`.
     xp: Vec<f64>,
-    /// Per dense node and duplet slot: squared trip distance of the duplet's sensor; +∞ once
-    /// inactive, or when there is no duplet.
-    thr: Vec<f64>,
+    /// Per dense node and duplet slot: squared trip distance of the duplet's sensor, rounded up
+    /// to f32 (half the memory traffic; a sensor trips when the f64 squared distance exceeds it);
+    /// +∞ once inactive, or when there is no duplet.
+    thr: Vec<f32>,
     /// Per dense node and corner slot: the union code (`kernel::code`).
     codes: Vec<u8>,
     /// Per dense node: clamp index, or NONE.
@@ -468,7 +495,7 @@ impl World {
                 dup_strain.push(eps as f32);
             }
         }
-        let mut thr = vec![f64::INFINITY; lay.thr_len()];
+        let mut thr = vec![f32::INFINITY; lay.thr_len()];
         let mut dense_dup = vec![NONE; dense_nodes * DUP_SLOTS];
         let mut dup_thr = vec![0u32; dups];
         for (ent, cell) in s.entity_cells.iter().enumerate() {
@@ -486,7 +513,7 @@ impl World {
                     let ti = lay.thr_row(lay.pencil_of(node), ds) + node[0];
                     dense_dup[dn * DUP_SLOTS + ds] = d;
                     dup_thr[d as usize] = ti as u32;
-                    thr[ti] = dup_threshold2[d as usize];
+                    thr[ti] = f32_at_least(dup_threshold2[d as usize]);
                 }
             }
         }
@@ -708,7 +735,7 @@ impl World {
                 }
                 let d = self.dense_dup[dn as usize * DUP_SLOTS + ds] as usize;
                 self.dup_active[d] = false;
-                self.thr[self.dup_thr[d] as usize] = f64::INFINITY;
+                self.thr[self.dup_thr[d] as usize] = f32::INFINITY;
                 self.counters.active_duplets -= 1;
                 self.counters.inactive_duplets += 1;
             }
@@ -786,7 +813,7 @@ impl World {
             for d in self.s.node_dup_start[n] as usize..self.s.node_dup_start[n + 1] as usize {
                 if self.dup_active[d] && cut(d) {
                     self.dup_active[d] = false;
-                    self.thr[self.dup_thr[d] as usize] = f64::INFINITY;
+                    self.thr[self.dup_thr[d] as usize] = f32::INFINITY;
                     self.counters.active_duplets -= 1;
                     self.counters.inactive_duplets += 1;
                     tripped = true;
@@ -1023,6 +1050,12 @@ impl World {
             reserved: 0,
         }
     }
+}
+
+/// The smallest f32 not below `v`.
+fn f32_at_least(v: f64) -> f32 {
+    let t = v as f32;
+    if f64::from(t) < v { t.next_up() } else { t }
 }
 
 #[inline(always)]
