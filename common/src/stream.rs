@@ -314,9 +314,14 @@ impl<S: StreamSpec> Stream<S> {
             .require(&key, &value)
             .map_err(|e| open_err(format!("{e:?}")))?;
         let q = S::QOS;
+        // Cache-line aligned payloads: writers may fill them with streaming stores, and no element
+        // row straddles a line needlessly.
+        let alignment = Alignment::new(PAYLOAD_ALIGNMENT)
+            .ok_or_else(|| open_err("payload alignment is not a power of two".to_owned()))?;
         let pubsub = node
             .service_builder(&name)
             .publish_subscribe::<[S::Payload]>()
+            .payload_alignment(alignment)
             .user_header::<S::Header>()
             .enable_safe_overflow(q.safe_overflow)
             .history_size(q.history)
@@ -450,6 +455,9 @@ fn existing_version(node: &Node<ipc::Service>, name: &ServiceName) -> String {
         .map(|v| v.to_string())
         .unwrap_or_else(|| "none".to_owned())
 }
+
+/// Alignment (bytes) of every stream's payload in shared memory.
+pub const PAYLOAD_ALIGNMENT: usize = 64;
 
 /// The writing end of a stream.
 pub struct Writer<S: StreamSpec> {
@@ -715,5 +723,21 @@ mod tests {
             TopologyStream::shared_memory_bytes(294_000),
             8 * (32 + 294_000 * 44)
         );
+    }
+
+    #[test]
+    fn loaned_payloads_are_cache_line_aligned() {
+        let run = RunId::unique("stream-align");
+        {
+            let node = run.node("physics").unwrap();
+            let stream = Stream::<EvolutionStream>::open(&node, &run).unwrap();
+            let writer = stream.writer(1000).unwrap();
+            for len in [1, 7, 1000] {
+                let mut loan = writer.loan(len).unwrap();
+                let p = loan.payload_mut().as_ptr() as usize;
+                assert!(p.is_multiple_of(PAYLOAD_ALIGNMENT), "len {len}: {p:#x}");
+            }
+        }
+        crate::run::remove_leftovers(&run);
     }
 }

@@ -68,7 +68,11 @@ fn main() {
             let mut per_state = [0.0f64; 2];
             for (i, split) in [false, true].into_iter().enumerate() {
                 let mut w = world(size, split, t);
-                let mut out = vec![MaybeUninit::<Position>::uninit(); w.mass_count()];
+                // Like a loaned sample (64-byte aligned, see common::stream::PAYLOAD_ALIGNMENT):
+                // the engine streams positions into 32-byte aligned memory.
+                let mut buf = vec![MaybeUninit::<Position>::uninit(); w.mass_count() + 16];
+                let skip = buf.as_ptr().align_offset(64);
+                let out = &mut buf[skip..skip + w.mass_count()];
                 let masses = w.mass_count();
                 let fixed: Option<usize> = std::env::args()
                     .find_map(|a| a.strip_prefix("--steps=").and_then(|n| n.parse().ok()));
@@ -80,16 +84,16 @@ fn main() {
                     (20_000_000 / masses).clamp(200, 5000)
                 };
                 for _ in 0..steps / 10 {
-                    w.step_publishing(&mut out);
+                    w.step_publishing(out);
                 }
                 let cpu = cpu_seconds();
                 let started = Instant::now();
                 for _ in 0..steps {
-                    w.step_publishing(&mut out);
+                    w.step_publishing(out);
                 }
                 let secs = started.elapsed().as_secs_f64();
                 let cpu = cpu_seconds() - cpu;
-                std::hint::black_box(&out);
+                std::hint::black_box(&*out);
                 per_state[i] = secs / steps as f64;
                 println!(
                     "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"{}\",\"masses\":{},\"steps\":{},\"steps_per_second\":{:.1},\"cpu_ms_per_step\":{:.2}}}",

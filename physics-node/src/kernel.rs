@@ -237,6 +237,18 @@ pub(crate) trait Lanes:
         }
         out
     }
+    /// Writes one entity's 8 positions (`v`: x, y, z per corner). The SIMD levels use streaming
+    /// stores when `dst` is 32-byte aligned: the sample is written once and read by other
+    /// processes, so it need not be read into the cache first; [`Lanes::fence`] orders them.
+    #[inline(always)]
+    fn publish(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
+        for q in 0..CORNERS {
+            dst[q].write(Position::new(v[q * 3], v[q * 3 + 1], v[q * 3 + 2]));
+        }
+    }
+    /// Makes the pass's streaming stores visible before it returns.
+    #[inline(always)]
+    fn fence() {}
     /// Per lane, whether `a == b`.
     type Mask: Copy;
     fn eq(a: Self, b: Self) -> Self::Mask;
@@ -382,7 +394,9 @@ mod simd {
     // pointers whose ranges the callers checked (`Lanes::load_ptr`'s contract).
     #![allow(clippy::undocumented_unsafe_blocks)]
     use super::{Avx2, Avx512, CORNERS, LANES, Lanes};
+    use common::payload::Position;
     use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
     use std::ops::{Add, Mul, Neg, Sub};
 
     /// Rows of 8 f32 lanes → per lane, the 24 rows: three 8 × 8 transposes.
@@ -427,6 +441,28 @@ mod simd {
             }
         }
         out
+    }
+
+    /// One entity's 8 positions (96 bytes) with three 32-byte streaming stores when `dst` is
+    /// 32-byte aligned, plain stores otherwise.
+    ///
+    /// # Safety
+    /// AVX is available; `dst` holds 8 positions.
+    #[inline(always)]
+    unsafe fn publish_streaming(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
+        assert_eq!(dst.len(), CORNERS);
+        let p = dst.as_mut_ptr().cast::<f32>();
+        if (p as usize).is_multiple_of(32) {
+            unsafe {
+                for k in 0..3 {
+                    _mm256_stream_ps(p.add(8 * k), _mm256_loadu_ps(v.as_ptr().add(8 * k)));
+                }
+            }
+        } else {
+            for q in 0..CORNERS {
+                dst[q].write(Position::new(v[q * 3], v[q * 3 + 1], v[q * 3 + 2]));
+            }
+        }
     }
 
     macro_rules! avx2_op {
@@ -548,6 +584,14 @@ mod simd {
                 _mm256_set_m128(_mm256_cvtpd_ps(rows[r].1), _mm256_cvtpd_ps(rows[r].0))
             });
             unsafe { by_lane(&f) }
+        }
+        #[inline(always)]
+        fn publish(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
+            unsafe { publish_streaming(dst, v) }
+        }
+        #[inline(always)]
+        fn fence() {
+            unsafe { _mm_sfence() }
         }
         type Mask = (__m256d, __m256d);
         #[inline(always)]
@@ -691,6 +735,14 @@ mod simd {
             let f: [__m256; CORNERS * 3] =
                 std::array::from_fn(|r| unsafe { _mm512_cvtpd_ps(rows[r].0) });
             unsafe { by_lane(&f) }
+        }
+        #[inline(always)]
+        fn publish(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
+            unsafe { publish_streaming(dst, v) }
+        }
+        #[inline(always)]
+        fn fence() {
+            unsafe { _mm_sfence() }
         }
         type Mask = __mmask8;
         #[inline(always)]
@@ -1060,6 +1112,7 @@ fn run_body<L: Lanes>(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch
             }
         }
     }
+    L::fence();
 }
 
 /// Forces (and published positions) of the entity blocks of cell pencil `(js, km)`.
@@ -1113,10 +1166,7 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
                 // SAFETY: the masses of this part's own entity rows (only the part that owns a
                 // row publishes it).
                 let dst = unsafe { out.slice(m0 as usize..m0 as usize + CORNERS) };
-                let v = &per_lane[l];
-                for q in 0..CORNERS {
-                    dst[q].write(Position::new(v[q * 3], v[q * 3 + 1], v[q * 3 + 2]));
-                }
+                L::publish(dst, &per_lane[l]);
             }
         }
     }

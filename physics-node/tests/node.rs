@@ -54,6 +54,16 @@ fn split_events_arrive_in_order_without_gaps_and_end_with_a_marker() {
     let mut last_evolution = None;
     let deadline = Instant::now() + Duration::from_secs(60);
     while !ended && Instant::now() < deadline {
+        // The positions first, then the events: every event the positions count was sent before
+        // them, so it has arrived by the time the batches are drained.
+        let seen = evolution.latest().unwrap().map(|e| {
+            assert_eq!(e.payload().len(), masses);
+            *e.user_header()
+        });
+        let snapshot = unions.latest().unwrap().map(|u| {
+            assert_eq!(u.payload().len(), masses);
+            *u.user_header()
+        });
         while let Some(batch) = splits.receive().unwrap() {
             let h = *batch.user_header();
             assert_eq!(h.first_sequence, next, "no gap");
@@ -69,14 +79,11 @@ fn split_events_arrive_in_order_without_gaps_and_end_with_a_marker() {
                 ended = true;
             }
         }
-        if let Some(u) = unions.latest().unwrap() {
-            assert_eq!(u.payload().len(), masses);
-            assert!(u.user_header().split_events <= next);
+        if let Some(u) = snapshot {
+            assert!(u.split_events <= next);
             snapshots += 1;
         }
-        if let Some(e) = evolution.latest().unwrap() {
-            let h = *e.user_header();
-            assert_eq!(e.payload().len(), masses);
+        if let Some(h) = seen {
             assert!(
                 h.split_events <= next,
                 "positions never run ahead of the events"
