@@ -7,12 +7,12 @@
 //! bijection over the model's bounding box. Positions are stored per **pencil** (a line of nodes
 //! along x, at one (slow, mid) coordinate; slow and mid are y and z, the longer one slow), then per
 //! slot `q`, per coordinate, as a contiguous row over x: `x[((pencil·8 + q)·3 + a)·stride + 4 + i]`.
-//! Rows are padded to a multiple of 4 nodes plus 4 guard elements on each side.
+//! Rows are padded to a multiple of [`LANES`] (8) nodes plus 4 guard elements on each side.
 //!
 //! Then both halves of the step read whole rows:
-//! * an entity block (4 entities along x) reads its corner `q` as the 4-element row of node pencil
+//! * an entity block (8 entities along x) reads its corner `q` as the 8-element row of node pencil
 //!   `entity pencil + offset(q)`, starting at `i + q_x` (an unaligned load);
-//! * a node group (4 nodes along x) reads its slot `q` as an aligned row, and every sensor as rows of
+//! * a node group (8 nodes along x) reads its slot `q` as an aligned row, and every sensor as rows of
 //!   the neighbouring pencils (or elements `i ± 1`).
 //!
 //! Cells of the bounding box without an entity are *ghosts*: their corner slots are at rest, never
@@ -28,7 +28,17 @@
 //! union and integrates `x[n+1] = 2x[n] − x[n−1] + a·Δt²` into the `x[n−1]` array. The ring and the
 //! state of the pencils in flight stay in cache: every mass's state crosses the memory bus once per
 //! step. With several threads each part takes a range of slow rows (and recomputes the forces of
-//! the entity row just before it, so no part waits for another).
+//! the entity row just before it, so no part waits for another; the `x[n+1]` of the rows two parts
+//! share are written after the pass).
+//!
+//! # Arithmetic
+//!
+//! All in f64 except `1/|d|`: an f32 estimate refined by two f64 Newton steps
+//! ([`crate::world::inv_sqrt`]), which avoids the f64 square root and division (the slowest
+//! instructions of the step). Union sums add every slot of the union in descending corner order
+//! (ascending mass id) with masked adds. The pass is generic over [`Lanes`] and compiled for
+//! AVX-512F, AVX2 and portable code; all three do the same IEEE operations in the same order, so
+//! they give the same bits (CI runs the golden digests on each).
 
 use crate::model::{FACE_PLUS, NONE, Structure, node_components};
 use common::lattice::{BODY_DIAGONALS, CORNERS, EDGES};
