@@ -147,6 +147,35 @@ fn golden_digest_pins_determinism() {
     );
 }
 
+/// The f64 state itself (positions and previous positions of every mass, little-endian), which
+/// the f32 published positions can hide: pins the arithmetic of every SIMD level to the last bit.
+#[test]
+fn golden_state_digest_pins_the_f64_arithmetic() {
+    let s = Scenario::load(&scenario_path("small.toml")).unwrap();
+    let mut w = s.build().unwrap();
+    for _ in 0..300 {
+        w.step();
+    }
+    assert_eq!(
+        state_digest(&w),
+        GOLDEN_STATE,
+        "the engine's f64 results changed: if on purpose, update the golden digest"
+    );
+}
+
+/// BLAKE3 (hex) of every mass's f64 position and previous position.
+fn state_digest(w: &World) -> String {
+    let mut h = blake3::Hasher::new();
+    for m in 0..w.mass_count() {
+        for c in w.position(m).into_iter().chain(w.previous_position(m)) {
+            h.update(&c.to_le_bytes());
+        }
+    }
+    h.finalize().to_hex().to_string()
+}
+
+const GOLDEN_STATE: &str = "a75dbd2a2e88dee7b59786be0db39105eca4bacd0b192fbe388d54c926591953";
+
 const GOLDEN_POSITIONS: &str = "dbf57a5526db9f261c6fd24f1ae5cb755d92f346b654d4d26c0b1c3d8dd6b30c";
 const GOLDEN_SPLITS: &str = "dfc41dd4f9b054c40919fa146ab9333404f77a32e361fd2ff214d76078998cb6";
 
@@ -239,7 +268,7 @@ fn results_do_not_depend_on_the_thread_count() {
         let mut w = s.build().unwrap();
         w.set_threads(threads);
         assert_eq!(w.threads(), threads);
-        let d = digests(&mut w, 200);
+        let d = (digests(&mut w, 200), state_digest(&w));
         assert!(w.counters().split_events > 0);
         match &reference {
             None => reference = Some(d),
