@@ -1071,17 +1071,13 @@ fn run_body<L: Lanes>(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch
     for js in rows.start.saturating_sub(1)..rows.end {
         for km in 0..lay.nmid {
             // Ask for what the next pencil reads first (the hardware prefetchers do not follow 48
-            // interleaved rows): the node pencil only the next entity pencil touches, and the
-            // thresholds and codes of the next node pencil.
+            // interleaved rows): the positions of the node pencil only the next entity pencil
+            // touches, and the thresholds and codes of the next node pencil. (Only arrays nobody
+            // writes during the pass: `x[n−1]` may be another part's, mutably borrowed.)
             let next = js * lay.nmid + km + 1;
             let fresh = next + lay.nmid + 1;
             if fresh < lay.pencils() {
                 prefetch(pass.x, fresh * blk..(fresh + 1) * blk);
-                // SAFETY: read only (a hint), see `entity_pencil`.
-                prefetch(
-                    unsafe { pass.xp.get(fresh * blk..(fresh + 1) * blk) },
-                    0..blk,
-                );
             }
             if next < lay.pencils() {
                 prefetch(pass.thr, next * thr_blk..(next + 1) * thr_blk);
