@@ -252,9 +252,7 @@ pub(crate) trait Lanes:
     /// processes, so it need not be read into the cache first; [`Lanes::fence`] orders them.
     #[inline(always)]
     fn publish(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
-        for q in 0..CORNERS {
-            dst[q].write(Position::new(v[q * 3], v[q * 3 + 1], v[q * 3 + 2]));
-        }
+        publish_plain(dst, v);
     }
     /// Makes the pass's streaming stores visible before it returns.
     #[inline(always)]
@@ -265,6 +263,14 @@ pub(crate) trait Lanes:
     /// `sum + v` where `mask`, `sum` elsewhere. (Adding `+0.0` instead would give the same bits:
     /// the pass's sums start at `+0.0` and so are never `−0.0`.)
     fn add_masked(sum: Self, mask: Self::Mask, v: Self) -> Self;
+}
+
+/// One entity's 8 positions (`v`: x, y, z per corner) with plain stores.
+#[inline(always)]
+fn publish_plain(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
+    for q in 0..CORNERS {
+        dst[q].write(Position::new(v[q * 3], v[q * 3 + 1], v[q * 3 + 2]));
+    }
 }
 
 /// Portable lanes: plain arrays.
@@ -403,7 +409,7 @@ mod simd {
     // detected at run time, so their intrinsics are available; loads and stores go through
     // pointers whose ranges the callers checked (`Lanes::load_ptr`'s contract).
     #![allow(clippy::undocumented_unsafe_blocks)]
-    use super::{Avx2, Avx512, CORNERS, LANES, Lanes};
+    use super::{Avx2, Avx512, CORNERS, LANES, Lanes, publish_plain};
     use common::payload::Position;
     use std::arch::x86_64::*;
     use std::mem::MaybeUninit;
@@ -469,10 +475,22 @@ mod simd {
                 }
             }
         } else {
-            for q in 0..CORNERS {
-                dst[q].write(Position::new(v[q * 3], v[q * 3 + 1], v[q * 3 + 2]));
-            }
+            publish_plain(dst, v);
         }
+    }
+
+    /// The streaming [`Lanes::publish`] and its [`Lanes::fence`], for the impls with AVX.
+    macro_rules! streaming_publish {
+        () => {
+            #[inline(always)]
+            fn publish(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
+                unsafe { publish_streaming(dst, v) }
+            }
+            #[inline(always)]
+            fn fence() {
+                unsafe { _mm_sfence() }
+            }
+        };
     }
 
     macro_rules! avx2_op {
@@ -590,19 +608,15 @@ mod simd {
         }
         #[inline(always)]
         fn to_f32_by_lane(rows: &[Self; CORNERS * 3]) -> [[f32; CORNERS * 3]; LANES] {
-            let f: [__m256; CORNERS * 3] = std::array::from_fn(|r| unsafe {
-                _mm256_set_m128(_mm256_cvtpd_ps(rows[r].1), _mm256_cvtpd_ps(rows[r].0))
-            });
-            unsafe { by_lane(&f) }
+            unsafe {
+                let mut f = [_mm256_setzero_ps(); CORNERS * 3];
+                for r in 0..CORNERS * 3 {
+                    f[r] = _mm256_set_m128(_mm256_cvtpd_ps(rows[r].1), _mm256_cvtpd_ps(rows[r].0));
+                }
+                by_lane(&f)
+            }
         }
-        #[inline(always)]
-        fn publish(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
-            unsafe { publish_streaming(dst, v) }
-        }
-        #[inline(always)]
-        fn fence() {
-            unsafe { _mm_sfence() }
-        }
+        streaming_publish!();
         type Mask = (__m256d, __m256d);
         #[inline(always)]
         fn eq(a: Self, b: Self) -> (__m256d, __m256d) {
@@ -718,10 +732,13 @@ mod simd {
             // 16-entry tables (labels 0..=8 as numbers, inv_count), so the values are exact.
             unsafe {
                 let v = _mm512_loadu_si512(codes.as_ptr().cast());
-                let numbers: [f64; 16] = std::array::from_fn(|i| i as f64);
+                const NUMBERS: [f64; 16] = [
+                    0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0,
+                    15.0,
+                ];
                 let (n0, n1) = (
-                    _mm512_loadu_pd(numbers.as_ptr()),
-                    _mm512_loadu_pd(numbers.as_ptr().add(8)),
+                    _mm512_loadu_pd(NUMBERS.as_ptr()),
+                    _mm512_loadu_pd(NUMBERS.as_ptr().add(8)),
                 );
                 let (i0, i1) = (
                     _mm512_loadu_pd(inv_count.as_ptr()),
@@ -742,18 +759,15 @@ mod simd {
         }
         #[inline(always)]
         fn to_f32_by_lane(rows: &[Self; CORNERS * 3]) -> [[f32; CORNERS * 3]; LANES] {
-            let f: [__m256; CORNERS * 3] =
-                std::array::from_fn(|r| unsafe { _mm512_cvtpd_ps(rows[r].0) });
-            unsafe { by_lane(&f) }
+            unsafe {
+                let mut f = [_mm256_setzero_ps(); CORNERS * 3];
+                for r in 0..CORNERS * 3 {
+                    f[r] = _mm512_cvtpd_ps(rows[r].0);
+                }
+                by_lane(&f)
+            }
         }
-        #[inline(always)]
-        fn publish(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
-            unsafe { publish_streaming(dst, v) }
-        }
-        #[inline(always)]
-        fn fence() {
-            unsafe { _mm_sfence() }
-        }
+        streaming_publish!();
         type Mask = __mmask8;
         #[inline(always)]
         fn eq(a: Self, b: Self) -> __mmask8 {
