@@ -171,15 +171,15 @@ impl Layout {
 /// Lanes per vector: entities (or nodes) along x handled together.
 pub(crate) const LANES: usize = 8;
 
-/// [`LANES`] f64 lanes and the few operations the pass needs. Three implementations: [`Portable`]
-/// (plain arrays), and on x86_64 [`Avx2`] (two 256-bit registers) and [`Avx512`] (one 512-bit
-/// register), chosen at run time. All do the same IEEE operations in the same order (no fused
-/// multiply-add), so they give bit-identical results.
-pub(crate) trait Lanes:
+/// f64 lanes and the arithmetic of the interactions ([`Lanes`] and the parts the entity pass
+/// computes with).
+pub(crate) trait Arith:
     Copy + Default + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self>
 {
+    /// f64 lanes.
+    const WIDTH: usize;
     fn splat(v: f64) -> Self;
-    /// `f64(1 / √f32(v))` per lane, in f32 arithmetic (the seed of [`Lanes::inv_sqrt`]).
+    /// `f64(1 / √f32(v))` per lane, in f32 arithmetic (the seed of [`Arith::inv_sqrt`]).
     fn rsqrt_seed(self) -> Self;
     /// [`crate::world::inv_sqrt`] per lane, with the same operations in the same order.
     #[inline(always)]
@@ -191,49 +191,47 @@ pub(crate) trait Lanes:
     }
     /// `if v > c { v } else { c }` per lane.
     fn max_c(self, c: f64) -> Self;
-    /// Bit `l` set where lane `l` of `self` > `o`.
-    fn gt_mask(self, o: Self) -> u32;
     /// `a` where `cond > 0`, else `b`, per lane.
     fn select_pos(cond: Self, a: Self, b: Self) -> Self;
-    fn to_array(self) -> [f64; LANES];
-    fn from_array(v: [f64; LANES]) -> Self;
-    /// Elements `p..p + LANES`.
+    /// Elements `p..p + WIDTH`.
     ///
     /// # Safety
-    /// `p..p + LANES` is readable.
+    /// `p..p + WIDTH` is readable.
     unsafe fn load_ptr(p: *const f64) -> Self;
+    /// Into elements `p..p + WIDTH`.
+    ///
+    /// # Safety
+    /// `p..p + WIDTH` is writable and nobody else accesses it meanwhile.
+    unsafe fn store_ptr(self, p: *mut f64);
+}
+
+/// [`LANES`] f64 lanes and the few operations the pass needs. Three implementations: [`Portable`]
+/// (plain arrays), and on x86_64 [`Avx2`] (two 256-bit registers) and [`Avx512`] (one 512-bit
+/// register), chosen at run time. All do the same IEEE operations in the same order, so they give
+/// bit-identical results (see [`Lanes::add_masked`] for the one fused multiply-add).
+pub(crate) trait Lanes: Arith {
+    /// What the entity pass computes forces with: `Self`, or a part of it where the 16
+    /// interactions of a whole one do not fit the registers (AVX2: one 256-bit register of the
+    /// two). `LANES / Force::WIDTH` (1 or 2) parts make a whole.
+    type Force: Arith;
+    /// A whole from its parts (the second unused where `Force` is `Self`).
+    fn join(parts: [Self::Force; 2]) -> Self;
+    /// Bit `l` set where lane `l` of `self` > `o`.
+    fn gt_mask(self, o: Self) -> u32;
+    fn to_array(self) -> [f64; LANES];
     /// Elements `p..p + LANES` of f32s, widened (exactly).
     ///
     /// # Safety
     /// `p..p + LANES` is readable.
     unsafe fn load_f32_ptr(p: *const f32) -> Self;
-    /// Into elements `p..p + LANES`.
-    ///
-    /// # Safety
-    /// `p..p + LANES` is writable and nobody else accesses it meanwhile.
-    unsafe fn store_ptr(self, p: *mut f64);
-    /// Per slot `q`: the union labels of the lanes' slot `q` as numbers, and
-    /// `inv_count[union size]` (0 for an empty slot), from the lanes' union codes.
-    #[inline(always)]
+    /// The lanes' union labels of one slot.
+    type Label: Copy;
+    /// Per slot `q`: the lanes' union labels, and `inv_count[union size]` (0 for an empty slot),
+    /// from the lanes' union codes.
     fn decode(
         codes: &[[u8; CORNERS]; LANES],
         inv_count: &[f64; 16],
-    ) -> ([Self; CORNERS], [Self; CORNERS]) {
-        let mut lab = [Self::default(); CORNERS];
-        let mut inv = [Self::default(); CORNERS];
-        for q in 0..CORNERS {
-            let mut lv = [0.0; LANES];
-            let mut iv = [0.0; LANES];
-            for l in 0..LANES {
-                let c = codes[l][q];
-                lv[l] = f64::from(c & 15);
-                iv[l] = inv_count[usize::from(c >> 4)];
-            }
-            lab[q] = Self::from_array(lv);
-            inv[q] = Self::from_array(iv);
-        }
-        (lab, inv)
-    }
+    ) -> ([Self::Label; CORNERS], [Self; CORNERS]);
     /// The 24 rows (corner × coordinate) of a block as f32, regrouped per lane (entity): lane
     /// `l`'s corner positions in mass order, ready to publish.
     #[inline(always)]
@@ -257,12 +255,32 @@ pub(crate) trait Lanes:
     /// Makes the pass's streaming stores visible before it returns.
     #[inline(always)]
     fn fence() {}
-    /// Per lane, whether `a == b`.
+    /// Per lane, whether two labels are equal.
     type Mask: Copy;
-    fn eq(a: Self, b: Self) -> Self::Mask;
-    /// `sum + v` where `mask`, `sum` elsewhere. (Adding `+0.0` instead would give the same bits:
-    /// the pass's sums start at `+0.0` and so are never `−0.0`.)
+    fn same(a: Self::Label, b: Self::Label) -> Self::Mask;
+    /// `sum + v` where `mask`, `sum` elsewhere, for finite `v`. AVX2 computes it as one fused
+    /// multiply-add `sum + w·v` with a weight `w` of 1 or 0: the product is exact, so this is
+    /// the same single rounding of `sum + v` (or `sum + 0`, which is `sum`: the pass's sums
+    /// start at `+0.0` and so are never `−0.0`).
     fn add_masked(sum: Self, mask: Self::Mask, v: Self) -> Self;
+}
+
+/// [`Lanes::decode`] one lane at a time: labels (low nibble) and `inv_count[count]` (high).
+#[inline(always)]
+fn decode_lanes(
+    codes: &[[u8; CORNERS]; LANES],
+    inv_count: &[f64; 16],
+) -> ([[u8; LANES]; CORNERS], [[f64; LANES]; CORNERS]) {
+    let mut lab = [[0u8; LANES]; CORNERS];
+    let mut inv = [[0.0; LANES]; CORNERS];
+    for q in 0..CORNERS {
+        for l in 0..LANES {
+            let c = codes[l][q];
+            lab[q][l] = c & 15;
+            inv[q][l] = inv_count[usize::from(c >> 4)];
+        }
+    }
+    (lab, inv)
 }
 
 /// One entity's 8 positions (`v`: x, y, z per corner) with plain stores.
@@ -288,7 +306,8 @@ impl Portable {
     }
 }
 
-impl Lanes for Portable {
+impl Arith for Portable {
+    const WIDTH: usize = LANES;
     #[inline(always)]
     fn splat(v: f64) -> Self {
         Self([v; LANES])
@@ -302,14 +321,6 @@ impl Lanes for Portable {
         Self(self.0.map(|v| if v > c { v } else { c }))
     }
     #[inline(always)]
-    fn gt_mask(self, o: Self) -> u32 {
-        let mut m = 0;
-        for l in 0..LANES {
-            m |= u32::from(self.0[l] > o.0[l]) << l;
-        }
-        m
-    }
-    #[inline(always)]
     fn select_pos(cond: Self, a: Self, b: Self) -> Self {
         let mut r = [0.0; LANES];
         for l in 0..LANES {
@@ -318,34 +329,55 @@ impl Lanes for Portable {
         Self(r)
     }
     #[inline(always)]
-    fn to_array(self) -> [f64; LANES] {
-        self.0
-    }
-    #[inline(always)]
-    fn from_array(v: [f64; LANES]) -> Self {
-        Self(v)
-    }
-    #[inline(always)]
     unsafe fn load_ptr(p: *const f64) -> Self {
         // SAFETY: readable (the caller's contract); the array has no alignment beyond f64's.
         Self(unsafe { p.cast::<[f64; LANES]>().read() })
-    }
-    #[inline(always)]
-    unsafe fn load_f32_ptr(p: *const f32) -> Self {
-        // SAFETY: readable (the caller's contract).
-        Self(unsafe { p.cast::<[f32; LANES]>().read() }.map(f64::from))
     }
     #[inline(always)]
     unsafe fn store_ptr(self, p: *mut f64) {
         // SAFETY: writable and exclusive (the caller's contract).
         unsafe { p.cast::<[f64; LANES]>().write(self.0) }
     }
+}
+
+impl Lanes for Portable {
+    type Force = Self;
+    #[inline(always)]
+    fn join(parts: [Self; 2]) -> Self {
+        parts[0]
+    }
+    #[inline(always)]
+    fn gt_mask(self, o: Self) -> u32 {
+        let mut m = 0;
+        for l in 0..LANES {
+            m |= u32::from(self.0[l] > o.0[l]) << l;
+        }
+        m
+    }
+    #[inline(always)]
+    fn to_array(self) -> [f64; LANES] {
+        self.0
+    }
+    #[inline(always)]
+    unsafe fn load_f32_ptr(p: *const f32) -> Self {
+        // SAFETY: readable (the caller's contract).
+        Self(unsafe { p.cast::<[f32; LANES]>().read() }.map(f64::from))
+    }
+    type Label = [u8; LANES];
+    #[inline(always)]
+    fn decode(
+        codes: &[[u8; CORNERS]; LANES],
+        inv_count: &[f64; 16],
+    ) -> ([[u8; LANES]; CORNERS], [Self; CORNERS]) {
+        let (lab, inv) = decode_lanes(codes, inv_count);
+        (lab, inv.map(Self))
+    }
     type Mask = [bool; LANES];
     #[inline(always)]
-    fn eq(a: Self, b: Self) -> [bool; LANES] {
+    fn same(a: [u8; LANES], b: [u8; LANES]) -> [bool; LANES] {
         let mut m = [false; LANES];
         for l in 0..LANES {
-            m[l] = a.0[l] == b.0[l];
+            m[l] = a[l] == b[l];
         }
         m
     }
@@ -409,7 +441,7 @@ mod simd {
     // detected at run time, so their intrinsics are available; loads and stores go through
     // pointers whose ranges the callers checked (`Lanes::load_ptr`'s contract).
     #![allow(clippy::undocumented_unsafe_blocks)]
-    use super::{Avx2, Avx512, CORNERS, LANES, Lanes, publish_plain};
+    use super::{Arith, Avx2, Avx512, CORNERS, LANES, Lanes, publish_plain};
     use common::payload::Position;
     use std::arch::x86_64::*;
     use std::mem::MaybeUninit;
@@ -524,7 +556,8 @@ mod simd {
             }
         }
     }
-    impl Lanes for Avx2 {
+    impl Arith for Avx2 {
+        const WIDTH: usize = LANES;
         #[inline(always)]
         fn splat(v: f64) -> Self {
             unsafe { Avx2(_mm256_set1_pd(v), _mm256_set1_pd(v)) }
@@ -549,14 +582,6 @@ mod simd {
             }
         }
         #[inline(always)]
-        fn gt_mask(self, o: Self) -> u32 {
-            unsafe {
-                let lo = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(self.0, o.0)) as u32;
-                let hi = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(self.1, o.1)) as u32;
-                lo | (hi << 4)
-            }
-        }
-        #[inline(always)]
         fn select_pos(cond: Self, a: Self, b: Self) -> Self {
             unsafe {
                 let z = _mm256_setzero_pd();
@@ -569,6 +594,101 @@ mod simd {
             }
         }
         #[inline(always)]
+        unsafe fn load_ptr(p: *const f64) -> Self {
+            unsafe { Avx2(_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4))) }
+        }
+        #[inline(always)]
+        unsafe fn store_ptr(self, p: *mut f64) {
+            unsafe {
+                _mm256_storeu_pd(p, self.0);
+                _mm256_storeu_pd(p.add(4), self.1);
+            }
+        }
+    }
+
+    /// The entity pass's part of [`Avx2`]: one 256-bit register (a pair of the 16 interactions
+    /// then fits the 16 registers).
+    #[derive(Clone, Copy, Debug)]
+    pub(crate) struct Avx2Half(__m256d);
+
+    macro_rules! half_op {
+        ($tr:ident, $f:ident, $i:ident) => {
+            impl $tr for Avx2Half {
+                type Output = Avx2Half;
+                #[inline(always)]
+                fn $f(self, o: Avx2Half) -> Avx2Half {
+                    unsafe { Avx2Half($i(self.0, o.0)) }
+                }
+            }
+        };
+    }
+    half_op!(Add, add, _mm256_add_pd);
+    half_op!(Sub, sub, _mm256_sub_pd);
+    half_op!(Mul, mul, _mm256_mul_pd);
+
+    impl Default for Avx2Half {
+        #[inline(always)]
+        fn default() -> Self {
+            unsafe { Avx2Half(_mm256_setzero_pd()) }
+        }
+    }
+    impl Neg for Avx2Half {
+        type Output = Avx2Half;
+        #[inline(always)]
+        fn neg(self) -> Avx2Half {
+            unsafe { Avx2Half(_mm256_xor_pd(self.0, _mm256_set1_pd(-0.0))) }
+        }
+    }
+    impl Arith for Avx2Half {
+        const WIDTH: usize = 4;
+        #[inline(always)]
+        fn splat(v: f64) -> Self {
+            unsafe { Avx2Half(_mm256_set1_pd(v)) }
+        }
+        #[inline(always)]
+        fn rsqrt_seed(self) -> Self {
+            unsafe {
+                let f = _mm256_cvtpd_ps(self.0);
+                let y = _mm_div_ps(_mm_set1_ps(1.0), _mm_sqrt_ps(f));
+                Avx2Half(_mm256_cvtps_pd(y))
+            }
+        }
+        #[inline(always)]
+        fn max_c(self, c: f64) -> Self {
+            unsafe { Avx2Half(_mm256_max_pd(self.0, _mm256_set1_pd(c))) }
+        }
+        #[inline(always)]
+        fn select_pos(cond: Self, a: Self, b: Self) -> Self {
+            unsafe {
+                let m = _mm256_cmp_pd::<_CMP_GT_OQ>(cond.0, _mm256_setzero_pd());
+                Avx2Half(_mm256_blendv_pd(b.0, a.0, m))
+            }
+        }
+        #[inline(always)]
+        unsafe fn load_ptr(p: *const f64) -> Self {
+            unsafe { Avx2Half(_mm256_loadu_pd(p)) }
+        }
+        #[inline(always)]
+        unsafe fn store_ptr(self, p: *mut f64) {
+            unsafe { _mm256_storeu_pd(p, self.0) }
+        }
+    }
+
+    impl Lanes for Avx2 {
+        type Force = Avx2Half;
+        #[inline(always)]
+        fn join(parts: [Avx2Half; 2]) -> Self {
+            Avx2(parts[0].0, parts[1].0)
+        }
+        #[inline(always)]
+        fn gt_mask(self, o: Self) -> u32 {
+            unsafe {
+                let lo = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(self.0, o.0)) as u32;
+                let hi = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(self.1, o.1)) as u32;
+                lo | (hi << 4)
+            }
+        }
+        #[inline(always)]
         fn to_array(self) -> [f64; LANES] {
             let mut v = [0.0; LANES];
             unsafe {
@@ -578,32 +698,12 @@ mod simd {
             v
         }
         #[inline(always)]
-        fn from_array(v: [f64; LANES]) -> Self {
-            unsafe {
-                Avx2(
-                    _mm256_loadu_pd(v.as_ptr()),
-                    _mm256_loadu_pd(v.as_ptr().add(4)),
-                )
-            }
-        }
-        #[inline(always)]
-        unsafe fn load_ptr(p: *const f64) -> Self {
-            unsafe { Avx2(_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4))) }
-        }
-        #[inline(always)]
         unsafe fn load_f32_ptr(p: *const f32) -> Self {
             unsafe {
                 Avx2(
                     _mm256_cvtps_pd(_mm_loadu_ps(p)),
                     _mm256_cvtps_pd(_mm_loadu_ps(p.add(4))),
                 )
-            }
-        }
-        #[inline(always)]
-        unsafe fn store_ptr(self, p: *mut f64) {
-            unsafe {
-                _mm256_storeu_pd(p, self.0);
-                _mm256_storeu_pd(p.add(4), self.1);
             }
         }
         #[inline(always)]
@@ -617,22 +717,54 @@ mod simd {
             }
         }
         streaming_publish!();
+        type Label = (__m256i, __m256i);
+        #[inline(always)]
+        fn decode(
+            codes: &[[u8; CORNERS]; LANES],
+            inv_count: &[f64; 16],
+        ) -> ([(__m256i, __m256i); CORNERS], [Self; CORNERS]) {
+            // Lane l's 8 codes are one u64 (byte q = slot q): labels stay integers, compared as
+            // such; 1 / union mass is gathered from the 16-entry table (exact loads).
+            unsafe {
+                let v = (
+                    _mm256_loadu_si256(codes.as_ptr().cast()),
+                    _mm256_loadu_si256(codes.as_ptr().add(4).cast()),
+                );
+                let nib = _mm256_set1_epi64x(15);
+                let mut lab = [(_mm256_setzero_si256(), _mm256_setzero_si256()); CORNERS];
+                let mut inv = [Avx2::default(); CORNERS];
+                for q in 0..CORNERS {
+                    let sh = _mm256_set1_epi64x(8 * q as i64);
+                    let (b0, b1) = (_mm256_srlv_epi64(v.0, sh), _mm256_srlv_epi64(v.1, sh));
+                    lab[q] = (_mm256_and_si256(b0, nib), _mm256_and_si256(b1, nib));
+                    let c0 = _mm256_and_si256(_mm256_srli_epi64::<4>(b0), nib);
+                    let c1 = _mm256_and_si256(_mm256_srli_epi64::<4>(b1), nib);
+                    inv[q] = Avx2(
+                        _mm256_i64gather_pd::<8>(inv_count.as_ptr(), c0),
+                        _mm256_i64gather_pd::<8>(inv_count.as_ptr(), c1),
+                    );
+                }
+                (lab, inv)
+            }
+        }
+        /// Weights 1.0 / 0.0 (see [`Lanes::add_masked`]).
         type Mask = (__m256d, __m256d);
         #[inline(always)]
-        fn eq(a: Self, b: Self) -> (__m256d, __m256d) {
+        fn same(a: (__m256i, __m256i), b: (__m256i, __m256i)) -> (__m256d, __m256d) {
             unsafe {
+                let one = _mm256_set1_pd(1.0);
                 (
-                    _mm256_cmp_pd::<_CMP_EQ_OQ>(a.0, b.0),
-                    _mm256_cmp_pd::<_CMP_EQ_OQ>(a.1, b.1),
+                    _mm256_and_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(a.0, b.0)), one),
+                    _mm256_and_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(a.1, b.1)), one),
                 )
             }
         }
         #[inline(always)]
-        fn add_masked(sum: Self, m: (__m256d, __m256d), v: Self) -> Self {
+        fn add_masked(sum: Self, w: (__m256d, __m256d), v: Self) -> Self {
             unsafe {
                 Avx2(
-                    _mm256_add_pd(sum.0, _mm256_and_pd(m.0, v.0)),
-                    _mm256_add_pd(sum.1, _mm256_and_pd(m.1, v.1)),
+                    _mm256_fmadd_pd(w.0, v.0, sum.0),
+                    _mm256_fmadd_pd(w.1, v.1, sum.1),
                 )
             }
         }
@@ -672,7 +804,8 @@ mod simd {
             }
         }
     }
-    impl Lanes for Avx512 {
+    impl Arith for Avx512 {
+        const WIDTH: usize = LANES;
         #[inline(always)]
         fn splat(v: f64) -> Self {
             unsafe { Avx512(_mm512_set1_pd(v)) }
@@ -691,15 +824,31 @@ mod simd {
             unsafe { Avx512(_mm512_max_pd(self.0, _mm512_set1_pd(c))) }
         }
         #[inline(always)]
-        fn gt_mask(self, o: Self) -> u32 {
-            unsafe { u32::from(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(self.0, o.0)) }
-        }
-        #[inline(always)]
         fn select_pos(cond: Self, a: Self, b: Self) -> Self {
             unsafe {
                 let m = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(cond.0, _mm512_setzero_pd());
                 Avx512(_mm512_mask_blend_pd(m, b.0, a.0))
             }
+        }
+        #[inline(always)]
+        unsafe fn load_ptr(p: *const f64) -> Self {
+            unsafe { Avx512(_mm512_loadu_pd(p)) }
+        }
+        #[inline(always)]
+        unsafe fn store_ptr(self, p: *mut f64) {
+            unsafe { _mm512_storeu_pd(p, self.0) }
+        }
+    }
+
+    impl Lanes for Avx512 {
+        type Force = Self;
+        #[inline(always)]
+        fn join(parts: [Self; 2]) -> Self {
+            parts[0]
+        }
+        #[inline(always)]
+        fn gt_mask(self, o: Self) -> u32 {
+            unsafe { u32::from(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(self.0, o.0)) }
         }
         #[inline(always)]
         fn to_array(self) -> [f64; LANES] {
@@ -708,50 +857,30 @@ mod simd {
             v
         }
         #[inline(always)]
-        fn from_array(v: [f64; LANES]) -> Self {
-            unsafe { Avx512(_mm512_loadu_pd(v.as_ptr())) }
-        }
-        #[inline(always)]
-        unsafe fn load_ptr(p: *const f64) -> Self {
-            unsafe { Avx512(_mm512_loadu_pd(p)) }
-        }
-        #[inline(always)]
         unsafe fn load_f32_ptr(p: *const f32) -> Self {
             unsafe { Avx512(_mm512_cvtps_pd(_mm256_loadu_ps(p))) }
         }
-        #[inline(always)]
-        unsafe fn store_ptr(self, p: *mut f64) {
-            unsafe { _mm512_storeu_pd(p, self.0) }
-        }
+        type Label = __m512i;
         #[inline(always)]
         fn decode(
             codes: &[[u8; CORNERS]; LANES],
             inv_count: &[f64; 16],
-        ) -> ([Self; CORNERS], [Self; CORNERS]) {
-            // Lane l's 8 codes are one u64 (byte q = slot q); both look-ups are permutations of
-            // 16-entry tables (labels 0..=8 as numbers, inv_count), so the values are exact.
+        ) -> ([__m512i; CORNERS], [Self; CORNERS]) {
+            // Lane l's 8 codes are one u64 (byte q = slot q): labels stay integers; 1 / union
+            // mass is a permutation of the 16-entry table, so the values are exact.
             unsafe {
                 let v = _mm512_loadu_si512(codes.as_ptr().cast());
-                const NUMBERS: [f64; 16] = [
-                    0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0,
-                    15.0,
-                ];
-                let (n0, n1) = (
-                    _mm512_loadu_pd(NUMBERS.as_ptr()),
-                    _mm512_loadu_pd(NUMBERS.as_ptr().add(8)),
-                );
                 let (i0, i1) = (
                     _mm512_loadu_pd(inv_count.as_ptr()),
                     _mm512_loadu_pd(inv_count.as_ptr().add(8)),
                 );
                 let nib = _mm512_set1_epi64(15);
-                let mut lab = [Avx512(_mm512_setzero_pd()); CORNERS];
+                let mut lab = [_mm512_setzero_si512(); CORNERS];
                 let mut inv = [Avx512(_mm512_setzero_pd()); CORNERS];
                 for q in 0..CORNERS {
                     let b = _mm512_srlv_epi64(v, _mm512_set1_epi64(8 * q as i64));
-                    let label = _mm512_and_si512(b, nib);
+                    lab[q] = _mm512_and_si512(b, nib);
                     let count = _mm512_and_si512(_mm512_srli_epi64::<4>(b), nib);
-                    lab[q] = Avx512(_mm512_permutex2var_pd(n0, label, n1));
                     inv[q] = Avx512(_mm512_permutex2var_pd(i0, count, i1));
                 }
                 (lab, inv)
@@ -770,8 +899,8 @@ mod simd {
         streaming_publish!();
         type Mask = __mmask8;
         #[inline(always)]
-        fn eq(a: Self, b: Self) -> __mmask8 {
-            unsafe { _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a.0, b.0) }
+        fn same(a: __m512i, b: __m512i) -> __mmask8 {
+            unsafe { _mm512_cmpeq_epi64_mask(a, b) }
         }
         #[inline(always)]
         fn add_masked(sum: Self, m: __mmask8, v: Self) -> Self {
@@ -800,14 +929,14 @@ pub(crate) struct Ground {
     pub fdt: f64,
 }
 
-/// Rows of one entity block: corner × coordinate, 4 lanes.
+/// Rows of one entity block (or node group): corner × coordinate.
 type Rows<L> = [L; CORNERS * 3];
 
-/// One interaction between corners `a` and `b` of the 4 entities of a block, in exactly the
+/// One interaction between corners `a` and `b` of the entities of a block, in exactly the
 /// operation order of [`crate::world::interaction_force`].
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn pair<L: Lanes>(
+fn pair<L: Arith>(
     acc: &mut Rows<L>,
     p: &Rows<L>,
     dv: &Rows<L>,
@@ -834,26 +963,35 @@ fn pair<L: Lanes>(
     }
 }
 
-/// The forces of 4 entities' 16 interactions (and the ground) on their 8 masses each, from
-/// positions `p` and last-step displacements `dv`.
+/// The forces of a block's entities' 16 interactions (and the ground) on their 8 masses each,
+/// from positions `p` and last-step displacements `dv`.
 #[inline(always)]
-pub(crate) fn block_forces<L: Lanes>(
+pub(crate) fn block_forces<L: Arith>(
     p: &Rows<L>,
     dv: &Rows<L>,
     m: &Material,
     ground: Option<&Ground>,
 ) -> Rows<L> {
     let mut acc = [L::default(); CORNERS * 3];
-    for [a, b] in EDGES {
-        pair(
-            &mut acc, p, dv, a as usize, b as usize, m.k_e, m.zdt_e, m.l0_e,
-        );
+    // Unrolled, so that every row index is a constant (a loop over the tables is not unrolled
+    // by the compiler, and pays for its index arithmetic and bounds checks on every pair).
+    macro_rules! pairs {
+        ($table:ident, $k:ident, $z:ident, $l0:ident; $($i:literal)*) => {
+            $(pair(
+                &mut acc,
+                p,
+                dv,
+                $table[$i][0] as usize,
+                $table[$i][1] as usize,
+                m.$k,
+                m.$z,
+                m.$l0,
+            );)*
+        };
     }
-    for [a, b] in BODY_DIAGONALS {
-        pair(
-            &mut acc, p, dv, a as usize, b as usize, m.k_d, m.zdt_d, m.l0_d,
-        );
-    }
+    const _: () = assert!(EDGES.len() == 12 && BODY_DIAGONALS.len() == 4);
+    pairs!(EDGES, k_e, zdt_e, l0_e; 0 1 2 3 4 5 6 7 8 9 10 11);
+    pairs!(BODY_DIAGONALS, k_d, zdt_d, l0_d; 0 1 2 3);
     if let Some(g) = ground {
         for c in 0..CORNERS {
             let r = c * 3;
@@ -1046,7 +1184,7 @@ pub(crate) fn run(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch) {
             return;
         }
         crate::world::Simd::Avx2 => {
-            // SAFETY: AVX2 was detected at run time.
+            // SAFETY: AVX2 and FMA were detected at run time.
             unsafe { run_avx2(pass, rows, scratch) };
             return;
         }
@@ -1062,10 +1200,10 @@ unsafe fn run_avx512(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch)
     run_body::<Avx512>(pass, rows, scratch);
 }
 
-/// The same code compiled with AVX2 enabled. No FMA: results are bit-identical to the portable
-/// build.
+/// The same code compiled with AVX2 (and FMA, for [`Lanes::add_masked`] only) enabled: results
+/// are bit-identical to the portable build.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn run_avx2(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch) {
     run_body::<Avx2>(pass, rows, scratch);
 }
@@ -1157,26 +1295,36 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
             fr[q * 3 + a] = row_ptr_mut(ring, rb + (q * 3 + a) * st + ORIGIN + (q & 1), n);
         }
     }
+    let w = <L::Force as Arith>::WIDTH;
+    const { assert!(LANES.is_multiple_of(<L::Force as Arith>::WIDTH)) };
     for i0 in (0..lay.cells[0]).step_by(LANES) {
-        let mut p: Rows<L> = [L::default(); CORNERS * 3];
-        let mut dv: Rows<L> = [L::default(); CORNERS * 3];
-        for r in 0..CORNERS * 3 {
-            // SAFETY: i0 + LANES ≤ lp, the checked length of every row. x[n−1] is read only: a
-            // slot's x[n−1] is overwritten only after every entity of the part around its node
-            // has read it (pass order), and never during the pass in the rows that neighbouring
-            // parts share (deferred rows).
-            unsafe {
-                p[r] = L::load_ptr(xr[r].add(i0));
-                dv[r] = p[r] - L::load_ptr(xpr[r].add(i0));
+        let mut parts = [[L::Force::default(); CORNERS * 3]; 2];
+        for (h, p) in parts.iter_mut().enumerate().take(LANES / w) {
+            let o = i0 + h * w;
+            let mut dv = [L::Force::default(); CORNERS * 3];
+            for r in 0..CORNERS * 3 {
+                // SAFETY: o + w ≤ i0 + LANES ≤ lp, the checked length of every row. x[n−1] is
+                // read only: a slot's x[n−1] is overwritten only after every entity of the part
+                // around its node has read it (pass order), and never during the pass in the
+                // rows that neighbouring parts share (deferred rows).
+                unsafe {
+                    p[r] = L::Force::load_ptr(xr[r].add(o));
+                    dv[r] = p[r] - L::Force::load_ptr(xpr[r].add(o));
+                }
             }
-        }
-        let f = block_forces(&p, &dv, &pass.material, pass.ground.as_ref());
-        for r in 0..CORNERS * 3 {
-            // SAFETY: see above; the ring is this part's own.
-            unsafe { f[r].store_ptr(fr[r].add(i0)) };
+            let f = block_forces(p, &dv, &pass.material, pass.ground.as_ref());
+            for r in 0..CORNERS * 3 {
+                // SAFETY: see above; the ring is this part's own.
+                unsafe { f[r].store_ptr(fr[r].add(o)) };
+            }
         }
         if let (true, Some(out)) = (publish, pass.out.as_ref()) {
             let ids = &pass.cell_mass[cell_row + i0..cell_row + i0 + LANES];
+            // (A loop: `array::from_fn` is not inlined into the SIMD builds.)
+            let mut p: Rows<L> = [L::default(); CORNERS * 3];
+            for r in 0..CORNERS * 3 {
+                p[r] = L::join([parts[0][r], parts[1][r]]);
+            }
             let per_lane = L::to_f32_by_lane(&p);
             for l in 0..LANES {
                 let m0 = ids[l];
@@ -1314,10 +1462,10 @@ fn node_pencil<L: Lanes>(
         }
         let mut acc = [L::default(); CORNERS * 3];
         // same[q][q2]: the 28 distinct pairs, computed once (the relation is symmetric).
-        let mut same = [[L::eq(lab[0], lab[0]); CORNERS]; CORNERS];
+        let mut same = [[L::same(lab[0], lab[0]); CORNERS]; CORNERS];
         for q in 0..CORNERS {
             for q2 in q..CORNERS {
-                let m = L::eq(lab[q], lab[q2]);
+                let m = L::same(lab[q], lab[q2]);
                 same[q][q2] = m;
                 same[q2][q] = m;
             }

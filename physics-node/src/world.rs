@@ -1075,7 +1075,7 @@ fn set3(v: &mut [f64], i: usize, stride: usize, p: [f64; 3]) {
 pub(crate) enum Simd {
     /// No vector extension beyond the target's baseline.
     Portable,
-    /// x86_64 AVX2.
+    /// x86_64 AVX2 (with FMA).
     Avx2,
     /// x86_64 AVX-512F.
     Avx512,
@@ -1093,7 +1093,10 @@ pub(crate) fn simd_level() -> Simd {
             {
                 return Simd::Avx512;
             }
-            if cap != "portable" && std::arch::is_x86_feature_detected!("avx2") {
+            if cap != "portable"
+                && std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
                 return Simd::Avx2;
             }
         }
