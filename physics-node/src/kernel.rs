@@ -181,13 +181,20 @@ pub(crate) trait Arith:
     fn splat(v: f64) -> Self;
     /// `f64(1 / √f32(v))` per lane, in f32 arithmetic (the seed of [`Arith::inv_sqrt`]).
     fn rsqrt_seed(self) -> Self;
+    /// `self·b + c` with one rounding (fused multiply-add).
+    fn mul_add(self, b: Self, c: Self) -> Self;
+    /// `self·b − c` with one rounding.
+    fn mul_sub(self, b: Self, c: Self) -> Self;
+    /// `c − self·b` with one rounding.
+    fn neg_mul_add(self, b: Self, c: Self) -> Self;
     /// [`crate::world::inv_sqrt`] per lane, with the same operations in the same order.
     #[inline(always)]
     fn inv_sqrt(q: Self) -> Self {
-        let (half, three_halves) = (Self::splat(0.5), Self::splat(1.5));
+        let three_halves = Self::splat(1.5);
+        let h = Self::splat(0.5) * q;
         let y0 = q.rsqrt_seed();
-        let y1 = y0 * (three_halves - half * q * y0 * y0);
-        y1 * (three_halves - half * q * y1 * y1)
+        let y1 = y0 * (h * y0).neg_mul_add(y0, three_halves);
+        y1 * (h * y1).neg_mul_add(y1, three_halves)
     }
     /// `if v > c { v } else { c }` per lane.
     fn max_c(self, c: f64) -> Self;
@@ -258,6 +265,8 @@ pub(crate) trait Lanes: Arith {
     /// Per lane, whether two labels are equal.
     type Mask: Copy;
     fn same(a: Self::Label, b: Self::Label) -> Self::Mask;
+    /// Per lane, whether the slot has a mass (its label is not [`EMPTY`]).
+    fn present(a: Self::Label) -> Self::Mask;
     /// `sum + v` where `mask`, `sum` elsewhere, for finite `v`. AVX2 computes it as one fused
     /// multiply-add `sum + w·v` with a weight `w` of 1 or 0: the product is exact, so this is
     /// the same single rounding of `sum + v` (or `sum + 0`, which is `sum`: the pass's sums
@@ -308,6 +317,22 @@ impl Portable {
 
 impl Arith for Portable {
     const WIDTH: usize = LANES;
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        let mut r = [0.0; LANES];
+        for l in 0..LANES {
+            r[l] = self.0[l].mul_add(b.0[l], c.0[l]);
+        }
+        Self(r)
+    }
+    #[inline(always)]
+    fn mul_sub(self, b: Self, c: Self) -> Self {
+        self.mul_add(b, -c)
+    }
+    #[inline(always)]
+    fn neg_mul_add(self, b: Self, c: Self) -> Self {
+        (-self).mul_add(b, c)
+    }
     #[inline(always)]
     fn splat(v: f64) -> Self {
         Self([v; LANES])
@@ -382,6 +407,10 @@ impl Lanes for Portable {
         m
     }
     #[inline(always)]
+    fn present(a: [u8; LANES]) -> [bool; LANES] {
+        a.map(|l| l != EMPTY)
+    }
+    #[inline(always)]
     fn add_masked(sum: Self, mask: [bool; LANES], v: Self) -> Self {
         let mut r = sum.0;
         for l in 0..LANES {
@@ -441,7 +470,7 @@ mod simd {
     // detected at run time, so their intrinsics are available; loads and stores go through
     // pointers whose ranges the callers checked (`Lanes::load_ptr`'s contract).
     #![allow(clippy::undocumented_unsafe_blocks)]
-    use super::{Arith, Avx2, Avx512, CORNERS, LANES, Lanes, publish_plain};
+    use super::{Arith, Avx2, Avx512, CORNERS, EMPTY, LANES, Lanes, publish_plain};
     use common::payload::Position;
     use std::arch::x86_64::*;
     use std::mem::MaybeUninit;
@@ -559,6 +588,33 @@ mod simd {
     impl Arith for Avx2 {
         const WIDTH: usize = LANES;
         #[inline(always)]
+        fn mul_add(self, b: Self, c: Self) -> Self {
+            unsafe {
+                Avx2(
+                    _mm256_fmadd_pd(self.0, b.0, c.0),
+                    _mm256_fmadd_pd(self.1, b.1, c.1),
+                )
+            }
+        }
+        #[inline(always)]
+        fn mul_sub(self, b: Self, c: Self) -> Self {
+            unsafe {
+                Avx2(
+                    _mm256_fmsub_pd(self.0, b.0, c.0),
+                    _mm256_fmsub_pd(self.1, b.1, c.1),
+                )
+            }
+        }
+        #[inline(always)]
+        fn neg_mul_add(self, b: Self, c: Self) -> Self {
+            unsafe {
+                Avx2(
+                    _mm256_fnmadd_pd(self.0, b.0, c.0),
+                    _mm256_fnmadd_pd(self.1, b.1, c.1),
+                )
+            }
+        }
+        #[inline(always)]
         fn splat(v: f64) -> Self {
             unsafe { Avx2(_mm256_set1_pd(v), _mm256_set1_pd(v)) }
         }
@@ -641,6 +697,18 @@ mod simd {
     }
     impl Arith for Avx2Half {
         const WIDTH: usize = 4;
+        #[inline(always)]
+        fn mul_add(self, b: Self, c: Self) -> Self {
+            unsafe { Avx2Half(_mm256_fmadd_pd(self.0, b.0, c.0)) }
+        }
+        #[inline(always)]
+        fn mul_sub(self, b: Self, c: Self) -> Self {
+            unsafe { Avx2Half(_mm256_fmsub_pd(self.0, b.0, c.0)) }
+        }
+        #[inline(always)]
+        fn neg_mul_add(self, b: Self, c: Self) -> Self {
+            unsafe { Avx2Half(_mm256_fnmadd_pd(self.0, b.0, c.0)) }
+        }
         #[inline(always)]
         fn splat(v: f64) -> Self {
             unsafe { Avx2Half(_mm256_set1_pd(v)) }
@@ -760,6 +828,16 @@ mod simd {
             }
         }
         #[inline(always)]
+        fn present(a: (__m256i, __m256i)) -> (__m256d, __m256d) {
+            unsafe {
+                let (one, empty) = (_mm256_set1_pd(1.0), _mm256_set1_epi64x(i64::from(EMPTY)));
+                (
+                    _mm256_andnot_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(a.0, empty)), one),
+                    _mm256_andnot_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(a.1, empty)), one),
+                )
+            }
+        }
+        #[inline(always)]
         fn add_masked(sum: Self, w: (__m256d, __m256d), v: Self) -> Self {
             unsafe {
                 Avx2(
@@ -806,6 +884,18 @@ mod simd {
     }
     impl Arith for Avx512 {
         const WIDTH: usize = LANES;
+        #[inline(always)]
+        fn mul_add(self, b: Self, c: Self) -> Self {
+            unsafe { Avx512(_mm512_fmadd_pd(self.0, b.0, c.0)) }
+        }
+        #[inline(always)]
+        fn mul_sub(self, b: Self, c: Self) -> Self {
+            unsafe { Avx512(_mm512_fmsub_pd(self.0, b.0, c.0)) }
+        }
+        #[inline(always)]
+        fn neg_mul_add(self, b: Self, c: Self) -> Self {
+            unsafe { Avx512(_mm512_fnmadd_pd(self.0, b.0, c.0)) }
+        }
         #[inline(always)]
         fn splat(v: f64) -> Self {
             unsafe { Avx512(_mm512_set1_pd(v)) }
@@ -903,6 +993,10 @@ mod simd {
             unsafe { _mm512_cmpeq_epi64_mask(a, b) }
         }
         #[inline(always)]
+        fn present(a: __m512i) -> __mmask8 {
+            unsafe { _mm512_cmpneq_epi64_mask(a, _mm512_set1_epi64(i64::from(EMPTY))) }
+        }
+        #[inline(always)]
         fn add_masked(sum: Self, m: __mmask8, v: Self) -> Self {
             unsafe { Avx512(_mm512_mask_add_pd(sum.0, m, sum.0, v.0)) }
         }
@@ -949,15 +1043,15 @@ fn pair<L: Arith>(
     let (a, b) = (a * 3, b * 3);
     let d = [p[a] - p[b], p[a + 1] - p[b + 1], p[a + 2] - p[b + 2]];
     let dd = [dv[a] - dv[b], dv[a + 1] - dv[b + 1], dv[a + 2] - dv[b + 2]];
-    let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let l2 = d[2].mul_add(d[2], d[1].mul_add(d[1], d[0] * d[0]));
     let q = l2.max_c(crate::world::MIN_SQUARED_LENGTH);
     let inv = L::inv_sqrt(q);
     let l = q * inv;
-    let u = [d[0] * inv, d[1] * inv, d[2] * inv];
-    let m = -(L::splat(k) * (l - L::splat(l0))
-        + L::splat(z_dt) * (dd[0] * u[0] + dd[1] * u[1] + dd[2] * u[2]));
+    let dot = dd[2].mul_add(d[2], dd[1].mul_add(d[1], dd[0] * d[0]));
+    let c = L::splat(k).mul_sub(L::splat(l0) - l, L::splat(z_dt) * inv * dot);
+    let m = c * inv;
     for i in 0..3 {
-        let f = u[i] * m;
+        let f = d[i] * m;
         acc[a + i] = acc[a + i] + f;
         acc[b + i] = acc[b + i] - f;
     }
@@ -1453,8 +1547,12 @@ fn node_pencil<L: Lanes>(
         // 3. Summed force per union → acceleration per slot. Every slot sums the forces of its
         // union's slots in descending corner order (= ascending mass id), adding exact zeros for
         // the others, so all the masses of a union get bit-identical accelerations.
-        // Labels as numbers, and 1 / union mass (0 for an empty slot) per slot.
+        // Labels, 1 / union mass (0 for an empty slot) and presence per slot.
         let (lab, inv) = L::decode(&codes, &pass.inv_count);
+        let mut present = [L::present(lab[0]); CORNERS];
+        for q in 1..CORNERS {
+            present[q] = L::present(lab[q]);
+        }
         let mut f: Rows<L> = [L::default(); CORNERS * 3];
         for r in 0..CORNERS * 3 {
             // SAFETY: i0 + LANES ≤ lp within every row of the checked ring block.
@@ -1479,7 +1577,8 @@ fn node_pencil<L: Lanes>(
             }
             for a in 0..3 {
                 let g = L::splat(pass.gravity[a]);
-                acc[q * 3 + a] = L::select_pos(inv[q], sum[a] * inv[q] + g, L::default());
+                // Gravity only where there is a mass (an empty slot's sum and inv are 0).
+                acc[q * 3 + a] = L::add_masked(sum[a] * inv[q], present[q], g);
             }
         }
         // 4. x[n+1] = 2·x[n] − x[n−1] + a·Δt².
@@ -1488,7 +1587,8 @@ fn node_pencil<L: Lanes>(
             // SAFETY: i0 + LANES ≤ lp within every row of the checked pencil blocks; `dst` is this
             // part's own (or its side buffer), `old` is not written by anyone during the pass.
             unsafe {
-                let next = two * L::load_ptr(xr.add(j)) - L::load_ptr(optr.add(j)) + acc[r] * dt2;
+                let next =
+                    acc[r].mul_add(dt2, two * L::load_ptr(xr.add(j)) - L::load_ptr(optr.add(j)));
                 next.store_ptr(dptr.add(j));
             }
         }

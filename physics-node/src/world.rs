@@ -98,14 +98,15 @@ pub fn rsqrt_seed(q: f64) -> f64 {
 }
 
 /// `1/√q` for `q` ≥ [`MIN_SQUARED_LENGTH`], as the interaction kernel computes it: [`rsqrt_seed`]
-/// refined by two Newton steps in f64, `y ← y·(1.5 − 0.5·q·y²)`. Relative error a few f64 ulps;
-/// only plain IEEE operations (no square root or division in f64, no fused multiply-add), so every
-/// build and SIMD level gives the same bits.
+/// refined by two Newton steps in f64, `y ← y·(1.5 − (h·y)·y)` with `h = 0.5·q` and the bracket
+/// one fused multiply-add. Relative error a few f64 ulps; only correctly rounded IEEE operations
+/// (no square root or division in f64), so every build and SIMD level gives the same bits.
 #[inline(always)]
 pub fn inv_sqrt(q: f64) -> f64 {
+    let h = 0.5 * q;
     let y0 = rsqrt_seed(q);
-    let y1 = y0 * (1.5 - 0.5 * q * y0 * y0);
-    y1 * (1.5 - 0.5 * q * y1 * y1)
+    let y1 = y0 * (-(h * y0)).mul_add(y0, 1.5);
+    y1 * (-(h * y1)).mul_add(y1, 1.5)
 }
 
 /// The spring-damper force on mass `a` of an interaction between `a` and `b` (the force on `b` is its
@@ -113,10 +114,12 @@ pub fn inv_sqrt(q: f64) -> f64 {
 ///
 /// `d = x_a − x_b`, `dd = (x_a − x_a[n−1]) − (x_b − x_b[n−1])` (the relative displacement over the last
 /// step, i.e. relative velocity · Δt), `k` stiffness N/m, `z_dt = z/Δt` with `z` in N·s/m, `l0` rest
-/// length. `F_a = −(k(|d| − l0) + z·(v_rel·u))·u`, `u = d/|d|`, with `1/|d|` from [`inv_sqrt`].
+/// length. `F_a = −(k(|d| − l0) + z·(v_rel·u))·u`, `u = d/|d|`, computed as `F_a = m·d` with
+/// `m = (k(l0 − |d|) − z_dt·(dd·d)/|d|)/|d|`, `1/|d|` from [`inv_sqrt`], and the dot products and
+/// the bracket as fused multiply-adds: the kernel's exact operations.
 #[inline(always)]
 pub fn interaction_force(d: [f64; 3], dd: [f64; 3], k: f64, z_dt: f64, l0: f64) -> [f64; 3] {
-    let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let l2 = d[2].mul_add(d[2], d[1].mul_add(d[1], d[0] * d[0]));
     let q = if l2 > MIN_SQUARED_LENGTH {
         l2
     } else {
@@ -124,19 +127,17 @@ pub fn interaction_force(d: [f64; 3], dd: [f64; 3], k: f64, z_dt: f64, l0: f64) 
     };
     let inv = inv_sqrt(q);
     let l = q * inv;
-    let u = [d[0] * inv, d[1] * inv, d[2] * inv];
-    let m = -(k * (l - l0) + z_dt * (dd[0] * u[0] + dd[1] * u[1] + dd[2] * u[2]));
-    [u[0] * m, u[1] * m, u[2] * m]
+    // (k(l0 − l) − z·(v_rel·d)/|d|) / |d|, the force per unit of d.
+    let dot = dd[2].mul_add(d[2], dd[1].mul_add(d[1], dd[0] * d[0]));
+    let m = k.mul_add(l0 - l, -(z_dt * inv * dot)) * inv;
+    [d[0] * m, d[1] * m, d[2] * m]
 }
 
-/// One central-difference step: `x[n+1] = 2·x[n] − x[n−1] + a·Δt²`.
+/// One central-difference step: `x[n+1] = 2·x[n] − x[n−1] + a·Δt²` (the last product and sum
+/// one fused multiply-add, as the kernel does it).
 #[inline(always)]
 pub fn verlet(x: [f64; 3], xp: [f64; 3], a: [f64; 3], dt2: f64) -> [f64; 3] {
-    [
-        2.0 * x[0] - xp[0] + a[0] * dt2,
-        2.0 * x[1] - xp[1] + a[1] * dt2,
-        2.0 * x[2] - xp[2] + a[2] * dt2,
-    ]
+    [0, 1, 2].map(|i| a[i].mul_add(dt2, 2.0 * x[i] - xp[i]))
 }
 
 /// The Splitting-MAT simulation: masses, interactions, Mass-unions, duplets and their sensors.

@@ -174,9 +174,9 @@ fn state_digest(w: &World) -> String {
     h.finalize().to_hex().to_string()
 }
 
-const GOLDEN_STATE: &str = "a75dbd2a2e88dee7b59786be0db39105eca4bacd0b192fbe388d54c926591953";
+const GOLDEN_STATE: &str = "da251b62e86660b99787828dc9c6d51c48e46f81360361e9c547e8db000b3436";
 
-const GOLDEN_POSITIONS: &str = "dbf57a5526db9f261c6fd24f1ae5cb755d92f346b654d4d26c0b1c3d8dd6b30c";
+const GOLDEN_POSITIONS: &str = "be454a7073e63a9a3a2c4eefe5f682f0f4cc36cb70c51758d4d57b7189dda390";
 const GOLDEN_SPLITS: &str = "dfc41dd4f9b054c40919fa146ab9333404f77a32e361fd2ff214d76078998cb6";
 
 /// Statistics of a crack run: inactive duplets per axis, and the centroid of the inactive duplets.
