@@ -239,25 +239,33 @@ pub(crate) trait Lanes: Arith {
         codes: &[[u8; CORNERS]; LANES],
         inv_count: &[f64; 16],
     ) -> ([Self::Label; CORNERS], [Self; CORNERS]);
-    /// The 24 rows (corner × coordinate) of a block as f32, regrouped per lane (entity): lane
-    /// `l`'s corner positions in mass order, ready to publish.
+    /// Publishes a block's positions (`parts`, as [`Lanes::Force`] parts): lane `l`'s 8 corners
+    /// (x, y, z each, as f32, in corner order) to `dst[l]`, skipped where null (a ghost). The
+    /// SIMD levels use streaming stores where `dst[l]` is 32-byte aligned: the sample is written
+    /// once and read by other processes, so it need not be read into the cache first;
+    /// [`Lanes::fence`] orders them.
+    ///
+    /// # Safety
+    /// Every non-null `dst[l]` is valid for 8 positions that nobody else accesses meanwhile.
     #[inline(always)]
-    fn to_f32_by_lane(rows: &[Self; CORNERS * 3]) -> [[f32; CORNERS * 3]; LANES] {
-        let mut out = [[0.0f32; CORNERS * 3]; LANES];
-        for (r, row) in rows.iter().enumerate() {
-            let v = row.to_array();
+    unsafe fn publish_block(parts: &[Rows<Self::Force>; 2], dst: &[*mut Position; LANES]) {
+        let mut v = [[0.0f32; CORNERS * 3]; LANES];
+        for r in 0..CORNERS * 3 {
+            let row = Self::join([parts[0][r], parts[1][r]]).to_array();
             for l in 0..LANES {
-                out[l][r] = v[l] as f32;
+                v[l][r] = row[l] as f32;
             }
         }
-        out
-    }
-    /// Writes one entity's 8 positions (`v`: x, y, z per corner). The SIMD levels use streaming
-    /// stores when `dst` is 32-byte aligned: the sample is written once and read by other
-    /// processes, so it need not be read into the cache first; [`Lanes::fence`] orders them.
-    #[inline(always)]
-    fn publish(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
-        publish_plain(dst, v);
+        for l in 0..LANES {
+            if dst[l].is_null() {
+                continue;
+            }
+            for q in 0..CORNERS {
+                let c = &v[l][q * 3..q * 3 + 3];
+                // SAFETY: valid and exclusive (the caller's contract).
+                unsafe { dst[l].add(q).write(Position::new(c[0], c[1], c[2])) };
+            }
+        }
     }
     /// Makes the pass's streaming stores visible before it returns.
     #[inline(always)]
@@ -292,13 +300,6 @@ fn decode_lanes(
     (lab, inv)
 }
 
-/// One entity's 8 positions (`v`: x, y, z per corner) with plain stores.
-#[inline(always)]
-fn publish_plain(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
-    for q in 0..CORNERS {
-        dst[q].write(Position::new(v[q * 3], v[q * 3 + 1], v[q * 3 + 2]));
-    }
-}
 
 /// Portable lanes: plain arrays.
 #[derive(Clone, Copy, Debug, Default)]
@@ -470,19 +471,22 @@ mod simd {
     // detected at run time, so their intrinsics are available; loads and stores go through
     // pointers whose ranges the callers checked (`Lanes::load_ptr`'s contract).
     #![allow(clippy::undocumented_unsafe_blocks)]
-    use super::{Arith, Avx2, Avx512, CORNERS, EMPTY, LANES, Lanes, publish_plain};
+    use super::{Arith, Avx2, Avx512, CORNERS, EMPTY, LANES, Lanes, Rows};
     use common::payload::Position;
     use std::arch::x86_64::*;
-    use std::mem::MaybeUninit;
     use std::ops::{Add, Mul, Neg, Sub};
 
-    /// Rows of 8 f32 lanes → per lane, the 24 rows: three 8 × 8 transposes.
+    /// [`Lanes::publish_block`] from the block's 24 rows of 8 f32 lanes: three 8 × 8 transposes,
+    /// each lane's 8 floats then stored (streamed where aligned) straight to its entity.
     ///
     /// # Safety
-    /// AVX is available.
+    /// AVX is available; as [`Lanes::publish_block`].
     #[inline(always)]
-    unsafe fn by_lane(f: &[__m256; CORNERS * 3]) -> [[f32; CORNERS * 3]; LANES] {
-        let mut out = [[0.0f32; CORNERS * 3]; LANES];
+    unsafe fn publish_rows(f: &[__m256; CORNERS * 3], dst: &[*mut Position; LANES]) {
+        // The usual case, checked once: 8 entities, in an aligned sample.
+        let streaming = dst
+            .iter()
+            .all(|&d| !d.is_null() && (d as usize).is_multiple_of(32));
         for g in 0..3 {
             let r = &f[g * 8..g * 8 + 8];
             unsafe {
@@ -512,41 +516,25 @@ mod simd {
                     _mm256_permute2f128_ps::<0x31>(u2, u6),
                     _mm256_permute2f128_ps::<0x31>(u3, u7),
                 ];
-                for (l, v) in lanes.iter().enumerate() {
-                    _mm256_storeu_ps(out[l].as_mut_ptr().add(g * 8), *v);
+                // Position is three f32s: lane l's floats 8g..8g + 8.
+                if streaming {
+                    for (l, v) in lanes.iter().enumerate() {
+                        _mm256_stream_ps(dst[l].cast::<f32>().add(8 * g), *v);
+                    }
+                } else {
+                    for (l, v) in lanes.iter().enumerate() {
+                        if !dst[l].is_null() {
+                            _mm256_storeu_ps(dst[l].cast::<f32>().add(8 * g), *v);
+                        }
+                    }
                 }
             }
         }
-        out
     }
 
-    /// One entity's 8 positions (96 bytes) with three 32-byte streaming stores when `dst` is
-    /// 32-byte aligned, plain stores otherwise.
-    ///
-    /// # Safety
-    /// AVX is available; `dst` holds 8 positions.
-    #[inline(always)]
-    unsafe fn publish_streaming(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
-        assert_eq!(dst.len(), CORNERS);
-        let p = dst.as_mut_ptr().cast::<f32>();
-        if (p as usize).is_multiple_of(32) {
-            unsafe {
-                for k in 0..3 {
-                    _mm256_stream_ps(p.add(8 * k), _mm256_loadu_ps(v.as_ptr().add(8 * k)));
-                }
-            }
-        } else {
-            publish_plain(dst, v);
-        }
-    }
-
-    /// The streaming [`Lanes::publish`] and its [`Lanes::fence`], for the impls with AVX.
-    macro_rules! streaming_publish {
+    /// [`Lanes::fence`] for the impls with AVX (their [`Lanes::publish_block`] streams).
+    macro_rules! streaming_fence {
         () => {
-            #[inline(always)]
-            fn publish(dst: &mut [MaybeUninit<Position>], v: &[f32; CORNERS * 3]) {
-                unsafe { publish_streaming(dst, v) }
-            }
             #[inline(always)]
             fn fence() {
                 unsafe { _mm_sfence() }
@@ -775,16 +763,19 @@ mod simd {
             }
         }
         #[inline(always)]
-        fn to_f32_by_lane(rows: &[Self; CORNERS * 3]) -> [[f32; CORNERS * 3]; LANES] {
+        unsafe fn publish_block(parts: &[Rows<Avx2Half>; 2], dst: &[*mut Position; LANES]) {
             unsafe {
                 let mut f = [_mm256_setzero_ps(); CORNERS * 3];
                 for r in 0..CORNERS * 3 {
-                    f[r] = _mm256_set_m128(_mm256_cvtpd_ps(rows[r].1), _mm256_cvtpd_ps(rows[r].0));
+                    f[r] = _mm256_set_m128(
+                        _mm256_cvtpd_ps(parts[1][r].0),
+                        _mm256_cvtpd_ps(parts[0][r].0),
+                    );
                 }
-                by_lane(&f)
+                publish_rows(&f, dst)
             }
         }
-        streaming_publish!();
+        streaming_fence!();
         type Label = (__m256i, __m256i);
         #[inline(always)]
         fn decode(
@@ -977,16 +968,16 @@ mod simd {
             }
         }
         #[inline(always)]
-        fn to_f32_by_lane(rows: &[Self; CORNERS * 3]) -> [[f32; CORNERS * 3]; LANES] {
+        unsafe fn publish_block(parts: &[Rows<Avx512>; 2], dst: &[*mut Position; LANES]) {
             unsafe {
                 let mut f = [_mm256_setzero_ps(); CORNERS * 3];
                 for r in 0..CORNERS * 3 {
-                    f[r] = _mm512_cvtpd_ps(rows[r].0);
+                    f[r] = _mm512_cvtpd_ps(parts[0][r].0);
                 }
-                by_lane(&f)
+                publish_rows(&f, dst)
             }
         }
-        streaming_publish!();
+        streaming_fence!();
         type Mask = __mmask8;
         #[inline(always)]
         fn same(a: __m512i, b: __m512i) -> __mmask8 {
@@ -1414,22 +1405,18 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
         }
         if let (true, Some(out)) = (publish, pass.out.as_ref()) {
             let ids = &pass.cell_mass[cell_row + i0..cell_row + i0 + LANES];
-            // (A loop: `array::from_fn` is not inlined into the SIMD builds.)
-            let mut p: Rows<L> = [L::default(); CORNERS * 3];
-            for r in 0..CORNERS * 3 {
-                p[r] = L::join([parts[0][r], parts[1][r]]);
-            }
-            let per_lane = L::to_f32_by_lane(&p);
+            let mut dst = [std::ptr::null_mut::<Position>(); LANES];
             for l in 0..LANES {
                 let m0 = ids[l];
-                if m0 == NONE {
-                    continue;
+                if m0 != NONE {
+                    // SAFETY: the masses of this part's own entity rows (only the part that owns
+                    // a row publishes it).
+                    let d = unsafe { out.slice(m0 as usize..m0 as usize + CORNERS) };
+                    dst[l] = d.as_mut_ptr().cast();
                 }
-                // SAFETY: the masses of this part's own entity rows (only the part that owns a
-                // row publishes it).
-                let dst = unsafe { out.slice(m0 as usize..m0 as usize + CORNERS) };
-                L::publish(dst, &per_lane[l]);
             }
+            // SAFETY: 8 positions each (the slices above), ours alone during the pass.
+            unsafe { L::publish_block(&parts, &dst) };
         }
     }
 }
