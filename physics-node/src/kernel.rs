@@ -300,7 +300,6 @@ fn decode_lanes(
     (lab, inv)
 }
 
-
 /// Portable lanes: plain arrays.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Portable(pub [f64; LANES]);
@@ -1518,10 +1517,9 @@ fn node_pencil<L: Lanes>(
         }
         // 2. Union codes, after this step's splits.
         let mut codes = [[0u8; CORNERS]; LANES];
-        for l in 0..LANES {
-            let c = &pass.codes[(dn0 + l) * CORNERS..(dn0 + l + 1) * CORNERS];
-            codes[l].copy_from_slice(c);
-        }
+        codes
+            .as_flattened_mut()
+            .copy_from_slice(&pass.codes[dn0 * CORNERS..(dn0 + LANES) * CORNERS]);
         if any != 0 {
             for l in 0..LANES {
                 if tripped[l] != 0 {
@@ -1545,46 +1543,62 @@ fn node_pencil<L: Lanes>(
             // SAFETY: i0 + LANES ≤ lp within every row of the checked ring block.
             f[r] = unsafe { L::load_ptr(fr.add(r * st + ORIGIN + i0)) };
         }
-        let mut acc = [L::default(); CORNERS * 3];
-        // same[q][q2]: the 28 distinct pairs, computed once (the relation is symmetric).
-        let mut same = [[L::same(lab[0], lab[0]); CORNERS]; CORNERS];
+        // The 28 distinct pairs q < q2, computed once (the relation is symmetric; a slot is
+        // always in its own union).
+        let mut same = [L::same(lab[0], lab[0]); PAIRS];
         for q in 0..CORNERS {
-            for q2 in q..CORNERS {
-                let m = L::same(lab[q], lab[q2]);
-                same[q][q2] = m;
-                same[q2][q] = m;
+            for q2 in q + 1..CORNERS {
+                same[pair_index(q, q2)] = L::same(lab[q], lab[q2]);
             }
         }
-        for q in 0..CORNERS {
-            let mut sum = [L::default(); 3];
-            for q2 in (0..CORNERS).rev() {
-                for a in 0..3 {
-                    sum[a] = L::add_masked(sum[a], same[q][q2], f[q2 * 3 + a]);
+        // One slot (a constant, so that the pair indices are too) at a time: its union's sum,
+        // acceleration, and 4. x[n+1] = 2·x[n] − x[n−1] + a·Δt².
+        macro_rules! slots {
+            ($($q:literal)*) => {$({
+                let mut sum = [L::default(); 3];
+                for q2 in (0..CORNERS).rev() {
+                    for a in 0..3 {
+                        sum[a] = if q2 == $q {
+                            sum[a] + f[q2 * 3 + a]
+                        } else {
+                            L::add_masked(sum[a], same[pair_index($q, q2)], f[q2 * 3 + a])
+                        };
+                    }
                 }
-            }
-            for a in 0..3 {
-                let g = L::splat(pass.gravity[a]);
-                // Gravity only where there is a mass (an empty slot's sum and inv are 0).
-                acc[q * 3 + a] = L::add_masked(sum[a] * inv[q], present[q], g);
-            }
+                for a in 0..3 {
+                    let g = L::splat(pass.gravity[a]);
+                    // Gravity only where there is a mass (an empty slot's sum and inv are 0).
+                    let acc = L::add_masked(sum[a] * inv[$q], present[$q], g);
+                    let j = ($q * 3 + a) * st + ORIGIN + i0;
+                    // SAFETY: i0 + LANES ≤ lp within every row of the checked pencil blocks;
+                    // `dst` is this part's own (or its side buffer), `old` is not written by
+                    // anyone during the pass.
+                    unsafe {
+                        let two_x_minus_old =
+                            two * L::load_ptr(xr.add(j)) - L::load_ptr(optr.add(j));
+                        acc.mul_add(dt2, two_x_minus_old).store_ptr(dptr.add(j));
+                    }
+                }
+            })*};
         }
-        // 4. x[n+1] = 2·x[n] − x[n−1] + a·Δt².
-        for r in 0..CORNERS * 3 {
-            let j = r * st + ORIGIN + i0;
-            // SAFETY: i0 + LANES ≤ lp within every row of the checked pencil blocks; `dst` is this
-            // part's own (or its side buffer), `old` is not written by anyone during the pass.
-            unsafe {
-                let next =
-                    acc[r].mul_add(dt2, two * L::load_ptr(xr.add(j)) - L::load_ptr(optr.add(j)));
-                next.store_ptr(dptr.add(j));
-            }
-        }
+        const { assert!(CORNERS == 8) };
+        slots!(0 1 2 3 4 5 6 7);
         if pass.pencil_clamped[pencil] {
             // SAFETY: `dptr` is `dst`, a whole pencil block (checked), exclusively ours.
             let dst = unsafe { std::slice::from_raw_parts_mut(dptr, pencil_block(lay)) };
             clamp_group(pass, pencil, i0, &codes, dst);
         }
     }
+}
+
+/// Distinct slot pairs `q < q2` of a node.
+const PAIRS: usize = CORNERS * (CORNERS - 1) / 2;
+
+/// Index of the slot pair `{q, q2}` (`q ≠ q2`) among the [`PAIRS`].
+#[inline(always)]
+const fn pair_index(q: usize, q2: usize) -> usize {
+    let (lo, hi) = if q < q2 { (q, q2) } else { (q2, q) };
+    lo * (2 * CORNERS - lo - 1) / 2 + (hi - lo - 1)
 }
 
 /// Clamped nodes of a group: every mass at the clamp's position.
@@ -1657,4 +1671,28 @@ pub(crate) fn node_codes(s: &Structure, n: usize, labels: &[u8; 8], count: usize
         codes[q] = code(labels[i], members[usize::from(labels[i])]);
     }
     codes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pair_index_numbers_the_slot_pairs_from_0_to_27() {
+        let mut seen = [false; PAIRS];
+        for q in 0..CORNERS {
+            for q2 in 0..CORNERS {
+                if q == q2 {
+                    continue;
+                }
+                let i = pair_index(q, q2);
+                assert_eq!(i, pair_index(q2, q), "symmetric");
+                if q < q2 {
+                    assert!(!seen[i], "pair ({q}, {q2}) shares index {i}");
+                    seen[i] = true;
+                }
+            }
+        }
+        assert!(seen.iter().all(|&s| s));
+    }
 }
