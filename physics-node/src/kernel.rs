@@ -15,8 +15,9 @@
 //! * a node group (8 nodes along x) reads its slot `q` as an aligned row, and every sensor as rows of
 //!   the neighbouring pencils (or elements `i ± 1`).
 //!
-//! Cells of the bounding box without an entity are *ghosts*: their corner slots are at rest, never
-//! integrated and never published; their forces land in ghost slots only. A step costs the same
+//! Cells of the bounding box without an entity are *ghosts*: their corner slots stay at rest (they
+//! are integrated with an acceleration of exactly 0) and are never published; their forces land in
+//! ghost slots only. A step costs the same
 //! whatever has split, and it is proportional to the bounding box.
 //!
 //! # The fused pass
@@ -35,10 +36,15 @@
 //!
 //! All in f64 except `1/|d|`: an f32 estimate refined by two f64 Newton steps
 //! ([`crate::world::inv_sqrt`]), which avoids the f64 square root and division (the slowest
-//! instructions of the step). Union sums add every slot of the union in descending corner order
-//! (ascending mass id) with masked adds. The pass is generic over [`Lanes`] and compiled for
-//! AVX-512F, AVX2 and portable code; all three do the same IEEE operations in the same order, so
-//! they give the same bits (CI runs the golden digests on each).
+//! instructions of the step). The interaction force is `m·d` with `m` from fused multiply-adds
+//! ([`crate::world::interaction_force`]), and the integrator's last product and sum is one too.
+//! Union sums add every slot of the union in descending corner order (ascending mass id), as
+//! masked adds (AVX2: fused multiply-adds with weights 1 and 0, the same bits); union labels stay
+//! integers. The pass is generic over [`Lanes`] and compiled for AVX-512F, AVX2 (+ FMA) and
+//! portable code; all three do the same correctly rounded IEEE operations in the same order, so
+//! they give the same bits (CI runs the golden digests on AVX2 and portable; AVX-512 wherever
+//! the machine has it). Under AVX2 the entity pass computes each block as two 4-lane halves
+//! ([`Lanes::Force`]): the 16 interactions of a whole 8-lane block do not fit the 16 registers.
 
 use crate::model::{FACE_PLUS, NONE, Structure, node_components};
 use common::lattice::{BODY_DIAGONALS, CORNERS, EDGES};
@@ -69,7 +75,7 @@ pub(crate) struct Layout {
     pub slow: usize,
     /// Physical axis of the pencils' mid coordinate.
     pub mid: usize,
-    /// Nodes along x, padded to a multiple of 4.
+    /// Nodes along x, padded to a multiple of [`LANES`].
     pub lp: usize,
     /// Elements per row: `lp` plus the guards.
     pub stride: usize,
@@ -215,7 +221,8 @@ pub(crate) trait Arith:
 /// [`LANES`] f64 lanes and the few operations the pass needs. Three implementations: [`Portable`]
 /// (plain arrays), and on x86_64 [`Avx2`] (two 256-bit registers) and [`Avx512`] (one 512-bit
 /// register), chosen at run time. All do the same IEEE operations in the same order, so they give
-/// bit-identical results (see [`Lanes::add_masked`] for the one fused multiply-add).
+/// bit-identical results (see [`Lanes::add_masked`] for the one place where they do it with
+/// different instructions).
 pub(crate) trait Lanes: Arith {
     /// What the entity pass computes forces with: `Self`, or a part of it where the 16
     /// interactions of a whole one do not fit the registers (AVX2: one 256-bit register of the
@@ -241,9 +248,9 @@ pub(crate) trait Lanes: Arith {
     ) -> ([Self::Label; CORNERS], [Self; CORNERS]);
     /// Publishes a block's positions (`parts`, as [`Lanes::Force`] parts): lane `l`'s 8 corners
     /// (x, y, z each, as f32, in corner order) to `dst[l]`, skipped where null (a ghost). The
-    /// SIMD levels use streaming stores where `dst[l]` is 32-byte aligned: the sample is written
-    /// once and read by other processes, so it need not be read into the cache first;
-    /// [`Lanes::fence`] orders them.
+    /// SIMD levels use streaming stores when all 8 `dst[l]` are there and 32-byte aligned (every
+    /// block but a row's last, in an aligned sample): the sample is written once and read by other
+    /// processes, so it need not be read into the cache first; [`Lanes::fence`] orders them.
     ///
     /// # Safety
     /// Every non-null `dst[l]` is valid for 8 positions that nobody else accesses meanwhile.
@@ -273,12 +280,12 @@ pub(crate) trait Lanes: Arith {
     /// Per lane, whether two labels are equal.
     type Mask: Copy;
     fn same(a: Self::Label, b: Self::Label) -> Self::Mask;
-    /// Per lane, whether the slot has a mass (its label is not [`EMPTY`]).
-    fn present(a: Self::Label) -> Self::Mask;
     /// `sum + v` where `mask`, `sum` elsewhere, for finite `v`. AVX2 computes it as one fused
     /// multiply-add `sum + w·v` with a weight `w` of 1 or 0: the product is exact, so this is
     /// the same single rounding of `sum + v` (or `sum + 0`, which is `sum`: the pass's sums
-    /// start at `+0.0` and so are never `−0.0`).
+    /// start at `+0.0` and so are never `−0.0`). For an infinite or NaN `v` (a run that has
+    /// already blown up) AVX2 gives NaN where the others keep `sum`: bit-identity across SIMD
+    /// levels holds for finite states.
     fn add_masked(sum: Self, mask: Self::Mask, v: Self) -> Self;
 }
 
@@ -407,10 +414,6 @@ impl Lanes for Portable {
         m
     }
     #[inline(always)]
-    fn present(a: [u8; LANES]) -> [bool; LANES] {
-        a.map(|l| l != EMPTY)
-    }
-    #[inline(always)]
     fn add_masked(sum: Self, mask: [bool; LANES], v: Self) -> Self {
         let mut r = sum.0;
         for l in 0..LANES {
@@ -470,10 +473,13 @@ mod simd {
     // detected at run time, so their intrinsics are available; loads and stores go through
     // pointers whose ranges the callers checked (`Lanes::load_ptr`'s contract).
     #![allow(clippy::undocumented_unsafe_blocks)]
-    use super::{Arith, Avx2, Avx512, CORNERS, EMPTY, LANES, Lanes, Rows};
+    use super::{Arith, Avx2, Avx512, CORNERS, LANES, Lanes, Rows};
     use common::payload::Position;
     use std::arch::x86_64::*;
     use std::ops::{Add, Mul, Neg, Sub};
+
+    // `publish_rows` writes each entity's 8 positions as 24 consecutive f32s.
+    const _: () = assert!(std::mem::size_of::<Position>() == 12);
 
     /// [`Lanes::publish_block`] from the block's 24 rows of 8 f32 lanes: three 8 × 8 transposes,
     /// each lane's 8 floats then stored (streamed where aligned) straight to its entity.
@@ -818,16 +824,6 @@ mod simd {
             }
         }
         #[inline(always)]
-        fn present(a: (__m256i, __m256i)) -> (__m256d, __m256d) {
-            unsafe {
-                let (one, empty) = (_mm256_set1_pd(1.0), _mm256_set1_epi64x(i64::from(EMPTY)));
-                (
-                    _mm256_andnot_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(a.0, empty)), one),
-                    _mm256_andnot_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(a.1, empty)), one),
-                )
-            }
-        }
-        #[inline(always)]
         fn add_masked(sum: Self, w: (__m256d, __m256d), v: Self) -> Self {
             unsafe {
                 Avx2(
@@ -982,10 +978,7 @@ mod simd {
         fn same(a: __m512i, b: __m512i) -> __mmask8 {
             unsafe { _mm512_cmpeq_epi64_mask(a, b) }
         }
-        #[inline(always)]
-        fn present(a: __m512i) -> __mmask8 {
-            unsafe { _mm512_cmpneq_epi64_mask(a, _mm512_set1_epi64(i64::from(EMPTY))) }
-        }
+
         #[inline(always)]
         fn add_masked(sum: Self, m: __mmask8, v: Self) -> Self {
             unsafe { Avx512(_mm512_mask_add_pd(sum.0, m, sum.0, v.0)) }
@@ -1284,8 +1277,8 @@ unsafe fn run_avx512(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch)
     run_body::<Avx512>(pass, rows, scratch);
 }
 
-/// The same code compiled with AVX2 (and FMA, for [`Lanes::add_masked`] only) enabled: results
-/// are bit-identical to the portable build.
+/// The same code compiled with AVX2 and FMA enabled: results are bit-identical to the portable
+/// build.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn run_avx2(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch) {
@@ -1380,7 +1373,13 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
         }
     }
     let w = <L::Force as Arith>::WIDTH;
-    const { assert!(LANES.is_multiple_of(<L::Force as Arith>::WIDTH)) };
+    // One or two parts make a block (`parts` holds two).
+    const {
+        assert!(
+            LANES.is_multiple_of(<L::Force as Arith>::WIDTH)
+                && LANES / <L::Force as Arith>::WIDTH <= 2
+        )
+    };
     for i0 in (0..lay.cells[0]).step_by(LANES) {
         let mut parts = [[L::Force::default(); CORNERS * 3]; 2];
         for (h, p) in parts.iter_mut().enumerate().take(LANES / w) {
@@ -1532,12 +1531,8 @@ fn node_pencil<L: Lanes>(
         // 3. Summed force per union → acceleration per slot. Every slot sums the forces of its
         // union's slots in descending corner order (= ascending mass id), adding exact zeros for
         // the others, so all the masses of a union get bit-identical accelerations.
-        // Labels, 1 / union mass (0 for an empty slot) and presence per slot.
+        // Labels and 1 / union mass (0 for an empty slot) per slot.
         let (lab, inv) = L::decode(&codes, &pass.inv_count);
-        let mut present = [L::present(lab[0]); CORNERS];
-        for q in 1..CORNERS {
-            present[q] = L::present(lab[q]);
-        }
         let mut f: Rows<L> = [L::default(); CORNERS * 3];
         for r in 0..CORNERS * 3 {
             // SAFETY: i0 + LANES ≤ lp within every row of the checked ring block.
@@ -1567,8 +1562,8 @@ fn node_pencil<L: Lanes>(
                 }
                 for a in 0..3 {
                     let g = L::splat(pass.gravity[a]);
-                    // Gravity only where there is a mass (an empty slot's sum and inv are 0).
-                    let acc = L::add_masked(sum[a] * inv[$q], present[$q], g);
+                    // Nothing for an empty slot (inv 0): exactly +0, whatever its ghost forces.
+                    let acc = L::select_pos(inv[$q], sum[a] * inv[$q] + g, L::default());
                     let j = ($q * 3 + a) * st + ORIGIN + i0;
                     // SAFETY: i0 + LANES ≤ lp within every row of the checked pencil blocks;
                     // `dst` is this part's own (or its side buffer), `old` is not written by

@@ -45,9 +45,9 @@
 //! fixed anchor; coupled masses need about half of it, so the shipped scenarios keep ≥ 40 % margin.
 //!
 //! A step from state `s` (positions `x[s]`, `x[s−1]`) to `s + 1` is one fused pass over the model
-//! (details in the `kernel` module): (1) per block of 4 entities (SIMD lanes), the 16 × 4 interactions
+//! (details in the `kernel` module): (1) per block of 8 entities (SIMD lanes), the 16 × 8 interactions
 //! and ground contacts at `x[s]` give the forces on their masses, and `x[s]` is written as f32 into the
-//! published sample; (2) per group of 4 lattice nodes, every sensor is read at `x[s]` (inactive
+//! published sample; (2) per group of 8 lattice nodes, every sensor is read at `x[s]` (inactive
 //! duplets carry an infinite threshold), the unions whose duplets tripped split (one
 //! [`common::payload::SplitEvent`] per union that split, dated `s`, in node order), and the forces are
 //! summed per union, turned into the union's acceleration and integrated to `x[s+1]` for each of its
@@ -56,17 +56,21 @@
 //!
 //! State is f64, stored by lattice node and corner slot in rows along x (one row per pencil of
 //! nodes, slot and coordinate), so that both halves of the pass read whole vectors; the model's
-//! bounding box is stored, empty cells as ghosts. The pass is compiled twice, portable and with AVX2
-//! intrinsics (chosen at run time); neither uses fused multiply-add, so both round every operation
-//! identically.
+//! bounding box is stored, empty cells as ghosts. The pass is compiled three times, portable, AVX2
+//! (with FMA) and AVX-512F (chosen at run time); all do the same correctly rounded IEEE operations
+//! in the same order, fused multiply-adds included (the portable build uses `f64::mul_add`: the
+//! FMA instruction where the target has one, else the C library's `fma`, which must then be
+//! correctly rounded, as glibc's and musl's are), so all give the same bits for any finite state.
+//! [`interaction_force`], [`inv_sqrt`] and [`verlet`] are the scalar reference of the kernel's
+//! arithmetic, operation for operation.
 //!
 //! # Conventions
 //!
 //! SI units (metres, seconds, kilograms, N/m, N·s/m), right-handed axes, +z up. Mass ids are
 //! `8·entity + corner` (corner order of [`common::lattice`]), entities in x-fastest order of the voxel
 //! grid, empty voxels skipped. A union's id is its smallest mass id. Determinism: fixed iteration
-//! orders and no fused multiply-add, so the same scenario gives bit-identical positions and split
-//! events whatever the machine load, the CPU's SIMD width and the thread count
+//! orders and the same IEEE operations on every SIMD level, so the same scenario gives bit-identical
+//! positions and split events whatever the machine load, the CPU's SIMD width and the thread count
 //! ([`World::set_threads`]: every phase is split into fixed parts whose results do not depend on the
 //! thread that computes them; tripped sensors are merged in node order).
 
