@@ -193,7 +193,7 @@ fn crack_stats(name: &str, size: [u32; 3], seconds: f64) -> (u64, [f64; 3], usiz
     let width = f64::from(size[0]) * p.edge_length;
     for d in (0..w.duplet_count()).filter(|&d| !w.duplet_active(d)) {
         let p = w.duplet_position(d);
-        // Away from the two supported edges (which crack in both): where the blow cracked it.
+        // Away from the two supported edges (which crack in both): where the load cracked it.
         if p[0] < 0.03 || p[0] > width - 0.03 {
             continue;
         }
