@@ -42,7 +42,11 @@
 //! default. Velocity in the damping terms is `(x[n] − x[n−1])/Δt`. Parameters are refused unless
 //! `Σk·Δt² + 2·Σz·Δt < 4m` for every mass (over its 3 edges, 1 diagonal and the ground contact);
 //! unions add up M, K and Z alike, so they keep the margin. That bound is the one of a mass against a
-//! fixed anchor; coupled masses need about half of it, so the shipped scenarios keep ≥ 40 % margin.
+//! fixed anchor; a network of coupled masses is only guaranteed stable with the interactions counted
+//! twice ([`StabilityReport::coupled_ratio`], Gershgorin), and between the two bounds it depends on
+//! the model (measured: the quick-start slab is stable at 0.95 of the per-mass bound, the tear sheet
+//! diverges above 0.7). The shipped scenarios meet the coupled bound; the node warns at start when
+//! a scenario does not, and stops with an error naming the step and mass if a run diverges.
 //!
 //! A step from state `s` (positions `x[s]`, `x[s−1]`) to `s + 1` is one fused pass over the model
 //! (details in the `kernel` module): (1) per block of 8 entities (SIMD lanes), the 16 × 8 interactions

@@ -62,6 +62,17 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    let report = physics_node::stability(&scenario.parameters);
+    if report.coupled_ratio() >= 1.0 {
+        tracing::warn!(
+            file = %args.scenario.display(),
+            per_mass_ratio = report.ratio(),
+            coupled_ratio = report.coupled_ratio(),
+            "the parameters pass the per-mass stability bound but not the coupled one (the \
+             interactions' k·Δt² + 2·z·Δt counted twice): the run may diverge, and stops with an \
+             error if it does"
+        );
+    }
     let steps = match (args.steps, args.seconds) {
         (Some(n), _) => n,
         (None, Some(s)) if s.is_finite() && s >= 0.0 => (s / world.time_step()).round() as u64,

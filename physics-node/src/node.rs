@@ -58,6 +58,45 @@ pub enum RunError {
     /// Frame consumers did not acknowledge a frame step in time.
     #[error(transparent)]
     FrameWait(#[from] FrameWaitError),
+    /// The simulation blew up: a position became non-finite or absurdly far (unstable parameters).
+    #[error(
+        "the simulation diverged at step {step}: mass {mass} reached ({:e}, {:e}, {:e}) m; the \
+         parameters are unstable for this model (lower the stiffness or damping, raise the mass, \
+         or shorten the time step, to meet the coupled stability bound)",
+        position[0], position[1], position[2]
+    )]
+    Diverged {
+        /// The step whose positions diverged.
+        step: u64,
+        /// The first mass found beyond [`DIVERGED_COORDINATE`].
+        mass: u64,
+        /// Its position (as published, f32).
+        position: [f32; 3],
+    },
+}
+
+/// A published coordinate beyond this many metres (or not finite) means the run has diverged:
+/// checked on every frame step's sample (a read of the sample the consumers read anyway).
+pub const DIVERGED_COORDINATE: f32 = 1.0e6;
+
+/// The first mass of `positions` with a coordinate beyond [`DIVERGED_COORDINATE`] or not finite.
+pub fn first_diverged(positions: &[Position]) -> Option<(usize, [f32; 3])> {
+    // A branch-free scan (vectorised by the compiler) first: the usual answer is "none".
+    let beyond = |p: &Position| {
+        let c = [p.x, p.y, p.z];
+        c.iter()
+            .any(|v| !v.is_finite() || v.abs() > DIVERGED_COORDINATE)
+    };
+    let any = positions
+        .chunks(64)
+        .any(|c| c.iter().fold(false, |acc, p| acc | beyond(p)));
+    if !any {
+        return None;
+    }
+    positions
+        .iter()
+        .position(beyond)
+        .map(|m| (m, [positions[m].x, positions[m].y, positions[m].z]))
 }
 
 /// What a run did (the `--summary` JSON).
@@ -232,10 +271,21 @@ pub fn run(
         let events = world.step_publishing(sample.payload_mut());
         digest.update(events);
         split_sender.send(s, events, 0)?;
-        if last {
+        if frame {
             // SAFETY: `step_publishing` wrote every element.
             let written = unsafe { assume_written(sample.payload_mut()) };
-            final_positions = digest_of_positions(written);
+            if let Some((mass, position)) = first_diverged(written) {
+                // Not sent: consumers keep the last sound frame, and the run fails.
+                tracing::error!(step = s, mass, "the simulation diverged");
+                return Err(RunError::Diverged {
+                    step: s,
+                    mass: mass as u64,
+                    position,
+                });
+            }
+            if last {
+                final_positions = digest_of_positions(written);
+            }
         }
         let c = world.counters();
         let header = EvolutionHeader {

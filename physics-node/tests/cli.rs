@@ -92,6 +92,48 @@ fn a_run_writes_its_summary() {
 }
 
 #[test]
+fn a_diverging_run_stops_with_one_clear_error() {
+    // The tear sheet with its stiffness at 0.98 of the per-mass bound: accepted (with a warning
+    // about the coupled bound), and it blows up within a simulated second.
+    let tear = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/tear.toml");
+    let text = std::fs::read_to_string(&tear).unwrap();
+    let stiff = text
+        .replace("edge_stiffness = 20.0", "edge_stiffness = 262.0")
+        .replace("diagonal_stiffness = 20.0", "diagonal_stiffness = 262.0");
+    assert_ne!(stiff, text);
+    let file = tmp("stiff-tear.toml");
+    std::fs::write(&file, stiff).unwrap();
+    let summary = tmp("stiff-tear.json");
+    let run_id = common::RunId::unique("pn-diverge");
+    let out = bin()
+        .arg("--scenario")
+        .arg(&file)
+        .args(["--steps", "3000", "--run-id", run_id.as_str(), "--summary"])
+        .arg(&summary)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("not the coupled one"),
+        "warned at start: {err}"
+    );
+    let last = err.trim().lines().last().unwrap();
+    assert!(
+        last.starts_with("error: ") && last.contains("diverged at step") && last.contains("mass"),
+        "{err}"
+    );
+    assert!(
+        !summary.exists(),
+        "no summary that looks like a finished run"
+    );
+    assert!(
+        common::run::leftovers(&run_id).is_empty(),
+        "nothing left in shared memory"
+    );
+}
+
+#[test]
 fn sigterm_stops_at_a_step_boundary_and_still_writes_the_summary() {
     let summary = tmp("summary-term.json");
     let run_id = common::RunId::unique("pn-term");

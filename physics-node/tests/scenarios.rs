@@ -83,9 +83,15 @@ fn missing_files_are_named() {
 fn shipped_scenarios_parse_and_pass_the_stability_bound_with_margin() {
     for name in ["small.toml", "crack-a.toml", "crack-b.toml", "tear.toml"] {
         let s = Scenario::load(&scenario_path(name)).unwrap();
-        let ratio = stability(&s.parameters).ratio();
-        // The per-mass bound is necessary, not sufficient, for coupled masses: keep ≥ 40 % margin.
-        assert!(ratio < 0.6, "{name}: {ratio}");
+        let report = stability(&s.parameters);
+        // The per-mass bound is necessary, not sufficient, for coupled masses: the shipped
+        // scenarios meet the sufficient (coupled) one too, so the node never warns about them.
+        assert!(report.ratio() < 0.6, "{name}: {}", report.ratio());
+        assert!(
+            report.coupled_ratio() < 1.0,
+            "{name}: {}",
+            report.coupled_ratio()
+        );
     }
 }
 
