@@ -660,20 +660,21 @@ mod simd {
     #[derive(Clone, Copy, Debug)]
     pub(crate) struct Avx2Half(__m256d);
 
-    macro_rules! half_op {
-        ($tr:ident, $f:ident, $i:ident) => {
-            impl $tr for Avx2Half {
-                type Output = Avx2Half;
+    /// `Add`, `Sub` or `Mul` of a one-register lanes type by its intrinsic.
+    macro_rules! one_register_op {
+        ($t:ident, $tr:ident, $f:ident, $i:ident) => {
+            impl $tr for $t {
+                type Output = $t;
                 #[inline(always)]
-                fn $f(self, o: Avx2Half) -> Avx2Half {
-                    unsafe { Avx2Half($i(self.0, o.0)) }
+                fn $f(self, o: $t) -> $t {
+                    unsafe { $t($i(self.0, o.0)) }
                 }
             }
         };
     }
-    half_op!(Add, add, _mm256_add_pd);
-    half_op!(Sub, sub, _mm256_sub_pd);
-    half_op!(Mul, mul, _mm256_mul_pd);
+    one_register_op!(Avx2Half, Add, add, _mm256_add_pd);
+    one_register_op!(Avx2Half, Sub, sub, _mm256_sub_pd);
+    one_register_op!(Avx2Half, Mul, mul, _mm256_mul_pd);
 
     impl Default for Avx2Half {
         #[inline(always)]
@@ -834,20 +835,9 @@ mod simd {
         }
     }
 
-    macro_rules! avx512_op {
-        ($tr:ident, $f:ident, $i:ident) => {
-            impl $tr for Avx512 {
-                type Output = Avx512;
-                #[inline(always)]
-                fn $f(self, o: Avx512) -> Avx512 {
-                    unsafe { Avx512($i(self.0, o.0)) }
-                }
-            }
-        };
-    }
-    avx512_op!(Add, add, _mm512_add_pd);
-    avx512_op!(Sub, sub, _mm512_sub_pd);
-    avx512_op!(Mul, mul, _mm512_mul_pd);
+    one_register_op!(Avx512, Add, add, _mm512_add_pd);
+    one_register_op!(Avx512, Sub, sub, _mm512_sub_pd);
+    one_register_op!(Avx512, Mul, mul, _mm512_mul_pd);
 
     impl Default for Avx512 {
         #[inline(always)]
