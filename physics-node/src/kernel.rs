@@ -492,6 +492,11 @@ mod simd {
         let streaming = dst
             .iter()
             .all(|&d| !d.is_null() && (d as usize).is_multiple_of(32));
+        // Lane l's 24 floats, 8g..8g + 8 from transpose g: streamed in address order afterwards,
+        // so that each cache line of the sample is completed before the next is begun (stores
+        // in transpose order leave a dozen partial lines open, more than the write-combining
+        // buffers hold).
+        let mut by_lane = [[unsafe { _mm256_setzero_ps() }; 3]; LANES];
         for g in 0..3 {
             let r = &f[g * 8..g * 8 + 8];
             unsafe {
@@ -521,16 +526,19 @@ mod simd {
                     _mm256_permute2f128_ps::<0x31>(u2, u6),
                     _mm256_permute2f128_ps::<0x31>(u3, u7),
                 ];
-                // Position is three f32s: lane l's floats 8g..8g + 8.
-                if streaming {
-                    for (l, v) in lanes.iter().enumerate() {
+                for (l, v) in lanes.into_iter().enumerate() {
+                    by_lane[l][g] = v;
+                }
+            }
+        }
+        // Position is three f32s: lane l's floats 8g..8g + 8 go to its entity's 24 floats.
+        for (l, v) in by_lane.iter().enumerate() {
+            for (g, v) in v.iter().enumerate() {
+                unsafe {
+                    if streaming {
                         _mm256_stream_ps(dst[l].cast::<f32>().add(8 * g), *v);
-                    }
-                } else {
-                    for (l, v) in lanes.iter().enumerate() {
-                        if !dst[l].is_null() {
-                            _mm256_storeu_ps(dst[l].cast::<f32>().add(8 * g), *v);
-                        }
+                    } else if !dst[l].is_null() {
+                        _mm256_storeu_ps(dst[l].cast::<f32>().add(8 * g), *v);
                     }
                 }
             }
