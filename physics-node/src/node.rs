@@ -269,13 +269,12 @@ pub fn run(
         // sensors there and integrates to s + 1; the events it returns are dated `s`.
         let mut sample = evolution_writer.loan(n)?;
         let events = world.step_publishing(sample.payload_mut());
-        digest.update(events);
-        split_sender.send(s, events, 0)?;
         if frame {
             // SAFETY: `step_publishing` wrote every element.
             let written = unsafe { assume_written(sample.payload_mut()) };
             if let Some((mass, position)) = first_diverged(written) {
-                // Not sent: consumers keep the last sound frame, and the run fails.
+                // Neither this step's events nor its positions are sent: consumers keep the last
+                // sound frame, and the run fails.
                 tracing::error!(step = s, mass, "the simulation diverged");
                 return Err(RunError::Diverged {
                     step: s,
@@ -287,6 +286,8 @@ pub fn run(
                 final_positions = digest_of_positions(written);
             }
         }
+        digest.update(events);
+        split_sender.send(s, events, 0)?;
         let c = world.counters();
         let header = EvolutionHeader {
             contract_version: CONTRACT_VERSION,
