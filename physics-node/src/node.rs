@@ -359,3 +359,24 @@ pub fn run(
     );
     Ok(summary)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_diverged_finds_the_first_bad_coordinate() {
+        let mut p = vec![Position::new(0.5, -0.25, 1.0); 300];
+        assert_eq!(first_diverged(&p), None);
+        p[299].y = -DIVERGED_COORDINATE;
+        assert_eq!(first_diverged(&p), None, "the limit itself is still sound");
+        p[200].z = f32::INFINITY;
+        p[150].x = 2.0 * DIVERGED_COORDINATE;
+        p[170].y = f32::NAN;
+        assert_eq!(first_diverged(&p).map(|d| d.0), Some(150));
+        p[150].x = 0.0;
+        assert_eq!(first_diverged(&p).map(|d| d.0), Some(170));
+        p[170].y = 0.0;
+        assert_eq!(first_diverged(&p), Some((200, [0.5, -0.25, f32::INFINITY])));
+    }
+}
