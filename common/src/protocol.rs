@@ -122,60 +122,6 @@ pub fn send_frame_ack(
     Ok(())
 }
 
-/// How long a stream may have no writer, while a consumer waits on it, before the consumer gives
-/// up ([`UpstreamWatch`]).
-pub const UPSTREAM_GRACE: Duration = Duration::from_secs(10);
-
-/// A stream a consumer waited on had no writer for longer than [`UPSTREAM_GRACE`].
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error(
-    "stream {stream}: no writer for {grace:?} while waiting for {waiting_for}; did the upstream node exit?"
-)]
-pub struct UpstreamGone {
-    /// The stream.
-    pub stream: String,
-    /// What the consumer waited for.
-    pub waiting_for: String,
-    /// The grace period.
-    pub grace: Duration,
-}
-
-/// Watches a stream's writer count while a consumer waits on it: call [`UpstreamWatch::check`]
-/// after each wait that found nothing.
-#[derive(Debug, Default)]
-pub struct UpstreamWatch {
-    since: Option<Instant>,
-}
-
-impl UpstreamWatch {
-    /// A watch that has seen no gap yet.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// `Ok` while `writers > 0` or for [`UPSTREAM_GRACE`] after they went to 0; then the error.
-    pub fn check(
-        &mut self,
-        writers: usize,
-        stream: &str,
-        waiting_for: &str,
-    ) -> Result<(), UpstreamGone> {
-        if writers > 0 {
-            self.since = None;
-            return Ok(());
-        }
-        let since = *self.since.get_or_insert_with(Instant::now);
-        if since.elapsed() > UPSTREAM_GRACE {
-            return Err(UpstreamGone {
-                stream: stream.to_owned(),
-                waiting_for: waiting_for.to_owned(),
-                grace: UPSTREAM_GRACE,
-            });
-        }
-        Ok(())
-    }
-}
-
 /// Frame consumers did not acknowledge a frame step in time.
 #[derive(Debug, thiserror::Error)]
 pub enum FrameWaitError {

@@ -14,7 +14,7 @@ use crate::mesh::Mesh;
 use crate::output::{OutputError, OutputFigures, OutputOptions, Outputs};
 use crate::views::{EntityTable, FrameBuilder, FrameError, ModelError, View};
 use common::payload::{EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader};
-use common::protocol::{UpstreamGone, UpstreamWatch, send_frame_ack};
+use common::protocol::send_frame_ack;
 use common::run::{RunError, RunId};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Reader, Received, Stream, StreamError,
@@ -25,7 +25,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tracing::{debug, info, warn};
 
-pub use common::protocol::UPSTREAM_GRACE;
+/// How long a stream may have no writer, while the node waits on it, before the node gives up.
+pub const UPSTREAM_GRACE: Duration = Duration::from_secs(10);
 /// Live mode's period (50 Hz of wall time).
 pub const LIVE_PERIOD: Duration = Duration::from_millis(20);
 const POLL: Duration = Duration::from_millis(50);
@@ -97,8 +98,17 @@ pub enum NodeError {
         what: String,
     },
     /// An upstream stream lost its writer while the node waited on it.
-    #[error(transparent)]
-    UpstreamGone(#[from] UpstreamGone),
+    #[error(
+        "stream {stream}: no writer for {grace:?} while waiting for {waiting_for}; did the upstream node exit?"
+    )]
+    UpstreamGone {
+        /// The stream.
+        stream: String,
+        /// What the node waited for.
+        waiting_for: String,
+        /// The grace period.
+        grace: Duration,
+    },
     /// The summary file could not be written.
     #[error("cannot write summary {path}: {source}")]
     Summary {
@@ -177,6 +187,33 @@ struct Streams {
     evolution_reader: Reader<EvolutionStream>,
     topology_reader: Reader<TopologyStream>,
     acks: Writer<FrameAckStream>,
+}
+
+/// Watches a stream's writer count while waiting on it.
+struct Upstream {
+    since: Option<Instant>,
+}
+
+impl Upstream {
+    fn new() -> Self {
+        Self { since: None }
+    }
+
+    fn check(&mut self, writers: usize, stream: &str, waiting_for: &str) -> Result<(), NodeError> {
+        if writers > 0 {
+            self.since = None;
+            return Ok(());
+        }
+        let since = *self.since.get_or_insert_with(Instant::now);
+        if since.elapsed() > UPSTREAM_GRACE {
+            return Err(NodeError::UpstreamGone {
+                stream: stream.to_owned(),
+                waiting_for: waiting_for.to_owned(),
+                grace: UPSTREAM_GRACE,
+            });
+        }
+        Ok(())
+    }
 }
 
 /// Frame-build statistics and the last frame's figures.
@@ -441,7 +478,7 @@ fn offline(
     let masses = r.entities.len() * common::lattice::CORNERS;
     let mut topology: Option<Received<TopologyStream>> = None;
     let mut acked = 0u64;
-    let mut evolution_up = UpstreamWatch::new();
+    let mut evolution_up = Upstream::new();
     loop {
         if stop.load(Ordering::Relaxed) {
             return Ok((Ending::Stopped, acked));
@@ -466,7 +503,7 @@ fn offline(
             continue;
         }
         check_evolution(&h, evolution.payload().len(), masses)?;
-        let mut topology_up = UpstreamWatch::new();
+        let mut topology_up = Upstream::new();
         let wait = loop {
             if s.topology_reader.has_samples() {
                 // A reader may borrow one sample at a time: release the held one first.

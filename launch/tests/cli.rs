@@ -193,37 +193,3 @@ fn geometry_csv_refuses_arguments_it_does_not_know() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--live"));
 }
-
-#[test]
-fn geometry_csv_gives_up_when_no_upstream_ever_writes() {
-    // No physics and no topology: after the grace period without a writer, one error, not a hang;
-    // and it removes what it created in shared memory.
-    let csv = std::path::Path::new(launch_bin()).with_file_name("geometry-csv");
-    let run = common::RunId::unique("csv-orphan");
-    let dir = std::env::temp_dir().join(format!("csv-orphan-{}", std::process::id()));
-    let started = std::time::Instant::now();
-    let out = Command::new(csv)
-        .args(["--run-id", run.as_str(), "--out"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{err}");
-    assert!(
-        err.contains("no writer") && err.contains("the model"),
-        "{err}"
-    );
-    let waited = started.elapsed();
-    assert!(
-        waited >= common::protocol::UPSTREAM_GRACE,
-        "gave up only after the grace period: {waited:?}"
-    );
-    assert!(
-        !dir.join("fragments.csv").exists(),
-        "no CSV for a run that never started"
-    );
-    let left = common::run::leftovers(&run);
-    common::run::remove_leftovers(&run);
-    assert!(left.is_empty(), "left in shared memory: {left:?}");
-    let _ = std::fs::remove_dir_all(&dir);
-}

@@ -2,20 +2,15 @@
 //! it takes the positions' header, waits for the topology frame tagged with the same split count,
 //! acknowledges the step (so offline runs stay in sync, as with `geometry-node`), and appends one
 //! line to `DIR/fragments.csv`: step, simulated time, fragments, boundary faces, crack faces, and
-//! the largest fragment's face count. If an upstream stream loses its writer for
-//! [`common::protocol::UPSTREAM_GRACE`] while it waits, it stops with an error; on every path it
-//! says goodbye on the acknowledgement stream, so a waiting producer stops counting it.
+//! the largest fragment's face count.
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use common::payload::{FLAG_END_OF_RUN, FLAG_FRAME, face_kind};
-use common::protocol::UpstreamWatch;
-use common::stream::{
-    EvolutionStream, FrameAckStream, ModelStream, Stream, StreamError, TopologyStream,
-};
+use common::stream::{EvolutionStream, FrameAckStream, ModelStream, Stream, TopologyStream};
 use std::io::Write;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 /// Per-frame fragment statistics as CSV (an example geometry stage).
@@ -38,49 +33,13 @@ fn main() -> Result<()> {
     common::telemetry::init("geometry-csv");
     let stop = common::telemetry::termination_flag();
     let run = common::RunId::new(&args.run_id).context("--run-id")?;
-    let result = session(&args, &run, &stop);
-    // Our ports are gone: if no other process of the run is left (a standalone run), remove the
-    // run's last iceoryx2 files too; under a launcher, the launcher does it at the end.
-    if run.alive_nodes().map(|n| n.is_empty()).unwrap_or(false) {
-        common::run::remove_leftovers(&run);
-    }
-    result
-}
-
-/// The stage's iceoryx2 node and ports, for one run.
-fn session(args: &Args, run: &common::RunId, stop: &AtomicBool) -> Result<()> {
     let node = run.node("geometry")?;
-    let streams = (
-        Stream::<ModelStream>::open(&node, run)?,
-        Stream::<EvolutionStream>::open(&node, run)?,
-        Stream::<TopologyStream>::open(&node, run)?,
-    );
-    let acks = Stream::<FrameAckStream>::open(&node, run)?.writer(1)?;
+    let model = Stream::<ModelStream>::open(&node, &run)?.reader()?;
+    let evolution = Stream::<EvolutionStream>::open(&node, &run)?.reader()?;
+    let topology = Stream::<TopologyStream>::open(&node, &run)?.reader()?;
+    let acks = Stream::<FrameAckStream>::open(&node, &run)?.writer(1)?;
     let ack = |step, flags| common::protocol::send_frame_ack(&acks, step, flags);
-    let result = frames(args, &streams, &ack, stop);
-    // The goodbye, on every path: a producer waiting for this consumer's acks stops counting it.
-    let goodbye = ack(u64::MAX, FLAG_END_OF_RUN);
-    result?;
-    goodbye?;
-    Ok(())
-}
-
-/// Writes the CSV, one line per frame step, until the end of the run (or a stop).
-fn frames(
-    args: &Args,
-    (model_stream, evolution_stream, topology_stream): &(
-        Stream<ModelStream>,
-        Stream<EvolutionStream>,
-        Stream<TopologyStream>,
-    ),
-    ack: &dyn Fn(u64, u32) -> Result<(), StreamError>,
-    stop: &AtomicBool,
-) -> Result<()> {
-    let model = model_stream.reader()?;
-    let evolution = evolution_stream.reader()?;
-    let topology = topology_stream.reader()?;
     let poll = Duration::from_millis(20);
-    let mut model_up = UpstreamWatch::new();
     let entities = loop {
         if let Some(m) = model.receive()? {
             break m.user_header().entity_count as usize;
@@ -89,11 +48,6 @@ fn frames(
             return Ok(());
         }
         model.wait(poll)?;
-        model_up.check(
-            model_stream.writer_count(),
-            model_stream.service_name(),
-            "the model",
-        )?;
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -108,15 +62,9 @@ fn frames(
     let (mut frames, mut last) = (0u64, (0u64, 0u64));
     let mut per_fragment = vec![0u32; entities];
     let mut held = None;
-    let mut evolution_up = UpstreamWatch::new();
     'run: while !stop.load(Ordering::Relaxed) {
         let Some(e) = evolution.latest()? else {
             evolution.wait(poll)?;
-            evolution_up.check(
-                evolution_stream.writer_count(),
-                evolution_stream.service_name(),
-                "a frame step",
-            )?;
             continue;
         };
         let h = *e.user_header();
@@ -124,7 +72,6 @@ fn frames(
         if h.flags & (FLAG_FRAME | FLAG_END_OF_RUN) == 0 {
             continue;
         }
-        let mut topology_up = UpstreamWatch::new();
         let t = loop {
             if topology.has_samples() {
                 drop(held.take());
@@ -133,14 +80,7 @@ fn frames(
             match &held {
                 Some(t) if t.user_header().split_events >= h.split_events => break t,
                 _ if stop.load(Ordering::Relaxed) => break 'run,
-                _ => {
-                    topology.wait(poll)?;
-                    topology_up.check(
-                        topology_stream.writer_count(),
-                        topology_stream.service_name(),
-                        "the topology frame",
-                    )?;
-                }
+                _ => topology.wait(poll)?,
             };
         };
         let (th, faces) = (*t.user_header(), t.payload());
@@ -176,6 +116,7 @@ fn frames(
             break;
         }
     }
+    ack(u64::MAX, FLAG_END_OF_RUN)?;
     csv.flush()?;
     if let Some(p) = &args.summary {
         let s = serde_json::json!({"node": "geometry-csv", "frames": frames, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string()});
