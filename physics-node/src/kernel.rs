@@ -586,35 +586,20 @@ mod simd {
             }
         }
     }
+    /// A fused multiply-add method of [`Avx2`] by its intrinsic, on both registers.
+    macro_rules! fused {
+        ($f:ident, $i:ident) => {
+            #[inline(always)]
+            fn $f(self, b: Self, c: Self) -> Self {
+                unsafe { Avx2($i(self.0, b.0, c.0), $i(self.1, b.1, c.1)) }
+            }
+        };
+    }
     impl Arith for Avx2 {
         const WIDTH: usize = LANES;
-        #[inline(always)]
-        fn mul_add(self, b: Self, c: Self) -> Self {
-            unsafe {
-                Avx2(
-                    _mm256_fmadd_pd(self.0, b.0, c.0),
-                    _mm256_fmadd_pd(self.1, b.1, c.1),
-                )
-            }
-        }
-        #[inline(always)]
-        fn mul_sub(self, b: Self, c: Self) -> Self {
-            unsafe {
-                Avx2(
-                    _mm256_fmsub_pd(self.0, b.0, c.0),
-                    _mm256_fmsub_pd(self.1, b.1, c.1),
-                )
-            }
-        }
-        #[inline(always)]
-        fn neg_mul_add(self, b: Self, c: Self) -> Self {
-            unsafe {
-                Avx2(
-                    _mm256_fnmadd_pd(self.0, b.0, c.0),
-                    _mm256_fnmadd_pd(self.1, b.1, c.1),
-                )
-            }
-        }
+        fused!(mul_add, _mm256_fmadd_pd);
+        fused!(mul_sub, _mm256_fmsub_pd);
+        fused!(neg_mul_add, _mm256_fnmadd_pd);
         #[inline(always)]
         fn splat(v: f64) -> Self {
             unsafe { Avx2(_mm256_set1_pd(v), _mm256_set1_pd(v)) }
