@@ -3,18 +3,22 @@
 //! acknowledgements, and the producer's wait for them on frame steps.
 
 use crate::payload::{CONTRACT_VERSION, FLAG_END_OF_RUN, FrameAck, SplitBatchHeader, SplitEvent};
+use crate::run::RunId;
 use crate::stream::{
     FrameAckStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, StreamError, Writer,
 };
 use core::time::Duration;
 use iceoryx2::identifiers::UniquePublisherId;
+use iceoryx2::prelude::{Node, ipc};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// Sends split events in batches of at most [`SPLIT_BATCH_CAPACITY`], numbering them from 0 without
-/// gaps, and counts (never hides) events no reader took.
+/// gaps, and counts (never hides) events no reader took. Every batch goes through
+/// [`Stream::send_lossless`]: a reader that has attached but not yet connected is waited for.
 #[derive(Debug)]
 pub struct SplitSender {
+    stream: Stream<SplitStream>,
     writer: Writer<SplitStream>,
     sent: u64,
     undelivered: u64,
@@ -22,14 +26,17 @@ pub struct SplitSender {
 }
 
 impl SplitSender {
-    /// A sender on `writer` (sized for [`SPLIT_BATCH_CAPACITY`]).
-    pub fn new(writer: Writer<SplitStream>) -> Self {
-        Self {
+    /// Opens the split stream of `run` on `node` and a writer sized for [`SPLIT_BATCH_CAPACITY`].
+    pub fn open(node: &Node<ipc::Service>, run: &RunId) -> Result<Self, StreamError> {
+        let stream = Stream::<SplitStream>::open(node, run)?;
+        let writer = stream.writer(SPLIT_BATCH_CAPACITY)?;
+        Ok(Self {
+            stream,
             writer,
             sent: 0,
             undelivered: 0,
             warned: false,
-        }
+        })
     }
 
     /// Sends the events dated `step`; `flags` go on the last batch ([`FLAG_END_OF_RUN`] closes the
@@ -42,7 +49,7 @@ impl SplitSender {
     ) -> Result<(), StreamError> {
         if events.is_empty() {
             if flags != 0 {
-                self.batch(step, &[], flags)?;
+                self.batch(self.header(step, 0, flags), |_| SplitEvent::default())?;
                 self.writer.notify()?;
             }
             return Ok(());
@@ -50,43 +57,70 @@ impl SplitSender {
         let mut chunks = events.chunks(SPLIT_BATCH_CAPACITY).peekable();
         while let Some(chunk) = chunks.next() {
             let f = if chunks.peek().is_none() { flags } else { 0 };
-            self.batch(step, chunk, f)?;
+            let first = self.sent;
+            self.batch(self.header(step, chunk.len(), f), |i| {
+                let mut e = chunk[i];
+                e.sequence = first + i as u64;
+                e
+            })?;
         }
         self.writer.notify()?;
         Ok(())
     }
 
-    fn batch(&mut self, step: u64, chunk: &[SplitEvent], flags: u32) -> Result<(), StreamError> {
-        let header = SplitBatchHeader {
+    /// Sends one batch as it was recorded (a replay): its header and events unchanged, numbering
+    /// included; the next [`SplitSender::send`] numbers on from it. Notifies readers.
+    pub fn send_recorded(
+        &mut self,
+        header: SplitBatchHeader,
+        events: &[SplitEvent],
+    ) -> Result<(), StreamError> {
+        self.sent = header.first_sequence;
+        self.batch(header, |i| events[i])?;
+        self.writer.notify()?;
+        Ok(())
+    }
+
+    fn header(&self, step: u64, len: usize, flags: u32) -> SplitBatchHeader {
+        SplitBatchHeader {
             contract_version: CONTRACT_VERSION,
-            event_count: chunk.len() as u32,
+            event_count: len as u32,
             first_sequence: self.sent,
             step,
             flags,
             reserved: 0,
-        };
-        let first = self.sent;
-        let delivered = match self.writer.send_with(header, chunk.len(), |i| {
-            let mut e = chunk[i];
-            e.sequence = first + i as u64;
-            e
-        }) {
+        }
+    }
+
+    /// Sends `header.event_count` events made by `event(i)`, counting them undelivered if no
+    /// reader took them.
+    fn batch(
+        &mut self,
+        header: SplitBatchHeader,
+        mut event: impl FnMut(usize) -> SplitEvent,
+    ) -> Result<(), StreamError> {
+        let len = header.event_count as usize;
+        let writer = &self.writer;
+        let delivered = match self
+            .stream
+            .send_lossless(|| writer.send_with(header, len, &mut event))
+        {
             Ok(n) => n > 0,
             Err(StreamError::Undelivered { .. }) => false,
             Err(e) => return Err(e),
         };
-        if !delivered && !chunk.is_empty() {
-            self.undelivered += chunk.len() as u64;
+        if !delivered && len > 0 {
+            self.undelivered += len as u64;
             if !self.warned {
                 self.warned = true;
                 tracing::warn!(
-                    step,
-                    first_sequence = self.sent,
-                    "split events not taken by any reader; readers resynchronise from the unions snapshot"
+                    step = header.step,
+                    first_sequence = header.first_sequence,
+                    "split events not taken by any reader; readers resynchronise from the unions snapshot (counted as undelivered)"
                 );
             }
         }
-        self.sent += chunk.len() as u64;
+        self.sent = header.first_sequence + len as u64;
         Ok(())
     }
 
@@ -240,7 +274,7 @@ impl FrameSync {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::run::{RunId, remove_leftovers};
+    use crate::run::remove_leftovers;
     use crate::stream::{SplitStream, Stream};
 
     #[test]
@@ -285,7 +319,7 @@ mod tests {
             let node = run.node("t").unwrap();
             let splits = Stream::<SplitStream>::open(&node, &run).unwrap();
             let reader = splits.reader().unwrap();
-            let mut sender = SplitSender::new(splits.writer(SPLIT_BATCH_CAPACITY).unwrap());
+            let mut sender = SplitSender::open(&node, &run).unwrap();
             let events = vec![SplitEvent::default(); SPLIT_BATCH_CAPACITY + 10];
             sender.send(5, &events, 0).unwrap();
             sender.send(6, &[], 0).unwrap();

@@ -428,6 +428,30 @@ impl<S: StreamSpec> Stream<S> {
         })
     }
 
+    /// Sends one sample of a lossless stream with `send` (a [`Writer`] send of this stream),
+    /// closing a race that [`Writer`]'s back-pressure alone leaves open.
+    ///
+    /// A reader that has attached but not yet *connected* (it connects at its next `receive`, so
+    /// a reader that is waiting for a wake-up is in this state for up to its wait period) is
+    /// given samples until its queue is full; after that, iceoryx2 drops the sample for it
+    /// without back-pressure, and `send` returns `Ok(0)` — nobody took it. With at least one
+    /// reader attached, that `Ok(0)` is retried (the sample reached nobody, so sending it again
+    /// duplicates nothing) until [`SPLIT_SEND_TIMEOUT`]; then `Ok(0)` is returned, and the caller
+    /// counts the sample undelivered as when no reader exists. Returns the readers that took it.
+    pub fn send_lossless(
+        &self,
+        mut send: impl FnMut() -> Result<usize, StreamError>,
+    ) -> Result<usize, StreamError> {
+        let started = std::time::Instant::now();
+        loop {
+            let taken = send()?;
+            if taken > 0 || self.reader_count() == 0 || started.elapsed() > SPLIT_SEND_TIMEOUT {
+                return Ok(taken);
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
     /// Number of subscribers currently attached to the stream.
     pub fn reader_count(&self) -> usize {
         self.pubsub.dynamic_config().number_of_subscribers()

@@ -35,11 +35,10 @@ use common::payload::{
     CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelMass, SplitBatchHeader,
     UnionsHeader,
 };
-use common::protocol::FrameSync;
+use common::protocol::{FrameSync, SplitSender};
 use common::run::{RunError, RunId};
 use common::stream::{
-    EvolutionStream, FrameAckStream, ModelStream, SPLIT_BATCH_CAPACITY, SplitStream, Stream,
-    StreamError, UnionsStream, Writer,
+    EvolutionStream, FrameAckStream, ModelStream, Stream, StreamError, UnionsStream, Writer,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -191,37 +190,8 @@ impl Unions {
 struct Writers {
     model: Writer<ModelStream>,
     evolution: Writer<EvolutionStream>,
-    splits: Writer<SplitStream>,
+    splits: SplitSender,
     unions: Writer<UnionsStream>,
-    undelivered: u64,
-    warned: bool,
-}
-
-impl Writers {
-    fn batch(
-        &mut self,
-        header: SplitBatchHeader,
-        events: &[common::payload::SplitEvent],
-    ) -> Result<(), StreamError> {
-        let delivered = match self.splits.send_slice(header, events) {
-            Ok(n) => n > 0,
-            Err(StreamError::Undelivered { .. }) => false,
-            Err(e) => return Err(e),
-        };
-        if !delivered && !events.is_empty() {
-            self.undelivered += events.len() as u64;
-            if !self.warned {
-                self.warned = true;
-                tracing::warn!(
-                    step = header.step,
-                    first_sequence = header.first_sequence,
-                    "split events not taken by any reader; readers resynchronise from the unions snapshot (counted in split_events_undelivered)"
-                );
-            }
-        }
-        self.splits.notify()?;
-        Ok(())
-    }
 }
 
 fn positions_digest(positions: &[common::payload::Position]) -> String {
@@ -246,15 +216,12 @@ pub fn run(
     let node = opts.run.node("replay")?;
     let model_stream = Stream::<ModelStream>::open(&node, &opts.run)?;
     let evolution = Stream::<EvolutionStream>::open(&node, &opts.run)?;
-    let splits = Stream::<SplitStream>::open(&node, &opts.run)?;
     let unions_stream = Stream::<UnionsStream>::open(&node, &opts.run)?;
     let mut w = Writers {
         model: model_stream.writer(n)?,
         evolution: evolution.writer(n)?,
-        splits: splits.writer(SPLIT_BATCH_CAPACITY)?,
+        splits: SplitSender::open(&node, &opts.run)?,
         unions: unions_stream.writer(n)?,
-        undelivered: 0,
-        warned: false,
     };
     let mut sync = if opts.sync_frames > 0 {
         let acks = Stream::<FrameAckStream>::open(&node, &opts.run)?;
@@ -310,7 +277,7 @@ pub fn run(
                     for e in events.iter() {
                         unions.apply(e)?;
                     }
-                    w.batch(header, &events)?;
+                    w.splits.send_recorded(header, &events)?;
                     summary.split_events += events.len() as u64;
                     if end {
                         ended = true;
@@ -375,7 +342,7 @@ pub fn run(
                                 w.model.update_connections()?;
                                 w.evolution.update_connections()?;
                                 w.unions.update_connections()?;
-                                w.splits.update_connections()
+                                w.splits.writer().update_connections()
                             };
                             sync.wait(h.step, opts.frame_timeout, stop, &mut keep_alive)?;
                         }
@@ -391,7 +358,7 @@ pub fn run(
                             flags: FLAG_END_OF_RUN,
                             reserved: 0,
                         };
-                        w.batch(header, &[])?;
+                        w.splits.send_recorded(header, &[])?;
                         ended = true;
                         break 'passes;
                     }
@@ -412,11 +379,11 @@ pub fn run(
             flags: FLAG_END_OF_RUN,
             reserved: 0,
         };
-        w.batch(header, &[])?;
+        w.splits.send_recorded(header, &[])?;
     }
     summary.wall_seconds = started.elapsed().as_secs_f64();
     summary.sim_seconds = summary.steps.saturating_sub(first_step) as f64 * dt;
-    summary.split_events_undelivered = w.undelivered;
+    summary.split_events_undelivered = w.splits.undelivered();
     summary.positions_digest = positions_digest(last_positions.as_deref().unwrap_or(&[]));
     tracing::info!(
         steps = summary.steps,

@@ -2,8 +2,8 @@
 //! protocol of ARCHITECTURE.md.
 //!
 //! Per step `s` (step 0 is the initial state): the split events dated `s` in batches of at most
-//! [`SPLIT_BATCH_CAPACITY`] (then one notification), then the positions of step `s` with
-//! `split_events` = events sent so far. A frame step (`s % steps_per_frame == 0`, or the last step)
+//! [`SPLIT_BATCH_CAPACITY`](common::stream::SPLIT_BATCH_CAPACITY) (then one notification), then
+//! the positions of step `s` with `split_events` = events sent so far. A frame step (`s % steps_per_frame == 0`, or the last step)
 //! carries [`FLAG_FRAME`], notifies `evolution`, refreshes the model's connections (late joiners get
 //! it from history) and is followed by a `unions` snapshot; with `sync_frames = N` it then waits until
 //! N distinct frame consumers acknowledged a step ≥ `s`. The last step carries [`FLAG_END_OF_RUN`],
@@ -23,8 +23,7 @@ use common::payload::{
 use common::protocol::{FrameSync, FrameWaitError, SplitSender};
 use common::run::RunId;
 use common::stream::{
-    EvolutionStream, FrameAckStream, ModelStream, SPLIT_BATCH_CAPACITY, SplitStream, Stream,
-    StreamError, UnionsStream,
+    EvolutionStream, FrameAckStream, ModelStream, Stream, StreamError, UnionsStream,
 };
 use std::mem::MaybeUninit;
 use std::sync::Arc;
@@ -220,12 +219,11 @@ pub fn run(
     let n = world.mass_count();
     let model = Stream::<ModelStream>::open(&node, run)?;
     let evolution = Stream::<EvolutionStream>::open(&node, run)?;
-    let splits = Stream::<SplitStream>::open(&node, run)?;
     let unions = Stream::<UnionsStream>::open(&node, run)?;
     let model_writer = model.writer(n)?;
     let evolution_writer = evolution.writer(n)?;
     let unions_writer = unions.writer(n)?;
-    let mut split_sender = SplitSender::new(splits.writer(SPLIT_BATCH_CAPACITY)?);
+    let mut split_sender = SplitSender::open(&node, run)?;
     let mut sync = if opts.sync_frames > 0 {
         let acks = Stream::<FrameAckStream>::open(&node, run)?;
         Some(FrameSync::new(&acks, opts.sync_frames)?)

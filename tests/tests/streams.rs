@@ -113,6 +113,29 @@ fn split_events_arrive_complete_and_in_order_with_a_slow_reader() {
 }
 
 #[test]
+fn split_events_wait_for_a_reader_that_attached_but_has_not_connected_yet() {
+    let run = TestRun::new("connect");
+    // The reader attaches, then does not receive for 300 ms after the writer appeared: iceoryx2
+    // fills its queue (64) and would drop the rest without back-pressure (`Ok(0)`); the writer must
+    // wait for it to connect instead.
+    let reader = {
+        let mut r = args("read", "splits", "10", "150");
+        r.extend(["--connect-delay-ms", "300"]);
+        run.probe(&r)
+    };
+    let mut w = args("write", "splits", "10", "150");
+    w.extend(["--wait-readers", "1", "--linger-ms", "100"]);
+    let (_, wj) = done(run.probe(&w));
+    let (_, rj) = done(reader);
+    assert_eq!(wj["undelivered"], 0, "{wj}");
+    assert_eq!(wj["delivered"], 150);
+    assert_eq!(rj["received"], 150);
+    assert_eq!(rj["events"], 150 * 10);
+    assert!(wj["wall_seconds"].as_f64().unwrap() > 0.2, "{wj}");
+    run.finish();
+}
+
+#[test]
 fn split_events_without_a_reader_are_counted_not_silently_lost() {
     let run = TestRun::new("nosub");
     let (_, wj) = done(run.probe(&args("write", "splits", "10", "5")));

@@ -72,6 +72,10 @@ enum Command {
         /// Sleep this long after each sample (a slow reader).
         #[arg(long, default_value_t = 0)]
         slow_ms: u64,
+        /// Sleep this long once the writer is there, before the first receive: a reader attached
+        /// but not yet connected (it connects at its first receive).
+        #[arg(long, default_value_t = 0)]
+        connect_delay_ms: u64,
         /// Give up after this long without the end-of-run sample.
         #[arg(long, default_value_t = 20_000)]
         timeout_ms: u64,
@@ -125,11 +129,13 @@ fn run(cli: Cli) -> Result<()> {
         Command::Read {
             common,
             slow_ms,
+            connect_delay_ms,
             timeout_ms,
             expect_none,
         } => {
             let opts = ReadOpts {
                 slow_ms,
+                connect_delay_ms,
                 timeout_ms,
                 expect_none,
             };
@@ -179,12 +185,15 @@ fn write<S: Probe>(c: &Common, o: &WriteOpts) -> Result<()> {
         let end = k + 1 == c.count;
         let header = S::header(k, c.len, end);
         let result = if lossless {
-            // Stamp sequence numbers as a producer does.
+            // Stamp sequence numbers and wait for an attached reader to connect, as a producer
+            // does (`SplitSender`).
             let first = k * c.len as u64;
-            writer.send_with(header, c.len, |i| {
-                let mut e = S::element(k, i);
-                stamp_sequence::<S>(&mut e, first + i as u64);
-                e
+            stream.send_lossless(|| {
+                writer.send_with(header, c.len, |i| {
+                    let mut e = S::element(k, i);
+                    stamp_sequence::<S>(&mut e, first + i as u64);
+                    e
+                })
             })
         } else {
             writer.send_with(header, c.len, |i| S::element(k, i))
@@ -228,6 +237,7 @@ fn sequence_of<S: Probe>(e: &S::Payload) -> Option<u64> {
 
 struct ReadOpts {
     slow_ms: u64,
+    connect_delay_ms: u64,
     timeout_ms: u64,
     expect_none: bool,
 }
@@ -243,6 +253,15 @@ fn read<S: Probe>(c: &Common, o: &ReadOpts) -> Result<()> {
     let mut last: Option<u64> = None;
     let mut next_sequence = 0u64;
     let mut ended = false;
+    if o.connect_delay_ms > 0 {
+        while stream.writer_count() == 0 {
+            if Instant::now() > deadline {
+                bail!("timed out after {} ms waiting for a writer", o.timeout_ms);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        std::thread::sleep(Duration::from_millis(o.connect_delay_ms));
+    }
     while !ended {
         if Instant::now() > deadline {
             if o.expect_none && received == 0 {
