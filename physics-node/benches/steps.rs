@@ -1,26 +1,39 @@
-//! Steps per second of the engine for 10×10×10, 35×35×10 and 70×70×10 boxes, intact and fully split
-//! (every duplet inactivated before timing), each step followed by the publish write (every mass's
-//! position as f32 into a buffer the size of an evolution sample: 4.7 MB at 70×70×10).
+//! Steps per second of the engine for 10×10×10, 35×35×10 and 70×70×10 boxes, intact, fully split
+//! (every duplet inactivated before timing) and mixed (every other duplet inactivated: nearly every
+//! node group mixes unions of several masses, so no union-sum shortcut applies — the worst case),
+//! each step followed by the publish write (every mass's position as f32 into a buffer the size of
+//! an evolution sample: 4.7 MB at 70×70×10).
 //!
-//! `cargo bench -p physics-node --bench steps` prints one JSON line per case (`-- --quick` for a
-//! short run, `--steps=N` for exactly N timed steps, `--sizes=70x70x10,…` and `--threads=1,2` to
-//! choose sizes and thread counts): wall-clock `steps_per_second`, process
+//! `cargo bench -p physics-node --bench steps` prints one JSON line per case. Options after `--`:
+//! `--quick` (a short run), `--steps=N` (exactly N timed steps), `--sizes=70x70x10,…`,
+//! `--states=intact,fully-split,mixed`, `--threads=1,2`, and `--no-shortcuts` (every node group
+//! pays the general union sums). Figures: wall-clock `steps_per_second`, process
 //! `cpu_ms_per_step` (on a shared machine the wall clock understates the engine), and the
-//! fully-split / intact step-cost ratio.
+//! fully-split / intact and mixed / intact step-cost ratios.
 
 use common::payload::Position;
 use physics_node::{PhysicsParameters, World};
 use std::mem::MaybeUninit;
 use std::time::Instant;
 
-fn world(size: [u32; 3], split: bool, threads: usize) -> World {
+/// The states timed: name, and which duplets are inactivated before timing.
+/// Which duplets to inactivate, by id.
+type Cut = fn(usize) -> bool;
+
+const STATES: [(&str, Cut); 3] = [
+    ("intact", |_| false),
+    ("fully-split", |_| true),
+    ("mixed", |d| d % 2 == 0),
+];
+
+fn world(size: [u32; 3], cut: Cut, threads: usize) -> World {
     let mut p = PhysicsParameters::boxed(size);
     // Sensors never trip by themselves: the split state is the one forced below.
     p.thresholds.strain = 1e6;
     let mut w = World::new(&p).expect("benchmark parameters are valid");
-    if split {
-        w.inactivate_duplets(|_| true);
-    }
+    w.inactivate_duplets(cut);
+    // `--no-shortcuts`: every node group pays the general union sums (same bits).
+    w.set_union_shortcuts(!std::env::args().any(|a| a == "--no-shortcuts"));
     w.set_threads(threads);
     w
 }
@@ -63,11 +76,19 @@ fn main() {
         .find_map(|a| a.strip_prefix("--threads=").map(str::to_owned))
         .map(|t| t.split(',').filter_map(|n| n.parse().ok()).collect())
         .unwrap_or_else(|| vec![1, 2]);
+    // `--states=intact,mixed` picks some of the states.
+    let chosen: Vec<String> = std::env::args()
+        .find_map(|a| a.strip_prefix("--states=").map(str::to_owned))
+        .map(|t| t.split(',').map(str::to_owned).collect())
+        .unwrap_or_else(|| STATES.iter().map(|s| s.0.to_owned()).collect());
     for &t in &threads {
         for &size in &sizes {
-            let mut per_state = [0.0f64; 2];
-            for (i, split) in [false, true].into_iter().enumerate() {
-                let mut w = world(size, split, t);
+            let mut per_state = [0.0f64; STATES.len()];
+            for (i, (state, cut)) in STATES.into_iter().enumerate() {
+                if !chosen.iter().any(|c| c == state) {
+                    continue;
+                }
+                let mut w = world(size, cut, t);
                 // Like a loaned sample (64-byte aligned, see common::stream::PAYLOAD_ALIGNMENT):
                 // the engine streams positions into 32-byte aligned memory.
                 let mut buf = vec![MaybeUninit::<Position>::uninit(); w.mass_count() + 16];
@@ -101,20 +122,24 @@ fn main() {
                     size[1],
                     size[2],
                     t,
-                    if split { "fully-split" } else { "intact" },
+                    state,
                     masses,
                     steps,
                     steps as f64 / secs,
                     1000.0 * cpu / steps as f64
                 );
             }
+            if per_state.contains(&0.0) {
+                continue;
+            }
             println!(
-                "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"split_over_intact_step_cost\":{:.3}}}",
+                "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"split_over_intact_step_cost\":{:.3},\"mixed_over_intact_step_cost\":{:.3}}}",
                 size[0],
                 size[1],
                 size[2],
                 t,
-                per_state[1] / per_state[0]
+                per_state[1] / per_state[0],
+                per_state[2] / per_state[0]
             );
         }
     }

@@ -26,9 +26,10 @@
 //! their 16 interactions (and ground contact) at the current state and write the forces into a
 //! small ring of node pencils, and publish their positions; then the node pencil with the same index,
 //! whose 4 surrounding entity pencils are now done, reads its sensors, splits, sums the forces per
-//! union and integrates `x[n+1] = 2x[n] − x[n−1] + a·Δt²` into the `x[n−1]` array. The ring and the
-//! state of the pencils in flight stay in cache: every mass's state crosses the memory bus once per
-//! step. With several threads each part takes a range of slow rows (and recomputes the forces of
+//! union and integrates `x[n+1] = 2x[n] − x[n−1] + a·Δt²` into the `x[n−1]` array. The ring keeps
+//! each class of slots (by which of the 4 entity pencils around a node owns them) only while it is
+//! in flight, so it and the state of the pencils in flight stay in a core's cache: every mass's
+//! state crosses the memory bus about once per step. With several threads each part takes a range of slow rows (and recomputes the forces of
 //! the entity row just before it, so no part waits for another; the `x[n+1]` of the rows two parts
 //! share are written after the pass).
 //!
@@ -40,7 +41,9 @@
 //! ([`crate::world::interaction_force`]), and the integrator's last product and sum is one too.
 //! Union sums add every slot of the union in descending corner order (ascending mass id), as
 //! masked adds (AVX2: fused multiply-adds with weights 1 and 0, the same bits); union labels stay
-//! integers. The pass is generic over [`Lanes`] and compiled for AVX-512F, AVX2 (+ FMA) and
+//! integers. A node group whose nodes hold one union each (intact) sums once per coordinate
+//! instead of once per slot, and one whose unions are all single masses (shattered) adds nothing:
+//! the same bits, and a group that mixes pays the general sums, so no step costs more than that. The pass is generic over [`Lanes`] and compiled for AVX-512F, AVX2 (+ FMA) and
 //! portable code; all three do the same correctly rounded IEEE operations in the same order, so
 //! they give the same bits (CI runs the golden digests on AVX2 and portable; AVX-512 wherever
 //! the machine has it). Under AVX2 the entity pass computes each block as two 4-lane halves
@@ -62,7 +65,7 @@ pub(crate) const EMPTY: u8 = 8;
 /// A slot's union code: the union's label at the node (low nibble; [`EMPTY`] for no mass) and the
 /// union's mass count (high nibble).
 #[inline(always)]
-pub(crate) fn code(label: u8, count: u8) -> u8 {
+pub(crate) const fn code(label: u8, count: u8) -> u8 {
     label | (count << 4)
 }
 
@@ -168,9 +171,36 @@ impl Layout {
         ((q >> self.slow) & 1) * self.nmid + ((q >> self.mid) & 1)
     }
 
-    /// Pencils in a part's force ring: the node pencils that receive forces before they are read.
-    pub(crate) fn ring_pencils(&self) -> usize {
-        self.nmid + 3
+    /// The force ring's class of corner slot `q` (0..4): by the node-pencil offset of its entity,
+    /// `corner_pencil(q)` = 0, 1, `nmid` or `nmid + 1`.
+    #[inline(always)]
+    fn ring_class(&self, q: usize) -> usize {
+        2 * ((q >> self.slow) & 1) + ((q >> self.mid) & 1)
+    }
+
+    /// Node pencils a ring class holds: slot `q` of node pencil `P` is written by entity pencil
+    /// `P − corner_pencil(q)` and read right after entity pencil `P`, so `corner_pencil(q) + 1`
+    /// pencils are in flight (one more, spare).
+    #[inline(always)]
+    fn ring_class_pencils(&self, class: usize) -> usize {
+        (class >> 1) * self.nmid + (class & 1) + 2
+    }
+
+    /// Start (node 0) of slot `q`'s x row of node pencil `pencil` in a part's force ring (y and z
+    /// at `+stride`, `+2·stride`). The ring holds each class of slots (2 per class, by the x bit)
+    /// only as long as they are in flight: half the bytes of a ring of whole pencils.
+    #[inline(always)]
+    fn ring_slot(&self, pencil: usize, q: usize) -> usize {
+        let class = self.ring_class(q);
+        let before: usize = (0..class).map(|c| self.ring_class_pencils(c)).sum();
+        let pencil_in_class = before + pencil % self.ring_class_pencils(class);
+        ((pencil_in_class * 2 + (q & 1)) * 3) * self.stride + ORIGIN
+    }
+
+    /// Length of a part's force ring.
+    pub(crate) fn ring_len(&self) -> usize {
+        let pencils: usize = (0..4).map(|c| self.ring_class_pencils(c)).sum();
+        pencils * 2 * 3 * self.stride
     }
 }
 
@@ -240,6 +270,8 @@ pub(crate) trait Lanes: Arith {
     unsafe fn load_f32_ptr(p: *const f32) -> Self;
     /// The lanes' union labels of one slot.
     type Label: Copy;
+    /// Label `v` in every lane.
+    fn label_splat(v: u8) -> Self::Label;
     /// Per slot `q`: the lanes' union labels, and `inv_count[union size]` (0 for an empty slot),
     /// from the lanes' union codes.
     fn decode(
@@ -396,6 +428,10 @@ impl Lanes for Portable {
         Self(unsafe { p.cast::<[f32; LANES]>().read() }.map(f64::from))
     }
     type Label = [u8; LANES];
+    #[inline(always)]
+    fn label_splat(v: u8) -> [u8; LANES] {
+        [v; LANES]
+    }
     #[inline(always)]
     fn decode(
         codes: &[[u8; CORNERS]; LANES],
@@ -777,6 +813,13 @@ mod simd {
         streaming_fence!();
         type Label = (__m256i, __m256i);
         #[inline(always)]
+        fn label_splat(v: u8) -> (__m256i, __m256i) {
+            unsafe {
+                let r = _mm256_set1_epi64x(i64::from(v));
+                (r, r)
+            }
+        }
+        #[inline(always)]
         fn decode(
             codes: &[[u8; CORNERS]; LANES],
             inv_count: &[f64; 16],
@@ -920,6 +963,10 @@ mod simd {
             unsafe { Avx512(_mm512_cvtps_pd(_mm256_loadu_ps(p))) }
         }
         type Label = __m512i;
+        #[inline(always)]
+        fn label_splat(v: u8) -> __m512i {
+            unsafe { _mm512_set1_epi64(i64::from(v)) }
+        }
         #[inline(always)]
         fn decode(
             codes: &[[u8; CORNERS]; LANES],
@@ -1186,6 +1233,8 @@ pub(crate) struct Pass<'a> {
     pub dense_struct: &'a [u32],
     /// Per dense node and duplet slot: the duplet, or NONE.
     pub dense_dup: &'a [u32],
+    /// Union sums may take their shortcuts ([`crate::World::set_union_shortcuts`]).
+    pub shortcuts: bool,
 }
 
 /// A part's own working memory.
@@ -1202,7 +1251,7 @@ pub(crate) struct Scratch {
 impl Scratch {
     pub(crate) fn new(lay: &Layout, nodes: usize) -> Self {
         Self {
-            ring: vec![0.0; lay.ring_pencils() * pencil_block(lay)],
+            ring: vec![0.0; lay.ring_len()],
             side: vec![0.0; 2 * lay.nmid * pencil_block(lay)],
             trips: Vec::with_capacity(nodes),
         }
@@ -1226,12 +1275,6 @@ impl Scratch {
 #[inline(always)]
 pub(crate) fn pencil_block(lay: &Layout) -> usize {
     CORNERS * 3 * lay.stride
-}
-
-/// Start of node pencil `pencil`'s block in a part's force ring.
-#[inline(always)]
-fn ring_base(lay: &Layout, pencil: usize) -> usize {
-    (pencil % lay.ring_pencils()) * pencil_block(lay)
 }
 
 /// Runs the fused pass over node slow rows `rows` (see the module docs).
@@ -1347,12 +1390,12 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
     let mut fr = [std::ptr::null_mut::<f64>(); CORNERS * 3];
     for q in 0..CORNERS {
         let pq = base + lay.corner_pencil(q);
-        let rb = ring_base(lay, pq);
+        let rs = lay.ring_slot(pq, q);
         for a in 0..3 {
             let i = lay.row(pq, q, a) + (q & 1);
             xr[q * 3 + a] = row_ptr(x, i, n);
             xpr[q * 3 + a] = pass.xp.row_ptr(i, n);
-            fr[q * 3 + a] = row_ptr_mut(ring, rb + (q * 3 + a) * st + ORIGIN + (q & 1), n);
+            fr[q * 3 + a] = row_ptr_mut(ring, rs + a * st + (q & 1), n);
         }
     }
     let w = <L::Force as Arith>::WIDTH;
@@ -1436,7 +1479,6 @@ fn node_pencil<L: Lanes>(
     let x = pass.x;
     let dt2 = L::splat(pass.dt2);
     let two = L::splat(2.0);
-    let rb = ring_base(lay, pencil);
     let (n, st) = (lay.lp, lay.stride);
     // Every row read or written below, checked once: groups start at i0 ≤ lp − LANES.
     let mut sensors = [(
@@ -1469,7 +1511,10 @@ fn node_pencil<L: Lanes>(
     let dptr = dst.as_mut_ptr();
     let optr = old.map_or(dptr.cast_const(), |o| o.as_ptr());
     let xr = row_ptr(x, pencil * pencil_block(lay), pencil_block(lay));
-    let fr = row_ptr(ring, rb, pencil_block(lay));
+    let mut fr = [std::ptr::null::<f64>(); CORNERS];
+    for (q, r) in fr.iter_mut().enumerate() {
+        *r = row_ptr(ring, lay.ring_slot(pencil, q), 2 * st + n);
+    }
     let [ncx, _, _] = lay.cells;
     for i0 in (0..=ncx).step_by(LANES) {
         let dn0 = pencil * lay.lp + i0;
@@ -1518,36 +1563,19 @@ fn node_pencil<L: Lanes>(
         let (lab, inv) = L::decode(&codes, &pass.inv_count);
         let mut f: Rows<L> = [L::default(); CORNERS * 3];
         for r in 0..CORNERS * 3 {
-            // SAFETY: i0 + LANES ≤ lp within every row of the checked ring block.
-            f[r] = unsafe { L::load_ptr(fr.add(r * st + ORIGIN + i0)) };
+            // SAFETY: i0 + LANES ≤ lp within each slot's 3 checked ring rows.
+            f[r] = unsafe { L::load_ptr(fr[r / 3].add((r % 3) * st + i0)) };
         }
-        // The 28 distinct pairs q < q2, computed once (the relation is symmetric; a slot is
-        // always in its own union).
-        let mut same = [L::same(lab[0], lab[0]); PAIRS];
-        for q in 0..CORNERS {
-            for q2 in q + 1..CORNERS {
-                same[pair_index(q, q2)] = L::same(lab[q], lab[q2]);
-            }
-        }
-        // One slot (a constant, so that the pair indices are too) at a time: its union's sum,
-        // acceleration, and 4. x[n+1] = 2·x[n] − x[n−1] + a·Δt².
-        macro_rules! slots {
-            ($($q:literal)*) => {$({
-                let mut sum = [L::default(); 3];
-                for q2 in (0..CORNERS).rev() {
-                    for a in 0..3 {
-                        sum[a] = if q2 == $q {
-                            sum[a] + f[q2 * 3 + a]
-                        } else {
-                            L::add_masked(sum[a], same[pair_index($q, q2)], f[q2 * 3 + a])
-                        };
-                    }
-                }
+        // 4. Slot `q`'s acceleration from its union's summed force, and
+        // x[n+1] = 2·x[n] − x[n−1] + a·Δt².
+        macro_rules! integrate {
+            ($q:expr, $sum:expr) => {{
+                let (q, sum): (usize, [L; 3]) = ($q, $sum);
                 for a in 0..3 {
                     let g = L::splat(pass.gravity[a]);
                     // Nothing for an empty slot (inv 0): exactly +0, whatever its ghost forces.
-                    let acc = L::select_pos(inv[$q], sum[a] * inv[$q] + g, L::default());
-                    let j = ($q * 3 + a) * st + ORIGIN + i0;
+                    let acc = L::select_pos(inv[q], sum[a] * inv[q] + g, L::default());
+                    let j = (q * 3 + a) * st + ORIGIN + i0;
                     // SAFETY: i0 + LANES ≤ lp within every row of the checked pencil blocks;
                     // `dst` is this part's own (or its side buffer), `old` is not written by
                     // anyone during the pass.
@@ -1557,10 +1585,69 @@ fn node_pencil<L: Lanes>(
                         acc.mul_add(dt2, two_x_minus_old).store_ptr(dptr.add(j));
                     }
                 }
-            })*};
+            }};
         }
-        const { assert!(CORNERS == 8) };
-        slots!(0 1 2 3 4 5 6 7);
+        // Two shapes of a group take shortcuts with the same bits as the general sums below:
+        // every node holds at most one union (an intact region: labels 0 or EMPTY), or only
+        // unions of at most one mass (a shattered one). A group that mixes costs the general
+        // 8 × 24 masked adds; so a step never costs more than that whatever has split.
+        let mut or = if pass.shortcuts { 0 } else { u64::MAX };
+        for c in &codes {
+            or |= u64::from_le_bytes(*c);
+        }
+        const ONE_UNION: u64 = u64::from_le_bytes([7; CORNERS]);
+        const ONE_MASS: u64 = u64::from_le_bytes([0xE0; CORNERS]);
+        const { assert!(EMPTY & 7 == 0 && code(0, 15) & 7 == 0 && code(7, 1) & 0xE0 == 0) };
+        if or & ONE_UNION == 0 {
+            // One sum per coordinate over the present slots (label 0), in descending order: what
+            // each of them would sum (an empty slot's own term is dropped with it, by inv 0).
+            let zero = L::label_splat(0);
+            let mut sum = [L::default(); 3];
+            for q2 in (0..CORNERS).rev() {
+                let present = L::same(lab[q2], zero);
+                for a in 0..3 {
+                    sum[a] = L::add_masked(sum[a], present, f[q2 * 3 + a]);
+                }
+            }
+            for q in 0..CORNERS {
+                integrate!(q, sum);
+            }
+        } else if or & ONE_MASS == 0 {
+            // Every union is its slot alone: `+0 + f` (the general sum adds only exact zeros
+            // besides, which leave a sum that is never −0 unchanged).
+            for q in 0..CORNERS {
+                let z = L::default();
+                // (Not `array::map`: it is not inlined into the SIMD builds.)
+                integrate!(q, [z + f[q * 3], z + f[q * 3 + 1], z + f[q * 3 + 2]]);
+            }
+        } else {
+            // The 28 distinct pairs q < q2, computed once (the relation is symmetric; a slot is
+            // always in its own union).
+            let mut same = [L::same(lab[0], lab[0]); PAIRS];
+            for q in 0..CORNERS {
+                for q2 in q + 1..CORNERS {
+                    same[pair_index(q, q2)] = L::same(lab[q], lab[q2]);
+                }
+            }
+            // One slot (a constant, so that the pair indices are too) at a time.
+            macro_rules! slots {
+                ($($q:literal)*) => {$({
+                    let mut sum = [L::default(); 3];
+                    for q2 in (0..CORNERS).rev() {
+                        for a in 0..3 {
+                            sum[a] = if q2 == $q {
+                                sum[a] + f[q2 * 3 + a]
+                            } else {
+                                L::add_masked(sum[a], same[pair_index($q, q2)], f[q2 * 3 + a])
+                            };
+                        }
+                    }
+                    integrate!($q, sum);
+                })*};
+            }
+            const { assert!(CORNERS == 8) };
+            slots!(0 1 2 3 4 5 6 7);
+        }
         if pass.pencil_clamped[pencil] {
             // SAFETY: `dptr` is `dst`, a whole pencil block (checked), exclusively ours.
             let dst = unsafe { std::slice::from_raw_parts_mut(dptr, pencil_block(lay)) };

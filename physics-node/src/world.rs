@@ -204,6 +204,8 @@ pub struct World {
     dup_active: Vec<bool>,
     /// `1 / (m + … + m)` per union size.
     inv_count: [f64; 16],
+    /// Whether the union sums take their shortcuts (see [`World::set_union_shortcuts`]).
+    shortcuts: bool,
     pool: Pool,
     /// Per part: its node slow rows.
     part_rows: Vec<Range<usize>>,
@@ -580,6 +582,7 @@ impl World {
             mass_index,
             dup_active: vec![true; dups],
             inv_count,
+            shortcuts: true,
             pool: Pool::new(1),
             part_rows: Vec::new(),
             scratch: Vec::new(),
@@ -615,6 +618,15 @@ impl World {
             unions,
         };
         Ok(w)
+    }
+
+    /// Whether node groups whose nodes hold one union each, or only single masses, sum their
+    /// unions' forces the short way (default: yes). Both ways give the same bits; off, every
+    /// group pays the general sums, the cost of a step where every group mixes unions — for tests
+    /// and for benchmarking that worst case.
+    #[doc(hidden)]
+    pub fn set_union_shortcuts(&mut self, on: bool) {
+        self.shortcuts = on;
     }
 
     /// Runs the step on `threads` threads (≥ 1; default 1). Results are bit-identical whatever the
@@ -720,6 +732,7 @@ impl World {
                 dup_active: &self.dup_active,
                 dense_struct: &self.dense_struct,
                 dense_dup: &self.dense_dup,
+                shortcuts: self.shortcuts,
             };
             let (rows, scratch) = (&self.part_rows, &self.scratch);
             self.pool.run(&|part| {

@@ -548,3 +548,52 @@ fn step_publishing_writes_every_mass_position_of_the_step() {
         assert!(events > 0, "the test must cover splits");
     }
 }
+
+#[test]
+fn union_sum_shortcuts_give_the_bits_of_the_general_sums() {
+    // Intact (every node one union), fully split (single masses), every other duplet cut (mixed
+    // groups), and a struck block that cracks during the run (all three shapes, changing).
+    let mut struck = PhysicsParameters::boxed([17, 6, 3]);
+    struck.thresholds.strain = 0.02;
+    struck.initial_velocities = vec![InitialVelocity {
+        centre: [0.0, 0.03, 0.0],
+        radius: 0.04,
+        velocity: [1.5, 0.0, -0.5],
+        smooth: false,
+    }];
+    type Cut = fn(usize) -> bool;
+    let cases: [(&str, Cut); 4] = [
+        ("intact", |_| false),
+        ("fully split", |_| true),
+        ("half split", |d| d % 2 == 0),
+        ("cracking", |_| false),
+    ];
+    for (name, cut) in cases {
+        let mut p = struck.clone();
+        if name != "cracking" {
+            p.thresholds.strain = 1e6;
+        }
+        let run = |shortcuts: bool| {
+            let mut w = World::new(&p).unwrap();
+            w.inactivate_duplets(cut);
+            w.set_union_shortcuts(shortcuts);
+            for _ in 0..120 {
+                w.step();
+            }
+            let state: Vec<[f64; 3]> = (0..w.mass_count())
+                .flat_map(|m| [w.position(m), w.previous_position(m)])
+                .collect();
+            (state, w.counters().split_events)
+        };
+        let (short, splits) = run(true);
+        let (general, general_splits) = run(false);
+        assert_eq!(splits, general_splits, "{name}");
+        if name == "cracking" {
+            assert!(splits > 0, "the struck block must crack during the run");
+        }
+        let differing = (0..short.len())
+            .filter(|&i| (0..3).any(|a| short[i][a].to_bits() != general[i][a].to_bits()))
+            .count();
+        assert_eq!(differing, 0, "{name}: {differing} coordinates differ");
+    }
+}
