@@ -26,10 +26,9 @@
 //! their 16 interactions (and ground contact) at the current state and write the forces into a
 //! small ring of node pencils, and publish their positions; then the node pencil with the same index,
 //! whose 4 surrounding entity pencils are now done, reads its sensors, splits, sums the forces per
-//! union and integrates `x[n+1] = 2x[n] − x[n−1] + a·Δt²` into the `x[n−1]` array. The ring keeps
-//! each class of slots (by which of the 4 entity pencils around a node owns them) only while it is
-//! in flight, so it and the state of the pencils in flight stay in a core's cache: every mass's
-//! state crosses the memory bus about once per step. With several threads each part takes a range of slow rows (and recomputes the forces of
+//! union and integrates `x[n+1] = 2x[n] − x[n−1] + a·Δt²` into the `x[n−1]` array. The ring and the
+//! state of the pencils in flight stay in cache: every mass's state crosses the memory bus once per
+//! step. With several threads each part takes a range of slow rows (and recomputes the forces of
 //! the entity row just before it, so no part waits for another; the `x[n+1]` of the rows two parts
 //! share are written after the pass).
 //!
@@ -171,36 +170,9 @@ impl Layout {
         ((q >> self.slow) & 1) * self.nmid + ((q >> self.mid) & 1)
     }
 
-    /// The force ring's class of corner slot `q` (0..4): by the node-pencil offset of its entity,
-    /// `corner_pencil(q)` = 0, 1, `nmid` or `nmid + 1`.
-    #[inline(always)]
-    fn ring_class(&self, q: usize) -> usize {
-        2 * ((q >> self.slow) & 1) + ((q >> self.mid) & 1)
-    }
-
-    /// Node pencils a ring class holds: slot `q` of node pencil `P` is written by entity pencil
-    /// `P − corner_pencil(q)` and read right after entity pencil `P`, so `corner_pencil(q) + 1`
-    /// pencils are in flight (one more, spare).
-    #[inline(always)]
-    fn ring_class_pencils(&self, class: usize) -> usize {
-        (class >> 1) * self.nmid + (class & 1) + 2
-    }
-
-    /// Start (node 0) of slot `q`'s x row of node pencil `pencil` in a part's force ring (y and z
-    /// at `+stride`, `+2·stride`). The ring holds each class of slots (2 per class, by the x bit)
-    /// only as long as they are in flight: half the bytes of a ring of whole pencils.
-    #[inline(always)]
-    fn ring_slot(&self, pencil: usize, q: usize) -> usize {
-        let class = self.ring_class(q);
-        let before: usize = (0..class).map(|c| self.ring_class_pencils(c)).sum();
-        let pencil_in_class = before + pencil % self.ring_class_pencils(class);
-        ((pencil_in_class * 2 + (q & 1)) * 3) * self.stride + ORIGIN
-    }
-
-    /// Length of a part's force ring.
-    pub(crate) fn ring_len(&self) -> usize {
-        let pencils: usize = (0..4).map(|c| self.ring_class_pencils(c)).sum();
-        pencils * 2 * 3 * self.stride
+    /// Pencils in a part's force ring: the node pencils that receive forces before they are read.
+    pub(crate) fn ring_pencils(&self) -> usize {
+        self.nmid + 3
     }
 }
 
@@ -1251,7 +1223,7 @@ pub(crate) struct Scratch {
 impl Scratch {
     pub(crate) fn new(lay: &Layout, nodes: usize) -> Self {
         Self {
-            ring: vec![0.0; lay.ring_len()],
+            ring: vec![0.0; lay.ring_pencils() * pencil_block(lay)],
             side: vec![0.0; 2 * lay.nmid * pencil_block(lay)],
             trips: Vec::with_capacity(nodes),
         }
@@ -1275,6 +1247,12 @@ impl Scratch {
 #[inline(always)]
 pub(crate) fn pencil_block(lay: &Layout) -> usize {
     CORNERS * 3 * lay.stride
+}
+
+/// Start of node pencil `pencil`'s block in a part's force ring.
+#[inline(always)]
+fn ring_base(lay: &Layout, pencil: usize) -> usize {
+    (pencil % lay.ring_pencils()) * pencil_block(lay)
 }
 
 /// Runs the fused pass over node slow rows `rows` (see the module docs).
@@ -1390,12 +1368,12 @@ fn entity_pencil<L: Lanes>(pass: &Pass<'_>, js: usize, km: usize, publish: bool,
     let mut fr = [std::ptr::null_mut::<f64>(); CORNERS * 3];
     for q in 0..CORNERS {
         let pq = base + lay.corner_pencil(q);
-        let rs = lay.ring_slot(pq, q);
+        let rb = ring_base(lay, pq);
         for a in 0..3 {
             let i = lay.row(pq, q, a) + (q & 1);
             xr[q * 3 + a] = row_ptr(x, i, n);
             xpr[q * 3 + a] = pass.xp.row_ptr(i, n);
-            fr[q * 3 + a] = row_ptr_mut(ring, rs + a * st + (q & 1), n);
+            fr[q * 3 + a] = row_ptr_mut(ring, rb + (q * 3 + a) * st + ORIGIN + (q & 1), n);
         }
     }
     let w = <L::Force as Arith>::WIDTH;
@@ -1511,11 +1489,13 @@ fn node_pencil<L: Lanes>(
     let dptr = dst.as_mut_ptr();
     let optr = old.map_or(dptr.cast_const(), |o| o.as_ptr());
     let xr = row_ptr(x, pencil * pencil_block(lay), pencil_block(lay));
-    let mut fr = [std::ptr::null::<f64>(); CORNERS];
-    for (q, r) in fr.iter_mut().enumerate() {
-        *r = row_ptr(ring, lay.ring_slot(pencil, q), 2 * st + n);
-    }
+    let fr = row_ptr(ring, ring_base(lay, pencil), pencil_block(lay));
     let [ncx, _, _] = lay.cells;
+    let g = [
+        L::splat(pass.gravity[0]),
+        L::splat(pass.gravity[1]),
+        L::splat(pass.gravity[2]),
+    ];
     for i0 in (0..=ncx).step_by(LANES) {
         let dn0 = pencil * lay.lp + i0;
         // 1. Sensors at x[n].
@@ -1561,20 +1541,24 @@ fn node_pencil<L: Lanes>(
         // the others, so all the masses of a union get bit-identical accelerations.
         // Labels and 1 / union mass (0 for an empty slot) per slot.
         let (lab, inv) = L::decode(&codes, &pass.inv_count);
-        let mut f: Rows<L> = [L::default(); CORNERS * 3];
-        for r in 0..CORNERS * 3 {
-            // SAFETY: i0 + LANES ≤ lp within each slot's 3 checked ring rows.
-            f[r] = unsafe { L::load_ptr(fr[r / 3].add((r % 3) * st + i0)) };
+        // Written out, not zeroed then loaded: the compiler keeps the zeroing (a 1.5 KB memset
+        // per group).
+        macro_rules! ring_rows {
+            ($($r:literal)*) => {
+                // SAFETY: i0 + LANES ≤ lp within every row of the checked ring block.
+                [$(unsafe { L::load_ptr(fr.add($r * st + ORIGIN + i0)) }),*]
+            };
         }
+        const { assert!(CORNERS * 3 == 24) };
+        let f: Rows<L> = ring_rows!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23);
         // 4. Slot `q`'s acceleration from its union's summed force, and
         // x[n+1] = 2·x[n] − x[n−1] + a·Δt².
-        macro_rules! integrate {
-            ($q:expr, $sum:expr) => {{
-                let (q, sum): (usize, [L; 3]) = ($q, $sum);
+        macro_rules! advance {
+            ($q:expr, $acc:expr) => {{
+                let (q, acc): (usize, [L; 3]) = ($q, $acc);
                 for a in 0..3 {
-                    let g = L::splat(pass.gravity[a]);
                     // Nothing for an empty slot (inv 0): exactly +0, whatever its ghost forces.
-                    let acc = L::select_pos(inv[q], sum[a] * inv[q] + g, L::default());
+                    let acc = L::select_pos(inv[q], acc[a], L::default());
                     let j = (q * 3 + a) * st + ORIGIN + i0;
                     // SAFETY: i0 + LANES ≤ lp within every row of the checked pencil blocks;
                     // `dst` is this part's own (or its side buffer), `old` is not written by
@@ -1585,6 +1569,20 @@ fn node_pencil<L: Lanes>(
                         acc.mul_add(dt2, two_x_minus_old).store_ptr(dptr.add(j));
                     }
                 }
+            }};
+        }
+        // Slot `q`'s acceleration from its union's summed force.
+        macro_rules! integrate {
+            ($q:expr, $sum:expr) => {{
+                let (q, sum): (usize, [L; 3]) = ($q, $sum);
+                advance!(
+                    q,
+                    [
+                        sum[0] * inv[q] + g[0],
+                        sum[1] * inv[q] + g[1],
+                        sum[2] * inv[q] + g[2]
+                    ]
+                );
             }};
         }
         // Two shapes of a group take shortcuts with the same bits as the general sums below:
@@ -1609,8 +1607,18 @@ fn node_pencil<L: Lanes>(
                     sum[a] = L::add_masked(sum[a], present, f[q2 * 3 + a]);
                 }
             }
+            // And one acceleration: every present slot's inv is the union's (empty slots: 0).
+            let mut inv_u = inv[0];
+            for q in 1..CORNERS {
+                inv_u = L::select_pos(inv[q], inv[q], inv_u);
+            }
+            let acc = [
+                sum[0] * inv_u + g[0],
+                sum[1] * inv_u + g[1],
+                sum[2] * inv_u + g[2],
+            ];
             for q in 0..CORNERS {
-                integrate!(q, sum);
+                advance!(q, acc);
             }
         } else if or & ONE_MASS == 0 {
             // Every union is its slot alone: `+0 + f` (the general sum adds only exact zeros
