@@ -49,8 +49,11 @@ struct Args {
     summary: Option<PathBuf>,
 }
 
-fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
+fn main() -> std::process::ExitCode {
+    common::telemetry::exit_code("geometry-node", run(Args::parse()))
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
     common::telemetry::init("geometry-node");
     let stop = common::telemetry::termination_flag();
     let run = common::RunId::new(&args.run_id).context("--run-id")?;

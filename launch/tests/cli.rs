@@ -193,3 +193,31 @@ fn geometry_csv_refuses_arguments_it_does_not_know() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--live"));
 }
+
+#[test]
+fn stage_binaries_report_a_bad_argument_in_one_line_without_a_backtrace() {
+    stage_bins();
+    // `RUST_BACKTRACE=1` (set on many machines, CI's included) makes an `anyhow::Error` returned
+    // from `main` print a stack backtrace: the stages must not.
+    for name in [
+        "topology-node",
+        "geometry-node",
+        "topology-oracle",
+        "geometry-csv",
+    ] {
+        let out = Command::new(bin(name))
+            .args(["--run-id", "not/a/run"])
+            .env("RUST_BACKTRACE", "1")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{name}: {stderr}");
+        assert_eq!(
+            stderr.trim_end(),
+            format!(
+                "{name}: error: --run-id: invalid run id \"not/a/run\": expected 1 to 48 characters from [A-Za-z0-9_-]"
+            ),
+            "{name}"
+        );
+    }
+}

@@ -20,8 +20,11 @@ struct Args {
     summary: Option<PathBuf>,
 }
 
-fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
+fn main() -> std::process::ExitCode {
+    common::telemetry::exit_code("topology-node", run(Args::parse()))
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
     common::telemetry::init("topology-node");
     let stop = common::telemetry::termination_flag();
     let run = common::RunId::new(&args.run_id).context("--run-id")?;

@@ -28,8 +28,11 @@ struct Args {
     summary: Option<PathBuf>,
 }
 
-fn main() -> Result<()> {
-    let args = Args::parse();
+fn main() -> std::process::ExitCode {
+    common::telemetry::exit_code("geometry-csv", run(Args::parse()))
+}
+
+fn run(args: Args) -> Result<()> {
     common::telemetry::init("geometry-csv");
     let stop = common::telemetry::termination_flag();
     let run = common::RunId::new(&args.run_id).context("--run-id")?;
