@@ -17,8 +17,8 @@
 //!
 //! Cells of the bounding box without an entity are *ghosts*: their corner slots stay at rest (they
 //! are integrated with an acceleration of exactly 0) and are never published; their forces land in
-//! ghost slots only. A step costs the same
-//! whatever has split, and it is proportional to the bounding box.
+//! ghost slots only. A step's cost is proportional to the bounding box and bounded whatever has
+//! split (see the union-sum shortcuts below).
 //!
 //! # The fused pass
 //!
@@ -1491,11 +1491,6 @@ fn node_pencil<L: Lanes>(
     let xr = row_ptr(x, pencil * pencil_block(lay), pencil_block(lay));
     let fr = row_ptr(ring, ring_base(lay, pencil), pencil_block(lay));
     let [ncx, _, _] = lay.cells;
-    let g = [
-        L::splat(pass.gravity[0]),
-        L::splat(pass.gravity[1]),
-        L::splat(pass.gravity[2]),
-    ];
     for i0 in (0..=ncx).step_by(LANES) {
         let dn0 = pencil * lay.lp + i0;
         // 1. Sensors at x[n].
@@ -1553,49 +1548,51 @@ fn node_pencil<L: Lanes>(
         let f: Rows<L> = ring_rows!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23);
         // 4. Slot `q`'s acceleration from its union's summed force, and
         // x[n+1] = 2·x[n] − x[n−1] + a·Δt².
+        // x[n+1] = 2·x[n] − x[n−1] + a·Δt² for coordinate `a` of slot `q`, with `acc` the union's
+        // acceleration; nothing for an empty slot (inv 0): exactly +0, whatever its ghost forces.
         macro_rules! advance {
-            ($q:expr, $acc:expr) => {{
-                let (q, acc): (usize, [L; 3]) = ($q, $acc);
-                for a in 0..3 {
-                    // Nothing for an empty slot (inv 0): exactly +0, whatever its ghost forces.
-                    let acc = L::select_pos(inv[q], acc[a], L::default());
-                    let j = (q * 3 + a) * st + ORIGIN + i0;
-                    // SAFETY: i0 + LANES ≤ lp within every row of the checked pencil blocks;
-                    // `dst` is this part's own (or its side buffer), `old` is not written by
-                    // anyone during the pass.
-                    unsafe {
-                        let two_x_minus_old =
-                            two * L::load_ptr(xr.add(j)) - L::load_ptr(optr.add(j));
-                        acc.mul_add(dt2, two_x_minus_old).store_ptr(dptr.add(j));
-                    }
+            ($q:expr, $a:expr, $acc:expr) => {{
+                let (q, a): (usize, usize) = ($q, $a);
+                let acc = L::select_pos(inv[q], $acc, L::default());
+                let j = (q * 3 + a) * st + ORIGIN + i0;
+                // SAFETY: i0 + LANES ≤ lp within every row of the checked pencil blocks; `dst` is
+                // this part's own (or its side buffer), `old` is not written by anyone during the
+                // pass.
+                unsafe {
+                    let two_x_minus_old = two * L::load_ptr(xr.add(j)) - L::load_ptr(optr.add(j));
+                    acc.mul_add(dt2, two_x_minus_old).store_ptr(dptr.add(j));
                 }
             }};
         }
-        // Slot `q`'s acceleration from its union's summed force.
+        // Slot `q`'s acceleration from its union's summed force, and its x[n+1].
         macro_rules! integrate {
             ($q:expr, $sum:expr) => {{
                 let (q, sum): (usize, [L; 3]) = ($q, $sum);
-                advance!(
-                    q,
-                    [
-                        sum[0] * inv[q] + g[0],
-                        sum[1] * inv[q] + g[1],
-                        sum[2] * inv[q] + g[2]
-                    ]
-                );
+                for a in 0..3 {
+                    advance!(q, a, sum[a] * inv[q] + L::splat(pass.gravity[a]));
+                }
             }};
         }
-        // Two shapes of a group take shortcuts with the same bits as the general sums below:
-        // every node holds at most one union (an intact region: labels 0 or EMPTY), or only
-        // unions of at most one mass (a shattered one). A group that mixes costs the general
-        // 8 × 24 masked adds; so a step never costs more than that whatever has split.
+        // Three shapes of a group take shortcuts with the same bits as the general sums below:
+        // every node holds at most one union (an intact region: labels 0 or EMPTY), only unions
+        // of at most one mass (a shattered one), or at most two unions (a crack). Other groups
+        // cost the general 8 × 24 masked adds; so no step costs more than that whatever has split.
         let mut or = if pass.shortcuts { 0 } else { u64::MAX };
         for c in &codes {
             or |= u64::from_le_bytes(*c);
         }
         const ONE_UNION: u64 = u64::from_le_bytes([7; CORNERS]);
         const ONE_MASS: u64 = u64::from_le_bytes([0xE0; CORNERS]);
-        const { assert!(EMPTY & 7 == 0 && code(0, 15) & 7 == 0 && code(7, 1) & 0xE0 == 0) };
+        const TWO_UNIONS: u64 = u64::from_le_bytes([6; CORNERS]);
+        const {
+            assert!(
+                EMPTY & 7 == 0
+                    && code(0, 15) & 7 == 0
+                    && code(7, 1) & 0xE0 == 0
+                    && code(1, 15) & 6 == 0
+                    && EMPTY & 6 == 0
+            )
+        };
         if or & ONE_UNION == 0 {
             // One sum per coordinate over the present slots (label 0), in descending order: what
             // each of them would sum (an empty slot's own term is dropped with it, by inv 0).
@@ -1613,12 +1610,14 @@ fn node_pencil<L: Lanes>(
                 inv_u = L::select_pos(inv[q], inv[q], inv_u);
             }
             let acc = [
-                sum[0] * inv_u + g[0],
-                sum[1] * inv_u + g[1],
-                sum[2] * inv_u + g[2],
+                sum[0] * inv_u + L::splat(pass.gravity[0]),
+                sum[1] * inv_u + L::splat(pass.gravity[1]),
+                sum[2] * inv_u + L::splat(pass.gravity[2]),
             ];
             for q in 0..CORNERS {
-                advance!(q, acc);
+                for a in 0..3 {
+                    advance!(q, a, acc[a]);
+                }
             }
         } else if or & ONE_MASS == 0 {
             // Every union is its slot alone: `+0 + f` (the general sum adds only exact zeros
@@ -1627,6 +1626,29 @@ fn node_pencil<L: Lanes>(
                 let z = L::default();
                 // (Not `array::map`: it is not inlined into the SIMD builds.)
                 integrate!(q, [z + f[q * 3], z + f[q * 3 + 1], z + f[q * 3 + 2]]);
+            }
+        } else if or & TWO_UNIONS == 0 {
+            // At most two unions per node (labels 0, 1: a crack through it): one sum per label
+            // and coordinate, in descending order as each member's own sum, and each slot takes
+            // its label's as `+0 + 1·S + 0·S'` (masked adds: the same bits, see `add_masked`).
+            let (zero, one) = (L::label_splat(0), L::label_splat(1));
+            let (mut s0, mut s1) = ([L::default(); 3], [L::default(); 3]);
+            for q2 in (0..CORNERS).rev() {
+                let (m0, m1) = (L::same(lab[q2], zero), L::same(lab[q2], one));
+                for a in 0..3 {
+                    s0[a] = L::add_masked(s0[a], m0, f[q2 * 3 + a]);
+                    s1[a] = L::add_masked(s1[a], m1, f[q2 * 3 + a]);
+                }
+            }
+            for q in 0..CORNERS {
+                let (m0, m1) = (L::same(lab[q], zero), L::same(lab[q], one));
+                let z = L::default();
+                macro_rules! pick {
+                    ($a:literal) => {
+                        L::add_masked(L::add_masked(z, m0, s0[$a]), m1, s1[$a])
+                    };
+                }
+                integrate!(q, [pick!(0), pick!(1), pick!(2)]);
             }
         } else {
             // The 28 distinct pairs q < q2, computed once (the relation is symmetric; a slot is

@@ -156,9 +156,10 @@ pub fn verlet(x: [f64; 3], xp: [f64; 3], a: [f64; 3], dt2: f64) -> [f64; 3] {
 
 /// The Splitting-MAT simulation: masses, interactions, Mass-unions, duplets and their sensors.
 ///
-/// Every step costs the same whatever has split (see the crate docs and `kernel`): a split only
+/// A step's cost is bounded whatever has split (see the crate docs and `kernel`): a split only
 /// changes the union codes of one node; inactive duplets keep being read, with an infinite
-/// threshold. All memory is allocated by [`World::new`] (and [`World::set_threads`]);
+/// threshold; node groups that are wholly intact or wholly shattered sum their unions' forces the
+/// short way, the others the general way, which bounds the cost. All memory is allocated by [`World::new`] (and [`World::set_threads`]);
 /// [`World::step`] allocates nothing.
 #[derive(Debug)]
 pub struct World {

@@ -561,12 +561,16 @@ fn union_sum_shortcuts_give_the_bits_of_the_general_sums() {
         velocity: [1.5, 0.0, -0.5],
         smooth: false,
     }];
-    type Cut = fn(usize) -> bool;
-    let cases: [(&str, Cut); 4] = [
-        ("intact", |_| false),
-        ("fully split", |_| true),
-        ("half split", |d| d % 2 == 0),
-        ("cracking", |_| false),
+    // A plane crack between the 8th and 9th entity columns: its nodes hold two unions.
+    type Cut = fn(&World, usize) -> bool;
+    let cases: [(&str, Cut); 5] = [
+        ("intact", |_, _| false),
+        ("fully split", |_, _| true),
+        ("half split", |_, d| d % 2 == 0),
+        ("plane crack", |w, d| {
+            w.duplet_axis(d) == 0 && (w.duplet_position(d)[0] / 0.01 - 8.0).abs() < 0.25
+        }),
+        ("cracking", |_, _| false),
     ];
     for (name, cut) in cases {
         let mut p = struck.clone();
@@ -575,7 +579,12 @@ fn union_sum_shortcuts_give_the_bits_of_the_general_sums() {
         }
         let run = |shortcuts: bool| {
             let mut w = World::new(&p).unwrap();
-            w.inactivate_duplets(cut);
+            let cuts: Vec<bool> = (0..w.duplet_count()).map(|d| cut(&w, d)).collect();
+            let events = w.inactivate_duplets(|d| cuts[d]).len();
+            if name == "plane crack" {
+                // 7 × 4 nodes on the plane, each split in two.
+                assert_eq!(events, 28, "{name}");
+            }
             w.set_union_shortcuts(shortcuts);
             for _ in 0..120 {
                 w.step();
