@@ -33,6 +33,7 @@
 
 pub mod ids;
 pub mod lattice;
+pub mod memory;
 pub mod payload;
 pub mod protocol;
 pub mod run;

@@ -230,6 +230,14 @@ pub struct World {
     counters: PhysicsCounters,
 }
 
+/// A vector of `len` copies of `value` on huge pages where the kernel allows
+/// ([`common::memory::huge_page_vec`]): the step streams tens of megabytes of these.
+fn huge_vec<T: Clone>(len: usize, value: T) -> Vec<T> {
+    let mut v = common::memory::huge_page_vec(len);
+    v.resize(len, value);
+    v
+}
+
 fn invalid(what: &str, expected: &str, found: impl std::fmt::Display) -> BuildError {
     BuildError::Invalid {
         what: what.to_owned(),
@@ -419,7 +427,7 @@ impl World {
 
         // Every slot of the box, ghosts and guards included, starts at its node's lattice position:
         // ghost cells are cubes at rest (zero force), never integrated.
-        let mut x = vec![0.0; lay.len()];
+        let mut x = huge_vec(lay.len(), 0.0);
         for pencil in 0..lay.pencils() {
             let (js, km) = (pencil / lay.nmid, pencil % lay.nmid);
             for q in 0..CORNERS {
@@ -449,7 +457,8 @@ impl World {
                 debug_assert_eq!(get3(&x, i, lay.stride), rest[ent * CORNERS + q]);
             }
         }
-        let mut xp = x.clone();
+        let mut xp = huge_vec(x.len(), 0.0);
+        xp.copy_from_slice(&x);
         for n in 0..nodes {
             let r = node_rest[n];
             let mut v = [0.0; 3];
@@ -516,7 +525,7 @@ impl World {
                 dup_strain.push(eps as f32);
             }
         }
-        let mut thr = vec![f32::INFINITY; lay.thr_len()];
+        let mut thr = huge_vec(lay.thr_len(), f32::INFINITY);
         let mut dense_dup = vec![NONE; dense_nodes * DUP_SLOTS];
         let mut dup_thr = vec![0u32; dups];
         for (ent, cell) in s.entity_cells.iter().enumerate() {

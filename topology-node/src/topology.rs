@@ -352,7 +352,7 @@ impl Topology {
         // huge pages (37.6 MB for 70×70×10: first-touch page faults would dominate otherwise).
         let darts = n * 6;
         let alpha: [Vec<u32>; 4] = core::array::from_fn(|i| {
-            let mut a = huge_page_vec(darts);
+            let mut a = common::memory::huge_page_vec(darts);
             if i < 3 {
                 let column: [u32; DARTS_PER_VOLUME] = VOLUME_TEMPLATE.map(|t| t[i]);
                 for e in 0..entity_count {
@@ -1121,34 +1121,6 @@ impl Topology {
         }
         None
     }
-}
-
-/// An empty vector with room for `len` elements whose pages the kernel is asked to back with
-/// transparent huge pages (a hint: without them, ordinary pages).
-fn huge_page_vec(len: usize) -> Vec<u32> {
-    let v: Vec<u32> = Vec::with_capacity(len);
-    #[cfg(target_os = "linux")]
-    {
-        const HUGE: usize = 2 << 20;
-        let p = v.as_ptr() as usize;
-        let start = p.next_multiple_of(HUGE);
-        let end = (p + len * core::mem::size_of::<u32>()) & !(HUGE - 1);
-        if end > start
-            && let Some(addr) = core::ptr::NonNull::new(start as *mut core::ffi::c_void)
-        {
-            // SAFETY: [start, end) lies inside the vector's own allocation (capacity `len`), and
-            // MADV_HUGEPAGE is advisory: it changes neither the mapping's contents nor its
-            // validity. A refusal (no THP support) is harmless and ignored.
-            let _ = unsafe {
-                nix::sys::mman::madvise(
-                    addr,
-                    end - start,
-                    nix::sys::mman::MmapAdvise::MADV_HUGEPAGE,
-                )
-            };
-        }
-    }
-    v
 }
 
 /// No α3 partner: the face is on the exterior.
