@@ -1546,10 +1546,9 @@ fn node_pencil<L: Lanes>(
         }
         const { assert!(CORNERS * 3 == 24) };
         let f: Rows<L> = ring_rows!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23);
-        // 4. Slot `q`'s acceleration from its union's summed force, and
-        // x[n+1] = 2·x[n] − x[n−1] + a·Δt².
-        // x[n+1] = 2·x[n] − x[n−1] + a·Δt² for coordinate `a` of slot `q`, with `acc` the union's
-        // acceleration; nothing for an empty slot (inv 0): exactly +0, whatever its ghost forces.
+        // 4. x[n+1] = 2·x[n] − x[n−1] + a·Δt² for coordinate `a` of slot `q`, with `acc` the
+        // union's acceleration; nothing for an empty slot (inv 0): exactly +0, whatever its ghost
+        // forces.
         macro_rules! advance {
             ($q:expr, $a:expr, $acc:expr) => {{
                 let (q, a): (usize, usize) = ($q, $a);
