@@ -15,7 +15,8 @@ use std::time::Instant;
 
 /// Sends split events in batches of at most [`SPLIT_BATCH_CAPACITY`], numbering them from 0 without
 /// gaps, and counts (never hides) events no reader took. Every batch goes through
-/// [`Stream::send_lossless`]: a reader that has attached but not yet connected is waited for.
+/// [`Stream::send_lossless`]: when no reader took it but one is attached (not yet connected), it
+/// is retried for a bounded time (see there for what this does not cover).
 #[derive(Debug)]
 pub struct SplitSender {
     stream: Stream<SplitStream>,
@@ -69,12 +70,17 @@ impl SplitSender {
     }
 
     /// Sends one batch as it was recorded (a replay): its header and events unchanged, numbering
-    /// included; the next [`SplitSender::send`] numbers on from it. Notifies readers.
+    /// included (the header's `event_count` is `events.len()`); the next [`SplitSender::send`]
+    /// numbers on from it. Notifies readers.
     pub fn send_recorded(
         &mut self,
         header: SplitBatchHeader,
         events: &[SplitEvent],
     ) -> Result<(), StreamError> {
+        let header = SplitBatchHeader {
+            event_count: events.len() as u32,
+            ..header
+        };
         self.sent = header.first_sequence;
         self.batch(header, |i| events[i])?;
         self.writer.notify()?;

@@ -434,21 +434,29 @@ impl<S: StreamSpec> Stream<S> {
     /// A reader that has attached but not yet *connected* (it connects at its next `receive`, so
     /// a reader that is waiting for a wake-up is in this state for up to its wait period) is
     /// given samples until its queue is full; after that, iceoryx2 drops the sample for it
-    /// without back-pressure, and `send` returns `Ok(0)` — nobody took it. With at least one
-    /// reader attached, that `Ok(0)` is retried (the sample reached nobody, so sending it again
-    /// duplicates nothing) until [`SPLIT_SEND_TIMEOUT`]; then `Ok(0)` is returned, and the caller
-    /// counts the sample undelivered as when no reader exists. Returns the readers that took it.
+    /// without back-pressure, and `send` returns `Ok(0)`: no reader took it. With a reader
+    /// attached, that `Ok(0)` is retried, with doubling pauses (200 µs, 400 µs, …: about 16
+    /// attempts in all), until [`SPLIT_SEND_TIMEOUT`]; then `Ok(0)` is returned, and the caller counts the
+    /// sample undelivered as when no reader exists. Returns the readers that took it.
+    ///
+    /// What this does not cover: iceoryx2 puts every attempt into the writer's history, so a
+    /// reader that joins later may get copies of a retried sample (readers drop repeated sequence
+    /// numbers) and fewer older ones; and when one reader takes a sample while another is still
+    /// unconnected, the latter misses it and sees a gap in the sequence numbers (topology readers
+    /// repair it from the `unions` snapshot).
     pub fn send_lossless(
         &self,
         mut send: impl FnMut() -> Result<usize, StreamError>,
     ) -> Result<usize, StreamError> {
         let started = std::time::Instant::now();
+        let mut pause = Duration::from_micros(200);
         loop {
             let taken = send()?;
             if taken > 0 || self.reader_count() == 0 || started.elapsed() > SPLIT_SEND_TIMEOUT {
                 return Ok(taken);
             }
-            std::thread::sleep(Duration::from_micros(200));
+            std::thread::sleep(pause.min(SPLIT_SEND_TIMEOUT.saturating_sub(started.elapsed())));
+            pause *= 2;
         }
     }
 

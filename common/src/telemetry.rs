@@ -33,8 +33,8 @@ pub fn termination_flag() -> Arc<AtomicBool> {
 }
 
 /// Ends a binary's `main` with `result`: success exits 0; an error prints one line,
-/// `<binary>: error: <the error and its causes, colon-separated>` (`{:#}`: anyhow's chain), and
-/// exits 1. Never a backtrace, whatever `RUST_BACKTRACE` says (returning an `anyhow::Error` from
+/// `<binary>: error: {e:#}` (for an `anyhow::Error`, the error and its causes, colon-separated),
+/// and exits 1. Never a backtrace, whatever `RUST_BACKTRACE` says (returning an `anyhow::Error` from
 /// `main` prints one): the message names the file, argument or stream at fault.
 pub fn exit_code<E: std::fmt::Display>(
     binary: &str,

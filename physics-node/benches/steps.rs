@@ -1,6 +1,6 @@
 //! Steps per second of the engine for 10×10×10, 35×35×10 and 70×70×10 boxes, intact, fully split
 //! (every duplet inactivated before timing) and mixed (every other duplet inactivated: nearly every
-//! node group mixes unions of several masses, so no union-sum shortcut applies — the worst case),
+//! node group mixes three or more unions, so few union-sum shortcuts apply — the worst case),
 //! each step followed by the publish write (every mass's position as f32 into a buffer the size of
 //! an evolution sample: 4.7 MB at 70×70×10).
 //!
@@ -16,10 +16,10 @@ use physics_node::{PhysicsParameters, World};
 use std::mem::MaybeUninit;
 use std::time::Instant;
 
-/// The states timed: name, and which duplets are inactivated before timing.
 /// Which duplets to inactivate, by id.
 type Cut = fn(usize) -> bool;
 
+/// The states timed: name, and which duplets are inactivated before timing.
 const STATES: [(&str, Cut); 3] = [
     ("intact", |_| false),
     ("fully-split", |_| true),

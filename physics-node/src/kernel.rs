@@ -41,9 +41,11 @@
 //! Union sums add every slot of the union in descending corner order (ascending mass id), as
 //! masked adds (AVX2: fused multiply-adds with weights 1 and 0, the same bits); union labels stay
 //! integers. A node group whose nodes hold one union each (intact) sums once per coordinate
-//! instead of once per slot, and one whose unions are all single masses (shattered) adds nothing:
-//! the same bits, and a group that mixes pays the general sums, so no step costs more than that. The pass is generic over [`Lanes`] and compiled for AVX-512F, AVX2 (+ FMA) and
-//! portable code; all three do the same correctly rounded IEEE operations in the same order, so
+//! instead of once per slot, one whose unions are all single masses (shattered) adds nothing, and
+//! one whose nodes hold at most two unions (a crack) sums once per union label: the same bits,
+//! and any other group pays the general sums, so no step costs more than that.
+//!
+//! The pass is generic over [`Lanes`] and compiled for AVX-512F, AVX2 (+ FMA) and portable code; all three do the same correctly rounded IEEE operations in the same order, so
 //! they give the same bits (CI runs the golden digests on AVX2 and portable; AVX-512 wherever
 //! the machine has it). Under AVX2 the entity pass computes each block as two 4-lane halves
 //! ([`Lanes::Force`]): the 16 interactions of a whole 8-lane block do not fit the 16 registers.
@@ -1218,6 +1220,9 @@ pub(crate) struct Scratch {
     pub side: Vec<f64>,
     /// Dense nodes whose sensors tripped this step, with the tripped duplet slots, in pass order.
     pub trips: Vec<(u32, u16)>,
+    /// Node groups summed so far by each way: one union per node, single masses, at most two
+    /// unions per node, general ([`crate::World::union_sum_paths`]).
+    pub paths: [u64; 4],
 }
 
 impl Scratch {
@@ -1226,6 +1231,7 @@ impl Scratch {
             ring: vec![0.0; lay.ring_pencils() * pencil_block(lay)],
             side: vec![0.0; 2 * lay.nmid * pencil_block(lay)],
             trips: Vec::with_capacity(nodes),
+            paths: [0; 4],
         }
     }
 
@@ -1340,13 +1346,22 @@ fn run_body<L: Lanes>(pass: &Pass<'_>, rows: Range<usize>, scratch: &mut Scratch
                         dst,
                         &scratch.ring,
                         &mut scratch.trips,
+                        &mut scratch.paths,
                     );
                 }
                 None => {
                     // SAFETY: a pencil of this part's own rows, not read by any other part (only
                     // deferred rows are), and every entity of this part around it is done.
                     let dst = unsafe { pass.xp.slice(pencil * blk..(pencil + 1) * blk) };
-                    node_pencil::<L>(pass, pencil, None, dst, &scratch.ring, &mut scratch.trips);
+                    node_pencil::<L>(
+                        pass,
+                        pencil,
+                        None,
+                        dst,
+                        &scratch.ring,
+                        &mut scratch.trips,
+                        &mut scratch.paths,
+                    );
                 }
             }
         }
@@ -1433,6 +1448,7 @@ fn node_pencil<L: Lanes>(
     dst: &mut [f64],
     ring: &[f64],
     trips: &mut Vec<(u32, u16)>,
+    paths: &mut [u64; 4],
 ) {
     let lay = pass.lay;
     let (ns, nm) = (pencil / lay.nmid, pencil % lay.nmid);
@@ -1593,6 +1609,7 @@ fn node_pencil<L: Lanes>(
             )
         };
         if or & ONE_UNION == 0 {
+            paths[0] += 1;
             // One sum per coordinate over the present slots (label 0), in descending order: what
             // each of them would sum (an empty slot's own term is dropped with it, by inv 0).
             let zero = L::label_splat(0);
@@ -1619,6 +1636,7 @@ fn node_pencil<L: Lanes>(
                 }
             }
         } else if or & ONE_MASS == 0 {
+            paths[1] += 1;
             // Every union is its slot alone: `+0 + f` (the general sum adds only exact zeros
             // besides, which leave a sum that is never −0 unchanged).
             for q in 0..CORNERS {
@@ -1627,6 +1645,7 @@ fn node_pencil<L: Lanes>(
                 integrate!(q, [z + f[q * 3], z + f[q * 3 + 1], z + f[q * 3 + 2]]);
             }
         } else if or & TWO_UNIONS == 0 {
+            paths[2] += 1;
             // At most two unions per node (labels 0, 1: a crack through it): one sum per label
             // and coordinate, in descending order as each member's own sum, and each slot takes
             // its label's as `+0 + 1·S + 0·S'` (masked adds: the same bits, see `add_masked`).
@@ -1650,6 +1669,7 @@ fn node_pencil<L: Lanes>(
                 integrate!(q, [pick!(0), pick!(1), pick!(2)]);
             }
         } else {
+            paths[3] += 1;
             // The 28 distinct pairs q < q2, computed once (the relation is symmetric; a slot is
             // always in its own union).
             let mut same = [L::same(lab[0], lab[0]); PAIRS];

@@ -57,9 +57,9 @@
 //! summed per union, turned into the union's acceleration and integrated to `x[s+1]` for each of its
 //! masses (so a union moves as one mass and its masses hold bit-identical positions); clamped masses go
 //! to the clamp's position. A step allocates nothing, and its cost is bounded whatever has split:
-//! the same work, but for the union sums of node groups that are wholly intact or wholly shattered,
-//! which take shortcuts with the same bits (the benchmark's `mixed` state, where no group can,
-//! is the worst case).
+//! the same work, but for the union sums of node groups that are intact, shattered or crossed by a
+//! crack (at most two unions per node), which take shortcuts with the same bits (the benchmark's
+//! `mixed` state, where few groups can, shows the worst case).
 //!
 //! State is f64, stored by lattice node and corner slot in rows along x (one row per pencil of
 //! nodes, slot and coordinate), so that both halves of the pass read whole vectors; the model's

@@ -158,8 +158,8 @@ pub fn verlet(x: [f64; 3], xp: [f64; 3], a: [f64; 3], dt2: f64) -> [f64; 3] {
 ///
 /// A step's cost is bounded whatever has split (see the crate docs and `kernel`): a split only
 /// changes the union codes of one node; inactive duplets keep being read, with an infinite
-/// threshold; node groups that are wholly intact or wholly shattered sum their unions' forces the
-/// short way, the others the general way, which bounds the cost. All memory is allocated by [`World::new`] (and [`World::set_threads`]);
+/// threshold; node groups that are intact, shattered or crossed by a crack sum their unions'
+/// forces the short way, the others the general way, which bounds the cost. All memory is allocated by [`World::new`] (and [`World::set_threads`]);
 /// [`World::step`] allocates nothing.
 #[derive(Debug)]
 pub struct World {
@@ -630,13 +630,28 @@ impl World {
         Ok(w)
     }
 
-    /// Whether node groups whose nodes hold one union each, or only single masses, sum their
-    /// unions' forces the short way (default: yes). Both ways give the same bits; off, every
+    /// Whether node groups whose nodes hold one union each, only single masses, or at most two
+    /// unions each, sum their unions' forces the short way (default: yes). Both ways give the same bits; off, every
     /// group pays the general sums, the cost of a step where every group mixes unions — for tests
     /// and for benchmarking that worst case.
     #[doc(hidden)]
     pub fn set_union_shortcuts(&mut self, on: bool) {
         self.shortcuts = on;
+    }
+
+    /// Node groups (8 nodes along x) whose union forces were summed, since the last
+    /// [`World::set_threads`], by each way: one union per node, single masses, at most two unions
+    /// per node, the general sums. For tests and profiling.
+    #[doc(hidden)]
+    pub fn union_sum_paths(&self) -> [u64; 4] {
+        let mut total = [0u64; 4];
+        for sc in &self.scratch {
+            let sc = sc.lock().unwrap_or_else(|p| p.into_inner());
+            for (t, p) in total.iter_mut().zip(sc.paths) {
+                *t += p;
+            }
+        }
+        total
     }
 
     /// Runs the step on `threads` threads (≥ 1; default 1). Results are bit-identical whatever the

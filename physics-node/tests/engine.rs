@@ -592,11 +592,22 @@ fn union_sum_shortcuts_give_the_bits_of_the_general_sums() {
             let state: Vec<[f64; 3]> = (0..w.mass_count())
                 .flat_map(|m| [w.position(m), w.previous_position(m)])
                 .collect();
-            (state, w.counters().split_events)
+            (state, w.counters().split_events, w.union_sum_paths())
         };
-        let (short, splits) = run(true);
-        let (general, general_splits) = run(false);
+        let (short, splits, paths) = run(true);
+        let (general, general_splits, general_paths) = run(false);
         assert_eq!(splits, general_splits, "{name}");
+        // Each case takes the way it is meant to exercise: [one union, single masses, two
+        // unions, general].
+        let total: u64 = paths.iter().sum();
+        assert_eq!(general_paths, [0, 0, 0, total], "{name}");
+        match name {
+            "intact" => assert_eq!(paths, [total, 0, 0, 0], "{name}"),
+            "fully split" => assert!(paths[1] > 0 && paths[3] == 0, "{name}: {paths:?}"),
+            "half split" => assert!(paths[3] > 0, "{name}: {paths:?}"),
+            "plane crack" => assert!(paths[2] > 0 && paths[3] == 0, "{name}: {paths:?}"),
+            _ => assert!(paths[0] > 0 && paths[0] < total, "{name}: {paths:?}"),
+        }
         if name == "cracking" {
             assert!(splits > 0, "the struck block must crack during the run");
         }

@@ -25,6 +25,21 @@ impl TestRun {
             .expect("spawn stream-probe")
     }
 
+    /// Waits until `n` readers are attached to the run's split stream.
+    fn wait_for_split_readers(&self, n: usize) {
+        use common::stream::{SplitStream, Stream};
+        let node = self.0.node("test-watch").expect("test node");
+        let splits = Stream::<SplitStream>::open(&node, &self.0).expect("split stream");
+        let deadline = std::time::Instant::now() + Duration::from_secs(20);
+        while splits.reader_count() < n {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "no split reader attached"
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
     /// After every process of the run has exited cleanly, iceoryx2 must have removed every service:
     /// what may remain is the domain's 16-byte `global_mgmt` file, which we remove.
     fn finish(self) {
@@ -123,6 +138,9 @@ fn split_events_wait_for_a_reader_that_attached_but_has_not_connected_yet() {
         r.extend(["--connect-delay-ms", "300"]);
         run.probe(&r)
     };
+    // The writer must appear after the reader attached: a reader that attaches to an existing
+    // writer connects at once.
+    run.wait_for_split_readers(1);
     let mut w = args("write", "splits", "10", "150");
     w.extend(["--wait-readers", "1", "--linger-ms", "100"]);
     let (_, wj) = done(run.probe(&w));
