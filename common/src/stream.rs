@@ -436,8 +436,8 @@ impl<S: StreamSpec> Stream<S> {
     /// given samples until its queue is full; after that, iceoryx2 drops the sample for it
     /// without back-pressure, and `send` returns `Ok(0)`: no reader took it. With a reader
     /// attached, that `Ok(0)` is retried, with doubling pauses (200 µs, 400 µs, …: about 16
-    /// attempts in all), until [`SPLIT_SEND_TIMEOUT`]; then `Ok(0)` is returned, and the caller counts the
-    /// sample undelivered as when no reader exists. Returns the readers that took it.
+    /// attempts in all), until [`SPLIT_SEND_TIMEOUT`]; then `Ok(0)` is returned, and the caller
+    /// counts the sample undelivered as when no reader exists. Returns the readers that took it.
     ///
     /// What this does not cover: iceoryx2 puts every attempt into the writer's history, so a
     /// reader that joins later may get copies of a retried sample (readers drop repeated sequence
