@@ -45,8 +45,9 @@
 //! one whose nodes hold at most two unions (a crack) sums once per union label: the same bits,
 //! and any other group pays the general sums, so no step costs more than that.
 //!
-//! The pass is generic over [`Lanes`] and compiled for AVX-512F, AVX2 (+ FMA) and portable code; all three do the same correctly rounded IEEE operations in the same order, so
-//! they give the same bits (CI runs the golden digests on AVX2 and portable; AVX-512 wherever
+//! The pass is generic over [`Lanes`] and compiled for AVX-512F, AVX2 (+ FMA) and portable code;
+//! all three do the same correctly rounded IEEE operations in the same order, so they give the
+//! same bits (CI runs the golden digests on AVX2 and portable; AVX-512 wherever
 //! the machine has it). Under AVX2 the entity pass computes each block as two 4-lane halves
 //! ([`Lanes::Force`]): the 16 interactions of a whole 8-lane block do not fit the 16 registers.
 
@@ -1588,6 +1589,22 @@ fn node_pencil<L: Lanes>(
                 }
             }};
         }
+        // The summed force of the slots labelled `$label` (a `Label`: the same in every lane, so
+        // empty slots never match), in descending corner order from +0: what the general sum of
+        // each of those slots is.
+        macro_rules! label_sum {
+            ($label:expr) => {{
+                let label = $label;
+                let mut sum = [L::default(); 3];
+                for q2 in (0..CORNERS).rev() {
+                    let m = L::same(lab[q2], label);
+                    for a in 0..3 {
+                        sum[a] = L::add_masked(sum[a], m, f[q2 * 3 + a]);
+                    }
+                }
+                sum
+            }};
+        }
         // Three shapes of a group take shortcuts with the same bits as the general sums below:
         // every node holds at most one union (an intact region: labels 0 or EMPTY), only unions
         // of at most one mass (a shattered one), or at most two unions (a crack). Other groups
@@ -1610,16 +1627,9 @@ fn node_pencil<L: Lanes>(
         };
         if or & ONE_UNION == 0 {
             paths[0] += 1;
-            // One sum per coordinate over the present slots (label 0), in descending order: what
-            // each of them would sum (an empty slot's own term is dropped with it, by inv 0).
-            let zero = L::label_splat(0);
-            let mut sum = [L::default(); 3];
-            for q2 in (0..CORNERS).rev() {
-                let present = L::same(lab[q2], zero);
-                for a in 0..3 {
-                    sum[a] = L::add_masked(sum[a], present, f[q2 * 3 + a]);
-                }
-            }
+            // One sum per coordinate over the present slots (label 0); an empty slot's own term
+            // is dropped with it, by inv 0.
+            let sum = label_sum!(L::label_splat(0));
             // And one acceleration: every present slot's inv is the union's (empty slots: 0).
             let mut inv_u = inv[0];
             for q in 1..CORNERS {
@@ -1650,14 +1660,7 @@ fn node_pencil<L: Lanes>(
             // and coordinate, in descending order as each member's own sum, and each slot takes
             // its label's as `+0 + 1·S + 0·S'` (masked adds: the same bits, see `add_masked`).
             let (zero, one) = (L::label_splat(0), L::label_splat(1));
-            let (mut s0, mut s1) = ([L::default(); 3], [L::default(); 3]);
-            for q2 in (0..CORNERS).rev() {
-                let (m0, m1) = (L::same(lab[q2], zero), L::same(lab[q2], one));
-                for a in 0..3 {
-                    s0[a] = L::add_masked(s0[a], m0, f[q2 * 3 + a]);
-                    s1[a] = L::add_masked(s1[a], m1, f[q2 * 3 + a]);
-                }
-            }
+            let (s0, s1) = (label_sum!(zero), label_sum!(one));
             for q in 0..CORNERS {
                 let (m0, m1) = (L::same(lab[q], zero), L::same(lab[q], one));
                 let z = L::default();

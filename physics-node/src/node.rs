@@ -3,17 +3,19 @@
 //!
 //! Per step `s` (step 0 is the initial state): the split events dated `s` in batches of at most
 //! [`SPLIT_BATCH_CAPACITY`](common::stream::SPLIT_BATCH_CAPACITY) (then one notification), then
-//! the positions of step `s` with `split_events` = events sent so far. A frame step (`s % steps_per_frame == 0`, or the last step)
-//! carries [`FLAG_FRAME`], notifies `evolution`, refreshes the model's connections (late joiners get
-//! it from history) and is followed by a `unions` snapshot; with `sync_frames = N` it then waits until
-//! N distinct frame consumers acknowledged a step ≥ `s`. The last step carries [`FLAG_END_OF_RUN`],
-//! followed by an empty split batch with [`FLAG_END_OF_RUN`].
+//! the positions of step `s` with `split_events` = events sent so far. A frame step
+//! (`s % steps_per_frame == 0`, or the last step) carries [`FLAG_FRAME`], notifies `evolution`,
+//! refreshes the model's connections (late joiners get it from history) and is followed by a
+//! `unions` snapshot; with `sync_frames = N` it then waits until N distinct frame consumers
+//! acknowledged a step ≥ `s`. The last step carries [`FLAG_END_OF_RUN`], followed by an empty
+//! split batch with [`FLAG_END_OF_RUN`].
 //!
 //! A split batch that no reader took ([`StreamError::Undelivered`] after the stream's bounded
-//! back-pressure, or `Ok(0)`: nobody connected) is counted in
-//! [`RunSummary::split_events_undelivered`] and warned about once; the run goes on, because a late or
-//! restarted topology node resynchronises from the `unions` snapshot. So the physics never blocks for
-//! longer than [`common::stream::SPLIT_SEND_TIMEOUT`] per batch, and never loses an event silently.
+//! back-pressure, or `Ok(0)`: nobody connected, after [`Stream::send_lossless`]'s bounded
+//! retries) is counted in [`RunSummary::split_events_undelivered`] and warned about once; the run
+//! goes on, because a late or restarted topology node resynchronises from the `unions` snapshot.
+//! So the physics never blocks for longer than [`common::stream::SPLIT_SEND_TIMEOUT`] per batch,
+//! and never loses an event silently.
 
 use crate::world::World;
 use common::payload::{

@@ -159,8 +159,8 @@ pub fn verlet(x: [f64; 3], xp: [f64; 3], a: [f64; 3], dt2: f64) -> [f64; 3] {
 /// A step's cost is bounded whatever has split (see the crate docs and `kernel`): a split only
 /// changes the union codes of one node; inactive duplets keep being read, with an infinite
 /// threshold; node groups that are intact, shattered or crossed by a crack sum their unions'
-/// forces the short way, the others the general way, which bounds the cost. All memory is allocated by [`World::new`] (and [`World::set_threads`]);
-/// [`World::step`] allocates nothing.
+/// forces the short way, the others the general way, which bounds the cost. All memory is
+/// allocated by [`World::new`] (and [`World::set_threads`]); [`World::step`] allocates nothing.
 #[derive(Debug)]
 pub struct World {
     s: Structure,
@@ -457,8 +457,8 @@ impl World {
                 debug_assert_eq!(get3(&x, i, lay.stride), rest[ent * CORNERS + q]);
             }
         }
-        let mut xp = huge_vec(x.len(), 0.0);
-        xp.copy_from_slice(&x);
+        let mut xp = common::memory::huge_page_vec(x.len());
+        xp.extend_from_slice(&x);
         for n in 0..nodes {
             let r = node_rest[n];
             let mut v = [0.0; 3];
@@ -631,9 +631,9 @@ impl World {
     }
 
     /// Whether node groups whose nodes hold one union each, only single masses, or at most two
-    /// unions each, sum their unions' forces the short way (default: yes). Both ways give the same bits; off, every
-    /// group pays the general sums, the cost of a step where every group mixes unions — for tests
-    /// and for benchmarking that worst case.
+    /// unions each, sum their unions' forces the short way (default: yes). Both ways give the same
+    /// bits; off, every group pays the general sums, the cost of a step where every group mixes
+    /// unions — for tests and for benchmarking that worst case.
     #[doc(hidden)]
     pub fn set_union_shortcuts(&mut self, on: bool) {
         self.shortcuts = on;
