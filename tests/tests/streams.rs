@@ -104,20 +104,32 @@ fn evolution_frames_cross_processes_intact() {
     run.finish();
 }
 
+/// `batches` split batches of `len` events from a writer to a reader started with `reader_opts`:
+/// the reader first, and the writer only once the reader is attached (a reader that attaches to
+/// an existing writer connects at once). Both must succeed; returns their JSON lines.
+fn split_exchange(
+    run: &TestRun,
+    len: &str,
+    batches: &str,
+    reader_opts: &[&str],
+) -> (serde_json::Value, serde_json::Value) {
+    let mut r = args("read", "splits", len, batches);
+    r.extend(reader_opts);
+    let reader = run.probe(&r);
+    run.wait_for_split_readers(1);
+    let mut w = args("write", "splits", len, batches);
+    w.extend(["--wait-readers", "1", "--linger-ms", "100"]);
+    let (_, wj) = done(run.probe(&w));
+    let (_, rj) = done(reader);
+    (wj, rj)
+}
+
 #[test]
 fn split_events_arrive_complete_and_in_order_with_a_slow_reader() {
     let run = TestRun::new("splits");
     // 200 batches against a 64-sample queue and a reader that sleeps 3 ms per batch: the writer must be
     // held back (bounded back-pressure), never lose or reorder an event.
-    let reader = {
-        let mut r = args("read", "splits", "100", "200");
-        r.extend(["--slow-ms", "3"]);
-        run.probe(&r)
-    };
-    let mut w = args("write", "splits", "100", "200");
-    w.extend(["--wait-readers", "1", "--linger-ms", "100"]);
-    let (_, wj) = done(run.probe(&w));
-    let (_, rj) = done(reader);
+    let (wj, rj) = split_exchange(&run, "100", "200", &["--slow-ms", "3"]);
     assert_eq!(wj["undelivered"], 0);
     assert_eq!(wj["delivered"], 200);
     assert_eq!(rj["received"], 200);
@@ -133,18 +145,7 @@ fn split_events_wait_for_a_reader_that_attached_but_has_not_connected_yet() {
     // The reader attaches, then does not receive for 300 ms after the writer appeared: iceoryx2
     // fills its queue (64) and would drop the rest without back-pressure (`Ok(0)`); the writer must
     // wait for it to connect instead.
-    let reader = {
-        let mut r = args("read", "splits", "10", "150");
-        r.extend(["--connect-delay-ms", "300"]);
-        run.probe(&r)
-    };
-    // The writer must appear after the reader attached: a reader that attaches to an existing
-    // writer connects at once.
-    run.wait_for_split_readers(1);
-    let mut w = args("write", "splits", "10", "150");
-    w.extend(["--wait-readers", "1", "--linger-ms", "100"]);
-    let (_, wj) = done(run.probe(&w));
-    let (_, rj) = done(reader);
+    let (wj, rj) = split_exchange(&run, "10", "150", &["--connect-delay-ms", "300"]);
     assert_eq!(wj["undelivered"], 0, "{wj}");
     assert_eq!(wj["delivered"], 150);
     assert_eq!(rj["received"], 150);
