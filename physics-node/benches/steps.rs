@@ -10,8 +10,15 @@
 //! pays the general union sums). Figures: wall-clock `steps_per_second`, process
 //! `cpu_ms_per_step` (on a shared machine the wall clock understates the engine), and the
 //! fully-split / intact and mixed / intact step-cost ratios.
+//!
+//! Then, per size and thread count, the yardstick: the engine (intact) and
+//! [`physics_node::plain::PlainLoop`] (a plain single-threaded loop over the same work) timed in
+//! alternating rounds, so both see the same machine load; it prints the medians of the rounds'
+//! steps/s and of their ratio `engine_over_plain` (the speed bar, 300 steps/s where the plain loop
+//! reaches 250, is a ratio of 1.2). `--no-plain` skips it, `--rounds=N` sets the rounds (default 7).
 
 use common::payload::Position;
+use physics_node::plain::PlainLoop;
 use physics_node::{PhysicsParameters, World};
 use std::mem::MaybeUninit;
 use std::time::Instant;
@@ -129,6 +136,9 @@ fn main() {
                     1000.0 * cpu / steps as f64
                 );
             }
+            if !std::env::args().any(|a| a == "--no-plain") {
+                yardstick(size, t, quick);
+            }
             if per_state.contains(&0.0) {
                 continue;
             }
@@ -143,4 +153,68 @@ fn main() {
             );
         }
     }
+}
+
+/// The median of `v` (sorted in place).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// The engine (intact, `threads`) against the plain loop, in alternating rounds of the same step
+/// count; prints the medians of both speeds and of their per-round ratio.
+fn yardstick(size: [u32; 3], threads: usize, quick: bool) {
+    let mut w = world(size, STATES[0].1, threads);
+    let mut plain = PlainLoop::new(&w).expect("the benchmark's boxes have no ground or clamps");
+    let masses = w.mass_count();
+    let mut out = vec![MaybeUninit::<Position>::uninit(); masses];
+    let mut plain_out = vec![Position::default(); masses];
+    let rounds: usize = std::env::args()
+        .find_map(|a| a.strip_prefix("--rounds=").and_then(|n| n.parse().ok()))
+        .unwrap_or(if quick { 3 } else { 7 })
+        .max(1);
+    let steps = if quick {
+        10
+    } else {
+        (4_000_000 / masses).clamp(20, 1000)
+    };
+    // Warm both up (page faults, caches) before the first round.
+    for _ in 0..steps.div_ceil(4) {
+        w.step_publishing(&mut out);
+        plain.step_publishing(&mut plain_out);
+    }
+    let (mut engine, mut yard, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        let started = Instant::now();
+        for _ in 0..steps {
+            w.step_publishing(&mut out);
+        }
+        let e = started.elapsed().as_secs_f64();
+        let started = Instant::now();
+        for _ in 0..steps {
+            plain.step_publishing(&mut plain_out);
+        }
+        let p = started.elapsed().as_secs_f64();
+        std::hint::black_box((&out, &plain_out));
+        engine.push(steps as f64 / e);
+        yard.push(steps as f64 / p);
+        ratio.push(p / e);
+    }
+    println!(
+        "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"intact\",\"rounds\":{},\"steps_per_round\":{},\"engine_steps_per_second\":{:.1},\"plain_steps_per_second\":{:.1},\"engine_over_plain\":{:.2}}}",
+        size[0],
+        size[1],
+        size[2],
+        threads,
+        rounds,
+        steps,
+        median(&mut engine),
+        median(&mut yard),
+        median(&mut ratio)
+    );
 }

@@ -88,6 +88,7 @@ mod kernel;
 pub mod model;
 pub mod node;
 pub mod params;
+pub mod plain;
 mod pool;
 pub mod scenario;
 pub mod world;

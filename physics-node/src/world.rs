@@ -230,6 +230,16 @@ pub struct World {
     counters: PhysicsCounters,
 }
 
+/// See [`World::plain_parts`].
+pub(crate) struct PlainParts<'a> {
+    pub structure: &'a Structure,
+    /// Per interaction kind (edge, body diagonal): stiffness, damping / Δt, rest length.
+    pub springs: [[f64; 3]; 2],
+    pub gravity: [f64; 3],
+    /// Per duplet: the squared distance past which its sensor trips (+∞ when inactive).
+    pub trip2: Vec<f64>,
+}
+
 /// A vector of `len` copies of `value` on huge pages where the kernel allows
 /// ([`common::memory::huge_page_vec`]): the step streams tens of megabytes of these.
 fn huge_vec<T: Clone>(len: usize, value: T) -> Vec<T> {
@@ -882,6 +892,25 @@ impl World {
         }
         self.split_dirty();
         &self.events
+    }
+
+    /// What [`crate::plain::PlainLoop`] copies besides the public state, or `None` with a ground
+    /// plane or clamps (which it does not model).
+    pub(crate) fn plain_parts(&self) -> Option<PlainParts<'_>> {
+        if self.ground.is_some() || !self.clamps.is_empty() {
+            return None;
+        }
+        let m = &self.material;
+        Some(PlainParts {
+            structure: &self.s,
+            springs: [[m.k_e, m.zdt_e, m.l0_e], [m.k_d, m.zdt_d, m.l0_d]],
+            gravity: self.gravity,
+            trip2: self
+                .dup_thr
+                .iter()
+                .map(|&i| f64::from(self.thr[i as usize]))
+                .collect(),
+        })
     }
 
     // ---- read access ----

@@ -617,3 +617,72 @@ fn union_sum_shortcuts_give_the_bits_of_the_general_sums() {
         assert_eq!(differing, 0, "{name}: {differing} coordinates differ");
     }
 }
+
+#[test]
+fn the_plain_loop_does_the_engines_work() {
+    // The benchmark's yardstick (physics_node::plain) must do the same work as the engine, or
+    // the engine's speed relative to it means nothing: same positions (to the rounding of its
+    // textbook formulas) and the same splits, on a struck block that cracks during the run, from
+    // an intact, a half-split and a fully split start.
+    let mut p = PhysicsParameters::boxed([9, 6, 3]);
+    p.thresholds.strain = 0.02;
+    p.initial_velocities = vec![InitialVelocity {
+        centre: [0.0, 0.03, 0.0],
+        radius: 0.04,
+        velocity: [1.5, 0.0, -0.5],
+        smooth: false,
+    }];
+    type Cut = fn(usize) -> bool;
+    let starts: [(&str, Cut); 3] = [
+        ("intact", |_| false),
+        ("half split", |d| d % 2 == 0),
+        ("fully split", |_| true),
+    ];
+    for (name, cut) in starts {
+        let mut w = World::new(&p).unwrap();
+        w.inactivate_duplets(cut);
+        let mut plain = plain::PlainLoop::new(&w).unwrap();
+        let unions_at_start = w.counters().unions;
+        let mut out_w = vec![std::mem::MaybeUninit::uninit(); w.mass_count()];
+        let mut out_p = vec![common::payload::Position::default(); w.mass_count()];
+        for step in 0..150 {
+            w.step_publishing(&mut out_w);
+            plain.step_publishing(&mut out_p);
+            // SAFETY: step_publishing writes every element.
+            let published: Vec<_> = out_w.iter().map(|o| unsafe { o.assume_init() }).collect();
+            for (m, (a, b)) in published.iter().zip(&out_p).enumerate() {
+                let d = (a.x - b.x)
+                    .abs()
+                    .max((a.y - b.y).abs())
+                    .max((a.z - b.z).abs());
+                assert!(d <= 1e-7, "{name}: step {step}, mass {m}: {a:?} vs {b:?}");
+            }
+        }
+        let mut worst: f64 = 0.0;
+        for m in 0..w.mass_count() {
+            let (a, b) = (w.position(m), plain.position(m));
+            for i in 0..3 {
+                worst = worst.max((a[i] - b[i]).abs());
+            }
+        }
+        assert!(worst < 1e-12, "{name}: positions differ by {worst:e} m");
+        let unions: Vec<u32> = w.union_ids().iter().map(|u| u.0).collect();
+        assert_eq!(unions, plain.union_ids(), "{name}: the same unions");
+        assert_eq!(plain.steps(), w.counters().step);
+        if name != "fully split" {
+            assert!(
+                w.counters().unions > unions_at_start,
+                "{name}: the block cracks"
+            );
+        }
+    }
+    // A ground plane or clamps: not modelled, refused.
+    let mut grounded = p.clone();
+    grounded.ground = Some(GroundParameters {
+        height: -1.0,
+        stiffness: 10.0,
+        damping: 0.0,
+        friction: 0.0,
+    });
+    assert!(plain::PlainLoop::new(&World::new(&grounded).unwrap()).is_none());
+}
