@@ -5,7 +5,7 @@
 //! an evolution sample: 4.7 MB at 70×70×10).
 //!
 //! `cargo bench -p physics-node --bench steps` prints one JSON line per case. Options after `--`:
-//! `--quick` (a short run), `--steps=N` (exactly N timed steps), `--sizes=70x70x10,…`,
+//! `--quick` (a short run), `--steps=N` (exactly N timed steps), `--sizes=70x70x10,…` (any boxes),
 //! `--states=intact,fully-split,mixed`, `--threads=1,2`, and `--no-shortcuts` (every node group
 //! pays the general union sums). Figures: wall-clock `steps_per_second`, process
 //! `cpu_ms_per_step` (on a shared machine the wall clock understates the engine), and the
@@ -66,18 +66,21 @@ fn cpu_seconds() -> f64 {
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
-    let all: [[u32; 3]; 4] = [[10, 10, 10], [35, 35, 10], [70, 70, 10], [15, 8, 2]];
     // `--sizes=70x70x10,10x10x10` picks some of the sizes.
+    // `--sizes=70x70x10,10x10x10` picks the sizes (any box).
     let sizes: Vec<[u32; 3]> =
         match std::env::args().find_map(|a| a.strip_prefix("--sizes=").map(str::to_owned)) {
-            Some(list) => all
-                .into_iter()
-                .filter(|s| {
-                    list.split(',')
-                        .any(|n| n == format!("{}x{}x{}", s[0], s[1], s[2]))
+            Some(list) => list
+                .split(',')
+                .map(|n| {
+                    let v: Vec<u32> = n.split('x').filter_map(|c| c.parse().ok()).collect();
+                    match v[..] {
+                        [a, b, c] if a * b * c > 0 => [a, b, c],
+                        _ => panic!("--sizes: expected boxes like 70x70x10, found {n:?}"),
+                    }
                 })
                 .collect(),
-            None => all[..3].to_vec(),
+            None => vec![[10, 10, 10], [35, 35, 10], [70, 70, 10]],
         };
     let threads: Vec<usize> = std::env::args()
         .find_map(|a| a.strip_prefix("--threads=").map(str::to_owned))
