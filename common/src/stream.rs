@@ -465,9 +465,79 @@ impl<S: StreamSpec> Stream<S> {
         self.pubsub.dynamic_config().number_of_subscribers()
     }
 
-    /// Number of publishers currently attached to the stream.
+    /// Number of publishers currently attached to the stream. A writer whose process was killed
+    /// counts until iceoryx2 removes dead processes' ports: it does when a process of the run
+    /// creates or drops a node or opens a service, or on request ([`Stream::forget_dead_nodes`]).
     pub fn writer_count(&self) -> usize {
         self.pubsub.dynamic_config().number_of_publishers()
+    }
+
+    /// Has iceoryx2 remove the ports of dead processes (a killed writer or reader) from this
+    /// stream, so that they stop counting.
+    pub fn forget_dead_nodes(&self) {
+        use iceoryx2::service::port_factory::PortFactory;
+        let _ = self.pubsub.try_cleanup_dead_nodes();
+    }
+}
+
+/// How long the consumers wait without a writer on the stream they read before they take the
+/// producer for gone (it exited without an end of run, failed, or was killed).
+pub const UPSTREAM_GRACE: Duration = Duration::from_secs(10);
+
+/// How often a [`WriterWatch`] has dead processes' ports removed from its stream.
+pub const DEAD_NODE_CHECK: Duration = Duration::from_secs(1);
+
+/// Tells when a stream's writer is gone for good: it has had no writer for a grace period. A writer
+/// whose process died (killed, say) counts as gone: about once every [`DEAD_NODE_CHECK`] the watch
+/// first has iceoryx2 remove dead processes' ports from the stream ([`Stream::forget_dead_nodes`]),
+/// rather than count on another process of the run to trigger that clean-up. A consumer calls
+/// [`WriterWatch::gone`] from its wait loop.
+#[derive(Debug, Clone)]
+pub struct WriterWatch {
+    grace: Duration,
+    none_since: Option<std::time::Instant>,
+    checked: Option<std::time::Instant>,
+    seen: bool,
+}
+
+impl WriterWatch {
+    /// A watch that reports a writer gone after `grace` without one.
+    pub fn new(grace: Duration) -> Self {
+        Self {
+            grace,
+            none_since: None,
+            checked: None,
+            seen: false,
+        }
+    }
+
+    /// Whether `stream` has had no (live) writer for the grace period, counted from the first call
+    /// that found none.
+    pub fn gone<S: StreamSpec>(&mut self, stream: &Stream<S>) -> bool {
+        let now = std::time::Instant::now();
+        if self
+            .checked
+            .is_none_or(|t| now.duration_since(t) >= DEAD_NODE_CHECK)
+        {
+            stream.forget_dead_nodes();
+            self.checked = Some(now);
+        }
+        if stream.writer_count() > 0 {
+            self.seen = true;
+            self.none_since = None;
+            return false;
+        }
+        now.duration_since(*self.none_since.get_or_insert(now)) > self.grace
+    }
+
+    /// Whether a writer was seen by some call of [`WriterWatch::gone`].
+    pub fn seen_a_writer(&self) -> bool {
+        self.seen
+    }
+
+    /// The grace period.
+    pub fn grace(&self) -> Duration {
+        self.grace
     }
 }
 

@@ -18,7 +18,7 @@ use common::protocol::send_frame_ack;
 use common::run::{RunError, RunId};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Reader, Received, Stream, StreamError,
-    TopologyStream, Writer,
+    StreamSpec, TopologyStream, Writer, WriterWatch,
 };
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 use tracing::{debug, info, warn};
 
 /// How long a stream may have no writer, while the node waits on it, before the node gives up.
-pub const UPSTREAM_GRACE: Duration = Duration::from_secs(10);
+pub const UPSTREAM_GRACE: Duration = common::stream::UPSTREAM_GRACE;
 /// Live mode's period (50 Hz of wall time).
 pub const LIVE_PERIOD: Duration = Duration::from_millis(20);
 const POLL: Duration = Duration::from_millis(50);
@@ -189,25 +189,22 @@ struct Streams {
     acks: Writer<FrameAckStream>,
 }
 
-/// Watches a stream's writer count while waiting on it.
-struct Upstream {
-    since: Option<Instant>,
-}
+/// A stream's writer watch that fails the wait it guards once the writer is gone.
+struct Upstream(WriterWatch);
 
 impl Upstream {
     fn new() -> Self {
-        Self { since: None }
+        Self(WriterWatch::new(UPSTREAM_GRACE))
     }
 
-    fn check(&mut self, writers: usize, stream: &str, waiting_for: &str) -> Result<(), NodeError> {
-        if writers > 0 {
-            self.since = None;
-            return Ok(());
-        }
-        let since = *self.since.get_or_insert_with(Instant::now);
-        if since.elapsed() > UPSTREAM_GRACE {
+    fn check<S: StreamSpec>(
+        &mut self,
+        stream: &Stream<S>,
+        waiting_for: &str,
+    ) -> Result<(), NodeError> {
+        if self.0.gone(stream) {
             return Err(NodeError::UpstreamGone {
-                stream: stream.to_owned(),
+                stream: stream.service_name().to_owned(),
                 waiting_for: waiting_for.to_owned(),
                 grace: UPSTREAM_GRACE,
             });
@@ -486,11 +483,7 @@ fn offline(
         if !s.evolution_reader.has_samples() {
             s.evolution_reader.wait(POLL)?;
             if !s.evolution_reader.has_samples() {
-                evolution_up.check(
-                    s.evolution.writer_count(),
-                    s.evolution.service_name(),
-                    "a frame step",
-                )?;
+                evolution_up.check(&s.evolution, "a frame step")?;
                 continue;
             }
         }
@@ -524,8 +517,7 @@ fn offline(
             }
             s.topology_reader.wait(POLL)?;
             topology_up.check(
-                s.topology.writer_count(),
-                s.topology.service_name(),
+                &s.topology,
                 &format!(
                     "the topology after {} split events (step {})",
                     h.split_events, h.step
@@ -567,7 +559,7 @@ fn live(s: &Streams, r: &mut FrameSink<'_>, stop: &AtomicBool) -> Result<Ending,
     let mut evolution: Option<Received<EvolutionStream>> = None;
     let mut topology: Option<Received<TopologyStream>> = None;
     let mut last_step: Option<u64> = None;
-    let mut gone: Option<Instant> = None;
+    let mut upstream = WriterWatch::new(UPSTREAM_GRACE);
     let mut next = Instant::now();
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -593,17 +585,12 @@ fn live(s: &Streams, r: &mut FrameSink<'_>, stop: &AtomicBool) -> Result<Ending,
             }
         }
         // Live, a producer that left without an end-of-run sample ends the run, not the node.
-        if s.evolution.writer_count() == 0 {
-            let since = *gone.get_or_insert_with(Instant::now);
-            if since.elapsed() > UPSTREAM_GRACE {
-                warn!(
-                    grace = ?UPSTREAM_GRACE,
-                    "the evolution stream has no writer any more; finishing"
-                );
-                return Ok(Ending::Stopped);
-            }
-        } else {
-            gone = None;
+        if upstream.gone(&s.evolution) {
+            warn!(
+                grace = ?UPSTREAM_GRACE,
+                "the evolution stream has no writer any more; finishing"
+            );
+            return Ok(Ending::Stopped);
         }
         next += LIVE_PERIOD;
         let now = Instant::now();

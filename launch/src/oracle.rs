@@ -359,14 +359,14 @@ pub mod node {
     use common::payload::{FLAG_END_OF_RUN, SplitBatchHeader, SplitEvent, UnionsHeader};
     use common::run::{RunError, RunId};
     use common::stream::{
-        ModelStream, SplitStream, Stream, StreamError, TopologyStream, UnionsStream,
+        ModelStream, SplitStream, Stream, StreamError, TopologyStream, UnionsStream, WriterWatch,
     };
     use std::collections::VecDeque;
     use std::sync::atomic::{AtomicBool, Ordering};
-    use std::time::{Duration, Instant};
+    use std::time::Duration;
 
     /// How long the split stream may have no writer, after it had one, before the node gives up.
-    pub const UPSTREAM_GRACE: Duration = Duration::from_secs(10);
+    pub const UPSTREAM_GRACE: Duration = common::stream::UPSTREAM_GRACE;
     const POLL: Duration = Duration::from_millis(20);
 
     /// Why the node stopped with an error.
@@ -497,8 +497,7 @@ pub mod node {
         let mut backlog: VecDeque<(SplitBatchHeader, Vec<SplitEvent>)> = VecDeque::new();
         let mut snapshot: Option<(UnionsHeader, Vec<UnionId>)> = None;
         let mut ended = false;
-        let mut had_writer = false;
-        let mut no_writer_since: Option<Instant> = None;
+        let mut upstream = WriterWatch::new(UPSTREAM_GRACE);
         loop {
             let mut changed = false;
             while let Some(sample) = split_reader.receive()? {
@@ -551,14 +550,9 @@ pub mod node {
             // A geometry node that joins while we idle (the physics waiting on step 0, say) gets
             // the latest frame from history only when we update our connections.
             writer.update_connections()?;
-            if splits.writer_count() > 0 {
-                had_writer = true;
-                no_writer_since = None;
-            } else if had_writer {
-                let since = *no_writer_since.get_or_insert_with(Instant::now);
-                if since.elapsed() > UPSTREAM_GRACE && !split_reader.has_samples() {
-                    return Err(NodeError::UpstreamGone(splits.service_name().to_owned()));
-                }
+            // (Only once the physics has been seen: it may start after us.)
+            if upstream.gone(&splits) && upstream.seen_a_writer() && !split_reader.has_samples() {
+                return Err(NodeError::UpstreamGone(splits.service_name().to_owned()));
             }
             split_reader.wait(POLL)?;
         }

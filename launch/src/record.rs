@@ -25,6 +25,7 @@ use common::protocol::send_frame_ack;
 use common::run::{RunError, RunId};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Reader, SplitStream, Stream, StreamError, Writer,
+    WriterWatch,
 };
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -36,7 +37,7 @@ use std::time::{Duration, Instant};
 pub const SPLIT_WAIT: Duration = Duration::from_secs(10);
 /// How long the evolution stream may have no writer, after the model arrived, before the recorder
 /// finishes the file as incomplete.
-pub const UPSTREAM_GRACE: Duration = Duration::from_secs(10);
+pub const UPSTREAM_GRACE: Duration = common::stream::UPSTREAM_GRACE;
 const POLL: Duration = Duration::from_millis(20);
 
 /// The recorder's settings (its command line).
@@ -401,7 +402,7 @@ fn record(
     };
     let mut complete = false;
     let mut interrupted = false;
-    let mut no_writer_since: Option<Instant> = None;
+    let mut upstream = WriterWatch::new(UPSTREAM_GRACE);
     let poll = if opts.every_step {
         Duration::from_millis(1)
     } else {
@@ -423,16 +424,11 @@ fn record(
             interrupted = true;
             break;
         }
-        if s.evolution.writer_count() == 0 {
-            let since = *no_writer_since.get_or_insert_with(Instant::now);
-            if since.elapsed() > UPSTREAM_GRACE {
-                tracing::warn!(
-                    "the evolution stream has had no writer for {UPSTREAM_GRACE:?}: finishing the recording as incomplete"
-                );
-                break;
-            }
-        } else {
-            no_writer_since = None;
+        if upstream.gone(&s.evolution) {
+            tracing::warn!(
+                "the evolution stream has had no writer for {UPSTREAM_GRACE:?}: finishing the recording as incomplete"
+            );
+            break;
         }
         s.evolution_reader.wait(poll)?;
     }

@@ -16,7 +16,7 @@ use common::payload::{
 use common::run::RunId;
 use common::stream::{
     ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, TopologyStream, UnionsStream,
-    Writer,
+    Writer, WriterWatch,
 };
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -30,7 +30,7 @@ use tracing::{debug, info, warn};
 const POLL: Duration = Duration::from_millis(50);
 /// How long the split stream may have no writer (while the run is not over) before the node gives
 /// up: the physics is gone.
-pub const UPSTREAM_GRACE: Duration = Duration::from_secs(10);
+pub const UPSTREAM_GRACE: Duration = common::stream::UPSTREAM_GRACE;
 /// Events held while waiting for a resynchronisation snapshot (the stream's whole buffer, 64
 /// batches). Older ones are dropped beyond it; the snapshot then has to reflect more.
 const PENDING_CAPACITY: usize = 64 * SPLIT_BATCH_CAPACITY;
@@ -165,7 +165,7 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
     let writer = topology.writer(6 * topo.entity_count())?;
     publish(&writer, &mut topo, 0, &mut summary)?;
 
-    let mut no_writer_since: Option<Instant> = None;
+    let mut upstream = WriterWatch::new(UPSTREAM_GRACE);
     let mut published = topo.split_events();
     loop {
         // A geometry node that joins while we idle gets the latest frame from history only when
@@ -231,18 +231,13 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
             );
             break;
         }
-        // Upstream gone for good?
-        if end_total.is_none() && splits.writer_count() == 0 {
-            let since = *no_writer_since.get_or_insert_with(Instant::now);
-            if since.elapsed() > UPSTREAM_GRACE {
-                bail!(
-                    "the split stream {} has had no writer for {:?} and never sent its end of run",
-                    splits.service_name(),
-                    UPSTREAM_GRACE
-                );
-            }
-        } else {
-            no_writer_since = None;
+        // Upstream gone for good (exited, or killed)?
+        if end_total.is_none() && upstream.gone(&splits) {
+            bail!(
+                "the split stream {} has had no writer for {:?} and never sent its end of run",
+                splits.service_name(),
+                UPSTREAM_GRACE
+            );
         }
         if need.is_some() && !resynced {
             unions_reader.wait(POLL)?;

@@ -2,15 +2,19 @@
 //! it takes the positions' header, waits for the topology frame tagged with the same split count,
 //! acknowledges the step (so offline runs stay in sync, as with `geometry-node`), and appends one
 //! line to `DIR/fragments.csv`: step, simulated time, fragments, boundary faces, crack faces, and
-//! the largest fragment's face count.
+//! the largest fragment's face count (written as `fragments.csv.partial`, renamed when the run
+//! is over; a run that fails, a producer gone before the end of the run say, leaves none).
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use common::payload::{FLAG_END_OF_RUN, FLAG_FRAME, face_kind};
-use common::stream::{EvolutionStream, FrameAckStream, ModelStream, Stream, TopologyStream};
+use common::stream::{
+    EvolutionStream, FrameAckStream, ModelStream, Stream, StreamError, TopologyStream,
+    UPSTREAM_GRACE, WriterWatch,
+};
 use std::io::Write;
-use std::path::PathBuf;
-use std::sync::atomic::Ordering;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 /// Per-frame fragment statistics as CSV (an example geometry stage).
@@ -37,12 +41,13 @@ fn run(args: Args) -> Result<()> {
     let stop = common::telemetry::termination_flag();
     let run = common::RunId::new(&args.run_id).context("--run-id")?;
     let node = run.node("geometry")?;
-    let model = Stream::<ModelStream>::open(&node, &run)?.reader()?;
-    let evolution = Stream::<EvolutionStream>::open(&node, &run)?.reader()?;
-    let topology = Stream::<TopologyStream>::open(&node, &run)?.reader()?;
+    let s = Streams {
+        model: Stream::open(&node, &run)?,
+        evolution: Stream::open(&node, &run)?,
+        topology: Stream::open(&node, &run)?,
+    };
+    let model = s.model.reader()?;
     let acks = Stream::<FrameAckStream>::open(&node, &run)?.writer(1)?;
-    let ack = |step, flags| common::protocol::send_frame_ack(&acks, step, flags);
-    let poll = Duration::from_millis(20);
     let entities = loop {
         if let Some(m) = model.receive()? {
             break m.user_header().entity_count as usize;
@@ -50,13 +55,58 @@ fn run(args: Args) -> Result<()> {
         if stop.load(Ordering::Relaxed) {
             return Ok(());
         }
-        model.wait(poll)?;
+        model.wait(POLL)?;
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
+    // Written as fragments.csv.partial and renamed once the run is over: a run that fails leaves
+    // no fragments.csv that looks complete.
     let path = args.out.join("fragments.csv");
+    let partial = args.out.join("fragments.csv.partial");
+    let result = frames(&s, &stop, entities, &partial, |step, flags| {
+        common::protocol::send_frame_ack(&acks, step, flags)
+    });
+    let (frames, last) = match result {
+        Ok(r) => r,
+        Err(e) => {
+            let _ = std::fs::remove_file(&partial);
+            return Err(e);
+        }
+    };
+    std::fs::rename(&partial, &path)
+        .with_context(|| format!("renaming {} to {}", partial.display(), path.display()))?;
+    common::protocol::send_frame_ack(&acks, u64::MAX, FLAG_END_OF_RUN)?;
+    if let Some(p) = &args.summary {
+        let s = serde_json::json!({"node": "geometry-csv", "frames": frames, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string()});
+        common::summary::write_json(p, &s).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+const POLL: Duration = Duration::from_millis(20);
+
+/// The streams read.
+struct Streams {
+    model: Stream<ModelStream>,
+    evolution: Stream<EvolutionStream>,
+    topology: Stream<TopologyStream>,
+}
+
+/// Writes the CSV of every frame into `path` until the end of the run (or a stop), acknowledging
+/// each frame step with `ack`. Returns the frames written and the last one's fragments and
+/// boundary faces. Fails when a producer is gone (no writer for [`UPSTREAM_GRACE`], killed or
+/// exited) before the end of the run.
+fn frames(
+    s: &Streams,
+    stop: &AtomicBool,
+    entities: usize,
+    path: &Path,
+    ack: impl Fn(u64, u32) -> Result<(), StreamError>,
+) -> Result<(u64, (u64, u64))> {
+    let evolution = s.evolution.reader()?;
+    let topology = s.topology.reader()?;
     let mut csv = std::io::BufWriter::new(
-        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
     );
     writeln!(
         csv,
@@ -65,9 +115,19 @@ fn run(args: Args) -> Result<()> {
     let (mut frames, mut last) = (0u64, (0u64, 0u64));
     let mut per_fragment = vec![0u32; entities];
     let mut held = None;
+    let (mut evolution_up, mut topology_up) = (
+        WriterWatch::new(UPSTREAM_GRACE),
+        WriterWatch::new(UPSTREAM_GRACE),
+    );
     'run: while !stop.load(Ordering::Relaxed) {
         let Some(e) = evolution.latest()? else {
-            evolution.wait(poll)?;
+            if evolution_up.gone(&s.evolution) {
+                bail!(
+                    "the evolution stream {} has had no writer for {UPSTREAM_GRACE:?} before the end of the run (did the physics exit?)",
+                    s.evolution.service_name()
+                );
+            }
+            evolution.wait(POLL)?;
             continue;
         };
         let h = *e.user_header();
@@ -83,7 +143,12 @@ fn run(args: Args) -> Result<()> {
             match &held {
                 Some(t) if t.user_header().split_events >= h.split_events => break t,
                 _ if stop.load(Ordering::Relaxed) => break 'run,
-                _ => topology.wait(poll)?,
+                _ if topology_up.gone(&s.topology) => bail!(
+                    "the topology stream {} has had no writer for {UPSTREAM_GRACE:?} while step {} waited for its frame",
+                    s.topology.service_name(),
+                    h.step
+                ),
+                _ => topology.wait(POLL)?,
             };
         };
         let (th, faces) = (*t.user_header(), t.payload());
@@ -119,11 +184,7 @@ fn run(args: Args) -> Result<()> {
             break;
         }
     }
-    ack(u64::MAX, FLAG_END_OF_RUN)?;
-    csv.flush()?;
-    if let Some(p) = &args.summary {
-        let s = serde_json::json!({"node": "geometry-csv", "frames": frames, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string()});
-        common::summary::write_json(p, &s).with_context(|| format!("writing {}", p.display()))?;
-    }
-    Ok(())
+    csv.flush()
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok((frames, last))
 }
