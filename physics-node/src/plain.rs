@@ -157,16 +157,23 @@ impl PlainLoop {
         // Forces of each entity's interactions, summed per corner, then added to its masses'
         // unions.
         self.union_force.fill([0.0; 3]);
-        for e in 0..self.x.len() / CORNERS {
-            let base = e * CORNERS;
+        let (union_force, union_index) = (&mut self.union_force, &self.union_index);
+        let entities = self.x.chunks_exact(CORNERS).zip(self.xp.chunks_exact(CORNERS));
+        for (e, (xs, xps)) in entities.enumerate() {
+            // The corners' positions and displacements over the last step.
+            let mut p = [[0.0; 3]; CORNERS];
+            let mut v = [[0.0; 3]; CORNERS];
+            for c in 0..CORNERS {
+                p[c] = xs[c];
+                v[c] = sub(xs[c], xps[c]);
+            }
             let mut f8 = [[0.0; 3]; CORNERS];
             for (kind, table) in [&EDGES[..], &BODY_DIAGONALS[..]].into_iter().enumerate() {
                 let [k, z_dt, l0] = self.springs[kind];
                 for &[a, b] in table {
                     let (a, b) = (usize::from(a), usize::from(b));
-                    let (xa, xb) = (self.x[base + a], self.x[base + b]);
-                    let d = sub(xa, xb);
-                    let dv = sub(sub(xa, self.xp[base + a]), sub(xb, self.xp[base + b]));
+                    let d = sub(p[a], p[b]);
+                    let dv = sub(v[a], v[b]);
                     let l = dot(d, d).max(crate::world::MIN_SQUARED_LENGTH).sqrt();
                     let inv = 1.0 / l;
                     // −(k(l − l0) + z·(v_rel·u))·u on a, with u = d / l.
@@ -178,7 +185,7 @@ impl PlainLoop {
                 }
             }
             for (c, f) in f8.iter().enumerate() {
-                let u = &mut self.union_force[self.union_index[base + c] as usize];
+                let u = &mut union_force[union_index[e * CORNERS + c] as usize];
                 for i in 0..3 {
                     u[i] += f[i];
                 }
