@@ -10,7 +10,8 @@
 //!
 //! Principal types: [`PhysicsParameters`] (what a scenario describes) → [`World`] (the state and
 //! [`World::step`]) with its [`PhysicsCounters`]; [`scenario::Scenario`] reads TOML files;
-//! [`node::run`] is the stream loop of the `physics-node` binary.
+//! [`node::run`] is the stream loop of the `physics-node` binary; [`plain::PlainLoop`] is a plain
+//! single-threaded loop over the same work, the benchmark's yardstick.
 //!
 //! ```
 //! use physics_node::{PhysicsParameters, World};

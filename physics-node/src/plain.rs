@@ -158,7 +158,10 @@ impl PlainLoop {
         // unions.
         self.union_force.fill([0.0; 3]);
         let (union_force, union_index) = (&mut self.union_force, &self.union_index);
-        let entities = self.x.chunks_exact(CORNERS).zip(self.xp.chunks_exact(CORNERS));
+        let entities = self
+            .x
+            .chunks_exact(CORNERS)
+            .zip(self.xp.chunks_exact(CORNERS));
         for (e, (xs, xps)) in entities.enumerate() {
             // The corners' positions and displacements over the last step.
             let mut p = [[0.0; 3]; CORNERS];
