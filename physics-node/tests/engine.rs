@@ -549,18 +549,25 @@ fn step_publishing_writes_every_mass_position_of_the_step() {
     }
 }
 
-#[test]
-fn union_sum_shortcuts_give_the_bits_of_the_general_sums() {
-    // Intact (every node one union), fully split (single masses), every other duplet cut (mixed
-    // groups), and a struck block that cracks during the run (all three shapes, changing).
-    let mut struck = PhysicsParameters::boxed([17, 6, 3]);
-    struck.thresholds.strain = 0.02;
-    struck.initial_velocities = vec![InitialVelocity {
+/// A box of `size` entities struck at one end, with thresholds low enough that it cracks within
+/// a hundred steps.
+fn struck_block(size: [u32; 3]) -> PhysicsParameters {
+    let mut p = PhysicsParameters::boxed(size);
+    p.thresholds.strain = 0.02;
+    p.initial_velocities = vec![InitialVelocity {
         centre: [0.0, 0.03, 0.0],
         radius: 0.04,
         velocity: [1.5, 0.0, -0.5],
         smooth: false,
     }];
+    p
+}
+
+#[test]
+fn union_sum_shortcuts_give_the_bits_of_the_general_sums() {
+    // Intact (every node one union), fully split (single masses), every other duplet cut (mixed
+    // groups), and a struck block that cracks during the run (all three shapes, changing).
+    let struck = struck_block([17, 6, 3]);
     // A plane crack between the 8th and 9th entity columns: its nodes hold two unions.
     type Cut = fn(&World, usize) -> bool;
     let cases: [(&str, Cut); 5] = [
@@ -624,14 +631,7 @@ fn the_plain_loop_does_the_engines_work() {
     // the engine's speed relative to it means nothing: same positions (to the rounding of its
     // textbook formulas) and the same splits, on a struck block that cracks during the run, from
     // an intact, a half-split and a fully split start.
-    let mut p = PhysicsParameters::boxed([9, 6, 3]);
-    p.thresholds.strain = 0.02;
-    p.initial_velocities = vec![InitialVelocity {
-        centre: [0.0, 0.03, 0.0],
-        radius: 0.04,
-        velocity: [1.5, 0.0, -0.5],
-        smooth: false,
-    }];
+    let p = struck_block([9, 6, 3]);
     type Cut = fn(usize) -> bool;
     let starts: [(&str, Cut); 3] = [
         ("intact", |_| false),
