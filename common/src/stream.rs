@@ -472,8 +472,9 @@ impl<S: StreamSpec> Stream<S> {
         self.pubsub.dynamic_config().number_of_publishers()
     }
 
-    /// Has iceoryx2 remove the ports of dead processes (a killed writer or reader) from this
-    /// stream, so that they stop counting.
+    /// Has iceoryx2 clean up after the dead processes (a killed writer or reader) among this
+    /// stream's: they are removed from every service they used, with their resources, so their
+    /// ports stop counting.
     pub fn forget_dead_nodes(&self) {
         use iceoryx2::service::port_factory::PortFactory;
         let _ = self.pubsub.try_cleanup_dead_nodes();
@@ -533,11 +534,6 @@ impl WriterWatch {
     /// Whether a writer was seen by some call of [`WriterWatch::gone`].
     pub fn seen_a_writer(&self) -> bool {
         self.seen
-    }
-
-    /// The grace period.
-    pub fn grace(&self) -> Duration {
-        self.grace
     }
 }
 

@@ -1,7 +1,10 @@
 //! A producer that dies: the physics is killed (SIGKILL, so it neither sends an end of run nor
-//! removes its ports) under a hand-started topology node and a `geometry-csv`. Both must notice
-//! within the grace period, exit non-zero with one error line naming the stream, and leave no
-//! output that looks complete.
+//! removes its ports) under hand-started consumers. Each must notice once the grace period is over,
+//! exit non-zero with one error line naming the stream, and leave no output that looks complete.
+//!
+//! iceoryx2's dead-node clean-up, run by any process of the run, removes the dead writer from
+//! every service it used: so the topology node is tested alone with the physics (its own watch
+//! must clean up), and `geometry-csv` with both.
 
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 
@@ -9,6 +12,7 @@ mod support;
 
 use common::RunId;
 use common::stream::UPSTREAM_GRACE;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use support::*;
@@ -23,9 +27,21 @@ impl Drop for Proc {
     }
 }
 
-fn spawn(name: &'static str, path: &std::path::Path, args: &[&str]) -> Proc {
+/// Removes the run's shared memory and the test's folder, also when the test fails (declared
+/// before the processes, so dropped after them).
+struct Cleanup(RunId, PathBuf);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        common::run::remove_leftovers(&self.0);
+        let _ = std::fs::remove_dir_all(&self.1);
+    }
+}
+
+fn spawn(name: &'static str, path: &Path, args: &[&str]) -> Proc {
     let child = Command::new(path)
         .args(args)
+        .env_remove("RUST_LOG")
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -33,86 +49,73 @@ fn spawn(name: &'static str, path: &std::path::Path, args: &[&str]) -> Proc {
     Proc(child, name)
 }
 
-/// Waits for `p` to exit (at most `deadline`); its status and standard error.
-fn wait_exit(p: &mut Proc, deadline: Instant) -> (std::process::ExitStatus, String) {
-    loop {
-        if let Some(status) = p.0.try_wait().unwrap() {
-            let mut err = String::new();
-            use std::io::Read;
-            p.0.stderr.take().unwrap().read_to_string(&mut err).unwrap();
-            return (status, err);
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{} still runs {UPSTREAM_GRACE:?} after the physics was killed",
-            p.1
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-#[test]
-fn consumers_of_a_killed_physics_fail_with_one_clear_error() {
-    stage_bins();
-    let dir = temp_dir("killed");
-    let run = RunId::unique("killed");
-    let id = run.as_str();
+fn physics(run: &RunId, sync_frames: &str) -> Proc {
     let small = scenarios().join("small.toml");
-    let out = dir.join("csv");
-    let mut physics = spawn(
+    spawn(
         "physics-node",
         &bin("physics-node"),
         &[
             "--scenario",
             small.to_str().unwrap(),
             "--run-id",
-            id,
+            run.as_str(),
             "--seconds",
             "600",
             "--realtime",
             "--sync-frames",
-            "1",
+            sync_frames,
         ],
-    );
-    let mut topology = spawn("topology-node", &bin("topology-node"), &["--run-id", id]);
-    let mut csv = spawn(
-        "geometry-csv",
-        std::path::Path::new(env!("CARGO_BIN_EXE_geometry-csv")),
-        &["--run-id", id, "--out", out.to_str().unwrap()],
-    );
-    // All three up, and frames flowing (the CSV's folder is made once the model arrived).
+    )
+}
+
+/// Waits until `ready` holds (at most 30 s), checking that the physics still runs.
+fn wait_until(physics: &mut Proc, what: &str, mut ready: impl FnMut() -> bool) {
     let started = Instant::now();
-    loop {
-        let alive = run.alive_nodes().unwrap();
-        if ["physics", "topology", "geometry"]
-            .iter()
-            .all(|n| alive.iter().any(|a| a == n))
-            && out.is_dir()
-        {
-            break;
-        }
+    while !ready() {
         assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "the trio did not start: {alive:?}"
+            physics.0.try_wait().unwrap().is_none(),
+            "the physics ended early"
         );
+        assert!(started.elapsed() < Duration::from_secs(30), "{what}");
         std::thread::sleep(Duration::from_millis(50));
     }
-    std::thread::sleep(Duration::from_millis(500));
-    assert!(
-        physics.0.try_wait().unwrap().is_none(),
-        "the physics ended early"
-    );
+}
+
+/// Kills the physics; then each consumer must exit 1, once the grace period is over and before
+/// `deadline` after the kill, with a last error line naming one of its `streams` as without a
+/// writer.
+fn kill_and_expect(physics: &mut Proc, consumers: &mut [(&mut Proc, &[&str])], deadline: Duration) {
     physics.0.kill().unwrap();
     physics.0.wait().unwrap();
     let killed = Instant::now();
-    let deadline = killed + UPSTREAM_GRACE + Duration::from_secs(10);
-    for (p, stream) in [(&mut topology, "split"), (&mut csv, "evolution")] {
-        let (status, err) = wait_exit(p, deadline);
+    for (p, streams) in consumers.iter_mut() {
+        let (status, err) = loop {
+            if let Some(status) = p.0.try_wait().unwrap() {
+                let mut err = String::new();
+                use std::io::Read;
+                p.0.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+                break (status, err);
+            }
+            assert!(
+                killed.elapsed() < deadline,
+                "{} still runs {deadline:?} after the physics was killed",
+                p.1
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        assert!(
+            killed.elapsed() >= UPSTREAM_GRACE,
+            "{} gave up after {:?}, before the grace period ({UPSTREAM_GRACE:?})",
+            p.1,
+            killed.elapsed()
+        );
         assert_eq!(status.code(), Some(1), "{}: {status}\n{err}", p.1);
         let last = err.lines().last().unwrap_or_default();
         assert!(
             last.starts_with(&format!("{}: error: ", p.1))
-                && last.contains(&format!("the {stream} stream"))
+                && streams
+                    .iter()
+                    .any(|s| last.contains(&format!("the {s} stream")))
                 && last.contains("no writer for"),
             "{}: {err}",
             p.1
@@ -122,21 +125,85 @@ fn consumers_of_a_killed_physics_fail_with_one_clear_error() {
             "{err}"
         );
     }
-    assert!(
-        killed.elapsed() >= UPSTREAM_GRACE,
-        "gave up before the grace period"
-    );
-    // A CSV of a run that did not end is not left looking complete.
-    let left: Vec<_> = std::fs::read_dir(&out).unwrap().flatten().collect();
-    assert!(left.is_empty(), "{left:?}");
-    // The killed physics' shared memory goes with the next node of the run (iceoryx2's dead-node
-    // clean-up); what may remain is the domain's 16-byte `global_mgmt` file, which we remove.
+}
+
+/// What the run left in shared memory besides the domain's 16-byte `global_mgmt` file, once a node
+/// of the run was created and dropped (iceoryx2's dead-node clean-up).
+fn leftovers(run: &RunId) -> Vec<PathBuf> {
     drop(run.node("cleanup").unwrap());
-    let left: Vec<_> = common::run::leftovers(&run)
+    common::run::leftovers(run)
         .into_iter()
         .filter(|p| !p.to_string_lossy().ends_with("global_mgmt"))
-        .collect();
-    common::run::remove_leftovers(&run);
-    assert!(left.is_empty(), "left in shared memory: {left:?}");
-    let _ = std::fs::remove_dir_all(&dir);
+        .collect()
+}
+
+#[test]
+fn a_topology_node_under_a_killed_physics_fails_with_one_clear_error() {
+    stage_bins();
+    let run = RunId::unique("killed-t");
+    let _cleanup = Cleanup(run.clone(), temp_dir("killed-t"));
+    let mut physics = physics(&run, "0");
+    let mut topology = spawn(
+        "topology-node",
+        &bin("topology-node"),
+        &["--run-id", run.as_str()],
+    );
+    wait_until(&mut physics, "the topology node did not start", || {
+        let alive = run.alive_nodes().unwrap();
+        ["physics", "topology"]
+            .iter()
+            .all(|n| alive.iter().any(|a| a == n))
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    kill_and_expect(
+        &mut physics,
+        &mut [(&mut topology, &["split"])],
+        UPSTREAM_GRACE + Duration::from_secs(10),
+    );
+    assert_eq!(leftovers(&run), Vec::<PathBuf>::new());
+}
+
+#[test]
+fn geometry_csv_under_a_killed_physics_fails_and_leaves_no_csv() {
+    stage_bins();
+    let dir = temp_dir("killed-g");
+    let run = RunId::unique("killed-g");
+    let _cleanup = Cleanup(run.clone(), dir.clone());
+    let out = dir.join("csv");
+    // A CSV of an earlier run must not survive a run that fails.
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("fragments.csv"), "step\n0\n").unwrap();
+    let mut physics = physics(&run, "1");
+    let mut topology = spawn(
+        "topology-node",
+        &bin("topology-node"),
+        &["--run-id", run.as_str()],
+    );
+    let mut csv = spawn(
+        "geometry-csv",
+        Path::new(env!("CARGO_BIN_EXE_geometry-csv")),
+        &["--run-id", run.as_str(), "--out", out.to_str().unwrap()],
+    );
+    // Frames flowing: a header and at least one frame's line written.
+    let partial = out.join("fragments.csv.partial");
+    wait_until(&mut physics, "no frame reached geometry-csv", || {
+        std::fs::read_to_string(&partial).is_ok_and(|t| t.lines().count() >= 2)
+    });
+    assert!(
+        !out.join("fragments.csv").exists(),
+        "the earlier CSV is gone"
+    );
+    // geometry-csv waits on the evolution stream, or (rarely) on a topology frame that the topology
+    // node, gone itself after the grace period, never sends.
+    kill_and_expect(
+        &mut physics,
+        &mut [
+            (&mut topology, &["split"]),
+            (&mut csv, &["evolution", "topology"]),
+        ],
+        2 * UPSTREAM_GRACE + Duration::from_secs(10),
+    );
+    let left: Vec<_> = std::fs::read_dir(&out).unwrap().flatten().collect();
+    assert!(left.is_empty(), "a CSV of a run that failed: {left:?}");
+    assert_eq!(leftovers(&run), Vec::<PathBuf>::new());
 }

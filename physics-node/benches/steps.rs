@@ -5,7 +5,8 @@
 //! an evolution sample: 4.7 MB at 70×70×10).
 //!
 //! `cargo bench -p physics-node --bench steps` prints one JSON line per case. Options after `--`:
-//! `--quick` (a short run), `--steps=N` (exactly N timed steps), `--sizes=70x70x10,…` (any boxes),
+//! `--quick` (a short run), `--steps=N` (exactly N timed steps per case; the yardstick's rounds keep
+//! their own counts), `--sizes=70x70x10,…` (any boxes),
 //! `--states=intact,fully-split,mixed`, `--threads=1,2`, and `--no-shortcuts` (every node group
 //! pays the general union sums). Figures: wall-clock `steps_per_second`, process
 //! `cpu_ms_per_step` (on a shared machine the wall clock understates the engine), and the
@@ -14,7 +15,7 @@
 //! Then, per size and thread count, the yardstick: the engine (intact) and
 //! [`physics_node::plain::PlainLoop`] (a plain single-threaded loop over the same work) timed in
 //! alternating rounds, so both see the same machine load; it prints the medians of the rounds'
-//! steps/s and of their ratio `engine_over_plain` (the speed bar, 300 steps/s where the plain loop
+//! steps/s and of their ratio `engine_over_plain` (the speed bar, 300 steps/s where a plain loop
 //! reaches 250, is a ratio of 1.2). `--no-plain` skips it, `--rounds=N` sets the rounds (default 7).
 
 use common::payload::Position;
@@ -66,16 +67,15 @@ fn cpu_seconds() -> f64 {
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
-    // `--sizes=70x70x10,10x10x10` picks some of the sizes.
     // `--sizes=70x70x10,10x10x10` picks the sizes (any box).
     let sizes: Vec<[u32; 3]> =
         match std::env::args().find_map(|a| a.strip_prefix("--sizes=").map(str::to_owned)) {
             Some(list) => list
                 .split(',')
                 .map(|n| {
-                    let v: Vec<u32> = n.split('x').filter_map(|c| c.parse().ok()).collect();
+                    let v: Vec<Option<u32>> = n.split('x').map(|c| c.parse().ok()).collect();
                     match v[..] {
-                        [a, b, c] if a * b * c > 0 => [a, b, c],
+                        [Some(a), Some(b), Some(c)] if a > 0 && b > 0 && c > 0 => [a, b, c],
                         _ => panic!("--sizes: expected boxes like 70x70x10, found {n:?}"),
                     }
                 })
@@ -99,11 +99,8 @@ fn main() {
                     continue;
                 }
                 let mut w = world(size, cut, t);
-                // Like a loaned sample (64-byte aligned, see common::stream::PAYLOAD_ALIGNMENT):
-                // the engine streams positions into 32-byte aligned memory.
-                let mut buf = vec![MaybeUninit::<Position>::uninit(); w.mass_count() + 16];
-                let skip = buf.as_ptr().align_offset(64);
-                let out = &mut buf[skip..skip + w.mass_count()];
+                let mut buf = sample_buffer(w.mass_count());
+                let out = aligned(&mut buf, w.mass_count());
                 let masses = w.mass_count();
                 let fixed: Option<usize> = std::env::args()
                     .find_map(|a| a.strip_prefix("--steps=").and_then(|n| n.parse().ok()));
@@ -175,7 +172,8 @@ fn yardstick(size: [u32; 3], threads: usize, quick: bool) {
     let mut w = world(size, STATES[0].1, threads);
     let mut plain = PlainLoop::new(&w).expect("the benchmark's boxes have no ground or clamps");
     let masses = w.mass_count();
-    let mut out = vec![MaybeUninit::<Position>::uninit(); masses];
+    let mut buf = sample_buffer(masses);
+    let out = aligned(&mut buf, masses);
     let mut plain_out = vec![Position::default(); masses];
     let rounds: usize = std::env::args()
         .find_map(|a| a.strip_prefix("--rounds=").and_then(|n| n.parse().ok()))
@@ -188,14 +186,14 @@ fn yardstick(size: [u32; 3], threads: usize, quick: bool) {
     };
     // Warm both up (page faults, caches) before the first round.
     for _ in 0..steps.div_ceil(4) {
-        w.step_publishing(&mut out);
+        w.step_publishing(out);
         plain.step_publishing(&mut plain_out);
     }
     let (mut engine, mut yard, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
         let started = Instant::now();
         for _ in 0..steps {
-            w.step_publishing(&mut out);
+            w.step_publishing(out);
         }
         let e = started.elapsed().as_secs_f64();
         let started = Instant::now();
@@ -203,7 +201,7 @@ fn yardstick(size: [u32; 3], threads: usize, quick: bool) {
             plain.step_publishing(&mut plain_out);
         }
         let p = started.elapsed().as_secs_f64();
-        std::hint::black_box((&out, &plain_out));
+        std::hint::black_box((&*out, &plain_out));
         engine.push(steps as f64 / e);
         yard.push(steps as f64 / p);
         ratio.push(p / e);
@@ -220,4 +218,17 @@ fn yardstick(size: [u32; 3], threads: usize, quick: bool) {
         median(&mut yard),
         median(&mut ratio)
     );
+}
+
+/// A buffer for one step's published positions, to be used through [`aligned`].
+fn sample_buffer(masses: usize) -> Vec<MaybeUninit<Position>> {
+    vec![MaybeUninit::uninit(); masses + 16]
+}
+
+/// `masses` positions of `buf` aligned like a loaned sample (64 bytes, see
+/// `common::stream::PAYLOAD_ALIGNMENT`): the engine streams positions into 32-byte aligned memory,
+/// and stores them one by one elsewhere.
+fn aligned(buf: &mut [MaybeUninit<Position>], masses: usize) -> &mut [MaybeUninit<Position>] {
+    let skip = buf.as_ptr().align_offset(64);
+    &mut buf[skip..skip + masses]
 }

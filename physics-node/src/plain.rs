@@ -111,7 +111,9 @@ impl PlainLoop {
     }
 
     /// One step; writes the positions of the current step into `out` (one per mass) on the way.
-    /// Returns the number of nodes whose unions were re-formed.
+    /// Returns the number of nodes with a tripped sensor (their unions are re-formed; a split costs
+    /// O(masses) here, and no split events are built: the loop is a yardstick for steps without
+    /// trips, and a check of the engine's splits).
     pub fn step_publishing(&mut self, out: &mut [Position]) -> usize {
         assert_eq!(out.len(), self.x.len(), "one position per mass");
         for (o, p) in out.iter_mut().zip(&self.x) {
@@ -126,6 +128,7 @@ impl PlainLoop {
                 self.dirty.push(self.dup_node[d]);
             }
         }
+        // Duplets are numbered node by node, so a node's trips are adjacent.
         self.dirty.dedup();
         let reformed = self.dirty.len();
         if reformed > 0 {

@@ -685,4 +685,14 @@ fn the_plain_loop_does_the_engines_work() {
         friction: 0.0,
     });
     assert!(plain::PlainLoop::new(&World::new(&grounded).unwrap()).is_none());
+    let mut clamped = p.clone();
+    clamped.clamps = vec![Clamp {
+        region: Region {
+            min: [-1.0; 3],
+            max: [0.001, 1.0, 1.0],
+        },
+        velocity: [0.0; 3],
+        ramp: 0.0,
+    }];
+    assert!(plain::PlainLoop::new(&World::new(&clamped).unwrap()).is_none());
 }

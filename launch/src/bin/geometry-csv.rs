@@ -1,9 +1,10 @@
-//! `geometry-csv`: an example alternative geometry stage in a few dozen lines. For every frame step
+//! `geometry-csv`: an example alternative geometry stage in a page of code. For every frame step
 //! it takes the positions' header, waits for the topology frame tagged with the same split count,
 //! acknowledges the step (so offline runs stay in sync, as with `geometry-node`), and appends one
 //! line to `DIR/fragments.csv`: step, simulated time, fragments, boundary faces, crack faces, and
 //! the largest fragment's face count (written as `fragments.csv.partial`, renamed when the run
-//! is over; a run that fails, a producer gone before the end of the run say, leaves none).
+//! is over or stopped — the summary's `ending` says which; a run that fails, a producer gone before
+//! the end of the run say, leaves none).
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
@@ -59,14 +60,20 @@ fn run(args: Args) -> Result<()> {
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    // Written as fragments.csv.partial and renamed once the run is over: a run that fails leaves
-    // no fragments.csv that looks complete.
+    // Written as fragments.csv.partial and renamed once the run is over (or stopped): a run that
+    // fails leaves no fragments.csv that looks complete, not even an earlier run's.
     let path = args.out.join("fragments.csv");
     let partial = args.out.join("fragments.csv.partial");
+    match std::fs::remove_file(&path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(e).with_context(|| format!("removing the earlier {}", path.display()));
+        }
+        _ => {}
+    }
     let result = frames(&s, &stop, entities, &partial, |step, flags| {
         common::protocol::send_frame_ack(&acks, step, flags)
     });
-    let (frames, last) = match result {
+    let (frames, last, complete) = match result {
         Ok(r) => r,
         Err(e) => {
             let _ = std::fs::remove_file(&partial);
@@ -77,7 +84,8 @@ fn run(args: Args) -> Result<()> {
         .with_context(|| format!("renaming {} to {}", partial.display(), path.display()))?;
     common::protocol::send_frame_ack(&acks, u64::MAX, FLAG_END_OF_RUN)?;
     if let Some(p) = &args.summary {
-        let s = serde_json::json!({"node": "geometry-csv", "frames": frames, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string()});
+        let ending = if complete { "end_of_run" } else { "stopped" };
+        let s = serde_json::json!({"node": "geometry-csv", "ending": ending, "frames": frames, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string()});
         common::summary::write_json(p, &s).with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
@@ -92,17 +100,18 @@ struct Streams {
     topology: Stream<TopologyStream>,
 }
 
-/// Writes the CSV of every frame into `path` until the end of the run (or a stop), acknowledging
-/// each frame step with `ack`. Returns the frames written and the last one's fragments and
-/// boundary faces. Fails when a producer is gone (no writer for [`UPSTREAM_GRACE`], killed or
-/// exited) before the end of the run.
+/// Writes the CSV of every frame into `path` (a line per frame, flushed) until the end of the run
+/// or a stop, acknowledging each frame step with `ack`. Returns the frames written, the last one's
+/// fragments and boundary faces, and whether the run ended (rather than was stopped). Fails when a
+/// producer is gone (no writer for [`UPSTREAM_GRACE`]: killed, or exited) before the end of the
+/// run; the topology only once it has been seen (it may be started after this node).
 fn frames(
     s: &Streams,
     stop: &AtomicBool,
     entities: usize,
     path: &Path,
     ack: impl Fn(u64, u32) -> Result<(), StreamError>,
-) -> Result<(u64, (u64, u64))> {
+) -> Result<(u64, (u64, u64), bool)> {
     let evolution = s.evolution.reader()?;
     let topology = s.topology.reader()?;
     let mut csv = std::io::BufWriter::new(
@@ -143,7 +152,7 @@ fn frames(
             match &held {
                 Some(t) if t.user_header().split_events >= h.split_events => break t,
                 _ if stop.load(Ordering::Relaxed) => break 'run,
-                _ if topology_up.gone(&s.topology) => bail!(
+                _ if topology_up.gone(&s.topology) && topology_up.seen_a_writer() => bail!(
                     "the topology stream {} has had no writer for {UPSTREAM_GRACE:?} while step {} waited for its frame",
                     s.topology.service_name(),
                     h.step
@@ -177,14 +186,14 @@ fn frames(
             th.fragment_count,
             faces.len()
         )?;
+        csv.flush()
+            .with_context(|| format!("writing {}", path.display()))?;
         ack(h.step, 0)?;
         frames += 1;
         last = (u64::from(th.fragment_count), faces.len() as u64);
         if h.flags & FLAG_END_OF_RUN != 0 {
-            break;
+            return Ok((frames, last, true));
         }
     }
-    csv.flush()
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok((frames, last))
+    Ok((frames, last, false))
 }
