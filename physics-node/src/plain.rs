@@ -3,9 +3,9 @@
 //! The speed bar of the physics (300 steps/s at 70×70×10 on the 2-core machine) comes with a
 //! calibration: "a plain single-threaded loop over the same work reaches about 250". On a shared
 //! machine absolute steps/s move with the neighbours' load (±20–40 % here), so the benchmark also
-//! times this loop, alternating with the engine, and reports the engine's speed as a ratio to it
-//! (`engine_over_plain`), which the load moves much less. Where the calibration holds, the bar is a
-//! ratio of 300 / 250 = 1.2; README says what the loop reaches on the machine at hand.
+//! times this loop, alternating with the engine so that both see the same load, and reports the
+//! engine's speed as a ratio to it (`engine_over_plain`). Where a plain loop reaches 250, the bar
+//! is a ratio of 300 / 250 = 1.2; README says what this one reaches on the machine at hand.
 //!
 //! The loop is what one writes first, with the same model, state and results as the [`World`] it is
 //! built from (to rounding: it uses the textbook formulas, a square root and a division per
