@@ -139,18 +139,25 @@ fn main() {
             if !std::env::args().any(|a| a == "--no-plain") {
                 yardstick(size, t, quick);
             }
-            if per_state.contains(&0.0) {
-                continue;
+            // The step-cost ratios of the states measured (null for one that was not).
+            let ratio = |i: usize| {
+                if per_state[0] > 0.0 && per_state[i] > 0.0 {
+                    format!("{:.3}", per_state[i] / per_state[0])
+                } else {
+                    "null".to_owned()
+                }
+            };
+            if per_state[0] > 0.0 && per_state[1..].iter().any(|&c| c > 0.0) {
+                println!(
+                    "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"split_over_intact_step_cost\":{},\"mixed_over_intact_step_cost\":{}}}",
+                    size[0],
+                    size[1],
+                    size[2],
+                    t,
+                    ratio(1),
+                    ratio(2)
+                );
             }
-            println!(
-                "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"split_over_intact_step_cost\":{:.3},\"mixed_over_intact_step_cost\":{:.3}}}",
-                size[0],
-                size[1],
-                size[2],
-                t,
-                per_state[1] / per_state[0],
-                per_state[2] / per_state[0]
-            );
         }
     }
 }
