@@ -18,15 +18,13 @@ use common::protocol::send_frame_ack;
 use common::run::{RunError, RunId};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Reader, Received, Stream, StreamError,
-    StreamSpec, TopologyStream, Writer, WriterWatch,
+    StreamSpec, TopologyStream, UPSTREAM_GRACE, Writer, WriterWatch,
 };
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tracing::{debug, info, warn};
 
-/// How long a stream may have no writer, while the node waits on it, before the node gives up.
-pub const UPSTREAM_GRACE: Duration = common::stream::UPSTREAM_GRACE;
 /// Live mode's period (50 Hz of wall time).
 pub const LIVE_PERIOD: Duration = Duration::from_millis(20);
 const POLL: Duration = Duration::from_millis(50);

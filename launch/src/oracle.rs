@@ -359,14 +359,13 @@ pub mod node {
     use common::payload::{FLAG_END_OF_RUN, SplitBatchHeader, SplitEvent, UnionsHeader};
     use common::run::{RunError, RunId};
     use common::stream::{
-        ModelStream, SplitStream, Stream, StreamError, TopologyStream, UnionsStream, WriterWatch,
+        ModelStream, SplitStream, Stream, StreamError, TopologyStream, UPSTREAM_GRACE,
+        UnionsStream, WriterWatch,
     };
     use std::collections::VecDeque;
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::time::Duration;
 
-    /// How long the split stream may have no writer, after it had one, before the node gives up.
-    pub const UPSTREAM_GRACE: Duration = common::stream::UPSTREAM_GRACE;
     const POLL: Duration = Duration::from_millis(20);
 
     /// Why the node stopped with an error.

@@ -24,8 +24,8 @@ use common::payload::{
 use common::protocol::send_frame_ack;
 use common::run::{RunError, RunId};
 use common::stream::{
-    EvolutionStream, FrameAckStream, ModelStream, Reader, SplitStream, Stream, StreamError, Writer,
-    WriterWatch,
+    EvolutionStream, FrameAckStream, ModelStream, Reader, SplitStream, Stream, StreamError,
+    UPSTREAM_GRACE, Writer, WriterWatch,
 };
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -35,9 +35,6 @@ use std::time::{Duration, Instant};
 /// How long the recorder waits for split events an evolution sample counts, or for the end-of-run
 /// split batch after the last sample.
 pub const SPLIT_WAIT: Duration = Duration::from_secs(10);
-/// How long the evolution stream may have no writer, after the model arrived, before the recorder
-/// finishes the file as incomplete.
-pub const UPSTREAM_GRACE: Duration = common::stream::UPSTREAM_GRACE;
 const POLL: Duration = Duration::from_millis(20);
 
 /// The recorder's settings (its command line).

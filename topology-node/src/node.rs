@@ -15,8 +15,8 @@ use common::payload::{
 };
 use common::run::RunId;
 use common::stream::{
-    ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, TopologyStream, UnionsStream,
-    Writer, WriterWatch,
+    ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, TopologyStream, UPSTREAM_GRACE,
+    UnionsStream, Writer, WriterWatch,
 };
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -28,9 +28,6 @@ use tracing::{debug, info, warn};
 
 /// How long a wait blocks before the loop checks the termination flag again.
 const POLL: Duration = Duration::from_millis(50);
-/// How long the split stream may have no writer (while the run is not over) before the node gives
-/// up: the physics is gone.
-pub const UPSTREAM_GRACE: Duration = common::stream::UPSTREAM_GRACE;
 /// Events held while waiting for a resynchronisation snapshot (the stream's whole buffer, 64
 /// batches). Older ones are dropped beyond it; the snapshot then has to reflect more.
 const PENDING_CAPACITY: usize = 64 * SPLIT_BATCH_CAPACITY;
