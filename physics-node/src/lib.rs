@@ -86,6 +86,7 @@
 #![allow(clippy::needless_range_loop)]
 
 mod kernel;
+mod lanes;
 pub mod model;
 pub mod node;
 pub mod params;
@@ -94,9 +95,7 @@ mod pool;
 pub mod scenario;
 pub mod world;
 
+pub use lanes::{MIN_SQUARED_LENGTH, interaction_force, verlet};
 pub use model::{DupletSet, VoxelMask, node_components};
 pub use params::*;
-pub use world::{
-    BuildError, MIN_SQUARED_LENGTH, PhysicsCounters, StabilityReport, World, interaction_force,
-    inv_sqrt, rsqrt_seed, stability, verlet,
-};
+pub use world::{BuildError, PhysicsCounters, StabilityReport, World, stability};

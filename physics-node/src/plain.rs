@@ -180,7 +180,7 @@ impl PlainLoop {
                     let (a, b) = (usize::from(a), usize::from(b));
                     let d = sub(p[a], p[b]);
                     let dv = sub(v[a], v[b]);
-                    let l = dot(d, d).max(crate::world::MIN_SQUARED_LENGTH).sqrt();
+                    let l = dot(d, d).max(1e-30).sqrt();
                     let inv = 1.0 / l;
                     // −(k(l − l0) + z·(v_rel·u))·u on a, with u = d / l.
                     let m = -(k * (l - l0) + z_dt * dot(dv, d) * inv) * inv;

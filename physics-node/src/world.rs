@@ -1,6 +1,8 @@
 //! The simulation state and the step: forces, union integration, sensors, splits.
 
-use crate::kernel::{self, DUP_SLOTS, EMPTY, Ground, Layout, Material, Pass, Scratch, Shared};
+use crate::kernel::forces::{self, Forces, Part};
+use crate::kernel::integrate::{self, Integrate};
+use crate::kernel::{DUP_SLOTS, EMPTY, GUARD, Grid, Ground, LANES, Material, PLANES, Shared};
 use crate::model::{FACE_PLUS, NONE, Structure, node_components};
 use crate::params::{PhysicsParameters, dot, sub};
 use crate::pool::Pool;
@@ -100,126 +102,99 @@ impl StabilityReport {
     }
 }
 
-/// Squared interaction lengths are clamped to at least this (m²) before [`inv_sqrt`]: a
-/// zero-length interaction has no axis, and its force comes out as 0.
-pub const MIN_SQUARED_LENGTH: f64 = 1e-30;
-
-/// `f64(1 / √f32(q))`: an estimate to about 1e-7, in f32 arithmetic (IEEE, correctly rounded, so
-/// the same everywhere).
+/// The slot (0..8) of mass `m` at its node: the entity touches the node with corner `7 − slot`.
 #[inline(always)]
-pub fn rsqrt_seed(q: f64) -> f64 {
-    f64::from(1.0f32 / (q as f32).sqrt())
-}
-
-/// `1/√q` for `q` ≥ [`MIN_SQUARED_LENGTH`], as the interaction kernel computes it: [`rsqrt_seed`]
-/// refined by two Newton steps in f64, `y ← y·(1.5 − (h·y)·y)` with `h = 0.5·q` and the bracket
-/// one fused multiply-add. Relative error a few f64 ulps; only correctly rounded IEEE operations
-/// (no square root or division in f64), so every build and SIMD level gives the same bits.
-#[inline(always)]
-pub fn inv_sqrt(q: f64) -> f64 {
-    let h = 0.5 * q;
-    let y0 = rsqrt_seed(q);
-    let y1 = y0 * (-(h * y0)).mul_add(y0, 1.5);
-    y1 * (-(h * y1)).mul_add(y1, 1.5)
-}
-
-/// The spring-damper force on mass `a` of an interaction between `a` and `b` (the force on `b` is its
-/// opposite), directed along the axis.
-///
-/// `d = x_a − x_b`, `dd = (x_a − x_a[n−1]) − (x_b − x_b[n−1])` (the relative displacement over the last
-/// step, i.e. relative velocity · Δt), `k` stiffness N/m, `z_dt = z/Δt` with `z` in N·s/m, `l0` rest
-/// length. `F_a = −(k(|d| − l0) + z·(v_rel·u))·u`, `u = d/|d|`, computed as `F_a = m·d` with
-/// `m = (k(l0 − |d|) − z_dt·(dd·d)/|d|)/|d|`, `1/|d|` from [`inv_sqrt`], and the dot products and
-/// the bracket as fused multiply-adds: the kernel's exact operations.
-#[inline(always)]
-pub fn interaction_force(d: [f64; 3], dd: [f64; 3], k: f64, z_dt: f64, l0: f64) -> [f64; 3] {
-    let l2 = d[2].mul_add(d[2], d[1].mul_add(d[1], d[0] * d[0]));
-    let q = if l2 > MIN_SQUARED_LENGTH {
-        l2
-    } else {
-        MIN_SQUARED_LENGTH
-    };
-    let inv = inv_sqrt(q);
-    let l = q * inv;
-    // (k(l0 − l) − z·(v_rel·d)/|d|) / |d|, the force per unit of d.
-    let dot = dd[2].mul_add(d[2], dd[1].mul_add(d[1], dd[0] * d[0]));
-    let m = k.mul_add(l0 - l, -(z_dt * inv * dot)) * inv;
-    [d[0] * m, d[1] * m, d[2] * m]
-}
-
-/// One central-difference step: `x[n+1] = 2·x[n] − x[n−1] + a·Δt²` (the last product and sum
-/// one fused multiply-add, as the kernel does it).
-#[inline(always)]
-pub fn verlet(x: [f64; 3], xp: [f64; 3], a: [f64; 3], dt2: f64) -> [f64; 3] {
-    [0, 1, 2].map(|i| a[i].mul_add(dt2, 2.0 * x[i] - xp[i]))
+fn slot_of(m: u32) -> usize {
+    7 - (m as usize % CORNERS)
 }
 
 /// The Splitting-MAT simulation: masses, interactions, Mass-unions, duplets and their sensors.
 ///
+/// State is one displacement from rest `u` and one last-step displacement `v` per Mass-union, f32
+/// (see `kernel`). What f32 costs: a position is its node's rest position plus `u`, so its
+/// resolution is that of the displacement (7.5 nm at 0.1 m, about 1e-6 of a 1 cm edge), not of
+/// the coordinate; interaction lengths are formed from displacement differences plus the exact
+/// rest vector, so strain is resolved to about 1e-6 too, against sensor thresholds of 1e-2. A
+/// step's relative rounding is about 6e-8; the analytic tests (oscillation periods, momentum) pin
+/// the effect. Positions are published as f32 anyway.
+///
 /// A step's cost is bounded whatever has split (see the crate docs and `kernel`): a split only
-/// changes the union codes of one node; inactive duplets keep being read, with an infinite
-/// threshold; node groups that are intact, shattered or crossed by a crack sum their unions'
-/// forces the short way, the others the general way, which bounds the cost. All memory is
-/// allocated by [`World::new`] (and [`World::set_threads`]); [`World::step`] allocates nothing.
+/// moves one node's unions into free planes; inactive duplets keep their slot, with an infinite
+/// threshold. All memory is allocated by [`World::new`] (and [`World::set_threads`]);
+/// [`World::step`] allocates nothing.
 #[derive(Debug)]
 pub struct World {
     s: Structure,
-    lay: Layout,
+    g: Grid,
     dt: f64,
-    dt2: f64,
+    dt2: f32,
     gravity: [f64; 3],
     steps_per_frame: u32,
     edge_length: f64,
-    origin: [f64; 3],
     seed: u64,
     material: Material,
+    /// Per interaction kind (edge, body diagonal): stiffness, damping / Δt, rest length (f64, for
+    /// the plain loop).
+    springs: [[f64; 3]; 2],
     ground: Option<Ground>,
     masses: usize,
-    /// Positions at step n (node-pencil layout, see `kernel`).
-    x: Vec<f64>,
-    /// Positions at step n−1; overwritten with n+1 by the pass, then swapped with `x`.
-    xp: Vec<f64>,
-    /// Per dense node and duplet slot: squared trip distance of the duplet's sensor, rounded up
-    /// to f32 (half the memory traffic; a sensor trips when the f64 squared distance exceeds it);
-    /// +∞ once inactive, or when there is no duplet.
+    /// Per union: displacement from its node's rest position (`Grid::state`), metres.
+    u: Vec<f32>,
+    /// Per union: displacement over the last step, `x[n] − x[n−1]`, metres.
+    v: Vec<f32>,
+    /// Per union: the force rows pass 1 adds into (see `kernel`), newtons.
+    f_lo: Vec<f32>,
+    f_hi: Vec<f32>,
+    /// Per node and plane: `1/M` of the union there, 0 if none.
+    inv_mass: Vec<f32>,
+    /// Per node and slot: the plane of the slot's union, or EMPTY.
+    planes: Vec<u8>,
+    /// Per pencil: planes in use at some node of it.
+    pencil_planes: Vec<u8>,
+    /// Per node key: planes in use there.
+    node_planes: Vec<u8>,
+    /// Per node and duplet slot: `trip² − (2·edge)²` rounded up to f32; +∞ once inactive, or when
+    /// there is no duplet.
     thr: Vec<f32>,
-    /// Per dense node and corner slot: the union code (`kernel::code`).
-    codes: Vec<u8>,
-    /// Per dense node: clamp index, or NONE.
-    dense_clamp: Vec<u32>,
+    /// Per cell: `8·entity`, or NONE for a ghost cell.
+    cell_mass: Vec<u32>,
+    rest_x: Vec<f32>,
+    rest_pencil: Vec<[f32; 3]>,
+    ground_gap: Vec<f32>,
+    /// Per node key: clamp index, or NONE.
+    node_clamp: Vec<u32>,
     /// Per pencil: some node of it is clamped.
     pencil_clamped: Vec<bool>,
-    /// Per dense cell: `8·entity`, or NONE for a ghost cell.
-    cell_mass: Vec<u32>,
-    /// Per dense node: its structure node, or NONE.
-    dense_struct: Vec<u32>,
-    /// Per structure node: its dense node.
-    struct_dense: Vec<u32>,
-    /// Per dense node and duplet slot: the duplet, or NONE.
-    dense_dup: Vec<u32>,
+    clamps: Vec<crate::params::Clamp>,
+    /// Per clamp: displacement at the step being computed (refreshed each step, no allocation).
+    clamp_disp: Vec<[f32; 3]>,
+    /// Per structure node: its node key (`Grid::node_row`).
+    node_key: Vec<u32>,
+    /// Per node key: its structure node, or NONE.
+    key_struct: Vec<u32>,
+    /// Per node key and duplet slot: the duplet, or NONE.
+    key_dup: Vec<u32>,
     /// Per duplet: index of its threshold in `thr`.
     dup_thr: Vec<u32>,
-    /// Per mass: index of its x coordinate in `x` (y, z at `+stride`, `+2·stride`).
-    mass_index: Vec<u32>,
+    /// Per duplet: the squared distance past which its sensor trips, m².
+    dup_trip2: Vec<f64>,
     /// Per duplet: still active.
     dup_active: Vec<bool>,
     /// `1 / (m + … + m)` per union size.
-    inv_count: [f64; 16],
-    /// Whether the union sums take their shortcuts (see [`World::set_union_shortcuts`]).
-    shortcuts: bool,
+    inv_count: [f32; CORNERS + 1],
+    /// Every lane read alone (see [`World::set_union_shortcuts`]).
+    lane_by_lane: bool,
     pool: Pool,
-    /// Per part: its node slow rows.
-    part_rows: Vec<Range<usize>>,
-    scratch: Vec<Mutex<Scratch>>,
-    /// This step's tripped nodes of every part: (structure node, dense node, duplet slots).
+    /// Per part: its slabs, and what its pass 1 found.
+    parts: Vec<Mutex<Part>>,
+    /// Per part: the node slabs it integrates.
+    node_slabs: Vec<Range<usize>>,
+    /// This step's tripped nodes of every part: (structure node, node key, duplet slots).
     trips: Vec<(u32, u32, u16)>,
     rest: Vec<[f64; 3]>,
     mass: Vec<f64>,
     /// Per node slot: the union label within the node.
     slot_label: Vec<u8>,
-    clamps: Vec<crate::params::Clamp>,
-    /// Per clamp: displacement at the step being computed (refreshed each step, no allocation).
-    clamp_disp: Vec<[f64; 3]>,
     node_rest: Vec<[f64; 3]>,
     /// The elongation ε each duplet was built with (for inspection and tests).
     dup_strain: Vec<f32>,
@@ -406,12 +381,12 @@ impl World {
             return Err(BuildError::TooLarge { entities, max });
         }
 
-        // The dense layout spans the bounding box; its size must fit the u32 indices.
-        let lay = Layout::new(p.mask.size());
-        if lay.len() >= u32::MAX as usize || lay.dense_nodes() * DUP_SLOTS >= u32::MAX as usize {
+        // The grid spans the bounding box; its size must fit the u32 indices.
+        let g = Grid::new(p.mask.size());
+        if g.state_len() >= u32::MAX as usize || g.node_len() * DUP_SLOTS >= u32::MAX as usize {
             return Err(BuildError::TooLarge {
                 entities,
-                max: entities * (u32::MAX as usize) / lay.len().max(1),
+                max: entities * (u32::MAX as usize) / g.state_len().max(1),
             });
         }
 
@@ -428,100 +403,54 @@ impl World {
         }
         let node_rest: Vec<[f64; 3]> = s.node_coords.iter().map(|&c| lattice(c)).collect();
         let nodes = s.node_count();
-        let mut node_clamp = vec![NONE; nodes];
-        for (n, r) in node_rest.iter().enumerate() {
-            if let Some(i) = p.clamps.iter().position(|c| c.region.contains(*r)) {
-                node_clamp[n] = i as u32;
+
+        // Rest coordinates as the kernel adds them to the displacements (f32).
+        let mut rest_x = vec![0.0f32; g.row];
+        for (j, r) in rest_x.iter_mut().enumerate() {
+            *r = (p.origin[0] + (j as f64 - GUARD as f64) * e) as f32;
+        }
+        let mut rest_pencil = vec![[0.0f32; 3]; g.pencils()];
+        let mut ground_gap = vec![0.0f32; g.pencils()];
+        for pencil in 0..g.pencils() {
+            let (js, km) = (pencil / g.nmid, pencil % g.nmid);
+            let mut r = [0.0f64; 3];
+            r[g.slow] = p.origin[g.slow] + js as f64 * e;
+            r[g.mid] = p.origin[g.mid] + km as f64 * e;
+            rest_pencil[pencil] = r.map(|c| c as f32);
+            if let Some(gr) = &p.ground {
+                ground_gap[pencil] = (gr.height - r[2]) as f32;
             }
         }
 
-        // Every slot of the box, ghosts and guards included, starts at its node's lattice position:
-        // ghost cells are cubes at rest (zero force), never integrated.
-        let mut x = huge_vec(lay.len(), 0.0);
-        for pencil in 0..lay.pencils() {
-            let (js, km) = (pencil / lay.nmid, pencil % lay.nmid);
-            for q in 0..CORNERS {
-                for a in 0..3 {
-                    let row = lay.row(pencil, q, a);
-                    for g in 0..lay.stride {
-                        let i = g as f64 - kernel::ORIGIN as f64;
-                        let c = match a {
-                            0 => i,
-                            _ if a == lay.slow => js as f64,
-                            _ => km as f64,
-                        };
-                        x[row - kernel::ORIGIN + g] = p.origin[a] + c * e;
-                    }
-                }
-            }
-        }
-        let mut mass_index = vec![0u32; masses];
-        let mut cell_mass = vec![NONE; lay.dense_cells()];
-        for (ent, cell) in s.entity_cells.iter().enumerate() {
-            let cell = cell.map(|c| c as usize);
-            cell_mass[lay.dense_cell(cell)] = (ent * CORNERS) as u32;
-            for (q, off) in CORNER_OFFSETS.iter().enumerate() {
-                let node = [0, 1, 2].map(|a| cell[a] + usize::from(off[a]));
-                let i = lay.slot(node, q);
-                mass_index[ent * CORNERS + q] = i as u32;
-                debug_assert_eq!(get3(&x, i, lay.stride), rest[ent * CORNERS + q]);
-            }
-        }
-        let mut xp = common::memory::huge_page_vec(x.len());
-        xp.extend_from_slice(&x);
-        for n in 0..nodes {
-            let r = node_rest[n];
-            let mut v = [0.0; 3];
-            for iv in &p.initial_velocities {
-                let d = sub(r, iv.centre);
-                let dist = dot(d, d).sqrt();
-                if dist <= iv.radius {
-                    let scale = if iv.smooth && iv.radius.is_finite() {
-                        0.5 * (1.0 + (std::f64::consts::PI * dist / iv.radius).cos())
-                    } else {
-                        1.0
-                    };
-                    v = iv.velocity.map(|c| c * scale);
-                }
-            }
-            if node_clamp[n] != NONE {
-                let c = &p.clamps[node_clamp[n] as usize];
-                // So that x[0] − x[−1] is the clamp's own displacement over its first step.
-                let d = c.displacement(p.time_step);
-                v = d.map(|c| c / p.time_step);
-            }
-            for si in s.node_start[n] as usize..s.node_start[n + 1] as usize {
-                let i = mass_index[s.slot_mass[si] as usize] as usize;
-                let xm = get3(&x, i, lay.stride);
-                set3(
-                    &mut xp,
-                    i,
-                    lay.stride,
-                    [0, 1, 2].map(|a| xm[a] - v[a] * p.time_step),
-                );
-            }
-        }
-
-        let dense_nodes = lay.dense_nodes();
-        let mut dense_struct = vec![NONE; dense_nodes];
-        let mut struct_dense = vec![0u32; nodes];
-        let mut dense_clamp = vec![NONE; dense_nodes];
-        let mut pencil_clamped = vec![false; lay.pencils()];
+        let mut node_key = vec![0u32; nodes];
+        let mut key_struct = vec![NONE; g.node_len()];
+        let mut node_clamp = vec![NONE; g.node_len()];
+        let mut pencil_clamped = vec![false; g.pencils()];
         for (n, c) in s.node_coords.iter().enumerate() {
             let node = c.map(|v| v as usize);
-            let dn = lay.dense_node(node);
-            dense_struct[dn] = n as u32;
-            struct_dense[n] = dn as u32;
-            if node_clamp[n] != NONE {
-                dense_clamp[dn] = node_clamp[n];
-                pencil_clamped[lay.pencil_of(node)] = true;
+            let key = g.node_key(node);
+            node_key[n] = key as u32;
+            key_struct[key] = n as u32;
+            if let Some(i) = p
+                .clamps
+                .iter()
+                .position(|c| c.region.contains(node_rest[n]))
+            {
+                node_clamp[key] = i as u32;
+                pencil_clamped[g.pencil_of(node)] = true;
             }
+        }
+        let mut cell_mass = vec![NONE; g.cell_len()];
+        for (ent, cell) in s.entity_cells.iter().enumerate() {
+            let cell = cell.map(|c| c as usize);
+            cell_mass[g.cell_row(cell[g.slow], cell[g.mid]) + cell[0]] = (ent * CORNERS) as u32;
         }
 
         // Duplet thresholds, at the duplet slot of their node: (axis, k) with A's corner
-        // `FACE_PLUS[axis][k]` at the node.
+        // `FACE_PLUS[axis][k]` at the node. The kernel compares `d² − (2e)²`, without
+        // cancellation, against `trip² − (2e)²` rounded up to f32.
         let dups = s.dup_slots.len();
-        let mut dup_threshold2 = Vec::with_capacity(dups);
+        let mut dup_trip2 = Vec::with_capacity(dups);
         let mut dup_strain = Vec::with_capacity(dups);
         let th = &p.thresholds;
         for n in 0..nodes {
@@ -531,12 +460,12 @@ impl World {
                     eps *= w.modulation(node_rest[n]);
                 }
                 let trip = 2.0 * e * (1.0 + eps);
-                dup_threshold2.push(trip * trip);
+                dup_trip2.push(trip * trip);
                 dup_strain.push(eps as f32);
             }
         }
-        let mut thr = huge_vec(lay.thr_len(), f32::INFINITY);
-        let mut dense_dup = vec![NONE; dense_nodes * DUP_SLOTS];
+        let mut thr = huge_vec(g.thr_len(), f32::INFINITY);
+        let mut key_dup = vec![NONE; g.node_len() * DUP_SLOTS];
         let mut dup_thr = vec![0u32; dups];
         for (ent, cell) in s.entity_cells.iter().enumerate() {
             let cell = cell.map(|c| c as usize);
@@ -549,85 +478,133 @@ impl World {
                     let off = CORNER_OFFSETS[c];
                     let node = [0, 1, 2].map(|a| cell[a] + usize::from(off[a]));
                     let ds = axis * 4 + k;
-                    let dn = lay.dense_node(node);
-                    let ti = lay.thr_row(lay.pencil_of(node), ds) + node[0];
-                    dense_dup[dn * DUP_SLOTS + ds] = d;
+                    let key = g.node_key(node);
+                    let ti = g.thr_row(g.pencil_of(node), ds) + node[0];
+                    key_dup[key * DUP_SLOTS + ds] = d;
                     dup_thr[d as usize] = ti as u32;
-                    thr[ti] = f32_at_least(dup_threshold2[d as usize]);
+                    thr[ti] = f32_at_least(dup_trip2[d as usize] - 4.0 * e * e);
                 }
             }
         }
-        let mut inv_count = [0.0f64; 16];
+        let mut inv_count = [0.0f32; CORNERS + 1];
         let mut total = 0.0f64;
         for c in 1..=CORNERS {
             total += p.material.mass;
-            inv_count[c] = 1.0 / total;
+            inv_count[c] = (1.0 / total) as f32;
         }
-
+        let m = &p.material;
+        let len = g.state_len();
         let mut w = Self {
-            lay,
             dt: p.time_step,
-            dt2: p.time_step * p.time_step,
+            dt2: (p.time_step * p.time_step) as f32,
             gravity: p.gravity,
             steps_per_frame: p.steps_per_frame,
             edge_length: e,
-            origin: p.origin,
             seed: th.seed,
             material: Material {
-                k_e: p.material.edge_stiffness,
-                zdt_e: p.material.edge_damping / p.time_step,
-                l0_e: e,
-                k_d: p.material.diagonal_stiffness,
-                zdt_d: p.material.diagonal_damping / p.time_step,
-                l0_d: e * 3f64.sqrt(),
+                k_e: m.edge_stiffness as f32,
+                zdt_e: (m.edge_damping / p.time_step) as f32,
+                l0_e: e as f32,
+                k_d: m.diagonal_stiffness as f32,
+                zdt_d: (m.diagonal_damping / p.time_step) as f32,
+                l0_d: (e * 3f64.sqrt()) as f32,
+                edge: e as f32,
             },
+            springs: [
+                [m.edge_stiffness, m.edge_damping / p.time_step, e],
+                [
+                    m.diagonal_stiffness,
+                    m.diagonal_damping / p.time_step,
+                    e * 3f64.sqrt(),
+                ],
+            ],
             ground: p.ground.map(|g| Ground {
-                height: g.height,
-                k: g.stiffness,
-                zdt: g.damping / p.time_step,
-                fdt: g.friction / p.time_step,
+                k: g.stiffness as f32,
+                zdt: (g.damping / p.time_step) as f32,
+                fdt: (g.friction / p.time_step) as f32,
             }),
             masses,
-            x,
-            xp,
+            u: huge_vec(len, 0.0),
+            v: huge_vec(len, 0.0),
+            f_lo: huge_vec(len, 0.0),
+            f_hi: huge_vec(len, 0.0),
+            inv_mass: huge_vec(g.inv_len(), 0.0),
+            planes: vec![EMPTY; g.slot_len()],
+            pencil_planes: vec![0; g.pencils()],
+            node_planes: vec![0; g.node_len()],
             thr,
-            codes: vec![EMPTY; dense_nodes * CORNERS],
-            dense_clamp,
-            pencil_clamped,
             cell_mass,
-            dense_struct,
-            struct_dense,
-            dense_dup,
+            rest_x,
+            rest_pencil,
+            ground_gap,
+            node_clamp,
+            pencil_clamped,
+            clamp_disp: vec![[0.0; 3]; p.clamps.len()],
+            clamps: p.clamps.clone(),
+            node_key,
+            key_struct,
+            key_dup,
             dup_thr,
-            mass_index,
+            dup_trip2,
             dup_active: vec![true; dups],
             inv_count,
-            shortcuts: true,
+            lane_by_lane: false,
             pool: Pool::new(1),
-            part_rows: Vec::new(),
-            scratch: Vec::new(),
+            parts: Vec::new(),
+            node_slabs: Vec::new(),
             trips: Vec::with_capacity(nodes),
             mass: vec![p.material.mass; masses],
             slot_label: vec![0; masses],
-            clamp_disp: vec![[0.0; 3]; p.clamps.len()],
-            clamps: p.clamps.clone(),
             node_rest,
             dup_strain,
             union_of: vec![UnionId(0); masses],
             node_dirty: vec![false; nodes],
             dirty: Vec::with_capacity(nodes),
-            // Each event turns one union into ≥ 2, so a run has at most masses − unions events,
-            // and a step at most 4 per node (8 masses make at most 4 unions of ≥ 2 masses).
             events: Vec::new(),
             counters: PhysicsCounters::default(),
             rest,
             s,
+            g,
         };
         let mut unions = 0u64;
         for n in 0..nodes {
             unions += w.relabel(n) as u64;
         }
+        // Initial velocities (v = velocity · Δt), node by node, for every union of the node.
+        for n in 0..nodes {
+            let r = w.node_rest[n];
+            let mut vel = [0.0; 3];
+            for iv in &p.initial_velocities {
+                let d = sub(r, iv.centre);
+                let dist = dot(d, d).sqrt();
+                if dist <= iv.radius {
+                    let scale = if iv.smooth && iv.radius.is_finite() {
+                        0.5 * (1.0 + (std::f64::consts::PI * dist / iv.radius).cos())
+                    } else {
+                        1.0
+                    };
+                    vel = iv.velocity.map(|c| c * scale);
+                }
+            }
+            let key = w.node_key[n] as usize;
+            let mut step = vel.map(|c| (c * p.time_step) as f32);
+            if w.node_clamp[key] != NONE {
+                // So that x[0] − x[−1] is the clamp's own displacement over its first step.
+                let c = &p.clamps[w.node_clamp[key] as usize];
+                step = c.displacement(p.time_step).map(|c| c as f32);
+            }
+            let (pencil, i) = w.g.key_node(key);
+            for pl in 0..PLANES {
+                if w.inv_mass[w.g.inv_row(pl, pencil) + i] > 0.0 {
+                    for a in 0..3 {
+                        w.v[w.g.state(pl, pencil, a) + i] = step[a];
+                    }
+                }
+            }
+        }
         w.set_threads(1);
+        // Each event turns one union into ≥ 2, so a run has at most masses − unions events,
+        // and a step at most 4 per node (8 masses make at most 4 unions of ≥ 2 masses).
         let cap = (masses - unions as usize).min(4 * nodes);
         w.events = Vec::with_capacity(cap);
         w.counters = PhysicsCounters {
@@ -640,24 +617,23 @@ impl World {
         Ok(w)
     }
 
-    /// Whether node groups whose nodes hold one union each, only single masses, or at most two
-    /// unions each, sum their unions' forces the short way (default: yes). Both ways give the same
-    /// bits; off, every group pays the general sums, the cost of a step where every group mixes
-    /// unions — for tests and for benchmarking that worst case.
+    /// Whether the kernel reads a block's corner (or a node group's sensor slot) as one vector
+    /// where its 8 lanes' unions sit in one plane (default: yes). Off, every lane is read alone,
+    /// as where a crack runs through the block: the same bits, for tests and for benchmarking that
+    /// worst case.
     #[doc(hidden)]
     pub fn set_union_shortcuts(&mut self, on: bool) {
-        self.shortcuts = on;
+        self.lane_by_lane = !on;
     }
 
-    /// Node groups (8 nodes along x) whose union forces were summed, since the last
-    /// [`World::set_threads`], by each way: one union per node, single masses, at most two unions
-    /// per node, the general sums. For tests and profiling.
+    /// Rows of 8 lanes read, since the last [`World::set_threads`], as one vector and lane by
+    /// lane. For tests and profiling.
     #[doc(hidden)]
-    pub fn union_sum_paths(&self) -> [u64; 4] {
-        let mut total = [0u64; 4];
-        for sc in &self.scratch {
-            let sc = sc.lock().unwrap_or_else(|p| p.into_inner());
-            for (t, p) in total.iter_mut().zip(sc.paths) {
+    pub fn read_paths(&self) -> [u64; 2] {
+        let mut total = [0u64; 2];
+        for part in &self.parts {
+            let part = part.lock().unwrap_or_else(|p| p.into_inner());
+            for (t, p) in total.iter_mut().zip(part.paths) {
                 *t += p;
             }
         }
@@ -665,25 +641,27 @@ impl World {
     }
 
     /// Runs the step on `threads` threads (≥ 1; default 1). Results are bit-identical whatever the
-    /// count: each part takes a fixed range of node rows and computes exactly what one thread
-    /// would for them (the forces of the entity row it shares with the part before are computed by
-    /// both, identically); tripped sensors are merged in node order.
+    /// count: each part takes a fixed range of slabs and computes exactly what one thread would for
+    /// them (every union's force rows are written by one entity slab each, in a fixed order);
+    /// tripped sensors are merged in node order.
     pub fn set_threads(&mut self, threads: usize) {
-        let parts = threads.max(1);
+        // No more parts than slabs: a part without work is only a thread that waits.
+        let parts = threads.max(1).min(self.g.nslow);
         self.pool = Pool::new(parts);
         let parts = self.pool.parts();
-        let rows = self.lay.nslow;
-        self.part_rows = (0..parts)
-            .map(|p| p * rows / parts..(p + 1) * rows / parts)
-            .collect();
-        self.scratch = self
-            .part_rows
-            .iter()
-            .map(|r| {
-                Mutex::new(Scratch::new(
-                    &self.lay,
-                    r.len() * self.lay.nmid * self.lay.lp,
-                ))
+        let split = |n: usize, p: usize| p * n / parts..(p + 1) * n / parts;
+        let cells = self.g.cells[self.g.slow];
+        self.node_slabs = (0..parts).map(|p| split(self.g.nslow, p)).collect();
+        self.parts = (0..parts)
+            .map(|p| {
+                let node_slabs = split(self.g.nslow, p);
+                let nodes = node_slabs.len() * self.g.nmid * self.g.groups * LANES;
+                Mutex::new(Part {
+                    entity_slabs: split(cells, p),
+                    node_slabs,
+                    trips: Vec::with_capacity(nodes),
+                    paths: [0; 2],
+                })
             })
             .collect();
     }
@@ -693,8 +671,9 @@ impl World {
         self.pool.parts()
     }
 
-    /// Recomputes node `n`'s union labels from its active duplets, its slots' codes and the union
-    /// id of its masses. Returns the number of unions at the node.
+    /// Recomputes node `n`'s union labels from its active duplets and the union id of its masses,
+    /// and gives each union its plane (see `kernel`), with its `1/M`. Returns the number of unions
+    /// at the node. Planes only ever gain unions, so no state is moved here.
     fn relabel(&mut self, n: usize) -> usize {
         let s0 = self.s.node_start[n] as usize;
         let s1 = self.s.node_start[n + 1] as usize;
@@ -703,20 +682,36 @@ impl World {
         let active = &self.dup_active[d0..d1];
         let (labels, count) = node_components(s1 - s0, &self.s.dup_slots[d0..d1], |d| active[d]);
         let mut first = [NONE; 8];
+        let mut plane = [0u8; 8];
+        let mut size = [0usize; 8];
         for (i, si) in (s0..s1).enumerate() {
             let l = labels[i] as usize;
             self.slot_label[si] = labels[i];
+            size[l] += 1;
             if first[l] == NONE {
-                first[l] = self.s.slot_mass[si];
+                let m = self.s.slot_mass[si];
+                first[l] = m;
+                // Label 0 holds the node's smallest slot: plane 0; any other union the plane of
+                // its smallest slot.
+                plane[l] = if l == 0 { 0 } else { slot_of(m) as u8 };
             }
         }
-        for (i, si) in (s0..s1).enumerate() {
-            let m = self.s.slot_mass[si] as usize;
-            self.union_of[m] = UnionId(first[labels[i] as usize]);
+        let key = self.node_key[n] as usize;
+        let (pencil, x) = self.g.key_node(key);
+        for pl in 0..PLANES {
+            self.inv_mass[self.g.inv_row(pl, pencil) + x] = 0.0;
         }
-        let dn = self.struct_dense[n] as usize;
-        let codes = kernel::node_codes(&self.s, n, &labels, count);
-        self.codes[dn * CORNERS..(dn + 1) * CORNERS].copy_from_slice(&codes);
+        self.node_planes[key] = 0;
+        for (i, si) in (s0..s1).enumerate() {
+            let m = self.s.slot_mass[si];
+            let l = labels[i] as usize;
+            self.union_of[m as usize] = UnionId(first[l]);
+            self.planes[self.g.slot_row(pencil, slot_of(m)) + x] = plane[l];
+            self.inv_mass[self.g.inv_row(usize::from(plane[l]), pencil) + x] =
+                self.inv_count[size[l]];
+            self.pencil_planes[pencil] |= 1 << plane[l];
+            self.node_planes[key] |= 1 << plane[l];
+        }
         count
     }
 
@@ -742,98 +737,141 @@ impl World {
         self.events.clear();
         let t_next = (self.counters.step + 1) as f64 * self.dt;
         for (d, c) in self.clamp_disp.iter_mut().zip(&self.clamps) {
-            *d = c.displacement(t_next);
+            *d = c.displacement(t_next).map(|v| v as f32);
         }
         {
-            let pass = Pass {
-                lay: &self.lay,
-                s: &self.s,
-                x: &self.x,
-                xp: Shared::new(&mut self.xp),
+            let pass = Forces {
+                g: &self.g,
+                u: &self.u,
+                v: &self.v,
+                planes: &self.planes,
+                pencil_planes: &self.pencil_planes,
+                node_planes: &self.node_planes,
                 thr: &self.thr,
-                codes: &self.codes,
-                clamp: &self.dense_clamp,
-                pencil_clamped: &self.pencil_clamped,
-                clamp_disp: &self.clamp_disp,
-                origin: self.origin,
-                edge: self.edge_length,
                 cell_mass: &self.cell_mass,
-                out,
+                rest_x: &self.rest_x,
+                rest_pencil: &self.rest_pencil,
+                ground_gap: &self.ground_gap,
                 material: self.material,
                 ground: self.ground,
-                gravity: self.gravity,
-                dt2: self.dt2,
-                inv_count: self.inv_count,
-                dup_active: &self.dup_active,
-                dense_struct: &self.dense_struct,
-                dense_dup: &self.dense_dup,
-                shortcuts: self.shortcuts,
+                f_lo: Shared::new(&mut self.f_lo),
+                f_hi: Shared::new(&mut self.f_hi),
+                out,
+                lane_by_lane: self.lane_by_lane,
             };
-            let (rows, scratch) = (&self.part_rows, &self.scratch);
+            let parts = &self.parts;
             self.pool.run(&|part| {
-                let mut sc = scratch[part].lock().unwrap_or_else(|p| p.into_inner());
-                kernel::run(&pass, rows[part].clone(), &mut sc);
+                let mut part = parts[part].lock().unwrap_or_else(|p| p.into_inner());
+                forces::run(&pass, &mut part);
             });
         }
-        // The rows shared with a neighbouring part get their x[n+1] now that every part is done.
-        let blk = kernel::pencil_block(&self.lay);
+        // Splits in node order, whatever the thread count (no allocation: sorts in place).
         self.trips.clear();
-        for (part, rows) in self.part_rows.iter().enumerate() {
-            let sc = self.scratch[part].lock().unwrap_or_else(|p| p.into_inner());
-            for (row, b) in Scratch::deferred(&self.lay, rows).into_iter().flatten() {
-                let from = b * self.lay.nmid * blk;
-                let to = row * self.lay.nmid * blk;
-                let n = self.lay.nmid * blk;
-                self.xp[to..to + n].copy_from_slice(&sc.side[from..from + n]);
-            }
-            for &(dn, mask) in &sc.trips {
-                self.trips.push((self.dense_struct[dn as usize], dn, mask));
+        for part in &self.parts {
+            let part = part.lock().unwrap_or_else(|p| p.into_inner());
+            for &(key, mask) in &part.trips {
+                self.trips.push((self.key_struct[key as usize], key, mask));
             }
         }
-        std::mem::swap(&mut self.x, &mut self.xp);
-        // Splits in node order, whatever the thread count (no allocation: sorts in place).
         self.trips.sort_unstable();
         for i in 0..self.trips.len() {
-            let (n, dn, mask) = self.trips[i];
+            let (n, key, mask) = self.trips[i];
             for ds in 0..DUP_SLOTS {
-                if mask & (1 << ds) == 0 {
-                    continue;
+                if mask & (1 << ds) != 0 {
+                    self.inactivate(self.key_dup[key as usize * DUP_SLOTS + ds] as usize);
                 }
-                let d = self.dense_dup[dn as usize * DUP_SLOTS + ds] as usize;
-                self.dup_active[d] = false;
-                self.thr[self.dup_thr[d] as usize] = f32::INFINITY;
-                self.counters.active_duplets -= 1;
-                self.counters.inactive_duplets += 1;
             }
-            self.split_node(n as usize);
+            self.split_node(n as usize, true);
+        }
+        {
+            let pass = Integrate {
+                g: &self.g,
+                u: Shared::new(&mut self.u),
+                v: Shared::new(&mut self.v),
+                f_lo: &self.f_lo,
+                f_hi: &self.f_hi,
+                inv_mass: &self.inv_mass,
+                pencil_planes: &self.pencil_planes,
+                clamp: &self.node_clamp,
+                pencil_clamped: &self.pencil_clamped,
+                clamp_disp: &self.clamp_disp,
+                gravity: self.gravity.map(|g| g as f32),
+                dt2: self.dt2,
+            };
+            let slabs = &self.node_slabs;
+            self.pool
+                .run(&|part| integrate::run(&pass, slabs[part].clone()));
         }
         self.counters.step += 1;
         &self.events
     }
 
+    /// Inactivates duplet `d` for good.
+    fn inactivate(&mut self, d: usize) {
+        if self.dup_active[d] {
+            self.dup_active[d] = false;
+            self.thr[self.dup_thr[d] as usize] = f32::INFINITY;
+            self.counters.active_duplets -= 1;
+            self.counters.inactive_duplets += 1;
+        }
+    }
+
     /// Splits the unions of the dirty nodes, in node order, emitting one event per union that split.
     fn split_dirty(&mut self) {
         self.dirty.sort_unstable();
-        let mut i = 0;
-        while i < self.dirty.len() {
+        for i in 0..self.dirty.len() {
             let n = self.dirty[i] as usize;
             self.node_dirty[n] = false;
-            self.split_node(n);
-            i += 1;
+            self.split_node(n, false);
         }
         self.dirty.clear();
     }
 
-    fn split_node(&mut self, n: usize) {
+    /// Re-forms node `n`'s unions from its active duplets: every new part takes the union's `u` and
+    /// `v`, and one event per union that split is emitted. With `forces`, inside a step (between
+    /// its passes), the force rows of the node's unions are recomputed from its masses' forces.
+    fn split_node(&mut self, n: usize, forces: bool) {
         let s0 = self.s.node_start[n] as usize;
         let s1 = self.s.node_start[n + 1] as usize;
         let k = s1 - s0;
+        let key = self.node_key[n] as usize;
+        let (pencil, x) = self.g.key_node(key);
         let mut old = [0u8; 8];
+        let mut old_plane = [0u8; 8];
         old[..k].copy_from_slice(&self.slot_label[s0..s1]);
+        for i in 0..k {
+            let slot = slot_of(self.s.slot_mass[s0 + i]);
+            old_plane[i] = self.planes[self.g.slot_row(pencil, slot) + x];
+        }
         let old_count = old[..k].iter().map(|&l| l as usize + 1).max().unwrap_or(0);
+        let planes_before = self.pencil_planes[pencil];
         let new_count = self.relabel(n);
         if new_count == old_count {
             return;
+        }
+        // Planes new to the pencil: their force rows are not zeroed by this step's pass.
+        let fresh = self.pencil_planes[pencil] & !planes_before;
+        for pl in (0..PLANES).filter(|pl| fresh & (1 << pl) != 0) {
+            let s = self.g.state(pl, pencil, 0) - GUARD;
+            self.f_lo[s..s + 3 * self.g.row].fill(0.0);
+            self.f_hi[s..s + 3 * self.g.row].fill(0.0);
+        }
+        // Every new union takes the state of the union it came from (its plane is free: see
+        // `relabel`).
+        for i in 0..k {
+            let slot = slot_of(self.s.slot_mass[s0 + i]);
+            let now = self.planes[self.g.slot_row(pencil, slot) + x];
+            if now != old_plane[i] {
+                for a in 0..3 {
+                    let from = self.g.state(usize::from(old_plane[i]), pencil, a) + x;
+                    let to = self.g.state(usize::from(now), pencil, a) + x;
+                    self.u[to] = self.u[from];
+                    self.v[to] = self.v[from];
+                }
+            }
+        }
+        if forces {
+            self.union_forces(n);
         }
         self.counters.unions += (new_count - old_count) as u64;
         // Events are dated with the state the sensors read.
@@ -869,6 +907,55 @@ impl World {
         }
     }
 
+    /// The force rows of node `n`'s unions from its masses' own forces at the current state,
+    /// summed in ascending slot order (pass 1 summed them per union before the split).
+    fn union_forces(&mut self, n: usize) {
+        let s0 = self.s.node_start[n] as usize;
+        let s1 = self.s.node_start[n + 1] as usize;
+        let key = self.node_key[n] as usize;
+        let (pencil, x) = self.g.key_node(key);
+        let node = self.s.node_coords[n].map(|c| c as usize);
+        let mut sum = [[0.0f32; 3]; PLANES];
+        for si in s0..s1 {
+            let m = self.s.slot_mass[si];
+            let slot = slot_of(m);
+            let off = CORNER_OFFSETS[slot];
+            // The entity at cell node − 1 + offset(slot) touches the node with corner 7 − slot.
+            let cell = [0, 1, 2].map(|a| node[a] + usize::from(off[a]) - 1);
+            let f = forces::corner_force(
+                &self.g,
+                [&self.u, &self.v],
+                &self.planes,
+                &self.ground_gap,
+                &self.material,
+                self.ground.as_ref(),
+                cell,
+                7 - slot,
+            );
+            let pl = usize::from(self.planes[self.g.slot_row(pencil, slot) + x]);
+            for a in 0..3 {
+                sum[pl][a] += f[a];
+            }
+        }
+        // Into the rows a pass will zero again: f_lo unless the node is on the last slab.
+        let last = pencil / self.g.nmid == self.g.cells[self.g.slow];
+        for (pl, f) in sum.iter().enumerate() {
+            if self.inv_mass[self.g.inv_row(pl, pencil) + x] <= 0.0 {
+                continue;
+            }
+            for a in 0..3 {
+                let s = self.g.state(pl, pencil, a) + x;
+                let (into, zero) = if last {
+                    (&mut self.f_hi, &mut self.f_lo)
+                } else {
+                    (&mut self.f_lo, &mut self.f_hi)
+                };
+                into[s] = f[a];
+                zero[s] = 0.0;
+            }
+        }
+    }
+
     /// Inactivates every duplet for which `cut(duplet_index)` holds (as if its sensor tripped at
     /// the current state) and splits the unions. Returns the events, dated with the current step;
     /// the next [`World::step`] moves the new unions. Positions are untouched.
@@ -878,10 +965,7 @@ impl World {
             let mut tripped = false;
             for d in self.s.node_dup_start[n] as usize..self.s.node_dup_start[n + 1] as usize {
                 if self.dup_active[d] && cut(d) {
-                    self.dup_active[d] = false;
-                    self.thr[self.dup_thr[d] as usize] = f32::INFINITY;
-                    self.counters.active_duplets -= 1;
-                    self.counters.inactive_duplets += 1;
+                    self.inactivate(d);
                     tripped = true;
                 }
             }
@@ -900,17 +984,40 @@ impl World {
         if self.ground.is_some() || !self.clamps.is_empty() {
             return None;
         }
-        let m = &self.material;
         Some(PlainParts {
             structure: &self.s,
-            springs: [[m.k_e, m.zdt_e, m.l0_e], [m.k_d, m.zdt_d, m.l0_d]],
+            springs: self.springs,
             gravity: self.gravity,
-            trip2: self
-                .dup_thr
-                .iter()
-                .map(|&i| f64::from(self.thr[i as usize]))
+            trip2: (0..self.dup_trip2.len())
+                .map(|d| {
+                    if self.dup_active[d] {
+                        self.dup_trip2[d]
+                    } else {
+                        f64::INFINITY
+                    }
+                })
                 .collect(),
         })
+    }
+
+    /// Index of mass `m`'s union's x state (y at `+row`, z at `+2·row`), and its node's pencil and
+    /// x index.
+    #[inline]
+    fn state_of(&self, m: usize) -> (usize, usize, usize) {
+        let key = self.node_key[self.s.mass_node[m] as usize] as usize;
+        let (pencil, x) = self.g.key_node(key);
+        let pl = self.planes[self.g.slot_row(pencil, slot_of(m as u32)) + x];
+        (self.g.state(usize::from(pl), pencil, 0) + x, pencil, x)
+    }
+
+    /// `u` (displacement from rest) and `v` (last step's displacement) of mass `m`'s union.
+    fn uv(&self, m: usize) -> ([f32; 3], [f32; 3]) {
+        let (s, _, _) = self.state_of(m);
+        let r = self.g.row;
+        (
+            [self.u[s], self.u[s + r], self.u[s + 2 * r]],
+            [self.v[s], self.v[s + r], self.v[s + 2 * r]],
+        )
     }
 
     // ---- read access ----
@@ -955,21 +1062,39 @@ impl World {
         self.counters.step as f64 * self.dt
     }
 
-    /// Position of mass `m` at the current step, metres.
+    /// Position of mass `m` at the current step (its rest position plus its union's
+    /// displacement), metres.
     pub fn position(&self, m: usize) -> [f64; 3] {
-        get3(&self.x, self.mass_index[m] as usize, self.lay.stride)
+        let (u, _) = self.uv(m);
+        let r = self.rest[m];
+        [0, 1, 2].map(|a| r[a] + f64::from(u[a]))
     }
 
-    /// Position of mass `m` at the previous step (the integrator's `x[n−1]`), metres.
+    /// Position of mass `m` at the previous step (`x[n] − v`), metres.
     pub fn previous_position(&self, m: usize) -> [f64; 3] {
-        get3(&self.xp, self.mass_index[m] as usize, self.lay.stride)
+        let (u, v) = self.uv(m);
+        let r = self.rest[m];
+        [0, 1, 2].map(|a| r[a] + (f64::from(u[a]) - f64::from(v[a])))
     }
 
-    /// Position of mass `m` at the current step as published (f32).
+    /// Position of mass `m` at the current step as published (f32: the rest coordinate in f32
+    /// plus the displacement, as the kernel writes it).
     #[inline]
     pub fn position_f32(&self, m: usize) -> Position {
-        let p = self.position(m);
-        Position::new(p[0] as f32, p[1] as f32, p[2] as f32)
+        let (s, pencil, x) = self.state_of(m);
+        let r = self.g.row;
+        let rest = self.rest_pencil[pencil];
+        Position::new(
+            self.rest_x[GUARD + x] + self.u[s],
+            rest[1] + self.u[s + r],
+            rest[2] + self.u[s + 2 * r],
+        )
+    }
+
+    /// The state of mass `m`'s union as the kernel holds it: displacement from rest and
+    /// displacement over the last step (f32), metres.
+    pub fn displacements(&self, m: usize) -> ([f32; 3], [f32; 3]) {
+        self.uv(m)
     }
 
     /// Writes every mass's position (f32) into `out` (`out.len()` must be the mass count).
@@ -981,8 +1106,8 @@ impl World {
 
     /// Velocity of mass `m` (backward difference over the last step), m/s.
     pub fn velocity(&self, m: usize) -> [f64; 3] {
-        let (x, xp) = (self.position(m), self.previous_position(m));
-        [0, 1, 2].map(|a| (x[a] - xp[a]) / self.dt)
+        let (_, v) = self.uv(m);
+        v.map(|c| f64::from(c) / self.dt)
     }
 
     /// Inertia of mass `m`, kg.
@@ -1141,51 +1266,4 @@ impl World {
 fn f32_at_least(v: f64) -> f32 {
     let t = v as f32;
     if f64::from(t) < v { t.next_up() } else { t }
-}
-
-#[inline(always)]
-fn get3(v: &[f64], i: usize, stride: usize) -> [f64; 3] {
-    [v[i], v[i + stride], v[i + 2 * stride]]
-}
-
-#[inline(always)]
-fn set3(v: &mut [f64], i: usize, stride: usize, p: [f64; 3]) {
-    v[i] = p[0];
-    v[i + stride] = p[1];
-    v[i + 2 * stride] = p[2];
-}
-
-/// The vector instructions the step uses (detected once; results are bit-identical whichever).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Simd {
-    /// No vector extension beyond the target's baseline.
-    Portable,
-    /// x86_64 AVX2 (with FMA).
-    Avx2,
-    /// x86_64 AVX-512F.
-    Avx512,
-}
-
-/// The vector instructions of this machine. `PHYSICS_NODE_SIMD=portable|avx2` caps them, to
-/// compare (results are identical).
-pub(crate) fn simd_level() -> Simd {
-    static LEVEL: std::sync::OnceLock<Simd> = std::sync::OnceLock::new();
-    *LEVEL.get_or_init(|| {
-        let cap = std::env::var("PHYSICS_NODE_SIMD").unwrap_or_default();
-        #[cfg(target_arch = "x86_64")]
-        {
-            if cap != "portable" && cap != "avx2" && std::arch::is_x86_feature_detected!("avx512f")
-            {
-                return Simd::Avx512;
-            }
-            if cap != "portable"
-                && std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                return Simd::Avx2;
-            }
-        }
-        let _ = cap;
-        Simd::Portable
-    })
 }

@@ -93,13 +93,13 @@ fn a_run_writes_its_summary() {
 
 #[test]
 fn a_diverging_run_stops_with_one_clear_error() {
-    // The tear sheet with its stiffness at 0.98 of the per-mass bound: accepted (with a warning
+    // The tear sheet with its stiffness at 0.99 of the per-mass bound: accepted (with a warning
     // about the coupled bound), and it blows up within a simulated second.
     let tear = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/tear.toml");
     let text = std::fs::read_to_string(&tear).unwrap();
     let stiff = text
-        .replace("edge_stiffness = 20.0", "edge_stiffness = 262.0")
-        .replace("diagonal_stiffness = 20.0", "diagonal_stiffness = 262.0");
+        .replace("edge_stiffness = 20.0", "edge_stiffness = 265.0")
+        .replace("diagonal_stiffness = 20.0", "diagonal_stiffness = 265.0");
     assert_ne!(stiff, text);
     let file = tmp("stiff-tear.toml");
     std::fs::write(&file, stiff).unwrap();

@@ -28,34 +28,30 @@ fn period(signal: &[f64], dt: f64) -> f64 {
 
 #[test]
 fn two_mass_spring_oscillates_at_its_analytic_frequency() {
-    // The engine's own interaction force and integrator on two free masses.
-    // ω·Δt ≈ 0.085: well resolved (the scheme's own dispersion, 2·asin(ωΔt/2)/Δt, is 0.03 % off).
-    let (m, k, l0, dt) = (2.5e-4, 1.0, 0.01, DEFAULT_TIME_STEP);
-    let mut x = [[0.0, 0.0, 0.0], [l0 * 1.01, 0.0, 0.0]];
-    let mut xp = x;
+    // The engine's own interaction force and integrator (f32, displacements from rest) on two
+    // free masses. ω·Δt ≈ 0.085: well resolved (the scheme's own dispersion, 2·asin(ωΔt/2)/Δt, is
+    // 0.03 % off).
+    let (m, k, l0, dt) = (2.5e-4f32, 1.0f32, 0.01f32, DEFAULT_TIME_STEP as f32);
+    // Displacements from rest (mass 1 rests at +l0 along x) and last-step displacements.
+    let mut u = [[0.0f32; 3], [l0 * 0.01, 0.0, 0.0]];
+    let mut v = [[0.0f32; 3]; 2];
     let mut ext = Vec::new();
     for _ in 0..4000 {
-        let d = [x[0][0] - x[1][0], x[0][1] - x[1][1], x[0][2] - x[1][2]];
-        let dd = [
-            (x[0][0] - xp[0][0]) - (x[1][0] - xp[1][0]),
-            (x[0][1] - xp[0][1]) - (x[1][1] - xp[1][1]),
-            (x[0][2] - xp[0][2]) - (x[1][2] - xp[1][2]),
-        ];
+        let d = [u[0][0] - u[1][0] - l0, u[0][1] - u[1][1], u[0][2] - u[1][2]];
+        let dd = [0, 1, 2].map(|i| v[0][i] - v[1][i]);
         let f = interaction_force(d, dd, k, 0.0, l0);
-        let a0 = f.map(|c| c / m);
-        let a1 = f.map(|c| -c / m);
-        let n0 = verlet(x[0], xp[0], a0, dt * dt);
-        let n1 = verlet(x[1], xp[1], a1, dt * dt);
-        xp = x;
-        x = [n0, n1];
-        ext.push(x[1][0] - x[0][0] - l0);
+        for i in 0..3 {
+            (u[0][i], v[0][i]) = verlet(u[0][i], v[0][i], f[i] / m, dt * dt);
+            (u[1][i], v[1][i]) = verlet(u[1][i], v[1][i], -f[i] / m, dt * dt);
+        }
+        ext.push(f64::from(u[1][0] - u[0][0]));
     }
-    let omega = (2.0 * k / m).sqrt(); // reduced mass m/2
+    let omega = (2.0 * f64::from(k) / f64::from(m)).sqrt(); // reduced mass m/2
     let expected = 2.0 * std::f64::consts::PI / omega;
-    let measured = period(&ext, dt);
+    let measured = period(&ext, f64::from(dt));
     let err = (measured - expected).abs() / expected;
     assert!(
-        err < 0.01,
+        err < 0.001,
         "period {measured} vs {expected} ({:.3} %)",
         100.0 * err
     );
@@ -121,27 +117,38 @@ fn an_intact_union_of_8_moves_exactly_as_one_mass_of_the_summed_inertia() {
         .collect();
     assert_eq!(members.len(), 8);
     let big_m: f64 = members.iter().map(|&m| w.mass(m)).sum();
-    // Replay the union as one mass: same summed force (recomputed from the neighbours' state), the
-    // summed inertia, the same integrator.
-    let mut x = w.position(centre);
-    let mut xp = w.previous_position(centre);
+    let mut worst: f64 = 0.0;
     for _ in 0..200 {
-        // Force on the union from the world state before the step: Σ over its masses of the entity
-        // interactions, in slot order (ascending mass).
+        // One step of the union as one mass, in f64 from the world's state: the summed force of
+        // its masses' interactions, the summed inertia, the textbook integrator. The engine's f32
+        // step must land on it to its own rounding.
+        let (x, xp) = (w.position(centre), w.previous_position(centre));
         let f = union_force(&w, &members);
-        let inv = 1.0 / big_m;
-        let a = [0, 1, 2].map(|i| f[i] * inv + p.gravity[i]);
-        let next = verlet(x, xp, a, w.time_step() * w.time_step());
-        xp = x;
-        x = next;
+        let dt = w.time_step();
+        let next = [0, 1, 2].map(|i| 2.0 * x[i] - xp[i] + (f[i] / big_m + p.gravity[i]) * dt * dt);
         w.step();
+        let (u, v) = w.displacements(centre);
         for &m in &members {
-            assert_eq!(w.position(m), x, "mass {m} of the union");
+            assert_eq!(
+                w.displacements(m),
+                (u, v),
+                "mass {m} holds the union's state"
+            );
+        }
+        let got = w.position(centre);
+        for i in 0..3 {
+            worst = worst.max((got[i] - next[i]).abs());
         }
     }
+    // The displacement reaches about 0.1 m (f32 spacing 7.5e-9 m).
+    assert!(
+        worst < 2e-8,
+        "the union strays from one mass by {worst:e} m"
+    );
 }
 
-/// Recomputes the interaction forces on `members` from `w`'s current state, summed in order.
+/// Recomputes the interaction forces on `members` from `w`'s current state in f64 (the textbook
+/// formula), summed in order.
 fn union_force(w: &World, members: &[usize]) -> [f64; 3] {
     use common::lattice::{BODY_DIAGONALS, EDGES};
     let p = PhysicsParameters::boxed([1, 1, 1]);
@@ -150,17 +157,13 @@ fn union_force(w: &World, members: &[usize]) -> [f64; 3] {
         p.material.edge_damping,
         p.edge_length,
     );
-    let dt = w.time_step();
     let mut total = [0.0; 3];
     for &m in members {
         let ent = m / 8;
         let c = m % 8;
         let mut acc = [[0.0f64; 3]; 8];
         let pos = |c: usize| w.position(ent * 8 + c);
-        let disp = |c: usize| {
-            let (x, xp) = (w.position(ent * 8 + c), w.previous_position(ent * 8 + c));
-            [x[0] - xp[0], x[1] - xp[1], x[2] - xp[2]]
-        };
+        let vel = |c: usize| w.velocity(ent * 8 + c);
         let pairs = EDGES
             .iter()
             .map(|p| (p, e))
@@ -168,11 +171,13 @@ fn union_force(w: &World, members: &[usize]) -> [f64; 3] {
         for (&[a, b], l0) in pairs {
             let (a, b) = (a as usize, b as usize);
             let d = [0, 1, 2].map(|i| pos(a)[i] - pos(b)[i]);
-            let dd = [0, 1, 2].map(|i| disp(a)[i] - disp(b)[i]);
-            let f = interaction_force(d, dd, k, z / dt, l0);
+            let dv = [0, 1, 2].map(|i| vel(a)[i] - vel(b)[i]);
+            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            let along = (dv[0] * d[0] + dv[1] * d[1] + dv[2] * d[2]) / l;
+            let mag = -(k * (l - l0) + z * along) / l;
             for i in 0..3 {
-                acc[a][i] += f[i];
-                acc[b][i] -= f[i];
+                acc[a][i] += mag * d[i];
+                acc[b][i] -= mag * d[i];
             }
         }
         for i in 0..3 {
@@ -207,14 +212,16 @@ fn momentum_is_conserved_exactly_across_a_split() {
         assert_eq!(w.position(m), positions[m]);
         assert_eq!(w.velocity(m), velocities[m]);
     }
-    // And afterwards internal forces cancel (to rounding): no external force acts.
+    // And afterwards internal forces cancel (to f32 rounding, 6e-8 relative per operation): no
+    // external force acts.
     for _ in 0..100 {
         w.step();
     }
     let after = w.momentum();
+    let norm = before.iter().map(|p| p * p).sum::<f64>().sqrt();
     for a in 0..3 {
         assert!(
-            (after[a] - before[a]).abs() < 1e-12,
+            (after[a] - before[a]).abs() < 1e-6 * norm,
             "{after:?} vs {before:?}"
         );
     }
@@ -564,7 +571,7 @@ fn struck_block(size: [u32; 3]) -> PhysicsParameters {
 }
 
 #[test]
-fn union_sum_shortcuts_give_the_bits_of_the_general_sums() {
+fn rows_read_as_vectors_give_the_bits_of_lanes_read_alone() {
     // Intact (every node one union), fully split (single masses), every other duplet cut (mixed
     // groups), and a struck block that cracks during the run (all three shapes, changing).
     let struck = struck_block([17, 6, 3]);
@@ -596,24 +603,26 @@ fn union_sum_shortcuts_give_the_bits_of_the_general_sums() {
             for _ in 0..120 {
                 w.step();
             }
-            let state: Vec<[f64; 3]> = (0..w.mass_count())
-                .flat_map(|m| [w.position(m), w.previous_position(m)])
+            let state: Vec<[f32; 3]> = (0..w.mass_count())
+                .flat_map(|m| {
+                    let (u, v) = w.displacements(m);
+                    [u, v]
+                })
                 .collect();
-            (state, w.counters().split_events, w.union_sum_paths())
+            (state, w.counters().split_events, w.read_paths())
         };
         let (short, splits, paths) = run(true);
         let (general, general_splits, general_paths) = run(false);
         assert_eq!(splits, general_splits, "{name}");
-        // Each case takes the way it is meant to exercise: [one union, single masses, two
-        // unions, general].
-        let total: u64 = paths.iter().sum();
-        assert_eq!(general_paths, [0, 0, 0, total], "{name}");
-        match name {
-            "intact" => assert_eq!(paths, [total, 0, 0, 0], "{name}"),
-            "fully split" => assert!(paths[1] > 0 && paths[3] == 0, "{name}: {paths:?}"),
-            "half split" => assert!(paths[3] > 0, "{name}: {paths:?}"),
-            "plane crack" => assert!(paths[2] > 0 && paths[3] == 0, "{name}: {paths:?}"),
-            _ => assert!(paths[0] > 0 && paths[0] < total, "{name}: {paths:?}"),
+        // [rows read as one vector, lane by lane]: the same reads, each way.
+        assert_eq!(general_paths[0], 0, "{name}");
+        assert_eq!(paths[0] + paths[1], general_paths[1], "{name}");
+        assert!(paths[0] > 0, "{name}: some rows are one vector: {paths:?}");
+        if name == "intact" {
+            assert!(
+                paths[0] > paths[1],
+                "{name}: most rows are one vector: {paths:?}"
+            );
         }
         if name == "cracking" {
             assert!(splits > 0, "the struck block must crack during the run");
@@ -624,6 +633,11 @@ fn union_sum_shortcuts_give_the_bits_of_the_general_sums() {
         assert_eq!(differing, 0, "{name}: {differing} coordinates differ");
     }
 }
+
+/// How far the engine's f32 state (displacements from rest, f32 interactions) may stray from the
+/// plain loop's f64 in 150 steps of a struck block (1.5 m/s, the masses moving up to 0.1 m):
+/// measured 2e-7 m, against a 1 cm edge. Halving the plain loop's damping moves it by 1e-5.
+const PLAIN_TOLERANCE: f32 = 1e-6;
 
 #[test]
 fn the_plain_loop_does_the_engines_work() {
@@ -645,6 +659,7 @@ fn the_plain_loop_does_the_engines_work() {
         let unions_at_start = w.counters().unions;
         let mut out_w = vec![std::mem::MaybeUninit::uninit(); w.mass_count()];
         let mut out_p = vec![common::payload::Position::default(); w.mass_count()];
+        let mut worst_published: f32 = 0.0;
         for step in 0..150 {
             w.step_publishing(&mut out_w);
             plain.step_publishing(&mut out_p);
@@ -655,7 +670,11 @@ fn the_plain_loop_does_the_engines_work() {
                     .abs()
                     .max((a.y - b.y).abs())
                     .max((a.z - b.z).abs());
-                assert!(d <= 1e-7, "{name}: step {step}, mass {m}: {a:?} vs {b:?}");
+                worst_published = worst_published.max(d);
+                assert!(
+                    d <= PLAIN_TOLERANCE,
+                    "{name}: step {step}, mass {m}: {a:?} vs {b:?}"
+                );
             }
         }
         let mut worst: f64 = 0.0;
@@ -665,7 +684,11 @@ fn the_plain_loop_does_the_engines_work() {
                 worst = worst.max((a[i] - b[i]).abs());
             }
         }
-        assert!(worst < 1e-12, "{name}: positions differ by {worst:e} m");
+        eprintln!("{name}: published within {worst_published:e} m, final state within {worst:e} m");
+        assert!(
+            f64::from(PLAIN_TOLERANCE) > worst,
+            "{name}: positions differ by {worst:e} m"
+        );
         let unions: Vec<u32> = w.union_ids().iter().map(|u| u.0).collect();
         assert_eq!(unions, plain.union_ids(), "{name}: the same unions");
         assert_eq!(plain.steps(), w.counters().step);

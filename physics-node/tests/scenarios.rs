@@ -153,10 +153,10 @@ fn golden_digest_pins_determinism() {
     );
 }
 
-/// The f64 state itself (positions and previous positions of every mass, little-endian), which
+/// The state itself (every mass's union's f32 displacements `u` and `v`, little-endian), which
 /// the f32 published positions can hide: pins the arithmetic of every SIMD level to the last bit.
 #[test]
-fn golden_state_digest_pins_the_f64_arithmetic() {
+fn golden_state_digest_pins_the_arithmetic() {
     let s = Scenario::load(&scenario_path("small.toml")).unwrap();
     let mut w = s.build().unwrap();
     for _ in 0..300 {
@@ -165,24 +165,25 @@ fn golden_state_digest_pins_the_f64_arithmetic() {
     assert_eq!(
         state_digest(&w),
         GOLDEN_STATE,
-        "the engine's f64 results changed: if on purpose, update the golden digest"
+        "the engine's results changed: if on purpose, update the golden digest"
     );
 }
 
-/// BLAKE3 (hex) of every mass's f64 position and previous position.
+/// BLAKE3 (hex) of every mass's union's displacements.
 fn state_digest(w: &World) -> String {
     let mut h = blake3::Hasher::new();
     for m in 0..w.mass_count() {
-        for c in w.position(m).into_iter().chain(w.previous_position(m)) {
+        let (u, v) = w.displacements(m);
+        for c in u.into_iter().chain(v) {
             h.update(&c.to_le_bytes());
         }
     }
     h.finalize().to_hex().to_string()
 }
 
-const GOLDEN_STATE: &str = "da251b62e86660b99787828dc9c6d51c48e46f81360361e9c547e8db000b3436";
+const GOLDEN_STATE: &str = "1bc342f8f41df7d0fb6c2ff016eb697c8182b38e0189a340ff7c2c97f1a389a1";
 
-const GOLDEN_POSITIONS: &str = "be454a7073e63a9a3a2c4eefe5f682f0f4cc36cb70c51758d4d57b7189dda390";
+const GOLDEN_POSITIONS: &str = "9ad8f271da576e0a99b658b18e9901078778eed782a3562e1fbc72ce24a6efc0";
 const GOLDEN_SPLITS: &str = "dfc41dd4f9b054c40919fa146ab9333404f77a32e361fd2ff214d76078998cb6";
 
 /// Statistics of a crack run: inactive duplets per axis, and the centroid of the inactive duplets.

@@ -1,0 +1,607 @@
+//! Pass 1 of the step: interaction and ground forces into the unions' force rows, the published
+//! positions, and the sensors (see the [module docs](super)).
+
+use super::{
+    DUP_SLOTS, EMPTY, GUARD, Grid, Ground, Isa, LANES, Material, PLANES, Shared, dispatch,
+};
+use crate::lanes::{F8, pair_force};
+use crate::model::{FACE_PLUS, NONE};
+use common::lattice::{BODY_DIAGONALS, CORNER_OFFSETS, CORNERS, EDGES};
+use common::payload::Position;
+use std::mem::MaybeUninit;
+use std::ops::Range;
+
+/// Corner × coordinate rows of one entity block.
+pub(crate) type Rows = [F8; CORNERS * 3];
+
+/// What pass 1 reads, and where it writes.
+#[derive(Debug)]
+pub(crate) struct Forces<'a> {
+    pub g: &'a Grid,
+    /// Displacements from rest `u` and last-step displacements `v` of every union ([`Grid::state`]).
+    pub u: &'a [f32],
+    pub v: &'a [f32],
+    /// Plane of every slot's union, or [`EMPTY`] ([`Grid::slot_row`]).
+    pub planes: &'a [u8],
+    /// Per pencil: the planes in use at some node of it (bit mask).
+    pub pencil_planes: &'a [u8],
+    /// Per node ([`Grid::node_row`]): the planes in use there (bit mask; 1 for an intact node, 0
+    /// for none).
+    pub node_planes: &'a [u8],
+    /// Per node and duplet slot: the sensor's trip level, `d² − (2·edge)²` with `d` the distance
+    /// it trips past (+∞ when there is no duplet or it is inactive).
+    pub thr: &'a [f32],
+    /// Per cell: the mass id of its corner 0 (`8·entity`), or NONE for a ghost.
+    pub cell_mass: &'a [u32],
+    /// Rest x of node `i` at `GUARD + i`.
+    pub rest_x: &'a [f32],
+    /// Per pencil: rest coordinates (its y and z; x unused).
+    pub rest_pencil: &'a [[f32; 3]],
+    /// Per pencil: ground height minus the rest z.
+    pub ground_gap: &'a [f32],
+    pub material: Material,
+    pub ground: Option<Ground>,
+    /// Force rows that entity slab `j` adds into: `f_lo` of node slab `j`, `f_hi` of node slab
+    /// `j + 1`.
+    pub f_lo: Shared<f32>,
+    pub f_hi: Shared<f32>,
+    /// Where the positions of step n go (every mass's), if anywhere.
+    pub out: Option<Shared<MaybeUninit<Position>>>,
+    /// Read every lane alone (the general path), for tests: the same bits.
+    pub lane_by_lane: bool,
+}
+
+/// A part's share of pass 1, and what it found.
+#[derive(Debug, Default)]
+pub(crate) struct Part {
+    /// Entity slabs whose forces (and published positions) it computes.
+    pub entity_slabs: Range<usize>,
+    /// Node slabs whose sensors it reads.
+    pub node_slabs: Range<usize>,
+    /// Node keys whose sensors tripped, with the tripped duplet slots, in node-key order.
+    pub trips: Vec<(u32, u16)>,
+    /// Corner rows read as one vector, and lane by lane (for tests and profiling).
+    pub paths: [u64; 2],
+}
+
+/// How the 8 lanes of a block's corner (or a node group's slot) find their union: all in one plane,
+/// or each its own (`EMPTY` for none).
+#[derive(Clone, Copy)]
+enum Lanes {
+    One(usize),
+    Each([u8; LANES]),
+}
+
+impl Forces<'_> {
+    /// The lanes' planes for the slot row starting at `at`. Empty slots (ghost cells, guards) do not
+    /// count: their lanes are read from any plane and their results dropped by the caller.
+    #[inline(always)]
+    fn lanes(&self, at: usize, paths: &mut [u64; 2]) -> Lanes {
+        let mut b = [0u8; LANES];
+        b.copy_from_slice(&self.planes[at..at + LANES]);
+        // Plane bytes are 0..8, or EMPTY (0xFF): a byte's high bit says whether it is empty.
+        const HIGH: u64 = 0x8080_8080_8080_8080;
+        let w = u64::from_le_bytes(b);
+        let real = !w & HIGH;
+        if !self.lane_by_lane {
+            if real == 0 {
+                // All empty: any plane.
+                paths[0] += 1;
+                return Lanes::One(0);
+            }
+            // The first real lane's plane, compared with every real lane.
+            let p = (w >> (real.trailing_zeros() - 7)) as u8 & 7;
+            let empty = (w & HIGH) >> 7;
+            let keep = !(empty * 0xFF);
+            if w & keep == (u64::from(p) * 0x0101_0101_0101_0101) & keep {
+                paths[0] += 1;
+                return Lanes::One(usize::from(p));
+            }
+        }
+        paths[1] += 1;
+        Lanes::Each(b)
+    }
+
+    /// Whether the 8 nodes from node key `at` hold one union each (in plane 0) or none: then every
+    /// slot there is in plane 0 or empty.
+    #[inline(always)]
+    fn intact(&self, at: usize) -> bool {
+        let mut b = [0u8; LANES];
+        b.copy_from_slice(&self.node_planes[at..at + LANES]);
+        !self.lane_by_lane && u64::from_le_bytes(b) & !0x0101_0101_0101_0101 == 0
+    }
+
+    /// `u` and `v` of the unions of 8 consecutive nodes from `i0` along `pencil` (`i0` may be −1:
+    /// the guards), found by `lanes` (zero for an empty slot).
+    #[inline(always)]
+    fn load(&self, lanes: Lanes, pencil: usize, i0: isize) -> ([F8; 3], [F8; 3]) {
+        let g = self.g;
+        let (mut u, mut v) = ([F8::default(); 3], [F8::default(); 3]);
+        match lanes {
+            Lanes::One(p) => {
+                let s = g.state(p, pencil, 0).wrapping_add_signed(i0);
+                u = F8::load3(self.u, s, g.row);
+                v = F8::load3(self.v, s, g.row);
+            }
+            Lanes::Each(b) => {
+                for (l, &p) in b.iter().enumerate() {
+                    if p != EMPTY {
+                        for a in 0..3 {
+                            let s = g.state(usize::from(p), pencil, a).wrapping_add_signed(i0) + l;
+                            u[a].0[l] = self.u[s];
+                            v[a].0[l] = self.v[s];
+                        }
+                    }
+                }
+            }
+        }
+        (u, v)
+    }
+}
+
+/// The forces of a block's entities' 16 interactions (and the ground) on their 8 masses each, from
+/// displacements `u`, last-step displacements `v`, and per corner the ground gap.
+#[inline(always)]
+pub(crate) fn block_forces(
+    u: &Rows,
+    v: &Rows,
+    m: &Material,
+    ground: Option<&Ground>,
+    gap: &[f32; CORNERS],
+) -> Rows {
+    let mut acc = [F8::default(); CORNERS * 3];
+    // Unrolled, so that every row index and rest vector is a constant.
+    macro_rules! pairs {
+        ($table:ident, $k:ident, $z:ident, $l0:ident; $($i:literal)*) => {
+            $({
+                let (a, b) = ($table[$i][0] as usize, $table[$i][1] as usize);
+                let (oa, ob) = (CORNER_OFFSETS[a], CORNER_OFFSETS[b]);
+                let mut d = [F8::default(); 3];
+                let mut dd = [F8::default(); 3];
+                for x in 0..3 {
+                    d[x] = u[a * 3 + x] - u[b * 3 + x];
+                    // The rest vector x_a − x_b: ± one edge along the axes where the corners differ.
+                    if oa[x] != ob[x] {
+                        let r = if oa[x] > ob[x] { m.edge } else { -m.edge };
+                        d[x] = d[x] + F8::splat(r);
+                    }
+                    dd[x] = v[a * 3 + x] - v[b * 3 + x];
+                }
+                let f = pair_force(d, dd, F8::splat(m.$k), F8::splat(m.$z), F8::splat(m.$l0));
+                for x in 0..3 {
+                    acc[a * 3 + x] = acc[a * 3 + x] + f[x];
+                    acc[b * 3 + x] = acc[b * 3 + x] - f[x];
+                }
+            })*
+        };
+    }
+    const _: () = assert!(EDGES.len() == 12 && BODY_DIAGONALS.len() == 4);
+    pairs!(EDGES, k_e, zdt_e, l0_e; 0 1 2 3 4 5 6 7 8 9 10 11);
+    pairs!(BODY_DIAGONALS, k_d, zdt_d, l0_d; 0 1 2 3);
+    if let Some(gr) = ground {
+        for c in 0..CORNERS {
+            let r = c * 3;
+            let pen = F8::splat(gap[c]) - u[r + 2];
+            let fz = acc[r + 2] + (F8::splat(gr.k) * pen - F8::splat(gr.zdt) * v[r + 2]);
+            let fx = acc[r] - F8::splat(gr.fdt) * v[r];
+            let fy = acc[r + 1] - F8::splat(gr.fdt) * v[r + 1];
+            acc[r + 2] = F8::select_pos(pen, fz, acc[r + 2]);
+            acc[r] = F8::select_pos(pen, fx, acc[r]);
+            acc[r + 1] = F8::select_pos(pen, fy, acc[r + 1]);
+        }
+    }
+    acc
+}
+
+dispatch! {
+    /// Pass 1 over `part`'s slabs.
+    fn run(f: &Forces<'_>, part: &mut Part) => run_body
+}
+
+#[inline(always)]
+fn run_body(isa: impl Isa, f: &Forces<'_>, part: &mut Part) {
+    part.trips.clear();
+    let mut paths = part.paths;
+    for js in part.entity_slabs.clone() {
+        entity_slab(isa, f, js, &mut paths);
+    }
+    for ns in part.node_slabs.clone() {
+        sensors(f, ns, &mut part.trips, &mut paths);
+    }
+    part.paths = paths;
+}
+
+/// Zeroes the force rows entity slab `js` owns, then adds its entities' forces into them and
+/// publishes their positions.
+#[inline(always)]
+fn entity_slab(isa: impl Isa, f: &Forces<'_>, js: usize, paths: &mut [u64; 2]) {
+    let g = f.g;
+    for km in 0..g.nmid {
+        for (rows, ns) in [(&f.f_lo, js), (&f.f_hi, js + 1)] {
+            let pencil = ns * g.nmid + km;
+            let mut planes = f.pencil_planes[pencil];
+            while planes != 0 {
+                let p = planes.trailing_zeros() as usize;
+                planes &= planes - 1;
+                let s = g.state(p, pencil, 0) - GUARD;
+                // SAFETY: node slab `ns` of the f_lo (ns = js) or f_hi (ns = js + 1) rows belongs
+                // to entity slab js alone, which only this part computes.
+                unsafe { rows.slice(s..s + 3 * g.row) }.fill(0.0);
+            }
+        }
+    }
+    let gr = f.ground.as_ref();
+    for km in 0..g.cells[g.mid] {
+        let mut cp = [0usize; CORNERS];
+        let mut gap = [0.0f32; CORNERS];
+        for c in 0..CORNERS {
+            cp[c] = g.corner_pencil(js, km, c);
+            gap[c] = f.ground_gap[cp[c]];
+        }
+        let cells = g.cell_row(js, km);
+        // Where the 4 node pencils around are intact, every corner is in plane 0 (or a ghost's).
+        let mut intact = !f.lane_by_lane;
+        for c in 0..CORNERS {
+            intact &= f.pencil_planes[cp[c]] <= 1;
+        }
+        for b in 0..g.blocks {
+            let i0 = b * LANES;
+            // Per corner: the index of its x row where its 8 lanes are in one plane; else (bit c
+            // of `mixed`) its lanes' plane bytes, read lane by lane.
+            let mut base = [0usize; CORNERS];
+            let mut each = [[EMPTY; LANES]; CORNERS];
+            let mut mixed = 0u8;
+            for c in 0..CORNERS {
+                let x = i0 + usize::from(CORNER_OFFSETS[c][0]);
+                let lanes = if intact || f.intact(g.node_row(cp[c]) + x) {
+                    paths[0] += 1;
+                    Lanes::One(0)
+                } else {
+                    f.lanes(g.slot_row(cp[c], 7 - c) + x, paths)
+                };
+                match lanes {
+                    Lanes::One(p) => base[c] = g.state(p, cp[c], 0) + x,
+                    Lanes::Each(bytes) => {
+                        each[c] = bytes;
+                        mixed |= 1 << c;
+                    }
+                }
+            }
+            let mut u = [F8::default(); CORNERS * 3];
+            let mut v = [F8::default(); CORNERS * 3];
+            for c in 0..CORNERS {
+                if mixed & (1 << c) == 0 {
+                    let r = F8::load3(f.u, base[c], g.row);
+                    let w = F8::load3(f.v, base[c], g.row);
+                    for a in 0..3 {
+                        u[c * 3 + a] = r[a];
+                        v[c * 3 + a] = w[a];
+                    }
+                }
+            }
+            if mixed != 0 {
+                gather(f, &mut u, &mut v, &each, mixed, &cp, i0);
+            }
+            let mut force = block_forces(&u, &v, &f.material, gr, &gap);
+            // Ghost lanes were read from the plane of their real neighbours: drop their forces.
+            let mut real = F8::splat(1.0);
+            let mut ghosts = false;
+            for l in 0..LANES {
+                if f.cell_mass[cells + i0 + l] == NONE {
+                    real.0[l] = 0.0;
+                    ghosts = true;
+                }
+            }
+            if ghosts {
+                for r in &mut force {
+                    *r = F8::select_pos(real, *r, F8::default());
+                }
+            }
+            // In corner order, whichever way each is added: the same sums either way.
+            for c in 0..CORNERS {
+                let rows = if CORNER_OFFSETS[c][g.slow] == 0 {
+                    &f.f_lo
+                } else {
+                    &f.f_hi
+                };
+                if mixed & (1 << c) == 0 {
+                    // SAFETY: rows this entity slab owns (see above).
+                    let dst = unsafe { rows.slice(base[c]..base[c] + 2 * g.row + LANES) };
+                    for a in 0..3 {
+                        (F8::load(dst, a * g.row) + force[c * 3 + a]).store(dst, a * g.row);
+                    }
+                } else {
+                    scatter(f, &force, &each[c], c, cp[c], i0);
+                }
+            }
+            if let Some(out) = f.out.as_ref() {
+                publish(isa, f, out, &u, &cp, cells + i0, i0);
+            }
+        }
+    }
+}
+
+/// `u` and `v` of the `mixed` corners of a block, lane by lane (where a crack runs through it).
+#[inline(never)]
+fn gather(
+    f: &Forces<'_>,
+    u: &mut Rows,
+    v: &mut Rows,
+    each: &[[u8; LANES]; CORNERS],
+    mixed: u8,
+    cp: &[usize; CORNERS],
+    i0: usize,
+) {
+    for c in (0..CORNERS).filter(|c| mixed & (1 << c) != 0) {
+        let x = (i0 + usize::from(CORNER_OFFSETS[c][0])) as isize;
+        let (uc, vc) = f.load(Lanes::Each(each[c]), cp[c], x);
+        for a in 0..3 {
+            u[c * 3 + a] = uc[a];
+            v[c * 3 + a] = vc[a];
+        }
+    }
+}
+
+/// Adds the forces of corner `c` of a block into its lanes' unions' rows (planes `each`), lane by
+/// lane.
+#[inline(never)]
+fn scatter(f: &Forces<'_>, force: &Rows, each: &[u8; LANES], c: usize, pencil: usize, i0: usize) {
+    let g = f.g;
+    let o = CORNER_OFFSETS[c];
+    let rows = if o[g.slow] == 0 { &f.f_lo } else { &f.f_hi };
+    let at = i0 + usize::from(o[0]);
+    for (l, &p) in each.iter().enumerate() {
+        if p == EMPTY {
+            continue;
+        }
+        for a in 0..3 {
+            let s = g.state(usize::from(p), pencil, a) + at + l;
+            // SAFETY: a row the block's entity slab owns (see `entity_slab`).
+            let dst = unsafe { rows.slice(s..s + 1) };
+            dst[0] += force[c * 3 + a].0[l];
+        }
+    }
+}
+
+/// Writes the positions (rest + u, f32) of a block's real entities' masses into `out`: per lane,
+/// the 24 rows (corner, axis) in order are its entity's 8 positions, so three 8 × 8 transposes
+/// give each entity's 96 bytes as three vectors.
+#[inline(always)]
+fn publish(
+    isa: impl Isa,
+    f: &Forces<'_>,
+    out: &Shared<MaybeUninit<Position>>,
+    u: &Rows,
+    cp: &[usize; CORNERS],
+    cells: usize,
+    i0: usize,
+) {
+    let mut pos = [F8::default(); CORNERS * 3];
+    for c in 0..CORNERS {
+        let ox = usize::from(CORNER_OFFSETS[c][0]);
+        let rest = f.rest_pencil[cp[c]];
+        pos[c * 3] = F8::load(f.rest_x, GUARD + i0 + ox) + u[c * 3];
+        pos[c * 3 + 1] = F8::splat(rest[1]) + u[c * 3 + 1];
+        pos[c * 3 + 2] = F8::splat(rest[2]) + u[c * 3 + 2];
+    }
+    let mut t = [[F8::default(); LANES]; 3];
+    for (k, tk) in t.iter_mut().enumerate() {
+        let mut rows = [F8::default(); LANES];
+        rows.copy_from_slice(&pos[k * LANES..(k + 1) * LANES]);
+        *tk = isa.transpose8(&rows);
+    }
+    for l in 0..LANES {
+        let m0 = f.cell_mass[cells + l];
+        if m0 == NONE {
+            continue;
+        }
+        let m0 = m0 as usize;
+        // SAFETY: the masses of one entity of this part's own entity slab.
+        let dst = unsafe { out.slice(m0..m0 + CORNERS) };
+        let p = dst.as_mut_ptr();
+        const _: () = assert!(std::mem::size_of::<Position>() * CORNERS == 3 * 32);
+        for (k, tk) in t.iter().enumerate() {
+            // SAFETY: `dst` is 8 `Position`s, `#[repr(C)]` triples of f32: 96 bytes, written as
+            // three unaligned 32-byte vectors.
+            unsafe {
+                p.cast::<f32>()
+                    .add(k * LANES)
+                    .cast::<F8>()
+                    .write_unaligned(tk[l])
+            };
+        }
+    }
+}
+
+/// Reads the sensors of node slab `ns`, appending the tripped nodes to `trips`.
+#[inline(always)]
+fn sensors(f: &Forces<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [u64; 2]) {
+    let g = f.g;
+    let four_e = F8::splat(4.0 * f.material.edge);
+    for km in 0..g.nmid {
+        let pencil = ns * g.nmid + km;
+        // Duplets along slow / mid exist only between two entity rows.
+        let mut along = [true; 3];
+        along[g.slow] = ns >= 1 && ns + 1 < g.nslow;
+        along[g.mid] = km >= 1 && km + 1 < g.nmid;
+        // Intact neighbourhoods (this pencil and those around it along the sensors' axes):
+        // every node group is.
+        let mut around = !f.lane_by_lane && f.pencil_planes[pencil] <= 1;
+        if along[g.slow] {
+            around &=
+                f.pencil_planes[pencil - g.nmid] <= 1 && f.pencil_planes[pencil + g.nmid] <= 1;
+        }
+        if along[g.mid] {
+            around &= f.pencil_planes[pencil - 1] <= 1 && f.pencil_planes[pencil + 1] <= 1;
+        }
+        // The thresholds of the next pencil, which the hardware prefetchers do not see coming
+        // (12 interleaved rows).
+        prefetch(f.thr, g.thr_row(pencil + 1, 0) - GUARD, DUP_SLOTS * g.row);
+        for grp in 0..g.groups {
+            let i0 = grp * LANES;
+            let mut tripped = [0u16; LANES];
+            for axis in 0..3 {
+                if !along[axis] {
+                    continue;
+                }
+                let mut thr = [F8::default(); 4];
+                let mut live = 0u8;
+                for k in 0..4 {
+                    thr[k] = F8::load(f.thr, g.thr_row(pencil, axis * 4 + k) + i0);
+                    if !thr[k].all_infinite() {
+                        live |= 1 << k;
+                    }
+                }
+                if live == 0 {
+                    continue;
+                }
+                // The neighbour nodes N − e_axis and N + e_axis: pencil and x offset.
+                let i = i0 as isize;
+                let (pa, ia, pb, ib) = if axis == 0 {
+                    (pencil, i - 1, pencil, i + 1)
+                } else if axis == g.slow {
+                    (pencil - g.nmid, i, pencil + g.nmid, i)
+                } else {
+                    (pencil - 1, i, pencil + 1, i)
+                };
+                let at_a = g.state(0, pa, 0).wrapping_add_signed(ia);
+                let at_b = g.state(0, pb, 0).wrapping_add_signed(ib);
+                let intact = around
+                    || (f.intact(g.node_row(pa).wrapping_add_signed(ia))
+                        && f.intact(g.node_row(pb).wrapping_add_signed(ib)));
+                if intact {
+                    // A's and B's far masses are the unions of N − e_axis and N + e_axis for all
+                    // four duplets of the axis: one distance for the four.
+                    paths[0] += 2 * u64::from(live.count_ones());
+                    let q = excess(f.u, at_a, at_b, g.row, axis, four_e);
+                    for k in 0..4 {
+                        if live & (1 << k) != 0 && q.any_gt(thr[k]) {
+                            tripped_lanes(&mut tripped, q.gt_mask(thr[k]), axis * 4 + k);
+                        }
+                    }
+                    continue;
+                }
+                let bit = 1usize << axis;
+                for (k, &c) in FACE_PLUS[axis].iter().enumerate() {
+                    if live & (1 << k) == 0 {
+                        continue;
+                    }
+                    // A (slot s, on the negative side) has its far mass at N − e_axis in slot
+                    // s | bit; B's is at N + e_axis in slot s.
+                    let s = 7 - c;
+                    let la = f.lanes(g.slot_row(pa, s | bit).wrapping_add_signed(ia), paths);
+                    let lb = f.lanes(g.slot_row(pb, s).wrapping_add_signed(ib), paths);
+                    let q = match (la, lb) {
+                        (Lanes::One(a), Lanes::One(b)) => excess(
+                            f.u,
+                            at_a + a * g.plane_len,
+                            at_b + b * g.plane_len,
+                            g.row,
+                            axis,
+                            four_e,
+                        ),
+                        _ => {
+                            let (ua, _) = f.load(la, pa, ia);
+                            let (ub, _) = f.load(lb, pb, ib);
+                            excess_of(ua, ub, axis, four_e)
+                        }
+                    };
+                    if q.any_gt(thr[k]) {
+                        tripped_lanes(&mut tripped, q.gt_mask(thr[k]), axis * 4 + k);
+                    }
+                }
+            }
+            for (l, &t) in tripped.iter().enumerate() {
+                if t != 0 {
+                    trips.push(((g.node_row(pencil) + i0 + l) as u32, t));
+                }
+            }
+        }
+    }
+}
+
+/// Sets duplet slot `ds` in the lanes of `mask`.
+#[inline(always)]
+fn tripped_lanes(tripped: &mut [u16; LANES], mut mask: u8, ds: usize) {
+    while mask != 0 {
+        let l = mask.trailing_zeros() as usize;
+        mask &= mask - 1;
+        tripped[l] |= 1 << ds;
+    }
+}
+
+/// Hints the cache to load `len` elements of `s` from `start` (no effect where unsupported, or
+/// beyond `s`).
+#[inline(always)]
+fn prefetch(s: &[f32], start: usize, len: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(r) = s.get(start..start + len) {
+        for off in (0..r.len()).step_by(16) {
+            // SAFETY: a prefetch is only a hint, of an address inside `s`; SSE is part of x86_64.
+            unsafe {
+                std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                    r.as_ptr().add(off).cast::<i8>(),
+                )
+            };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (s, start, len);
+}
+
+/// A sensor's `|x_B − x_A|² − (2·edge)²` from the displacements of its far masses A and B (rows
+/// `at_a`, `at_b` of `u`, `stride` apart).
+#[inline(always)]
+fn excess(u: &[f32], at_a: usize, at_b: usize, stride: usize, axis: usize, four_e: F8) -> F8 {
+    excess_of(
+        F8::load3(u, at_a, stride),
+        F8::load3(u, at_b, stride),
+        axis,
+        four_e,
+    )
+}
+
+/// [`excess`] of loaded displacements, without cancellation.
+#[inline(always)]
+fn excess_of(ua: [F8; 3], ub: [F8; 3], axis: usize, four_e: F8) -> F8 {
+    let (o1, o2) = ((axis + 1) % 3, (axis + 2) % 3);
+    let d = [ub[0] - ua[0], ub[1] - ua[1], ub[2] - ua[2]];
+    let lead = (four_e + d[axis]) * d[axis];
+    d[o2].mul_add(d[o2], d[o1].mul_add(d[o1], lead))
+}
+
+/// The force (interactions and ground) on corner `corner` of the entity at cell `cell`, computed
+/// alone with the same lane arithmetic as the pass (for the unions of a node that just split):
+/// `uv` are the `u` and `v` arrays, `planes` the slots' planes.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn corner_force(
+    g: &Grid,
+    uv: [&[f32]; 2],
+    planes: &[u8],
+    ground_gap: &[f32],
+    material: &Material,
+    ground: Option<&Ground>,
+    cell: [usize; 3],
+    corner: usize,
+) -> [f32; 3] {
+    let (js, km) = (cell[g.slow], cell[g.mid]);
+    let mut u = [F8::default(); CORNERS * 3];
+    let mut v = [F8::default(); CORNERS * 3];
+    let mut gap = [0.0f32; CORNERS];
+    for c in 0..CORNERS {
+        let pencil = g.corner_pencil(js, km, c);
+        gap[c] = ground_gap[pencil];
+        let i = cell[0] + usize::from(CORNER_OFFSETS[c][0]);
+        let p = planes[g.slot_row(pencil, 7 - c) + i];
+        debug_assert!(p != EMPTY && usize::from(p) < PLANES);
+        for a in 0..3 {
+            let s = g.state(usize::from(p), pencil, a) + i;
+            u[c * 3 + a] = F8::splat(uv[0][s]);
+            v[c * 3 + a] = F8::splat(uv[1][s]);
+        }
+    }
+    let force = block_forces(&u, &v, material, ground, &gap);
+    [0, 1, 2].map(|a| force[corner * 3 + a].0[0])
+}
+
+const _: () = assert!(DUP_SLOTS <= 16);
