@@ -1,22 +1,26 @@
-//! Steps per second of the engine for 10×10×10, 35×35×10 and 70×70×10 boxes, intact, fully split
-//! (every duplet inactivated before timing) and mixed (every other duplet inactivated: nearly every
-//! node group mixes three or more unions, so few union-sum shortcuts apply — the worst case),
-//! each step followed by the publish write (every mass's position as f32 into a buffer the size of
-//! an evolution sample: 4.7 MB at 70×70×10).
+//! Steps per second of the engine for 10×10×10, 35×35×10 and 70×70×10 boxes in four states:
+//! *intact*; *fully split* (every duplet inactivated before timing: eight unions per node, the
+//! paper's "fully stable" bound); *mixed* (every other duplet inactivated: nearly every node mixes
+//! several unions, the worst case for the vector reads); and *realistic* (the crack-a scenario,
+//! scaled to the size, run to 2 s of simulated time before timing, with its clamps, and cracking
+//! on while timed). Each step includes the publish write (every mass's position as f32 into a
+//! 64-byte aligned buffer the size of an evolution sample: 4.7 MB at 70×70×10).
 //!
 //! `cargo bench -p physics-node --bench steps` prints one JSON line per case. Options after `--`:
-//! `--quick` (a short run), `--steps=N` (exactly N timed steps per case; the yardstick's rounds keep
-//! their own counts), `--sizes=70x70x10,…` (any boxes),
-//! `--states=intact,fully-split,mixed`, `--threads=1,2`, and `--no-shortcuts` (every node group
-//! pays the general union sums). Figures: wall-clock `steps_per_second`, process
-//! `cpu_ms_per_step` (on a shared machine the wall clock understates the engine), and the
-//! fully-split / intact and mixed / intact step-cost ratios.
+//! `--quick` (a short run), `--steps=N` (exactly N timed steps per case), `--sizes=70x70x10,…`
+//! (any boxes), `--states=intact,fully-split,mixed,realistic`, `--threads=1,2`, and
+//! `--no-shortcuts` (every row read lane by lane: the same bits). Figures: wall-clock
+//! `steps_per_second`, process `cpu_ms_per_step`, `bytes_per_step` (the engine's arrays each
+//! counted once, `World::bytes_per_step`) and the GB/s that makes, as a fraction of a memory triad
+//! measured first in the same run on the same threads (`triad_gb_per_s`: `a[i] = b[i] + s·c[i]`
+//! over 3 × 64 MB, 24 bytes per element, the best of 5), and the step-cost ratios to intact.
 //!
-//! Then, per size and thread count, the yardstick: the engine (intact) and
-//! [`physics_node::plain::PlainLoop`] (a plain single-threaded loop over the same work) timed in
-//! alternating rounds, so both see the same machine load; it prints the medians of the rounds'
-//! steps/s and of their ratio `engine_over_plain` (the speed bar, 300 steps/s where a plain loop
-//! reaches 250, is a ratio of 1.2). `--no-plain` skips it, `--rounds=N` sets the rounds (default 7).
+//! Then, per state, size and thread count, the yardstick: the engine and
+//! [`physics_node::plain::PlainLoop`] (a plain single-threaded loop over the same work, built
+//! from a box of the same size with the same duplets inactivated; for the realistic state it
+//! lacks the clamps, which cost it next to nothing) timed in alternating rounds, so both see the
+//! same machine load; it prints the medians of the rounds' steps/s and of their ratio
+//! `engine_over_plain`. `--no-plain` skips it, `--rounds=N` sets the rounds (default 7).
 
 use common::payload::Position;
 use physics_node::plain::PlainLoop;
@@ -27,23 +31,81 @@ use std::time::Instant;
 /// Which duplets to inactivate, by id.
 type Cut = fn(usize) -> bool;
 
-/// The states timed: name, and which duplets are inactivated before timing.
-const STATES: [(&str, Cut); 3] = [
+/// The states timed: name, and which duplets are inactivated before timing (the realistic state
+/// is reached by running crack-a instead).
+const STATES: [(&str, Cut); 4] = [
     ("intact", |_| false),
     ("fully-split", |_| true),
     ("mixed", |d| d % 2 == 0),
+    ("realistic", |_| false),
 ];
 
-fn world(size: [u32; 3], cut: Cut, threads: usize) -> World {
+/// Simulated time the realistic state is run to before timing, seconds.
+const REALISTIC_SECONDS: f64 = 2.0;
+
+fn boxed(size: [u32; 3], cut: impl FnMut(usize) -> bool, threads: usize) -> World {
     let mut p = PhysicsParameters::boxed(size);
     // Sensors never trip by themselves: the split state is the one forced below.
     p.thresholds.strain = 1e6;
     let mut w = World::new(&p).expect("benchmark parameters are valid");
     w.inactivate_duplets(cut);
-    // `--no-shortcuts`: every node group pays the general union sums (same bits).
+    // `--no-shortcuts`: every row read lane by lane (same bits).
     w.set_union_shortcuts(!std::env::args().any(|a| a == "--no-shortcuts"));
     w.set_threads(threads);
     w
+}
+
+/// crack-a, scaled to `size`, run to [`REALISTIC_SECONDS`].
+fn realistic(size: [u32; 3], threads: usize) -> World {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/crack-a.toml");
+    let s = physics_node::scenario::Scenario::load(&path).expect("crack-a.toml loads");
+    let mut w = World::new(&s.parameters.scaled_to(size)).expect("crack-a builds");
+    w.set_union_shortcuts(!std::env::args().any(|a| a == "--no-shortcuts"));
+    w.set_threads(threads);
+    let steps = (REALISTIC_SECONDS / w.time_step()).round() as usize;
+    for _ in 0..steps {
+        w.step();
+    }
+    w
+}
+
+/// The world of state `i` at `size` on `threads` threads.
+fn world(i: usize, size: [u32; 3], threads: usize) -> World {
+    if STATES[i].0 == "realistic" {
+        realistic(size, threads)
+    } else {
+        boxed(size, STATES[i].1, threads)
+    }
+}
+
+/// A memory triad on `threads` threads: GB/s of `a[i] = b[i] + s·c[i]` (24 bytes per element),
+/// the best of 5.
+fn triad(threads: usize) -> f64 {
+    let n = 8 << 20;
+    let mut a = vec![0.0f64; n];
+    let b = vec![1.0f64; n];
+    let c = vec![2.0f64; n];
+    let chunk = n.div_ceil(threads.max(1));
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let started = Instant::now();
+        std::thread::scope(|scope| {
+            for ((a, b), c) in a
+                .chunks_mut(chunk)
+                .zip(b.chunks(chunk))
+                .zip(c.chunks(chunk))
+            {
+                scope.spawn(move || {
+                    for ((a, b), c) in a.iter_mut().zip(b).zip(c) {
+                        *a = b + 3.0 * c;
+                    }
+                });
+            }
+        });
+        best = best.min(started.elapsed().as_secs_f64());
+        std::hint::black_box(&a);
+    }
+    24.0 * n as f64 / best / 1e9
 }
 
 /// CPU time of this process so far (user + system), seconds, from `/proc/self/stat` (Linux; 0
@@ -92,13 +154,15 @@ fn main() {
         .map(|t| t.split(',').map(str::to_owned).collect())
         .unwrap_or_else(|| STATES.iter().map(|s| s.0.to_owned()).collect());
     for &t in &threads {
+        let triad_gbs = triad(t);
+        println!("{{\"threads\":{t},\"triad_gb_per_s\":{triad_gbs:.1}}}");
         for &size in &sizes {
             let mut per_state = [0.0f64; STATES.len()];
-            for (i, (state, cut)) in STATES.into_iter().enumerate() {
+            for (i, (state, _)) in STATES.into_iter().enumerate() {
                 if !chosen.iter().any(|c| c == state) {
                     continue;
                 }
-                let mut w = world(size, cut, t);
+                let mut w = world(i, size, t);
                 let mut buf = sample_buffer(w.mass_count());
                 let out = aligned(&mut buf, w.mass_count());
                 let masses = w.mass_count();
@@ -123,8 +187,11 @@ fn main() {
                 let cpu = cpu_seconds() - cpu;
                 std::hint::black_box(&*out);
                 per_state[i] = secs / steps as f64;
+                let bytes = w.bytes_per_step();
+                let [vector_rows, lane_rows] = w.read_paths();
+                let gbs = bytes as f64 * steps as f64 / secs / 1e9;
                 println!(
-                    "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"{}\",\"masses\":{},\"steps\":{},\"steps_per_second\":{:.1},\"cpu_ms_per_step\":{:.2}}}",
+                    "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"{}\",\"masses\":{},\"steps\":{},\"steps_per_second\":{:.1},\"cpu_ms_per_step\":{:.2},\"bytes_per_step\":{},\"gb_per_s\":{:.2},\"of_triad\":{:.3},\"rows_lane_by_lane\":{:.4}}}",
                     size[0],
                     size[1],
                     size[2],
@@ -133,11 +200,15 @@ fn main() {
                     masses,
                     steps,
                     steps as f64 / secs,
-                    1000.0 * cpu / steps as f64
+                    1000.0 * cpu / steps as f64,
+                    bytes,
+                    gbs,
+                    gbs / triad_gbs,
+                    lane_rows as f64 / (vector_rows + lane_rows).max(1) as f64
                 );
-            }
-            if !std::env::args().any(|a| a == "--no-plain") {
-                yardstick(size, t, quick);
+                if !std::env::args().any(|a| a == "--no-plain") {
+                    yardstick(state, &mut w, size, t, quick);
+                }
             }
             // The step-cost ratios of the states measured (null for one that was not).
             let ratio = |i: usize| {
@@ -149,13 +220,14 @@ fn main() {
             };
             if per_state[0] > 0.0 && per_state[1..].iter().any(|&c| c > 0.0) {
                 println!(
-                    "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"split_over_intact_step_cost\":{},\"mixed_over_intact_step_cost\":{}}}",
+                    "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"split_over_intact_step_cost\":{},\"mixed_over_intact_step_cost\":{},\"realistic_over_intact_step_cost\":{}}}",
                     size[0],
                     size[1],
                     size[2],
                     t,
                     ratio(1),
-                    ratio(2)
+                    ratio(2),
+                    ratio(3)
                 );
             }
         }
@@ -173,11 +245,12 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// The engine (intact, `threads`) against the plain loop, in alternating rounds of the same step
-/// count; prints the medians of both speeds and of their per-round ratio.
-fn yardstick(size: [u32; 3], threads: usize, quick: bool) {
-    let mut w = world(size, STATES[0].1, threads);
-    let mut plain = PlainLoop::new(&w).expect("the benchmark's boxes have no ground or clamps");
+/// The engine `w` (state `state`) against the plain loop over a box of the same size with the
+/// same duplets inactivated, in alternating rounds of the same step count; prints the medians of
+/// both speeds and of their per-round ratio.
+fn yardstick(state: &str, w: &mut World, size: [u32; 3], threads: usize, quick: bool) {
+    let same = boxed(size, |d| !w.duplet_active(d), 1);
+    let mut plain = PlainLoop::new(&same).expect("the benchmark's boxes have no ground or clamps");
     let masses = w.mass_count();
     let mut buf = sample_buffer(masses);
     let out = aligned(&mut buf, masses);
@@ -214,11 +287,12 @@ fn yardstick(size: [u32; 3], threads: usize, quick: bool) {
         ratio.push(p / e);
     }
     println!(
-        "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"intact\",\"rounds\":{},\"steps_per_round\":{},\"engine_steps_per_second\":{:.1},\"plain_steps_per_second\":{:.1},\"engine_over_plain\":{:.2}}}",
+        "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"{}\",\"rounds\":{},\"steps_per_round\":{},\"engine_steps_per_second\":{:.1},\"plain_steps_per_second\":{:.1},\"engine_over_plain\":{:.2}}}",
         size[0],
         size[1],
         size[2],
         threads,
+        state,
         rounds,
         steps,
         median(&mut engine),

@@ -38,7 +38,7 @@ struct Args {
     #[arg(long, default_value_t = 30.0)]
     frame_timeout: f64,
     /// Threads the physics step runs on (results are bit-identical for any count; default: the
-    /// available cores, at most 2).
+    /// available cores).
     #[arg(long)]
     threads: Option<usize>,
 }
@@ -103,11 +103,11 @@ fn main() -> ExitCode {
             r
         }
     };
+    // Default: every core (the step is bit-identical whatever the count).
     let threads = args.threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1)
-            .min(2)
     });
     if threads == 0 {
         eprintln!("error: --threads: expected an integer ≥ 1, found 0");

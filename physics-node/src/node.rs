@@ -76,6 +76,10 @@ pub enum RunError {
     },
 }
 
+/// With `--realtime`, how far behind the wall clock the simulation may fall before the node warns
+/// (once), seconds.
+const BEHIND_CLOCK: f64 = 0.1;
+
 /// A published coordinate beyond this many metres (or not finite) means the run has diverged:
 /// checked on every frame step's sample (a read of the sample the consumers read anyway).
 pub const DIVERGED_COORDINATE: f32 = 1.0e6;
@@ -123,6 +127,12 @@ pub struct RunSummary {
     pub splits_digest: String,
     /// Whether the run stopped early on a termination signal.
     pub interrupted: bool,
+    /// Simulated seconds per wall second (1 keeps the clock; below 1 the run is slower than
+    /// real time, whether or not it ran with `--realtime`).
+    pub realtime_factor: f64,
+    /// With `--realtime`: the most the simulation fell behind the wall clock, seconds (0 when it
+    /// kept up, or without `--realtime`).
+    pub max_lag_seconds: f64,
 }
 
 impl RunSummary {
@@ -145,6 +155,8 @@ impl RunSummary {
             "positions_digest": self.positions_digest,
             "splits_digest": self.splits_digest,
             "interrupted": self.interrupted,
+            "realtime_factor": self.realtime_factor,
+            "max_lag_seconds": self.max_lag_seconds,
         })
     }
 }
@@ -253,6 +265,7 @@ pub fn run(
     let mut s = 0u64;
     let mut interrupted = false;
     let mut final_positions = String::new();
+    let (mut max_lag, mut warned_behind) = (0.0f64, false);
     loop {
         let stopping = stop.load(Ordering::Relaxed);
         interrupted |= stopping && s < opts.steps;
@@ -332,6 +345,21 @@ pub fn run(
             let now = started.elapsed();
             if due > now {
                 std::thread::sleep(due - now);
+            } else {
+                let lag = (now - due).as_secs_f64();
+                max_lag = max_lag.max(lag);
+                // Behind by more than a tenth of a second (five frames: more than start-up and
+                // scheduling jitter): say so once, with the rate it keeps.
+                if !warned_behind && lag > BEHIND_CLOCK {
+                    warned_behind = true;
+                    let factor = (s + 1) as f64 * dt / now.as_secs_f64();
+                    tracing::warn!(
+                        step = s,
+                        lag_seconds = lag,
+                        realtime_factor = factor,
+                        "the physics falls behind the wall clock: it simulates {factor:.2} s per second; the summary gives the run's real-time factor"
+                    );
+                }
             }
         }
         s += 1;
@@ -349,6 +377,12 @@ pub fn run(
         positions_digest: final_positions,
         splits_digest: digest.hex(),
         interrupted,
+        realtime_factor: if wall_seconds > 0.0 {
+            s as f64 * dt / wall_seconds
+        } else {
+            0.0
+        },
+        max_lag_seconds: max_lag,
     };
     tracing::info!(
         steps = summary.steps,

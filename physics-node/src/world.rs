@@ -153,6 +153,8 @@ pub struct World {
     pencil_planes: Vec<u8>,
     /// Per node key: planes in use there.
     node_planes: Vec<u8>,
+    /// Per node group (8 nodes along x, `pencil · groups + group`): planes in use there.
+    group_planes: Vec<u8>,
     /// Per node and duplet slot: `trip² − (2·edge)²` rounded up to f32; +∞ once inactive, or when
     /// there is no duplet.
     thr: Vec<f32>,
@@ -532,6 +534,7 @@ impl World {
             planes: vec![EMPTY; g.slot_len()],
             pencil_planes: vec![0; g.pencils()],
             node_planes: vec![0; g.node_len()],
+            group_planes: vec![0; g.pencils() * g.groups],
             thr,
             cell_mass,
             rest_x,
@@ -666,6 +669,30 @@ impl World {
             .collect();
     }
 
+    /// The bytes one step reads or writes in the engine's arrays, each counted once (what crosses
+    /// the memory bus when nothing stays in cache between the passes): per node group and plane
+    /// in use, `u`, `v` read and the force rows written by pass 1, and the force rows read and `u`,
+    /// `v`, `1/M` read and written by pass 3; per pencil the plane bytes, thresholds and node
+    /// masks; the cells; and the published positions. For the benchmark's GB/s.
+    #[doc(hidden)]
+    pub fn bytes_per_step(&self) -> u64 {
+        let g = &self.g;
+        let row = g.row as u64;
+        let f = std::mem::size_of::<f32>() as u64;
+        let planes: u64 = self
+            .group_planes
+            .iter()
+            .map(|p| u64::from(p.count_ones()))
+            .sum();
+        // Per node group and plane: pass 1 reads u, v (3 rows each) and writes f_lo, f_hi; pass
+        // 3 reads f_lo, f_hi, reads and writes u, v, reads 1/M.
+        let per_plane = (2 * 3 + 2 * 3 + 2 * 3 + 2 * 2 * 3 + 1) * LANES as u64 * f;
+        let per_pencil = (PLANES as u64 + 1) * row + DUP_SLOTS as u64 * row * f;
+        let cells = (g.cell_len() * std::mem::size_of::<u32>()) as u64;
+        let published = (self.masses * std::mem::size_of::<Position>()) as u64;
+        planes * per_plane + g.pencils() as u64 * per_pencil + cells + published
+    }
+
     /// Threads the step runs on.
     pub fn threads(&self) -> usize {
         self.pool.parts()
@@ -711,6 +738,7 @@ impl World {
                 self.inv_count[size[l]];
             self.pencil_planes[pencil] |= 1 << plane[l];
             self.node_planes[key] |= 1 << plane[l];
+            self.group_planes[pencil * self.g.groups + x / LANES] |= 1 << plane[l];
         }
         count
     }
@@ -747,6 +775,7 @@ impl World {
                 planes: &self.planes,
                 pencil_planes: &self.pencil_planes,
                 node_planes: &self.node_planes,
+                group_planes: &self.group_planes,
                 thr: &self.thr,
                 cell_mass: &self.cell_mass,
                 rest_x: &self.rest_x,
@@ -791,7 +820,7 @@ impl World {
                 f_lo: &self.f_lo,
                 f_hi: &self.f_hi,
                 inv_mass: &self.inv_mass,
-                pencil_planes: &self.pencil_planes,
+                group_planes: &self.group_planes,
                 clamp: &self.node_clamp,
                 pencil_clamped: &self.pencil_clamped,
                 clamp_disp: &self.clamp_disp,
@@ -844,17 +873,20 @@ impl World {
             old_plane[i] = self.planes[self.g.slot_row(pencil, slot) + x];
         }
         let old_count = old[..k].iter().map(|&l| l as usize + 1).max().unwrap_or(0);
-        let planes_before = self.pencil_planes[pencil];
+        let group = pencil * self.g.groups + x / LANES;
+        let planes_before = self.group_planes[group];
         let new_count = self.relabel(n);
         if new_count == old_count {
             return;
         }
-        // Planes new to the pencil: their force rows are not zeroed by this step's pass.
-        let fresh = self.pencil_planes[pencil] & !planes_before;
+        // Planes new to the node group: their force rows were not zeroed by this step's pass.
+        let fresh = self.group_planes[group] & !planes_before;
         for pl in (0..PLANES).filter(|pl| fresh & (1 << pl) != 0) {
-            let s = self.g.state(pl, pencil, 0) - GUARD;
-            self.f_lo[s..s + 3 * self.g.row].fill(0.0);
-            self.f_hi[s..s + 3 * self.g.row].fill(0.0);
+            for a in 0..3 {
+                let s = self.g.state(pl, pencil, a) + x / LANES * LANES;
+                self.f_lo[s..s + LANES].fill(0.0);
+                self.f_hi[s..s + LANES].fill(0.0);
+            }
         }
         // Every new union takes the state of the union it came from (its plane is free: see
         // `relabel`).
@@ -915,26 +947,26 @@ impl World {
         let key = self.node_key[n] as usize;
         let (pencil, x) = self.g.key_node(key);
         let node = self.s.node_coords[n].map(|c| c as usize);
+        let mut mass_force = [[0.0f32; 3]; CORNERS];
+        forces::node_forces(
+            &forces::State {
+                g: &self.g,
+                u: &self.u,
+                v: &self.v,
+                planes: &self.planes,
+                ground_gap: &self.ground_gap,
+                material: self.material,
+                ground: self.ground,
+            },
+            node,
+            &mut mass_force,
+        );
         let mut sum = [[0.0f32; 3]; PLANES];
         for si in s0..s1 {
-            let m = self.s.slot_mass[si];
-            let slot = slot_of(m);
-            let off = CORNER_OFFSETS[slot];
-            // The entity at cell node − 1 + offset(slot) touches the node with corner 7 − slot.
-            let cell = [0, 1, 2].map(|a| node[a] + usize::from(off[a]) - 1);
-            let f = forces::corner_force(
-                &self.g,
-                [&self.u, &self.v],
-                &self.planes,
-                &self.ground_gap,
-                &self.material,
-                self.ground.as_ref(),
-                cell,
-                7 - slot,
-            );
+            let slot = slot_of(self.s.slot_mass[si]);
             let pl = usize::from(self.planes[self.g.slot_row(pencil, slot) + x]);
             for a in 0..3 {
-                sum[pl][a] += f[a];
+                sum[pl][a] += mass_force[slot][a];
             }
         }
         // Into the rows a pass will zero again: f_lo unless the node is on the last slab.

@@ -80,14 +80,58 @@ fn a_run_writes_its_summary() {
         "kinetic_energy_final",
         "positions_digest",
         "splits_digest",
+        "realtime_factor",
+        "max_lag_seconds",
     ] {
         assert!(v.get(key).is_some(), "{key} in {v}");
     }
     assert_eq!(v["steps"], 50);
+    let sim = 50.0 / 1050.0;
+    let factor = v["realtime_factor"].as_f64().unwrap();
+    let wall = v["wall_seconds"].as_f64().unwrap();
+    assert!(
+        (factor * wall - sim).abs() < 1e-9,
+        "simulated s per wall s: {v}"
+    );
     assert_eq!(v["positions_digest"].as_str().unwrap().len(), 64);
     assert!(
         common::run::leftovers(&run_id).is_empty(),
         "nothing left in shared memory"
+    );
+}
+
+#[test]
+fn a_realtime_run_keeps_to_the_clock_and_says_how_well() {
+    // With --realtime the node never runs ahead of the wall clock: its real-time factor is at
+    // most 1, and it reports how far it fell behind (0 when it kept up).
+    let summary = tmp("realtime.json");
+    let run_id = common::RunId::unique("pn-rt");
+    let out = bin()
+        .arg("--scenario")
+        .arg(small())
+        .args(["--steps", "105", "--realtime", "--run-id", run_id.as_str()])
+        .arg("--summary")
+        .arg(&summary)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let factor = v["realtime_factor"].as_f64().unwrap();
+    assert!(
+        factor > 0.0 && factor <= 1.0,
+        "never ahead of the clock: {v}"
+    );
+    let lag = v["max_lag_seconds"].as_f64().unwrap();
+    assert!(lag >= 0.0, "{v}");
+    // Behind by more than 0.1 s means one warning, never more.
+    let warnings = err.matches("falls behind the wall clock").count();
+    assert!(warnings <= 1, "{err}");
+    assert_eq!(
+        warnings == 1,
+        lag > 0.1,
+        "warned exactly when behind: {v} {err}"
     );
 }
 

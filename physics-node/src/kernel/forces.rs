@@ -28,6 +28,8 @@ pub(crate) struct Forces<'a> {
     /// Per node ([`Grid::node_row`]): the planes in use there (bit mask; 1 for an intact node, 0
     /// for none).
     pub node_planes: &'a [u8],
+    /// Per node group (`pencil · groups + group`): the planes in use there.
+    pub group_planes: &'a [u8],
     /// Per node and duplet slot: the sensor's trip level, `d² − (2·edge)²` with `d` the distance
     /// it trips past (+∞ when there is no duplet or it is inactive).
     pub thr: &'a [f32],
@@ -116,16 +118,32 @@ impl Forces<'_> {
     #[inline(always)]
     fn load(&self, lanes: Lanes, pencil: usize, i0: isize) -> ([F8; 3], [F8; 3]) {
         let g = self.g;
-        let (mut u, mut v) = ([F8::default(); 3], [F8::default(); 3]);
         match lanes {
             Lanes::One(p) => {
                 let s = g.state(p, pencil, 0).wrapping_add_signed(i0);
-                u = F8::load3(self.u, s, g.row);
-                v = F8::load3(self.v, s, g.row);
+                (F8::load3(self.u, s, g.row), F8::load3(self.v, s, g.row))
             }
             Lanes::Each(b) => {
+                // One vector from the plane of the first real lane, then the lanes of other planes
+                // alone (a crack through the block usually leaves most lanes in one plane).
+                let mut base = EMPTY;
+                for p in b {
+                    if base == EMPTY {
+                        base = p;
+                    }
+                }
+                let s = g
+                    .state(usize::from(base & 7), pencil, 0)
+                    .wrapping_add_signed(i0);
+                let mut u = F8::load3(self.u, s, g.row);
+                let mut v = F8::load3(self.v, s, g.row);
                 for (l, &p) in b.iter().enumerate() {
-                    if p != EMPTY {
+                    if p == EMPTY {
+                        for a in 0..3 {
+                            u[a].0[l] = 0.0;
+                            v[a].0[l] = 0.0;
+                        }
+                    } else if p != base {
                         for a in 0..3 {
                             let s = g.state(usize::from(p), pencil, a).wrapping_add_signed(i0) + l;
                             u[a].0[l] = self.u[s];
@@ -133,9 +151,9 @@ impl Forces<'_> {
                         }
                     }
                 }
+                (u, v)
             }
         }
-        (u, v)
     }
 }
 
@@ -147,7 +165,7 @@ pub(crate) fn block_forces(
     v: &Rows,
     m: &Material,
     ground: Option<&Ground>,
-    gap: &[f32; CORNERS],
+    gap: &[F8; CORNERS],
 ) -> Rows {
     let mut acc = [F8::default(); CORNERS * 3];
     // Unrolled, so that every row index and rest vector is a constant.
@@ -181,7 +199,7 @@ pub(crate) fn block_forces(
     if let Some(gr) = ground {
         for c in 0..CORNERS {
             let r = c * 3;
-            let pen = F8::splat(gap[c]) - u[r + 2];
+            let pen = gap[c] - u[r + 2];
             let fz = acc[r + 2] + (F8::splat(gr.k) * pen - F8::splat(gr.zdt) * v[r + 2]);
             let fx = acc[r] - F8::splat(gr.fdt) * v[r];
             let fy = acc[r + 1] - F8::splat(gr.fdt) * v[r + 1];
@@ -219,24 +237,29 @@ fn entity_slab(isa: impl Isa, f: &Forces<'_>, js: usize, paths: &mut [u64; 2]) {
     for km in 0..g.nmid {
         for (rows, ns) in [(&f.f_lo, js), (&f.f_hi, js + 1)] {
             let pencil = ns * g.nmid + km;
-            let mut planes = f.pencil_planes[pencil];
-            while planes != 0 {
-                let p = planes.trailing_zeros() as usize;
-                planes &= planes - 1;
-                let s = g.state(p, pencil, 0) - GUARD;
-                // SAFETY: node slab `ns` of the f_lo (ns = js) or f_hi (ns = js + 1) rows belongs
-                // to entity slab js alone, which only this part computes.
-                unsafe { rows.slice(s..s + 3 * g.row) }.fill(0.0);
+            for grp in 0..g.groups {
+                let mut planes = f.group_planes[pencil * g.groups + grp];
+                while planes != 0 {
+                    let p = planes.trailing_zeros() as usize;
+                    planes &= planes - 1;
+                    let s = g.state(p, pencil, 0) + grp * LANES;
+                    // SAFETY: node slab `ns` of the f_lo (ns = js) or f_hi (ns = js + 1) rows
+                    // belongs to entity slab js alone, which only this part computes.
+                    let rows = unsafe { rows.slice(s..s + 2 * g.row + LANES) };
+                    for a in 0..3 {
+                        F8::default().store(rows, a * g.row);
+                    }
+                }
             }
         }
     }
     let gr = f.ground.as_ref();
     for km in 0..g.cells[g.mid] {
         let mut cp = [0usize; CORNERS];
-        let mut gap = [0.0f32; CORNERS];
+        let mut gap = [F8::default(); CORNERS];
         for c in 0..CORNERS {
             cp[c] = g.corner_pencil(js, km, c);
-            gap[c] = f.ground_gap[cp[c]];
+            gap[c] = F8::splat(f.ground_gap[cp[c]]);
         }
         let cells = g.cell_row(js, km);
         // Where the 4 node pencils around are intact, every corner is in plane 0 (or a ghost's).
@@ -321,8 +344,8 @@ fn entity_slab(isa: impl Isa, f: &Forces<'_>, js: usize, paths: &mut [u64; 2]) {
     }
 }
 
-/// `u` and `v` of the `mixed` corners of a block, lane by lane (where a crack runs through it).
-#[inline(never)]
+/// `u` and `v` of the `mixed` corners of a block (where a crack runs through it).
+#[inline(always)]
 fn gather(
     f: &Forces<'_>,
     u: &mut Rows,
@@ -342,21 +365,45 @@ fn gather(
     }
 }
 
-/// Adds the forces of corner `c` of a block into its lanes' unions' rows (planes `each`), lane by
-/// lane.
-#[inline(never)]
+/// Adds the forces of corner `c` of a block into its lanes' unions' rows (planes `each`): one
+/// vector into the plane of the first real lane, with the other lanes' forces masked to +0 (an
+/// accumulator that starts at +0 is never −0, so adding +0 changes no bit), then the lanes of other
+/// planes alone.
+#[inline(always)]
 fn scatter(f: &Forces<'_>, force: &Rows, each: &[u8; LANES], c: usize, pencil: usize, i0: usize) {
     let g = f.g;
     let o = CORNER_OFFSETS[c];
     let rows = if o[g.slow] == 0 { &f.f_lo } else { &f.f_hi };
     let at = i0 + usize::from(o[0]);
+    let mut base = EMPTY;
+    for &p in each {
+        if base == EMPTY {
+            base = p;
+        }
+    }
+    if base == EMPTY {
+        return;
+    }
+    let mut mine = F8::default();
+    for l in 0..LANES {
+        if each[l] == base {
+            mine.0[l] = 1.0;
+        }
+    }
+    let s = g.state(usize::from(base), pencil, 0) + at;
+    // SAFETY: rows the block's entity slab owns (see `entity_slab`).
+    let dst = unsafe { rows.slice(s..s + 2 * g.row + LANES) };
+    for a in 0..3 {
+        let add = F8::select_pos(mine, force[c * 3 + a], F8::default());
+        (F8::load(dst, a * g.row) + add).store(dst, a * g.row);
+    }
     for (l, &p) in each.iter().enumerate() {
-        if p == EMPTY {
+        if p == EMPTY || p == base {
             continue;
         }
         for a in 0..3 {
             let s = g.state(usize::from(p), pencil, a) + at + l;
-            // SAFETY: a row the block's entity slab owns (see `entity_slab`).
+            // SAFETY: as above.
             let dst = unsafe { rows.slice(s..s + 1) };
             dst[0] += force[c * 3 + a].0[l];
         }
@@ -570,38 +617,58 @@ fn excess_of(ua: [F8; 3], ub: [F8; 3], axis: usize, four_e: F8) -> F8 {
     d[o2].mul_add(d[o2], d[o1].mul_add(d[o1], lead))
 }
 
-/// The force (interactions and ground) on corner `corner` of the entity at cell `cell`, computed
-/// alone with the same lane arithmetic as the pass (for the unions of a node that just split):
-/// `uv` are the `u` and `v` arrays, `planes` the slots' planes.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn corner_force(
-    g: &Grid,
-    uv: [&[f32]; 2],
-    planes: &[u8],
-    ground_gap: &[f32],
-    material: &Material,
-    ground: Option<&Ground>,
-    cell: [usize; 3],
-    corner: usize,
-) -> [f32; 3] {
-    let (js, km) = (cell[g.slow], cell[g.mid]);
+/// What [`node_forces`] reads: the state, and what the ground needs.
+#[derive(Debug)]
+pub(crate) struct State<'a> {
+    pub g: &'a Grid,
+    pub u: &'a [f32],
+    pub v: &'a [f32],
+    pub planes: &'a [u8],
+    pub ground_gap: &'a [f32],
+    pub material: Material,
+    pub ground: Option<Ground>,
+}
+
+dispatch! {
+    /// The force (interactions and ground) on each mass of `node`, by slot (zero for an empty
+    /// slot), with the lane arithmetic of pass 1: the node's 8 entities are the 8 lanes of one
+    /// block. For the unions of a node that just split.
+    fn node_forces(st: &State<'_>, node: [usize; 3], out: &mut [[f32; 3]; CORNERS]) => node_forces_body
+}
+
+#[inline(always)]
+fn node_forces_body(_: impl Isa, st: &State<'_>, node: [usize; 3], out: &mut [[f32; 3]; CORNERS]) {
+    let g = st.g;
     let mut u = [F8::default(); CORNERS * 3];
     let mut v = [F8::default(); CORNERS * 3];
-    let mut gap = [0.0f32; CORNERS];
-    for c in 0..CORNERS {
-        let pencil = g.corner_pencil(js, km, c);
-        gap[c] = ground_gap[pencil];
-        let i = cell[0] + usize::from(CORNER_OFFSETS[c][0]);
-        let p = planes[g.slot_row(pencil, 7 - c) + i];
-        debug_assert!(p != EMPTY && usize::from(p) < PLANES);
-        for a in 0..3 {
-            let s = g.state(usize::from(p), pencil, a) + i;
-            u[c * 3 + a] = F8::splat(uv[0][s]);
-            v[c * 3 + a] = F8::splat(uv[1][s]);
+    let mut gap = [F8::default(); CORNERS];
+    let at = g.pencil_of(node);
+    for slot in 0..CORNERS {
+        if st.planes[g.slot_row(at, slot) + node[0]] == EMPTY {
+            continue;
+        }
+        // The entity at cell node − 1 + offset(slot), present since its slot is not empty.
+        let off = CORNER_OFFSETS[slot];
+        let cell = [0, 1, 2].map(|a| node[a] + usize::from(off[a]) - 1);
+        for c in 0..CORNERS {
+            let pencil = g.corner_pencil(cell[g.slow], cell[g.mid], c);
+            let i = cell[0] + usize::from(CORNER_OFFSETS[c][0]);
+            gap[c].0[slot] = st.ground_gap[pencil];
+            let p = st.planes[g.slot_row(pencil, 7 - c) + i];
+            debug_assert!(p != EMPTY && usize::from(p) < PLANES);
+            for a in 0..3 {
+                let s = g.state(usize::from(p), pencil, a) + i;
+                u[c * 3 + a].0[slot] = st.u[s];
+                v[c * 3 + a].0[slot] = st.v[s];
+            }
         }
     }
-    let force = block_forces(&u, &v, material, ground, &gap);
-    [0, 1, 2].map(|a| force[corner * 3 + a].0[0])
+    let force = block_forces(&u, &v, &st.material, st.ground.as_ref(), &gap);
+    for (slot, o) in out.iter_mut().enumerate() {
+        for a in 0..3 {
+            o[a] = force[(7 - slot) * 3 + a].0[slot];
+        }
+    }
 }
 
 const _: () = assert!(DUP_SLOTS <= 16);

@@ -17,7 +17,8 @@ pub(crate) struct Integrate<'a> {
     pub f_hi: &'a [f32],
     /// `1/M` of each plane's union per node ([`Grid::inv_row`]), 0 where the plane is not in use.
     pub inv_mass: &'a [f32],
-    pub pencil_planes: &'a [u8],
+    /// Per node group (`pencil · groups + group`): the planes in use there.
+    pub group_planes: &'a [u8],
     /// Per node ([`Grid::node_row`]): its clamp, or NONE.
     pub clamp: &'a [u32],
     /// Per pencil: some node of it is clamped.
@@ -42,24 +43,23 @@ fn run_body(_: impl Isa, p: &Integrate<'_>, slabs: Range<usize>) {
     for ns in slabs {
         for km in 0..g.nmid {
             let pencil = ns * g.nmid + km;
-            let mut planes = p.pencil_planes[pencil];
-            while planes != 0 {
-                let pl = planes.trailing_zeros() as usize;
-                planes &= planes - 1;
-                let s0 = g.state(pl, pencil, 0);
-                let len = 2 * g.row + g.groups * LANES;
-                // SAFETY: the rows of node slab `ns`, which only this part integrates, and which
-                // nobody reads during pass 3.
-                let (u, v) = unsafe { (p.u.slice(s0..s0 + len), p.v.slice(s0..s0 + len)) };
-                let inv_row = g.inv_row(pl, pencil);
-                let clamped = p.pencil_clamped[pencil];
-                for grp in 0..g.groups {
-                    let i0 = grp * LANES;
-                    let inv = F8::load(p.inv_mass, inv_row + i0);
+            let clamped = p.pencil_clamped[pencil];
+            for grp in 0..g.groups {
+                let i0 = grp * LANES;
+                let mut planes = p.group_planes[pencil * g.groups + grp];
+                while planes != 0 {
+                    let pl = planes.trailing_zeros() as usize;
+                    planes &= planes - 1;
+                    let s0 = g.state(pl, pencil, 0) + i0;
+                    let len = 2 * g.row + LANES;
+                    // SAFETY: the rows of node slab `ns`, which only this part integrates, and
+                    // which nobody reads during pass 3.
+                    let (u, v) = unsafe { (p.u.slice(s0..s0 + len), p.v.slice(s0..s0 + len)) };
+                    let inv = F8::load(p.inv_mass, g.inv_row(pl, pencil) + i0);
                     let mut un = [F8::default(); 3];
                     let mut vn = [F8::default(); 3];
                     for a in 0..3 {
-                        let s = a * g.row + i0;
+                        let s = a * g.row;
                         let f = F8::load(p.f_lo, s0 + s) + F8::load(p.f_hi, s0 + s);
                         let acc = F8::select_pos(inv, f.mul_add(inv, gravity[a]), zero);
                         vn[a] = acc.mul_add(dt2, F8::load(v, s));
@@ -74,14 +74,14 @@ fn run_body(_: impl Isa, p: &Integrate<'_>, slabs: Range<usize>) {
                             }
                             let d = p.clamp_disp[c as usize];
                             for a in 0..3 {
-                                let s = a * g.row + i0 + l;
+                                let s = a * g.row + l;
                                 vn[a].0[l] = d[a] - u[s];
                                 un[a].0[l] = d[a];
                             }
                         }
                     }
                     for a in 0..3 {
-                        let s = a * g.row + i0;
+                        let s = a * g.row;
                         un[a].store(u, s);
                         vn[a].store(v, s);
                     }
