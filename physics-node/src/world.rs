@@ -1,7 +1,6 @@
 //! The simulation state and the step: forces, union integration, sensors, splits.
 
 use crate::kernel::forces::{self, Forces, Part};
-use crate::kernel::integrate::{self, Integrate};
 use crate::kernel::{DUP_SLOTS, EMPTY, GUARD, Grid, Ground, LANES, Material, PLANES, Shared};
 use crate::model::{FACE_PLUS, NONE, Structure, node_components};
 use crate::params::{PhysicsParameters, dot, sub};
@@ -10,7 +9,6 @@ use common::ids::{EntityId, MassId, UnionId};
 use common::lattice::{CORNER_OFFSETS, CORNERS};
 use common::payload::{CONTRACT_VERSION, ModelHeader, ModelMass, Position, SplitEvent};
 use std::mem::MaybeUninit;
-use std::ops::Range;
 use std::sync::Mutex;
 
 /// Why a [`World`] cannot be built from some parameters.
@@ -142,9 +140,9 @@ pub struct World {
     u: Vec<f32>,
     /// Per union: displacement over the last step, `x[n] − x[n−1]`, metres.
     v: Vec<f32>,
-    /// Per union: the force rows pass 1 adds into (see `kernel`), newtons.
-    f_lo: Vec<f32>,
-    f_hi: Vec<f32>,
+    /// `u` and `v` of the next step, written by the pass (then swapped with `u`, `v`).
+    u_next: Vec<f32>,
+    v_next: Vec<f32>,
     /// Per node and plane: `1/M` of the union there, 0 if none.
     inv_mass: Vec<f32>,
     /// Per node and slot: the plane of the slot's union, or EMPTY.
@@ -187,10 +185,8 @@ pub struct World {
     /// Every lane read alone (see [`World::set_union_shortcuts`]).
     lane_by_lane: bool,
     pool: Pool,
-    /// Per part: its slabs, and what its pass 1 found.
+    /// Per part: its slabs, force rings, and what its pass found.
     parts: Vec<Mutex<Part>>,
-    /// Per part: the node slabs it integrates.
-    node_slabs: Vec<Range<usize>>,
     /// This step's tripped nodes of every part: (structure node, node key, duplet slots).
     trips: Vec<(u32, u32, u16)>,
     rest: Vec<[f64; 3]>,
@@ -528,8 +524,8 @@ impl World {
             masses,
             u: huge_vec(len, 0.0),
             v: huge_vec(len, 0.0),
-            f_lo: huge_vec(len, 0.0),
-            f_hi: huge_vec(len, 0.0),
+            u_next: huge_vec(len, 0.0),
+            v_next: huge_vec(len, 0.0),
             inv_mass: huge_vec(g.inv_len(), 0.0),
             planes: vec![EMPTY; g.slot_len()],
             pencil_planes: vec![0; g.pencils()],
@@ -554,7 +550,6 @@ impl World {
             lane_by_lane: false,
             pool: Pool::new(1),
             parts: Vec::new(),
-            node_slabs: Vec::new(),
             trips: Vec::with_capacity(nodes),
             mass: vec![p.material.mass; masses],
             slot_label: vec![0; masses],
@@ -653,15 +648,14 @@ impl World {
         self.pool = Pool::new(parts);
         let parts = self.pool.parts();
         let split = |n: usize, p: usize| p * n / parts..(p + 1) * n / parts;
-        let cells = self.g.cells[self.g.slow];
-        self.node_slabs = (0..parts).map(|p| split(self.g.nslow, p)).collect();
         self.parts = (0..parts)
             .map(|p| {
                 let node_slabs = split(self.g.nslow, p);
                 let nodes = node_slabs.len() * self.g.nmid * self.g.groups * LANES;
                 Mutex::new(Part {
-                    entity_slabs: split(cells, p),
                     node_slabs,
+                    lo: vec![0.0; self.g.ring_len()],
+                    hi: vec![0.0; self.g.ring_len()],
                     trips: Vec::with_capacity(nodes),
                     paths: [0; 2],
                 })
@@ -670,10 +664,10 @@ impl World {
     }
 
     /// The bytes one step reads or writes in the engine's arrays, each counted once (what crosses
-    /// the memory bus when nothing stays in cache between the passes): per node group and plane
-    /// in use, `u`, `v` read and the force rows written by pass 1, and the force rows read and `u`,
-    /// `v`, `1/M` read and written by pass 3; per pencil the plane bytes, thresholds and node
-    /// masks; the cells; and the published positions. For the benchmark's GB/s.
+    /// the memory bus when nothing stays in cache): per node group and plane in use, `u`, `v` of
+    /// step n read, of step n + 1 written, and `1/M` read; per pencil the plane bytes, thresholds
+    /// and node masks; the cells; and the published positions. (The force rings stay in cache.)
+    /// For the benchmark's GB/s.
     #[doc(hidden)]
     pub fn bytes_per_step(&self) -> u64 {
         let g = &self.g;
@@ -684,9 +678,7 @@ impl World {
             .iter()
             .map(|p| u64::from(p.count_ones()))
             .sum();
-        // Per node group and plane: pass 1 reads u, v (3 rows each) and writes f_lo, f_hi; pass
-        // 3 reads f_lo, f_hi, reads and writes u, v, reads 1/M.
-        let per_plane = (2 * 3 + 2 * 3 + 2 * 3 + 2 * 2 * 3 + 1) * LANES as u64 * f;
+        let per_plane = (2 * 3 + 2 * 3 + 1) * LANES as u64 * f;
         let per_pencil = (PLANES as u64 + 1) * row + DUP_SLOTS as u64 * row * f;
         let cells = (g.cell_len() * std::mem::size_of::<u32>()) as u64;
         let published = (self.masses * std::mem::size_of::<Position>()) as u64;
@@ -772,6 +764,14 @@ impl World {
                 g: &self.g,
                 u: &self.u,
                 v: &self.v,
+                u_next: Shared::new(&mut self.u_next),
+                v_next: Shared::new(&mut self.v_next),
+                inv_mass: &self.inv_mass,
+                clamp: &self.node_clamp,
+                pencil_clamped: &self.pencil_clamped,
+                clamp_disp: &self.clamp_disp,
+                gravity: self.gravity.map(|g| g as f32),
+                dt2: self.dt2,
                 planes: &self.planes,
                 pencil_planes: &self.pencil_planes,
                 node_planes: &self.node_planes,
@@ -783,8 +783,6 @@ impl World {
                 ground_gap: &self.ground_gap,
                 material: self.material,
                 ground: self.ground,
-                f_lo: Shared::new(&mut self.f_lo),
-                f_hi: Shared::new(&mut self.f_hi),
                 out,
                 lane_by_lane: self.lane_by_lane,
             };
@@ -794,7 +792,8 @@ impl World {
                 forces::run(&pass, &mut part);
             });
         }
-        // Splits in node order, whatever the thread count (no allocation: sorts in place).
+        // Splits in node order, whatever the thread count (no allocation: sorts in place). Each
+        // split node's unions are moved again, each with its own force.
         self.trips.clear();
         for part in &self.parts {
             let part = part.lock().unwrap_or_else(|p| p.into_inner());
@@ -812,25 +811,8 @@ impl World {
             }
             self.split_node(n as usize, true);
         }
-        {
-            let pass = Integrate {
-                g: &self.g,
-                u: Shared::new(&mut self.u),
-                v: Shared::new(&mut self.v),
-                f_lo: &self.f_lo,
-                f_hi: &self.f_hi,
-                inv_mass: &self.inv_mass,
-                group_planes: &self.group_planes,
-                clamp: &self.node_clamp,
-                pencil_clamped: &self.pencil_clamped,
-                clamp_disp: &self.clamp_disp,
-                gravity: self.gravity.map(|g| g as f32),
-                dt2: self.dt2,
-            };
-            let slabs = &self.node_slabs;
-            self.pool
-                .run(&|part| integrate::run(&pass, slabs[part].clone()));
-        }
+        std::mem::swap(&mut self.u, &mut self.u_next);
+        std::mem::swap(&mut self.v, &mut self.v_next);
         self.counters.step += 1;
         &self.events
     }
@@ -857,8 +839,8 @@ impl World {
     }
 
     /// Re-forms node `n`'s unions from its active duplets: every new part takes the union's `u` and
-    /// `v`, and one event per union that split is emitted. With `forces`, inside a step (between
-    /// its passes), the force rows of the node's unions are recomputed from its masses' forces.
+    /// `v`, and one event per union that split is emitted. With `forces`, inside a step (after its
+    /// pass), the node's unions are moved to step n + 1 again, each with its own force.
     fn split_node(&mut self, n: usize, forces: bool) {
         let s0 = self.s.node_start[n] as usize;
         let s1 = self.s.node_start[n + 1] as usize;
@@ -873,20 +855,9 @@ impl World {
             old_plane[i] = self.planes[self.g.slot_row(pencil, slot) + x];
         }
         let old_count = old[..k].iter().map(|&l| l as usize + 1).max().unwrap_or(0);
-        let group = pencil * self.g.groups + x / LANES;
-        let planes_before = self.group_planes[group];
         let new_count = self.relabel(n);
         if new_count == old_count {
             return;
-        }
-        // Planes new to the node group: their force rows were not zeroed by this step's pass.
-        let fresh = self.group_planes[group] & !planes_before;
-        for pl in (0..PLANES).filter(|pl| fresh & (1 << pl) != 0) {
-            for a in 0..3 {
-                let s = self.g.state(pl, pencil, a) + x / LANES * LANES;
-                self.f_lo[s..s + LANES].fill(0.0);
-                self.f_hi[s..s + LANES].fill(0.0);
-            }
         }
         // Every new union takes the state of the union it came from (its plane is free: see
         // `relabel`).
@@ -903,7 +874,7 @@ impl World {
             }
         }
         if forces {
-            self.union_forces(n);
+            self.reintegrate(n);
         }
         self.counters.unions += (new_count - old_count) as u64;
         // Events are dated with the state the sensors read.
@@ -939,9 +910,10 @@ impl World {
         }
     }
 
-    /// The force rows of node `n`'s unions from its masses' own forces at the current state,
-    /// summed in ascending slot order (pass 1 summed them per union before the split).
-    fn union_forces(&mut self, n: usize) {
+    /// Moves node `n`'s unions from step n (`u`, `v`) to step n + 1 (`u_next`, `v_next`), each with
+    /// the force of its own masses at step n (summed in ascending slot order), with the pass's
+    /// arithmetic: after a split, the pass moved the unions as they were before it.
+    fn reintegrate(&mut self, n: usize) {
         let s0 = self.s.node_start[n] as usize;
         let s1 = self.s.node_start[n + 1] as usize;
         let key = self.node_key[n] as usize;
@@ -969,21 +941,23 @@ impl World {
                 sum[pl][a] += mass_force[slot][a];
             }
         }
-        // Into the rows a pass will zero again: f_lo unless the node is on the last slab.
-        let last = pencil / self.g.nmid == self.g.cells[self.g.slow];
+        let clamp = self.node_clamp[key];
         for (pl, f) in sum.iter().enumerate() {
-            if self.inv_mass[self.g.inv_row(pl, pencil) + x] <= 0.0 {
+            let inv = self.inv_mass[self.g.inv_row(pl, pencil) + x];
+            if inv <= 0.0 {
                 continue;
             }
             for a in 0..3 {
                 let s = self.g.state(pl, pencil, a) + x;
-                let (into, zero) = if last {
-                    (&mut self.f_hi, &mut self.f_lo)
-                } else {
-                    (&mut self.f_lo, &mut self.f_hi)
-                };
-                into[s] = f[a];
-                zero[s] = 0.0;
+                let (u, v) = (self.u[s], self.v[s]);
+                let acc = f[a].mul_add(inv, self.gravity[a] as f32);
+                let (mut u1, mut v1) = crate::lanes::verlet(u, v, acc, self.dt2);
+                if clamp != NONE {
+                    let d = self.clamp_disp[clamp as usize][a];
+                    (u1, v1) = (d, d - u);
+                }
+                self.u_next[s] = u1;
+                self.v_next[s] = v1;
             }
         }
     }

@@ -1,5 +1,5 @@
-//! Pass 1 of the step: interaction and ground forces into the unions' force rows, the published
-//! positions, and the sensors (see the [module docs](super)).
+//! The step's pass: per slab, interaction and ground forces into the unions' force rows, the
+//! published positions, the sensors, and the integration (see the [module docs](super)).
 
 use super::{
     DUP_SLOTS, EMPTY, GUARD, Grid, Ground, Isa, LANES, Material, PLANES, Shared, dispatch,
@@ -14,13 +14,27 @@ use std::ops::Range;
 /// Corner × coordinate rows of one entity block.
 pub(crate) type Rows = [F8; CORNERS * 3];
 
-/// What pass 1 reads, and where it writes.
+/// What the pass reads, and where it writes.
 #[derive(Debug)]
 pub(crate) struct Forces<'a> {
     pub g: &'a Grid,
-    /// Displacements from rest `u` and last-step displacements `v` of every union ([`Grid::state`]).
+    /// Displacements from rest `u` and last-step displacements `v` of every union at step n
+    /// ([`Grid::state`]), read only.
     pub u: &'a [f32],
     pub v: &'a [f32],
+    /// The same at step n + 1, written: each part writes its own node slabs.
+    pub u_next: Shared<f32>,
+    pub v_next: Shared<f32>,
+    /// `1/M` of each plane's union per node ([`Grid::inv_row`]), 0 where the plane is not in use.
+    pub inv_mass: &'a [f32],
+    /// Per node ([`Grid::node_row`]): its clamp, or NONE.
+    pub clamp: &'a [u32],
+    /// Per pencil: some node of it is clamped.
+    pub pencil_clamped: &'a [bool],
+    /// Per clamp: the displacement from rest at step n+1.
+    pub clamp_disp: &'a [[f32; 3]],
+    pub gravity: [f32; 3],
+    pub dt2: f32,
     /// Plane of every slot's union, or [`EMPTY`] ([`Grid::slot_row`]).
     pub planes: &'a [u8],
     /// Per pencil: the planes in use at some node of it (bit mask).
@@ -43,23 +57,27 @@ pub(crate) struct Forces<'a> {
     pub ground_gap: &'a [f32],
     pub material: Material,
     pub ground: Option<Ground>,
-    /// Force rows that entity slab `j` adds into: `f_lo` of node slab `j`, `f_hi` of node slab
-    /// `j + 1`.
-    pub f_lo: Shared<f32>,
-    pub f_hi: Shared<f32>,
     /// Where the positions of step n go (every mass's), if anywhere.
     pub out: Option<Shared<MaybeUninit<Position>>>,
     /// Read every lane alone (the general path), for tests: the same bits.
     pub lane_by_lane: bool,
 }
 
-/// A part's share of pass 1, and what it found.
+/// A part's share of the pass, its force rings, and what it found.
+///
+/// A part owns node slabs `a..b`: it reads their sensors and integrates them. It computes entity
+/// slabs `a − 1..b` (the first again, without publishing it: the part before computes it too),
+/// since node slab `j` needs the forces of entity slabs `j − 1` and `j`. Entity slab `j` adds into
+/// the `lo` ring rows of node slab `j` and the `hi` rows of node slab `j + 1` (ring slot = slab
+/// mod 2), and a union's force is `lo + hi`: summed in one order whatever the thread count, and
+/// kept in cache between the slab that makes it and the slab that uses it.
 #[derive(Debug, Default)]
 pub(crate) struct Part {
-    /// Entity slabs whose forces (and published positions) it computes.
-    pub entity_slabs: Range<usize>,
-    /// Node slabs whose sensors it reads.
+    /// Node slabs it owns.
     pub node_slabs: Range<usize>,
+    /// Force rings ([`Grid::ring`]).
+    pub lo: Vec<f32>,
+    pub hi: Vec<f32>,
     /// Node keys whose sensors tripped, with the tripped duplet slots, in node-key order.
     pub trips: Vec<(u32, u16)>,
     /// Corner rows read as one vector, and lane by lane (for tests and profiling).
@@ -219,40 +237,137 @@ dispatch! {
 #[inline(always)]
 fn run_body(isa: impl Isa, f: &Forces<'_>, part: &mut Part) {
     part.trips.clear();
-    let mut paths = part.paths;
-    for js in part.entity_slabs.clone() {
-        entity_slab(isa, f, js, &mut paths);
+    let Part {
+        node_slabs,
+        lo,
+        hi,
+        trips,
+        paths,
+    } = part;
+    let (a, b) = (node_slabs.start, node_slabs.end);
+    if a == b {
+        return;
     }
-    for ns in part.node_slabs.clone() {
-        sensors(f, ns, &mut part.trips, &mut paths);
+    let cells = f.g.cells[f.g.slow];
+    if a == 0 {
+        // Node slab 0 has no entity slab below it.
+        zero_ring(f, hi, 0, 0);
     }
-    part.paths = paths;
+    for j in a.saturating_sub(1)..b {
+        if j < cells {
+            entity_slab(isa, f, j, j >= a, lo, hi, paths);
+        } else {
+            // The last node slab has no entity slab above it.
+            zero_ring(f, lo, j % 2, j);
+        }
+        if j >= a {
+            sensors(f, j, trips, paths);
+            integrate(f, j, lo, hi);
+        }
+    }
 }
 
-/// Zeroes the force rows entity slab `js` owns, then adds its entities' forces into them and
-/// publishes their positions.
+/// Zeroes ring slot `r` of `ring` for the planes node slab `slab` uses.
 #[inline(always)]
-fn entity_slab(isa: impl Isa, f: &Forces<'_>, js: usize, paths: &mut [u64; 2]) {
+fn zero_ring(f: &Forces<'_>, ring: &mut [f32], r: usize, slab: usize) {
     let g = f.g;
     for km in 0..g.nmid {
-        for (rows, ns) in [(&f.f_lo, js), (&f.f_hi, js + 1)] {
-            let pencil = ns * g.nmid + km;
-            for grp in 0..g.groups {
-                let mut planes = f.group_planes[pencil * g.groups + grp];
-                while planes != 0 {
-                    let p = planes.trailing_zeros() as usize;
-                    planes &= planes - 1;
-                    let s = g.state(p, pencil, 0) + grp * LANES;
-                    // SAFETY: node slab `ns` of the f_lo (ns = js) or f_hi (ns = js + 1) rows
-                    // belongs to entity slab js alone, which only this part computes.
-                    let rows = unsafe { rows.slice(s..s + 2 * g.row + LANES) };
-                    for a in 0..3 {
-                        F8::default().store(rows, a * g.row);
-                    }
+        let pencil = slab * g.nmid + km;
+        for grp in 0..g.groups {
+            let mut planes = f.group_planes[pencil * g.groups + grp];
+            while planes != 0 {
+                let p = planes.trailing_zeros() as usize;
+                planes &= planes - 1;
+                let s = g.ring(r, p, km, 0) + grp * LANES;
+                for a in 0..3 {
+                    F8::default().store(ring, s + a * g.row);
                 }
             }
         }
     }
+}
+
+/// Moves every union of node slab `ns` in use: `a = F/M + g`, `v += a·Δt²`, `u += v`, from step n
+/// into the step n + 1 arrays; clamped nodes go to the clamp's position.
+#[inline(always)]
+fn integrate(f: &Forces<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
+    let g = f.g;
+    let dt2 = F8::splat(f.dt2);
+    let zero = F8::default();
+    let gravity = [
+        F8::splat(f.gravity[0]),
+        F8::splat(f.gravity[1]),
+        F8::splat(f.gravity[2]),
+    ];
+    let r = ns % 2;
+    for km in 0..g.nmid {
+        let pencil = ns * g.nmid + km;
+        let clamped = f.pencil_clamped[pencil];
+        for grp in 0..g.groups {
+            let i0 = grp * LANES;
+            let mut planes = f.group_planes[pencil * g.groups + grp];
+            while planes != 0 {
+                let pl = planes.trailing_zeros() as usize;
+                planes &= planes - 1;
+                let s0 = g.state(pl, pencil, 0) + i0;
+                let len = 2 * g.row + LANES;
+                // SAFETY: rows of node slab `ns`, which only this part integrates, and which
+                // nobody reads during the pass (the step n arrays are separate).
+                let (un_rows, vn_rows) =
+                    unsafe { (f.u_next.slice(s0..s0 + len), f.v_next.slice(s0..s0 + len)) };
+                let inv = F8::load(f.inv_mass, g.inv_row(pl, pencil) + i0);
+                let u = F8::load3(f.u, s0, g.row);
+                let v = F8::load3(f.v, s0, g.row);
+                let fr = g.ring(r, pl, km, 0) + i0;
+                let flo = F8::load3(lo, fr, g.row);
+                let fhi = F8::load3(hi, fr, g.row);
+                let mut un = [F8::default(); 3];
+                let mut vn = [F8::default(); 3];
+                for a in 0..3 {
+                    let force = flo[a] + fhi[a];
+                    let acc = F8::select_pos(inv, force.mul_add(inv, gravity[a]), zero);
+                    vn[a] = acc.mul_add(dt2, v[a]);
+                    un[a] = u[a] + vn[a];
+                }
+                if clamped {
+                    let node = g.node_row(pencil) + i0;
+                    for l in 0..LANES {
+                        let c = f.clamp[node + l];
+                        if c == NONE || inv.0[l] <= 0.0 {
+                            continue;
+                        }
+                        let d = f.clamp_disp[c as usize];
+                        for a in 0..3 {
+                            vn[a].0[l] = d[a] - u[a].0[l];
+                            un[a].0[l] = d[a];
+                        }
+                    }
+                }
+                for a in 0..3 {
+                    un[a].store(un_rows, a * g.row);
+                    vn[a].store(vn_rows, a * g.row);
+                }
+            }
+        }
+    }
+}
+
+/// Zeroes the ring rows entity slab `js` adds into (`lo` of node slab `js`, `hi` of node slab
+/// `js + 1`), then adds its entities' forces into them, and publishes their positions if
+/// `publish`.
+#[inline(always)]
+fn entity_slab(
+    isa: impl Isa,
+    f: &Forces<'_>,
+    js: usize,
+    publish_slab: bool,
+    lo: &mut [f32],
+    hi: &mut [f32],
+    paths: &mut [u64; 2],
+) {
+    let g = f.g;
+    zero_ring(f, lo, js % 2, js);
+    zero_ring(f, hi, (js + 1) % 2, js + 1);
     let gr = f.ground.as_ref();
     for km in 0..g.cells[g.mid] {
         let mut cp = [0usize; CORNERS];
@@ -272,6 +387,7 @@ fn entity_slab(isa: impl Isa, f: &Forces<'_>, js: usize, paths: &mut [u64; 2]) {
             // Per corner: the index of its x row where its 8 lanes are in one plane; else (bit c
             // of `mixed`) its lanes' plane bytes, read lane by lane.
             let mut base = [0usize; CORNERS];
+            let mut plane = [0usize; CORNERS];
             let mut each = [[EMPTY; LANES]; CORNERS];
             let mut mixed = 0u8;
             for c in 0..CORNERS {
@@ -283,7 +399,10 @@ fn entity_slab(isa: impl Isa, f: &Forces<'_>, js: usize, paths: &mut [u64; 2]) {
                     f.lanes(g.slot_row(cp[c], 7 - c) + x, paths)
                 };
                 match lanes {
-                    Lanes::One(p) => base[c] = g.state(p, cp[c], 0) + x,
+                    Lanes::One(p) => {
+                        plane[c] = p;
+                        base[c] = g.state(p, cp[c], 0) + x;
+                    }
                     Lanes::Each(bytes) => {
                         each[c] = bytes;
                         mixed |= 1 << c;
@@ -322,22 +441,24 @@ fn entity_slab(isa: impl Isa, f: &Forces<'_>, js: usize, paths: &mut [u64; 2]) {
             }
             // In corner order, whichever way each is added: the same sums either way.
             for c in 0..CORNERS {
-                let rows = if CORNER_OFFSETS[c][g.slow] == 0 {
-                    &f.f_lo
+                let (ring, r) = if CORNER_OFFSETS[c][g.slow] == 0 {
+                    (&mut *lo, js % 2)
                 } else {
-                    &f.f_hi
+                    (&mut *hi, (js + 1) % 2)
                 };
+                let x = i0 + usize::from(CORNER_OFFSETS[c][0]);
+                let km_node = cp[c] % g.nmid;
                 if mixed & (1 << c) == 0 {
-                    // SAFETY: rows this entity slab owns (see above).
-                    let dst = unsafe { rows.slice(base[c]..base[c] + 2 * g.row + LANES) };
+                    let at = g.ring(r, plane[c], km_node, 0) + x;
                     for a in 0..3 {
-                        (F8::load(dst, a * g.row) + force[c * 3 + a]).store(dst, a * g.row);
+                        let s = at + a * g.row;
+                        (F8::load(ring, s) + force[c * 3 + a]).store(ring, s);
                     }
                 } else {
-                    scatter(f, &force, &each[c], c, cp[c], i0);
+                    scatter(ring, g, r, km_node, &force, &each[c], c, x);
                 }
             }
-            if let Some(out) = f.out.as_ref() {
+            if let (true, Some(out)) = (publish_slab, f.out.as_ref()) {
                 publish(isa, f, out, &u, &cp, cells + i0, i0);
             }
         }
@@ -365,16 +486,22 @@ fn gather(
     }
 }
 
-/// Adds the forces of corner `c` of a block into its lanes' unions' rows (planes `each`): one
-/// vector into the plane of the first real lane, with the other lanes' forces masked to +0 (an
-/// accumulator that starts at +0 is never −0, so adding +0 changes no bit), then the lanes of other
-/// planes alone.
+/// Adds the forces of corner `c` of a block into its lanes' unions' rows (planes `each`) of ring
+/// slot `r`, mid coordinate `km`, from node `x`: one vector into the plane of the first real lane,
+/// with the other lanes' forces masked to +0 (an accumulator that starts at +0 is never −0, so
+/// adding +0 changes no bit), then the lanes of other planes alone.
 #[inline(always)]
-fn scatter(f: &Forces<'_>, force: &Rows, each: &[u8; LANES], c: usize, pencil: usize, i0: usize) {
-    let g = f.g;
-    let o = CORNER_OFFSETS[c];
-    let rows = if o[g.slow] == 0 { &f.f_lo } else { &f.f_hi };
-    let at = i0 + usize::from(o[0]);
+#[allow(clippy::too_many_arguments)]
+fn scatter(
+    ring: &mut [f32],
+    g: &Grid,
+    r: usize,
+    km: usize,
+    force: &Rows,
+    each: &[u8; LANES],
+    c: usize,
+    x: usize,
+) {
     let mut base = EMPTY;
     for &p in each {
         if base == EMPTY {
@@ -390,22 +517,18 @@ fn scatter(f: &Forces<'_>, force: &Rows, each: &[u8; LANES], c: usize, pencil: u
             mine.0[l] = 1.0;
         }
     }
-    let s = g.state(usize::from(base), pencil, 0) + at;
-    // SAFETY: rows the block's entity slab owns (see `entity_slab`).
-    let dst = unsafe { rows.slice(s..s + 2 * g.row + LANES) };
+    let at = g.ring(r, usize::from(base), km, 0) + x;
     for a in 0..3 {
         let add = F8::select_pos(mine, force[c * 3 + a], F8::default());
-        (F8::load(dst, a * g.row) + add).store(dst, a * g.row);
+        let s = at + a * g.row;
+        (F8::load(ring, s) + add).store(ring, s);
     }
     for (l, &p) in each.iter().enumerate() {
         if p == EMPTY || p == base {
             continue;
         }
         for a in 0..3 {
-            let s = g.state(usize::from(p), pencil, a) + at + l;
-            // SAFETY: as above.
-            let dst = unsafe { rows.slice(s..s + 1) };
-            dst[0] += force[c * 3 + a].0[l];
+            ring[g.ring(r, usize::from(p), km, a) + x + l] += force[c * 3 + a].0[l];
         }
     }
 }

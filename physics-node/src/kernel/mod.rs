@@ -39,7 +39,6 @@
 //! inactive duplets (threshold +∞) are skipped 8 at a time.
 
 pub(crate) mod forces;
-pub(crate) mod integrate;
 
 use common::lattice::CORNER_OFFSETS;
 use std::ops::Range;
@@ -124,6 +123,18 @@ impl Grid {
     /// Length of a state (or force) array.
     pub(crate) fn state_len(&self) -> usize {
         PLANES * self.pencils() * 3 * self.row
+    }
+
+    /// Index of node 0 of a force row in a part's ring ([`forces::Part`]): ring slot `r` (0 or 1),
+    /// `plane`, mid coordinate `km` (a slab's pencil), `axis`.
+    #[inline(always)]
+    pub(crate) fn ring(&self, r: usize, plane: usize, km: usize, axis: usize) -> usize {
+        (((r * PLANES + plane) * self.nmid + km) * 3 + axis) * self.row + GUARD
+    }
+
+    /// Length of a force ring: two slabs of every plane.
+    pub(crate) fn ring_len(&self) -> usize {
+        2 * PLANES * self.nmid * 3 * self.row
     }
 
     /// Index of node 0 of the plane bytes of `slot` along `pencil`.
