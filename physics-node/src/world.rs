@@ -593,7 +593,7 @@ impl World {
             }
             let (pencil, i) = w.g.key_node(key);
             for pl in 0..PLANES {
-                if w.inv_mass[w.g.inv_row(pl, pencil) + i] > 0.0 {
+                if w.inv_mass[w.g.inv_at(pl, pencil, i)] > 0.0 {
                     for a in 0..3 {
                         w.v[w.g.state(pl, pencil, a) + i] = step[a];
                     }
@@ -718,7 +718,7 @@ impl World {
         let key = self.node_key[n] as usize;
         let (pencil, x) = self.g.key_node(key);
         for pl in 0..PLANES {
-            self.inv_mass[self.g.inv_row(pl, pencil) + x] = 0.0;
+            self.inv_mass[self.g.inv_at(pl, pencil, x)] = 0.0;
         }
         self.node_planes[key] = 0;
         for (i, si) in (s0..s1).enumerate() {
@@ -726,7 +726,7 @@ impl World {
             let l = labels[i] as usize;
             self.union_of[m as usize] = UnionId(first[l]);
             self.planes[self.g.slot_row(pencil, slot_of(m)) + x] = plane[l];
-            self.inv_mass[self.g.inv_row(usize::from(plane[l]), pencil) + x] =
+            self.inv_mass[self.g.inv_at(usize::from(plane[l]), pencil, x)] =
                 self.inv_count[size[l]];
             self.pencil_planes[pencil] |= 1 << plane[l];
             self.node_planes[key] |= 1 << plane[l];
@@ -943,7 +943,7 @@ impl World {
         }
         let clamp = self.node_clamp[key];
         for (pl, f) in sum.iter().enumerate() {
-            let inv = self.inv_mass[self.g.inv_row(pl, pencil) + x];
+            let inv = self.inv_mass[self.g.inv_at(pl, pencil, x)];
             if inv <= 0.0 {
                 continue;
             }

@@ -25,7 +25,7 @@ pub(crate) struct Forces<'a> {
     /// The same at step n + 1, written: each part writes its own node slabs.
     pub u_next: Shared<f32>,
     pub v_next: Shared<f32>,
-    /// `1/M` of each plane's union per node ([`Grid::inv_row`]), 0 where the plane is not in use.
+    /// `1/M` of each plane's union per node ([`Grid::inv_at`]), 0 where the plane is not in use.
     pub inv_mass: &'a [f32],
     /// Per node ([`Grid::node_row`]): its clamp, or NONE.
     pub clamp: &'a [u32],
@@ -315,7 +315,7 @@ fn integrate(f: &Forces<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
                 // nobody reads during the pass (the step n arrays are separate).
                 let (un_rows, vn_rows) =
                     unsafe { (f.u_next.slice(s0..s0 + len), f.v_next.slice(s0..s0 + len)) };
-                let inv = F8::load(f.inv_mass, g.inv_row(pl, pencil) + i0);
+                let inv = F8::load(f.inv_mass, g.inv_at(pl, pencil, i0));
                 let u = F8::load3(f.u, s0, g.row);
                 let v = F8::load3(f.v, s0, g.row);
                 let fr = g.ring(r, pl, km, 0) + i0;
@@ -377,6 +377,22 @@ fn entity_slab(
             gap[c] = F8::splat(f.ground_gap[cp[c]]);
         }
         let cells = g.cell_row(js, km);
+        // The state rows of the two node pencils the next entity pencil is the first to read
+        // (mid + 2), all planes in use there: the hardware prefetchers do not follow the dozens
+        // of rows a block reads.
+        if km + 1 < g.cells[g.mid] {
+            for os in 0..2 {
+                let pencil = (js + os) * g.nmid + km + 2;
+                let mut planes = f.pencil_planes[pencil];
+                while planes != 0 {
+                    let p = planes.trailing_zeros() as usize;
+                    planes &= planes - 1;
+                    let s = g.state(p, pencil, 0) - GUARD;
+                    prefetch(f.u, s, 3 * g.row);
+                    prefetch(f.v, s, 3 * g.row);
+                }
+            }
+        }
         // Where the 4 node pencils around are intact, every corner is in plane 0 (or a ghost's).
         let mut intact = !f.lane_by_lane;
         for c in 0..CORNERS {

@@ -159,15 +159,16 @@ impl Grid {
         self.pencils() * self.row
     }
 
-    /// Index of node 0 of the inverse-mass row `(plane, pencil)`.
+    /// Index of the inverse mass of `plane`'s union at node `x` of `pencil`: by node group, then
+    /// plane, then lane, so that the integration of a group reads its planes' values at once.
     #[inline(always)]
-    pub(crate) fn inv_row(&self, plane: usize, pencil: usize) -> usize {
-        (plane * self.pencils() + pencil) * self.row + GUARD
+    pub(crate) fn inv_at(&self, plane: usize, pencil: usize, x: usize) -> usize {
+        ((pencil * self.groups + x / LANES) * PLANES + plane) * LANES + x % LANES
     }
 
     /// Length of the inverse-mass array.
     pub(crate) fn inv_len(&self) -> usize {
-        PLANES * self.pencils() * self.row
+        self.pencils() * self.groups * PLANES * LANES
     }
 
     /// Index of node 0 of the threshold row of duplet slot `ds` along `pencil`.
