@@ -39,38 +39,49 @@
 //!
 //! # Numerics
 //!
-//! Störmer–Verlet central difference in f64, `x[n+1] = 2x[n] − x[n−1] + F·Δt²/M`, Δt = 1/1050 s by
-//! default. Velocity in the damping terms is `(x[n] − x[n−1])/Δt`. Parameters are refused unless
+//! Störmer–Verlet central difference, `x[n+1] = 2x[n] − x[n−1] + F·Δt²/M`, Δt = 1/1050 s by
+//! default, in velocity form: each union holds `u = x − rest` (its displacement from its node's
+//! rest position) and `v = x[n] − x[n−1]`, and a step is `v += (F/M + g)·Δt²`, `u += v`, all in
+//! f32. Velocity in the damping terms is `v/Δt`. Parameters are refused unless
 //! `Σk·Δt² + 2·Σz·Δt < 4m` for every mass (over its 3 edges, 1 diagonal and the ground contact);
 //! unions add up M, K and Z alike, so they keep the margin. That bound is the one of a mass against a
 //! fixed anchor; a network of coupled masses is only guaranteed stable with the interactions counted
 //! twice ([`StabilityReport::coupled_ratio`], Gershgorin), and between the two bounds it depends on
 //! the model (measured: the quick-start slab is stable at 0.95 of the per-mass bound, the tear sheet
-//! diverges above 0.7). The shipped scenarios meet the coupled bound; the node warns at start when
-//! a scenario does not, and stops with an error naming the step and mass if a run diverges.
+//! at 0.98 and diverging at 0.99). The shipped scenarios meet the coupled bound; the node warns at
+//! start when a scenario does not, and stops with an error naming the step and mass if a run
+//! diverges.
 //!
-//! A step from state `s` (positions `x[s]`, `x[s−1]`) to `s + 1` is one fused pass over the model
-//! (details in the `kernel` module): (1) per block of 8 entities (SIMD lanes), the 16 × 8 interactions
-//! and ground contacts at `x[s]` give the forces on their masses, and `x[s]` is written as f32 into the
-//! published sample; (2) per group of 8 lattice nodes, every sensor is read at `x[s]` (inactive
-//! duplets carry an infinite threshold), the unions whose duplets tripped split (one
-//! [`common::payload::SplitEvent`] per union that split, dated `s`, in node order), and the forces are
-//! summed per union, turned into the union's acceleration and integrated to `x[s+1]` for each of its
-//! masses (so a union moves as one mass and its masses hold bit-identical positions); clamped masses go
-//! to the clamp's position. A step allocates nothing, and its cost is bounded whatever has split:
-//! the same work, but for the union sums of node groups that are intact, shattered or crossed by a
-//! crack (at most two unions per node), which take shortcuts with the same bits (the benchmark's
-//! `mixed` state, where few groups can, shows the worst case).
+//! **What f32 costs.** Storing the displacement rather than the coordinate keeps the resolution
+//! of a position at that of its displacement (7.5 nm at 0.1 m, a millionth of a 1 cm edge), and an
+//! interaction's vector is formed as the difference of two displacements plus the exact rest
+//! vector, so strain is resolved to about 1e-6 against sensor thresholds of 1e-2; a sensor compares
+//! `|d|² − (2e)²` computed without cancellation. The analytic tests pin it: a two-mass spring and a
+//! mass on an entity's edge oscillate at their analytic periods to 0.1 % and 1 %; an intact union
+//! of 8 moves as one mass of the summed inertia to 2e-8 m per step of an f64 replay; momentum is
+//! bit-identical across a split and drifts by under 1e-6 of itself in the 100 steps after; the
+//! plain f64 loop ([`plain::PlainLoop`]) and the engine stay within 1e-6 m over 150 steps of a
+//! struck block, with the same unions. Positions are published as f32 anyway.
 //!
-//! State is f64, stored by lattice node and corner slot in rows along x (one row per pencil of
-//! nodes, slot and coordinate), so that both halves of the pass read whole vectors; the model's
-//! bounding box is stored, empty cells as ghosts. The pass is compiled three times, portable, AVX2
-//! (with FMA) and AVX-512F (chosen at run time); all do the same correctly rounded IEEE operations
-//! in the same order, fused multiply-adds included (the portable build uses `f64::mul_add`: the
-//! FMA instruction where the target has one, else the C library's `fma`, which must then be
-//! correctly rounded, as glibc's and musl's are), so all give the same bits for any finite state.
-//! [`interaction_force`], [`inv_sqrt`] and [`verlet`] are the scalar reference of the kernel's
-//! arithmetic, operation for operation.
+//! A step from state `s` to `s + 1` is one pass over the model by slabs (details in the `kernel`
+//! module): per block of 8 entities (SIMD lanes) the 16 × 8 interactions and ground contacts at
+//! `s` give the forces on their masses, added into their unions' force rows, and `x[s]` is written
+//! as f32 into the published sample; per group of 8 lattice nodes every sensor is read at `s`
+//! (inactive duplets carry an infinite threshold, and groups of them are skipped), and every union
+//! moves with its summed force to `s + 1` (clamped nodes go to the clamp's position). Then the
+//! unions whose duplets tripped split, in node order (one [`common::payload::SplitEvent`] per union
+//! that split, dated `s`): every part keeps the union's `u` and `v` and moves again with its own
+//! masses' force. A step allocates nothing.
+//!
+//! State is one displacement pair per Mass-union, in one of 8 *planes* of its node, so an intact
+//! model reads and writes one state per node and a fully split one eight: the cost follows the
+//! state, and its worst case is the fully split model (the paper's "fully stable" bound). The pass
+//! is written once over an `[f32; 8]` type with element-wise IEEE operations and compiled three
+//! times, portable, AVX2 + FMA and AVX-512F/VL (chosen at run time); all do the same correctly
+//! rounded operations in the same order, fused multiply-adds included (the portable build uses
+//! `f32::mul_add`: the FMA instruction where the target has one, else the C library's `fmaf`,
+//! which must then be correctly rounded, as glibc's and musl's are), so all give the same bits.
+//! [`interaction_force`] and [`verlet`] are the scalar reference of the kernel's arithmetic.
 //!
 //! # Conventions
 //!
@@ -79,8 +90,8 @@
 //! grid, empty voxels skipped. A union's id is its smallest mass id. Determinism: fixed iteration
 //! orders and the same IEEE operations on every SIMD level, so the same scenario gives bit-identical
 //! positions and split events whatever the machine load, the CPU's SIMD width and the thread count
-//! ([`World::set_threads`]: every phase is split into fixed parts whose results do not depend on the
-//! thread that computes them; tripped sensors are merged in node order).
+//! ([`World::set_threads`]: the pass is split into fixed parts of slabs whose results do not depend
+//! on the thread that computes them; tripped sensors are merged in node order).
 
 // Index loops over fixed-size corner/axis arrays mirror the maths better than iterator chains.
 #![allow(clippy::needless_range_loop)]

@@ -1,14 +1,13 @@
 //! A plain single-threaded loop over the engine's work: the benchmark's yardstick.
 //!
-//! The speed bar of the physics (300 steps/s at 70×70×10 on the 2-core machine) comes with a
-//! calibration: "a plain single-threaded loop over the same work reaches about 250". On a shared
-//! machine absolute steps/s move with the neighbours' load (±20–40 % here), so the benchmark also
-//! times this loop, alternating with the engine so that both see the same load, and reports the
-//! engine's speed as a ratio to it (`engine_over_plain`). Where a plain loop reaches 250, the bar
-//! is a ratio of 300 / 250 = 1.2; README says what this one reaches on the machine at hand.
+//! On a shared machine absolute steps/s move with the neighbours' load (±20–40 % here), so the
+//! physics' speed bars are set against this loop: the benchmark times it alternating with the
+//! engine, so that both see the same load, and reports the engine's speed as a ratio to it
+//! (`engine_over_plain`, per state). README says what it reaches on the machine at hand.
 //!
 //! The loop is what one writes first, with the same model, state and results as the [`World`] it is
-//! built from (to rounding: it uses the textbook formulas, a square root and a division per
+//! built from (to the rounding of the engine's f32 state and arithmetic, within 1e-6 m over 150
+//! steps of a struck block: it uses f64, the textbook formulas, a square root and a division per
 //! interaction, and no fused multiply-adds): positions and previous positions as `[f64; 3]` per
 //! mass id; every step (1) every position as f32 into the published sample, (2) every active
 //! duplet's sensor, splitting the unions of the nodes that tripped, (3) per entity its 16

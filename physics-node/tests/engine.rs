@@ -636,14 +636,15 @@ fn rows_read_as_vectors_give_the_bits_of_lanes_read_alone() {
 
 /// How far the engine's f32 state (displacements from rest, f32 interactions) may stray from the
 /// plain loop's f64 in 150 steps of a struck block (1.5 m/s, the masses moving up to 0.1 m):
-/// measured 2e-7 m, against a 1 cm edge. Halving the plain loop's damping moves it by 1e-5.
+/// measured 3e-7 m, against a 1 cm edge. The physics differing fails it: the plain loop's damping
+/// halved, by 1.4e-5 m at the first step; its stiffness 0.01 % higher, by step 17.
 const PLAIN_TOLERANCE: f32 = 1e-6;
 
 #[test]
 fn the_plain_loop_does_the_engines_work() {
     // The benchmark's yardstick (physics_node::plain) must do the same work as the engine, or
-    // the engine's speed relative to it means nothing: same positions (to the rounding of its
-    // textbook formulas) and the same splits, on a struck block that cracks during the run, from
+    // the engine's speed relative to it means nothing: same positions (to the engine's f32
+    // rounding, PLAIN_TOLERANCE) and the same splits, on a struck block that cracks during the run, from
     // an intact, a half-split and a fully split start.
     let p = struck_block([9, 6, 3]);
     type Cut = fn(usize) -> bool;

@@ -1,4 +1,4 @@
-//! The step's data layout and its vectorised passes.
+//! The step's data layout and its vectorised pass.
 //!
 //! # State: one per Mass-union, in planes
 //!
@@ -17,26 +17,35 @@
 //! [`Grid::state`]. Per node and slot, the plane of the slot's union is a byte ([`Grid::slot_row`]),
 //! so that a block of 8 entities reads the planes of its 8 lanes' corner `c` as 8 contiguous bytes:
 //! where they agree (almost everywhere, since cracks are thin) the block loads each coordinate as one
-//! vector, elsewhere lane by lane.
+//! vector, elsewhere one vector and the other lanes alone.
 //!
 //! # The step
 //!
-//! 1. [`forces`], parallel over *slabs* (all pencils of one slow coordinate): per block of 8
-//!    entities along x, the 16 interactions and ground contacts, added into the force rows of the
-//!    corners' unions; the positions of step `n` written on the way into the published sample;
-//!    then every sensor of the slab's nodes. Entity slab `j` adds into the `f_lo` rows of node
-//!    slab `j` and the `f_hi` rows of node slab `j + 1` only, so parts never share a row, and a
-//!    union's force `f_lo + f_hi` is summed in the same order whatever the thread count.
-//! 2. Serially, in node order: the tripped duplets are inactivated and their unions split; every
-//!    new part takes the union's `u` and `v` (exact continuity), and the forces of a split node's
-//!    unions are recomputed from its masses' own (the same lane arithmetic).
-//! 3. [`integrate`], parallel over node slabs: per plane in use, `a = F/M + g`, `v += a·Δt²`,
-//!    `u += v`; clamped nodes go to the clamp's position.
+//! One pass ([`forces::run`]), parallel over *slabs* (all pencils of one slow coordinate): each
+//! part owns a range of node slabs and walks the slabs in order. For entity slab `j`: per block
+//! of 8 entities along x, the 16 interactions and ground contacts, added into the force rows of
+//! the corners' unions in a small per-part ring (entity slab `j` adds into the `lo` rows of node
+//! slab `j` and the `hi` rows of node slab `j + 1`, so a union's force `lo + hi` is summed in one
+//! order whatever the thread count), and the positions of step `n` written on the way into the
+//! published sample (three 8 × 8 transposes per block). Then for node slab `j`: its sensors, read
+//! from the step `n` state, and its integration, `a = F/M + g`, `v += a·Δt²`, `u += v`, into the
+//! step `n + 1` arrays (the state is double-buffered, so the sensors of the next slab still see step
+//! `n`); clamped nodes go to the clamp's position. A part computes the entity slab before its first
+//! node slab too (it needs its `hi` rows; the part before computes and publishes it), so no part
+//! waits for another, and the force rows never leave the cache.
 //!
-//! Cells of the bounding box without an entity are *ghosts*: their slots are empty and their lanes'
-//! forces are dropped. The cost of a step follows the state: one plane where the model is intact,
-//! up to eight where it has shattered (the paper's "fully stable" bound), and the sensors of
-//! inactive duplets (threshold +∞) are skipped 8 at a time.
+//! Then, serially in node order, the tripped duplets are inactivated and their unions split: every
+//! new part takes the union's `u` and `v` (exact continuity), and the node's unions are moved
+//! again from step `n`, each with its own masses' forces (computed for the node's 8 entities as
+//! the 8 lanes of one block, with the pass's arithmetic).
+//!
+//! Cells of the bounding box without an entity are *ghosts*: their slots are empty, their lanes
+//! are read from their neighbours' plane and their forces dropped. The cost of a step follows the
+//! state: node groups (8 nodes along x) record the planes in use, so one plane is read, written
+//! and integrated where the model is intact, up to eight where it has shattered (the paper's
+//! "fully stable" bound); where a crack runs through a block, its corners read the lanes of other
+//! planes one by one; the sensors of a node group whose neighbours are intact compute one distance
+//! per axis for its four duplets, and groups of inactive duplets (threshold +∞) are skipped.
 
 pub(crate) mod forces;
 
