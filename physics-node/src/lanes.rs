@@ -120,16 +120,6 @@ impl F8 {
         any
     }
 
-    /// Whether every lane is +∞.
-    #[inline(always)]
-    pub(crate) fn all_infinite(self) -> bool {
-        let mut all = true;
-        for i in 0..LANES {
-            all &= self.0[i] == f32::INFINITY;
-        }
-        all
-    }
-
     /// `a` where `cond` is positive (greater than 0), else `b`.
     #[inline(always)]
     pub(crate) fn select_pos(cond: Self, a: Self, b: Self) -> Self {

@@ -156,6 +156,9 @@ pub struct World {
     /// Per node and duplet slot: `trip² − (2·edge)²` rounded up to f32; +∞ once inactive, or when
     /// there is no duplet.
     thr: Vec<f32>,
+    /// Per node group and duplet slot (`(pencil · groups + group) · 12 + slot`): the smallest
+    /// threshold of its 8 nodes, +∞ when none is active.
+    thr_min: Vec<f32>,
     /// Per cell: `8·entity`, or NONE for a ghost cell.
     cell_mass: Vec<u32>,
     rest_x: Vec<f32>,
@@ -531,6 +534,7 @@ impl World {
             pencil_planes: vec![0; g.pencils()],
             node_planes: vec![0; g.node_len()],
             group_planes: vec![0; g.pencils() * g.groups],
+            thr_min: vec![f32::INFINITY; g.pencils() * g.groups * DUP_SLOTS],
             thr,
             cell_mass,
             rest_x,
@@ -567,6 +571,9 @@ impl World {
         let mut unions = 0u64;
         for n in 0..nodes {
             unions += w.relabel(n) as u64;
+        }
+        for d in 0..dups {
+            w.refresh_thr_min(w.dup_thr[d] as usize);
         }
         // Initial velocities (v = velocity · Δt), node by node, for every union of the node.
         for n in 0..nodes {
@@ -665,9 +672,11 @@ impl World {
 
     /// The bytes one step reads or writes in the engine's arrays, each counted once (what crosses
     /// the memory bus when nothing stays in cache): per node group and plane in use, `u`, `v` of
-    /// step n read, of step n + 1 written, and `1/M` read; per pencil the plane bytes, thresholds
-    /// and node masks; the cells; and the published positions. (The force rings stay in cache.)
-    /// For the benchmark's GB/s.
+    /// step n read, of step n + 1 written, and `1/M` read; per pencil the plane bytes and node
+    /// masks; per node group the 12 smallest thresholds; the cells; and the published positions.
+    /// (The force rings stay in cache; a threshold row is read only where a distance passes its
+    /// group's smallest threshold, or a crack runs by, and is not counted.) For the benchmark's
+    /// GB/s.
     #[doc(hidden)]
     pub fn bytes_per_step(&self) -> u64 {
         let g = &self.g;
@@ -679,7 +688,7 @@ impl World {
             .map(|p| u64::from(p.count_ones()))
             .sum();
         let per_plane = (2 * 3 + 2 * 3 + 1) * LANES as u64 * f;
-        let per_pencil = (PLANES as u64 + 1) * row + DUP_SLOTS as u64 * row * f;
+        let per_pencil = (PLANES as u64 + 1) * row + (g.groups * DUP_SLOTS) as u64 * f;
         let cells = (g.cell_len() * std::mem::size_of::<u32>()) as u64;
         let published = (self.masses * std::mem::size_of::<Position>()) as u64;
         planes * per_plane + g.pencils() as u64 * per_pencil + cells + published
@@ -777,6 +786,7 @@ impl World {
                 node_planes: &self.node_planes,
                 group_planes: &self.group_planes,
                 thr: &self.thr,
+                thr_min: &self.thr_min,
                 cell_mass: &self.cell_mass,
                 rest_x: &self.rest_x,
                 rest_pencil: &self.rest_pencil,
@@ -821,10 +831,25 @@ impl World {
     fn inactivate(&mut self, d: usize) {
         if self.dup_active[d] {
             self.dup_active[d] = false;
-            self.thr[self.dup_thr[d] as usize] = f32::INFINITY;
+            let ti = self.dup_thr[d] as usize;
+            self.thr[ti] = f32::INFINITY;
+            self.refresh_thr_min(ti);
             self.counters.active_duplets -= 1;
             self.counters.inactive_duplets += 1;
         }
+    }
+
+    /// Recomputes the group minimum of the threshold at index `ti` of `thr`.
+    fn refresh_thr_min(&mut self, ti: usize) {
+        let g = &self.g;
+        let (row, x) = (ti / g.row, ti % g.row - GUARD);
+        let (pencil, ds) = (row / DUP_SLOTS, row % DUP_SLOTS);
+        let at = g.thr_row(pencil, ds) + x / LANES * LANES;
+        let mut m = f32::INFINITY;
+        for &t in &self.thr[at..at + LANES] {
+            m = m.min(t);
+        }
+        self.thr_min[(pencil * g.groups + x / LANES) * DUP_SLOTS + ds] = m;
     }
 
     /// Splits the unions of the dirty nodes, in node order, emitting one event per union that split.

@@ -47,6 +47,9 @@ pub(crate) struct Forces<'a> {
     /// Per node and duplet slot: the sensor's trip level, `d² − (2·edge)²` with `d` the distance
     /// it trips past (+∞ when there is no duplet or it is inactive).
     pub thr: &'a [f32],
+    /// Per node group and duplet slot (`(pencil · groups + group) · 12 + slot`): the smallest of
+    /// its 8 thresholds (+∞ when none is active).
+    pub thr_min: &'a [f32],
     /// Per cell: the mass id of its corner 0 (`8·entity`), or NONE for a ghost.
     pub cell_mass: &'a [u32],
     /// Rest x of node `i` at `GUARD + i`.
@@ -620,9 +623,6 @@ fn sensors(f: &Forces<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [
         if along[g.mid] {
             around &= f.pencil_planes[pencil - 1] <= 1 && f.pencil_planes[pencil + 1] <= 1;
         }
-        // The thresholds of the next pencil, which the hardware prefetchers do not see coming
-        // (12 interleaved rows).
-        prefetch(f.thr, g.thr_row(pencil + 1, 0) - GUARD, DUP_SLOTS * g.row);
         for grp in 0..g.groups {
             let i0 = grp * LANES;
             let mut tripped = [0u16; LANES];
@@ -630,17 +630,21 @@ fn sensors(f: &Forces<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [
                 if !along[axis] {
                     continue;
                 }
-                let mut thr = [F8::default(); 4];
+                // The duplet slots with an active duplet, and their smallest thresholds: a
+                // distance below those trips nothing, and the thresholds stay unread.
+                let mins = (pencil * g.groups + grp) * DUP_SLOTS + axis * 4;
+                let mut tmin = [0.0f32; 4];
+                tmin.copy_from_slice(&f.thr_min[mins..mins + 4]);
                 let mut live = 0u8;
                 for k in 0..4 {
-                    thr[k] = F8::load(f.thr, g.thr_row(pencil, axis * 4 + k) + i0);
-                    if !thr[k].all_infinite() {
+                    if tmin[k] != f32::INFINITY {
                         live |= 1 << k;
                     }
                 }
                 if live == 0 {
                     continue;
                 }
+
                 // The neighbour nodes N − e_axis and N + e_axis: pencil and x offset.
                 let i = i0 as isize;
                 let (pa, ia, pb, ib) = if axis == 0 {
@@ -661,8 +665,11 @@ fn sensors(f: &Forces<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [
                     paths[0] += 2 * u64::from(live.count_ones());
                     let q = excess(f.u, at_a, at_b, g.row, axis, four_e);
                     for k in 0..4 {
-                        if live & (1 << k) != 0 && q.any_gt(thr[k]) {
-                            tripped_lanes(&mut tripped, q.gt_mask(thr[k]), axis * 4 + k);
+                        if live & (1 << k) != 0 && q.any_gt(F8::splat(tmin[k])) {
+                            let t = F8::load(f.thr, g.thr_row(pencil, axis * 4 + k) + i0);
+                            if q.any_gt(t) {
+                                tripped_lanes(&mut tripped, q.gt_mask(t), axis * 4 + k);
+                            }
                         }
                     }
                     continue;
@@ -692,8 +699,9 @@ fn sensors(f: &Forces<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [
                             excess_of(ua, ub, axis, four_e)
                         }
                     };
-                    if q.any_gt(thr[k]) {
-                        tripped_lanes(&mut tripped, q.gt_mask(thr[k]), axis * 4 + k);
+                    let t = F8::load(f.thr, g.thr_row(pencil, axis * 4 + k) + i0);
+                    if q.any_gt(t) {
+                        tripped_lanes(&mut tripped, q.gt_mask(t), axis * 4 + k);
                     }
                 }
             }
