@@ -3,7 +3,8 @@
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-/// Installs a `tracing` subscriber on stderr, filtered by `RUST_LOG` (default `info`), and routes
+/// Installs a `tracing` subscriber on stderr, filtered by `RUST_LOG` (default `info`), with
+/// terminal colours only where stderr is a terminal (a log file or a pipe gets plain text), and routes
 /// iceoryx2's own log lines into it. iceoryx2 logs at `warn` for conditions our code handles (a
 /// service that does not exist yet, a reader that is not connected), so its level defaults to
 /// `error`; `IOX2_LOG_LEVEL` raises it.
@@ -13,6 +14,7 @@ pub fn init(binary: &str) {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .try_init();
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);

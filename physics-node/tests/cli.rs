@@ -86,6 +86,11 @@ fn a_run_writes_its_summary() {
         assert!(v.get(key).is_some(), "{key} in {v}");
     }
     assert_eq!(v["steps"], 50);
+    assert!(
+        !out.stderr.contains(&0x1b),
+        "a log that is not a terminal has no escape codes: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let sim = 50.0 / 1050.0;
     let factor = v["realtime_factor"].as_f64().unwrap();
     let wall = v["wall_seconds"].as_f64().unwrap();
