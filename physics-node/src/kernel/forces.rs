@@ -233,7 +233,7 @@ pub(crate) fn block_forces(
 }
 
 dispatch! {
-    /// Pass 1 over `part`'s slabs.
+    /// The pass over `part`'s slabs (see [`Part`]).
     fn run(f: &Forces<'_>, part: &mut Part) => run_body
 }
 
@@ -778,7 +778,7 @@ pub(crate) struct State<'a> {
 
 dispatch! {
     /// The force (interactions and ground) on each mass of `node`, by slot (zero for an empty
-    /// slot), with the lane arithmetic of pass 1: the node's 8 entities are the 8 lanes of one
+    /// slot), with the lane arithmetic of the pass: the node's 8 entities are the 8 lanes of one
     /// block. For the unions of a node that just split.
     fn node_forces(st: &State<'_>, node: [usize; 3], out: &mut [[f32; 3]; CORNERS]) => node_forces_body
 }
