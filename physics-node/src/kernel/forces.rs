@@ -147,12 +147,7 @@ impl Forces<'_> {
             Lanes::Each(b) => {
                 // One vector from the plane of the first real lane, then the lanes of other planes
                 // alone (a crack through the block usually leaves most lanes in one plane).
-                let mut base = EMPTY;
-                for p in b {
-                    if base == EMPTY {
-                        base = p;
-                    }
-                }
+                let base = first_real(&b);
                 let s = g
                     .state(usize::from(base & 7), pencil, 0)
                     .wrapping_add_signed(i0);
@@ -505,6 +500,19 @@ fn gather(
     }
 }
 
+/// The plane of the first lane that is not empty, or [`EMPTY`]: the plane a mixed row is read
+/// and written in as one vector before its other lanes go alone.
+#[inline(always)]
+fn first_real(planes: &[u8; LANES]) -> u8 {
+    let mut base = EMPTY;
+    for &p in planes {
+        if base == EMPTY {
+            base = p;
+        }
+    }
+    base
+}
+
 /// Adds the forces of corner `c` of a block into its lanes' unions' rows (planes `each`) of ring
 /// slot `r`, mid coordinate `km`, from node `x`: one vector into the plane of the first real lane,
 /// with the other lanes' forces masked to +0 (an accumulator that starts at +0 is never −0, so
@@ -521,12 +529,7 @@ fn scatter(
     c: usize,
     x: usize,
 ) {
-    let mut base = EMPTY;
-    for &p in each {
-        if base == EMPTY {
-            base = p;
-        }
-    }
+    let base = first_real(each);
     if base == EMPTY {
         return;
     }
