@@ -10,12 +10,15 @@ use crate::lattice::MAX_UNION_MASSES;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the stream contract. Bump on any change of a type, a name or a QoS setting below.
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
 
 /// Header flag: this is the last sample of the run on this stream (the producer is finishing).
 pub const FLAG_END_OF_RUN: u32 = 1 << 0;
-/// Evolution-header flag: the step is a frame step (`step % steps_per_frame == 0`, or the last step).
-/// Producers notify the stream's event service on frame steps only.
+/// Frame-step flag. On an evolution sample: the step is a frame step (`step % steps_per_frame == 0`,
+/// or the last step); producers notify the stream's event service on frame steps only. On a split
+/// batch: the last batch of a frame step (an empty one if the step had no events), so every event
+/// dated ≤ that step has been sent; topology producers publish a frame once they have applied
+/// that far (version 2 of the contract).
 pub const FLAG_FRAME: u32 = 1 << 1;
 
 /// A position or vector in metres, single precision (the physics integrates in f64 and publishes f32).
@@ -165,7 +168,8 @@ pub struct SplitBatchHeader {
     pub first_sequence: u64,
     /// The step of the events.
     pub step: u64,
-    /// [`FLAG_END_OF_RUN`]: no event follows (the batch may be empty).
+    /// [`FLAG_FRAME`]: the last batch of a frame step (may be empty). [`FLAG_END_OF_RUN`]: no event
+    /// follows (the batch may be empty).
     pub flags: u32,
     /// Reserved, zero.
     pub reserved: u32,

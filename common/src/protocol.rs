@@ -2,6 +2,8 @@
 //! (ARCHITECTURE.md, "The run protocol"): split batching with sequence numbers, frame
 //! acknowledgements, and the producer's wait for them on frame steps.
 
+#[cfg(test)]
+use crate::payload::FLAG_FRAME;
 use crate::payload::{CONTRACT_VERSION, FLAG_END_OF_RUN, FrameAck, SplitBatchHeader, SplitEvent};
 use crate::run::RunId;
 use crate::stream::{
@@ -40,8 +42,9 @@ impl SplitSender {
         })
     }
 
-    /// Sends the events dated `step`; `flags` go on the last batch ([`FLAG_END_OF_RUN`] closes the
-    /// stream, and is the only reason to send an empty batch). Notifies readers once.
+    /// Sends the events dated `step`; `flags` go on the last batch ([`FLAG_FRAME`](crate::payload::FLAG_FRAME)
+    /// marks a frame step, [`FLAG_END_OF_RUN`] closes the stream; they are the only reasons to send
+    /// an empty batch). Notifies readers once.
     pub fn send(
         &mut self,
         step: u64,
@@ -160,6 +163,67 @@ pub fn send_frame_ack(
     writer.send_slice(header, &[])?;
     writer.notify()?;
     Ok(())
+}
+
+/// A live frame consumer's sampling rule: at most one frame per frame period of *simulated* time
+/// (or per longer period, a multiple of it, such as the geometry's `--every`).
+///
+/// A live consumer polls the latest positions at most every [`LIVE_PERIOD`] of wall time; of what
+/// it finds, it builds a frame only for a step in a period (`step / period`) later than its last
+/// frame's, or for the run's last sample. So when the physics falls behind the
+/// clock the consumer builds fewer frames, never more, and never takes CPU from the physics for
+/// positions that belong to a frame it already has; when the physics keeps the clock, the wall
+/// period sets the pace.
+#[derive(Debug, Clone)]
+pub struct LiveSampler {
+    period: u64,
+    /// The last frame's step.
+    last: Option<u64>,
+    built: u64,
+    skipped: u64,
+}
+
+/// The wall-clock period of live frames (50 Hz).
+pub const LIVE_PERIOD: Duration = Duration::from_millis(20);
+
+impl LiveSampler {
+    /// A sampler of one frame per `period` steps (the model's steps per frame, or a multiple of
+    /// it; 0 counts as 1).
+    pub fn new(period: u64) -> Self {
+        Self {
+            period: period.max(1),
+            last: None,
+            built: 0,
+            skipped: 0,
+        }
+    }
+
+    /// Whether the sample of `step` (`end`: it ends the run) gets a frame. Counts it built if so,
+    /// and counts the frame steps passed over since the last frame as skipped.
+    pub fn take(&mut self, step: u64, end: bool) -> bool {
+        let period = step / self.period;
+        let take = match self.last {
+            None => true,
+            Some(last) => period > last / self.period || (end && step > last),
+        };
+        if take {
+            let since = self.last.map_or(0, |l| l / self.period + 1);
+            self.skipped += period.saturating_sub(since);
+            self.built += 1;
+            self.last = Some(step);
+        }
+        take
+    }
+
+    /// Frames built.
+    pub fn built(&self) -> u64 {
+        self.built
+    }
+
+    /// Periods' first steps (`k · period`) passed over without a frame.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
 }
 
 /// Frame consumers did not acknowledge a frame step in time.
@@ -319,6 +383,40 @@ mod tests {
     }
 
     #[test]
+    fn live_sampler_takes_one_frame_per_frame_period_at_most() {
+        // A physics slower than the clock: five polls land in frame period 0 or 1, steps 3 to 40
+        // (spf 21); only the first sample of each period gets a frame.
+        let mut s = LiveSampler::new(21);
+        let taken: Vec<u64> = [0, 3, 9, 20, 21, 22, 40, 41]
+            .into_iter()
+            .filter(|&step| s.take(step, false))
+            .collect();
+        assert_eq!(taken, vec![0, 21]);
+        assert_eq!((s.built(), s.skipped()), (2, 0));
+        // A jump over three periods (a slow frame): one frame, two frame steps skipped.
+        assert!(s.take(90, false));
+        assert_eq!((s.built(), s.skipped()), (3, 2));
+        // Repeated or older samples never give a frame; the last sample always does, once.
+        assert!(!s.take(90, false));
+        assert!(!s.take(95, false));
+        assert!(s.take(100, true));
+        assert!(!s.take(100, true));
+        assert_eq!((s.built(), s.skipped()), (4, 2));
+    }
+
+    #[test]
+    fn live_sampler_keeps_every_frame_of_a_physics_on_time() {
+        // Polled every 21 steps or so, with jitter: every frame period gets exactly one frame.
+        let mut s = LiveSampler::new(21);
+        let mut step = 0u64;
+        for i in 0..150u64 {
+            assert!(s.take(step, false), "step {step}");
+            step = (i + 1) * 21 + (i * 7) % 20;
+        }
+        assert_eq!((s.built(), s.skipped()), (150, 0));
+    }
+
+    #[test]
     fn split_sender_numbers_batches_without_gaps() {
         let run = RunId::unique("split");
         {
@@ -327,8 +425,9 @@ mod tests {
             let reader = splits.reader().unwrap();
             let mut sender = SplitSender::open(&node, &run).unwrap();
             let events = vec![SplitEvent::default(); SPLIT_BATCH_CAPACITY + 10];
-            sender.send(5, &events, 0).unwrap();
+            sender.send(5, &events, FLAG_FRAME).unwrap();
             sender.send(6, &[], 0).unwrap();
+            sender.send(7, &[], FLAG_FRAME).unwrap();
             sender.send(7, &[], FLAG_END_OF_RUN).unwrap();
             let mut seen = Vec::new();
             while let Some(b) = reader.receive().unwrap() {
@@ -343,7 +442,8 @@ mod tests {
                 seen,
                 vec![
                     (0, n as u32, 5, 0),
-                    (n, 10, 5, 0),
+                    (n, 10, 5, FLAG_FRAME),
+                    (n + 10, 0, 7, FLAG_FRAME),
                     (n + 10, 0, 7, FLAG_END_OF_RUN)
                 ]
             );

@@ -19,11 +19,12 @@ struct Args {
     /// What to draw.
     #[arg(long, value_enum, default_value_t = View::Geometry)]
     view: View,
-    /// Render every K physics steps (offline); default: the model's frame period. Must be a
-    /// multiple of it.
+    /// Render every K physics steps (live: at most once per K steps of simulated time); default:
+    /// the model's frame period. Must be a multiple of it.
     #[arg(long, value_name = "K")]
     every: Option<u64>,
-    /// Live mode: the latest frame every 20 ms of wall time; never slows the physics.
+    /// Live mode: polls the latest frame every 20 ms of wall time and renders at most one per K
+    /// steps of simulated time (`--every`); never slows the physics.
     #[arg(long)]
     live: bool,
     /// Output folder.

@@ -7,14 +7,17 @@
 //! runs ahead of a frame, and offline output is deterministic whatever the machine load.
 //!
 //! Live (`live = true`), every 20 ms of wall time the node takes the latest evolution sample and
-//! the latest topology frame and renders them when the step is new; it never acknowledges, so it
-//! never slows the physics.
+//! the latest topology frame, and renders them if the step is in a period of `every` steps
+//! (default: the frame period) of simulated time later than the last rendered one's
+//! ([`LiveSampler`]): at most one frame per period and at most 50 per second, so a physics slower
+//! than the clock gets fewer frames, never more. It
+//! never acknowledges, so it never slows the physics.
 
 use crate::mesh::Mesh;
 use crate::output::{OutputError, OutputFigures, OutputOptions, Outputs};
 use crate::views::{EntityTable, FrameBuilder, FrameError, ModelError, View};
 use common::payload::{EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader};
-use common::protocol::send_frame_ack;
+use common::protocol::{LIVE_PERIOD, LiveSampler, send_frame_ack};
 use common::run::{RunError, RunId};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Reader, Received, Stream, StreamError,
@@ -25,8 +28,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tracing::{debug, info, warn};
 
-/// Live mode's period (50 Hz of wall time).
-pub const LIVE_PERIOD: Duration = Duration::from_millis(20);
 const POLL: Duration = Duration::from_millis(50);
 /// How long the acknowledgement port stays open after the goodbye (an ack flagged
 /// [`FLAG_END_OF_RUN`]): samples of a publisher that is gone cannot be read, and the producer
@@ -40,8 +41,8 @@ pub struct NodeOptions {
     pub run: RunId,
     /// The view rendered.
     pub view: View,
-    /// Render every this many steps (offline); `None` = the model's frame period. Must be a
-    /// multiple of the frame period.
+    /// Render every this many steps (live: at most once per this many steps); `None` = the
+    /// model's frame period. Must be a multiple of the frame period.
     pub every: Option<u64>,
     /// Live mode.
     pub live: bool,
@@ -136,6 +137,12 @@ pub struct NodeSummary {
     pub view: View,
     /// Frame steps acknowledged (offline).
     pub frames_acked: u64,
+    /// Frames built (each rendered to the outputs asked for).
+    pub frames_built: u64,
+    /// Frame steps that got no frame although one was due (every `every` steps): live, those the
+    /// sampling passed over (the physics went on past them between two polls); offline, those
+    /// whose topology was already ahead.
+    pub frame_steps_skipped: u64,
     /// Output figures (frames rendered, pictures, MCAP size).
     pub outputs: OutputFigures,
     /// Boundary faces of the last rendered frame.
@@ -162,6 +169,8 @@ impl NodeSummary {
             "view": self.view.name(),
             "frames": self.outputs.frames,
             "frames_acked": self.frames_acked,
+            "frames_built": self.frames_built,
+            "frame_steps_skipped": self.frame_steps_skipped,
             "pictures": self.outputs.pictures,
             "boundary_faces_last": self.boundary_faces_last,
             "fragments_last": self.fragments_last,
@@ -215,6 +224,7 @@ impl Upstream {
 #[derive(Debug, Default)]
 struct Stats {
     builds: u64,
+    skipped: u64,
     build_ms_sum: f64,
     build_ms_max: f64,
     faces_last: u64,
@@ -409,11 +419,8 @@ fn run_with(
         entities: &entities,
         stats: Stats::default(),
     };
-    if options.live && options.every.is_some() {
-        warn!("--every applies offline only; live mode renders the latest frame every 20 ms");
-    }
     let (ending, acked) = if options.live {
-        (live(s, &mut r, stop)?, 0)
+        (live(s, &mut r, stop, every)?, 0)
     } else {
         offline(s, &mut r, stop, every)?
     };
@@ -444,6 +451,8 @@ fn summary(
         ending,
         view,
         frames_acked: acked,
+        frames_built: stats.builds,
+        frame_steps_skipped: stats.skipped,
         outputs,
         boundary_faces_last: stats.faces_last,
         fragments_last: stats.fragments_last,
@@ -535,6 +544,9 @@ fn offline(
                 );
                 send_frame_ack(&s.acks, h.step, 0)?;
                 acked += 1;
+                if h.step.is_multiple_of(every) || end {
+                    r.stats.skipped += 1;
+                }
             }
             TopologyWait::Matched => {
                 send_frame_ack(&s.acks, h.step, 0)?;
@@ -552,11 +564,16 @@ fn offline(
     }
 }
 
-fn live(s: &Streams, r: &mut FrameSink<'_>, stop: &AtomicBool) -> Result<Ending, NodeError> {
+fn live(
+    s: &Streams,
+    r: &mut FrameSink<'_>,
+    stop: &AtomicBool,
+    every: u64,
+) -> Result<Ending, NodeError> {
     let masses = r.entities.len() * common::lattice::CORNERS;
     let mut evolution: Option<Received<EvolutionStream>> = None;
     let mut topology: Option<Received<TopologyStream>> = None;
-    let mut last_step: Option<u64> = None;
+    let mut sampler = LiveSampler::new(every);
     let mut upstream = WriterWatch::new(UPSTREAM_GRACE);
     let mut next = Instant::now();
     loop {
@@ -573,12 +590,13 @@ fn live(s: &Streams, r: &mut FrameSink<'_>, stop: &AtomicBool) -> Result<Ending,
         }
         if let (Some(e), Some(t)) = (&evolution, &topology) {
             let h = *e.user_header();
-            if last_step.is_none_or(|l| h.step > l) {
+            let end = h.flags & FLAG_END_OF_RUN != 0;
+            if sampler.take(h.step, end) {
                 check_evolution(&h, e.payload().len(), masses)?;
                 r.frame(e, t)?;
-                last_step = Some(h.step);
+                r.stats.skipped = sampler.skipped();
             }
-            if h.flags & FLAG_END_OF_RUN != 0 {
+            if end {
                 return Ok(Ending::EndOfRun);
             }
         }

@@ -156,9 +156,14 @@ impl Upstream {
     }
 
     fn publish_step(&self, step: u64) -> bool {
-        let frame = step.is_multiple_of(SPF) || step == LAST;
+        self.publish_step_of(step, LAST)
+    }
+
+    /// Publishes step `step` of a run whose last step is `last`; returns whether it is a frame step.
+    fn publish_step_of(&self, step: u64, last: u64) -> bool {
+        let frame = step.is_multiple_of(SPF) || step == last;
         let mut flags = if frame { FLAG_FRAME } else { 0 };
-        if step == LAST {
+        if step == last {
             flags |= FLAG_END_OF_RUN;
         }
         let p = positions(step);
@@ -455,6 +460,25 @@ fn sigterm_finalizes_the_recording_and_the_summary() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// Frame periods of a run whose last step is `last` (frame steps `k · SPF` up to it).
+fn frame_periods(last: u64) -> u64 {
+    last / SPF + 1
+}
+
+/// The live summary's sampling figures: every frame period got a frame or was skipped, the last
+/// sample may add one; returns the frames built.
+fn check_live_sampling(s: &serde_json::Value, last: u64) -> u64 {
+    let built = s["frames_built"].as_u64().unwrap();
+    let skipped = s["frame_steps_skipped"].as_u64().unwrap();
+    let periods = frame_periods(last);
+    assert!(
+        built + skipped == periods || built + skipped == periods + 1,
+        "built {built} + skipped {skipped} vs {periods} frame periods: {s}"
+    );
+    assert_eq!(s["frames"], built, "every frame built is written: {s}");
+    built
+}
+
 #[test]
 fn live_mode_takes_the_latest_frame_and_never_acknowledges() {
     let run = RunId::unique("geom-live");
@@ -490,9 +514,81 @@ fn live_mode_takes_the_latest_frame_and_never_acknowledges() {
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(s["ending"], "end_of_run");
     assert_eq!(s["step_last"], LAST);
-    assert!(s["frames"].as_u64().unwrap() >= 1);
+    // A physics slower than the clock (a step every 40 ms, the node polls every 20 ms): the node
+    // sees about every step, and builds a frame for one step per frame period only (and the
+    // last one), never one per step.
+    let built = check_live_sampling(&s, LAST);
+    assert!(
+        (2..=frame_periods(LAST) + 1).contains(&built),
+        "{built} frames for {} frame periods: {s}",
+        frame_periods(LAST)
+    );
     assert_eq!(s["mesh_digest_last"], expected_digest(LAST));
     assert!(out.join(format!("frame_{LAST:06}.png")).is_file());
+    drop(up);
+    drop(node);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn live_frames_follow_the_wall_clock_when_the_physics_is_ahead_of_it() {
+    const STEPS: u64 = 900;
+    let run = RunId::unique("geom-live-fast");
+    let _leftovers = Leftovers(run.clone());
+    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("geometry-node-runs")
+        .join(run.as_str());
+    let _ = std::fs::remove_dir_all(&out);
+    let node = run.node("physics").unwrap();
+    let up = Upstream::open(&node, &run);
+    up.publish_model(SPF as u32);
+    up.publish_topology(0);
+    let summary = out.join("summary.json");
+    let summary_arg = summary.to_string_lossy().into_owned();
+    let mut child = spawn(&run, &out, &["--live", "--summary", &summary_arg]);
+    // The node is ready once it has read the model (it then polls at 50 Hz): deliver the
+    // history for a while first.
+    let ready = Instant::now();
+    while run.alive_nodes().unwrap().iter().all(|n| n != "geometry") {
+        assert!(ready.elapsed() < TIMEOUT, "geometry node never ready");
+        let _ = up.model.update_connections();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut acks = up.acks_within(Duration::from_millis(500), |_| false);
+    // 300 frame periods in about 0.9 s: ten times more than 50 Hz of wall time can show.
+    let started = Instant::now();
+    for step in 0..=STEPS {
+        up.publish_step_of(step, STEPS);
+        if step == SPLIT_STEP {
+            up.publish_topology(SPLIT_EVENTS);
+        }
+        let _ = up.topology.update_connections();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let wall = started.elapsed().as_secs_f64();
+    while child.try_wait().unwrap().is_none() && started.elapsed() < TIMEOUT {
+        acks.extend(up.acks_within(Duration::from_millis(20), |_| false));
+    }
+    assert!(acks.is_empty(), "live mode acknowledged: {acks:?}");
+    let (status, stderr) = wait_exit(&mut child);
+    assert!(status.success(), "{stderr}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["ending"], "end_of_run");
+    let built = check_live_sampling(&s, STEPS);
+    // At most one frame per 20 ms of wall time (plus the first and the last), so most frame
+    // periods are skipped.
+    let bound = (wall / 0.020).ceil() as u64 + 2;
+    assert!(
+        built <= bound,
+        "{built} frames in {wall:.2} s: more than 50 Hz ({bound}): {s}"
+    );
+    assert!(built >= 5, "the node polled while the steps came: {s}");
+    assert!(
+        s["frame_steps_skipped"].as_u64().unwrap() >= frame_periods(STEPS) / 2,
+        "{s}"
+    );
+    assert_eq!(s["step_last"], STEPS);
     drop(up);
     drop(node);
     let _ = std::fs::remove_dir_all(&out);

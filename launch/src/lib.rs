@@ -348,19 +348,33 @@ fn print_main_figures(s: &serde_json::Value) {
     let topo = &n["topology"]["summary"];
     let geo = &n["geometry"]["summary"];
     eprintln!(
-        "launch: {} in {:.1} s — steps {} ({} steps/s), split events {}; boundary faces {}, fragments {}; frames {}, mesh digest {}",
+        "launch: {} in {:.1} s — steps {} ({} steps/s, real-time factor {}), split events {}; boundary faces {}, fragments {}; frames {}, mesh digest {}",
         s["status"].as_str().unwrap_or("?"),
         s["wall_seconds"].as_f64().unwrap_or(0.0),
         producer["steps"],
         producer["steps_per_second"]
             .as_f64()
             .map_or("?".into(), |v| format!("{v:.0}")),
+        producer["realtime_factor"]
+            .as_f64()
+            .map_or("?".into(), |v| format!("{v:.2}")),
         producer["split_events"],
         topo["boundary_faces"],
         topo["fragments"],
         geo["frames"],
         geo["mesh_digest_last"],
     );
+    if s["mode"] == "live" {
+        // Live frames follow the simulated clock: fewer of them when the physics is behind it.
+        eprintln!(
+            "launch: live — {} simulated seconds per wall second; geometry frames built {}, frame steps skipped {}",
+            producer["realtime_factor"]
+                .as_f64()
+                .map_or("?".into(), |v| format!("{v:.2}")),
+            geo["frames_built"],
+            geo["frame_steps_skipped"],
+        );
+    }
     eprintln!(
         "launch: summary in {}/summary.json",
         s["out"].as_str().unwrap_or(".")

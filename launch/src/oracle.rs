@@ -348,15 +348,18 @@ impl Oracle {
 
 /// The topology stage's run loop with the oracle (the `topology-oracle` binary): the protocol of
 /// ARCHITECTURE.md. The `splits` reader is created before the model is read; one frame tagged 0
-/// right after construction; then, after every drain of the split queue that applied something,
-/// one frame tagged with the events applied; a gap is repaired from the newest `unions` snapshot
+/// right after construction; then, once a batch flagged [`FLAG_FRAME`](common::payload::FLAG_FRAME)
+/// is applied and something changed since the last frame, one frame tagged with the events applied
+/// (at most one per frame step); a gap is repaired from the newest `unions` snapshot
 /// (the batches from the gap on wait until a snapshot covers them); the frame after the end-of-run
 /// batch carries [`FLAG_END_OF_RUN`] and ends the loop.
 pub mod node {
     use super::{Oracle, OracleError};
     use common::UnionId;
     use common::payload::face_kind;
-    use common::payload::{FLAG_END_OF_RUN, SplitBatchHeader, SplitEvent, UnionsHeader};
+    use common::payload::{
+        FLAG_END_OF_RUN, FLAG_FRAME, SplitBatchHeader, SplitEvent, UnionsHeader,
+    };
     use common::run::{RunError, RunId};
     use common::stream::{
         ModelStream, SplitStream, Stream, StreamError, TopologyStream, UPSTREAM_GRACE,
@@ -497,8 +500,9 @@ pub mod node {
         let mut snapshot: Option<(UnionsHeader, Vec<UnionId>)> = None;
         let mut ended = false;
         let mut upstream = WriterWatch::new(UPSTREAM_GRACE);
+        // Changed since the last frame; a frame step's batches are all applied.
+        let (mut changed, mut frame_due) = (false, false);
         loop {
-            let mut changed = false;
             while let Some(sample) = split_reader.receive()? {
                 backlog.push_back((*sample.user_header(), sample.payload().to_vec()));
             }
@@ -529,6 +533,7 @@ pub mod node {
                 let before = oracle.split_events();
                 oracle.apply(events)?;
                 changed |= oracle.split_events() != before;
+                frame_due |= h.flags & FLAG_FRAME != 0;
                 backlog.pop_front();
                 if end {
                     ended = true;
@@ -540,8 +545,10 @@ pub mod node {
                 summary.end_of_run = true;
                 break;
             }
-            if changed {
+            // One frame per frame step at most, and none when nothing changed.
+            if changed && frame_due {
                 publish(&mut oracle, false, &mut summary)?;
+                (changed, frame_due) = (false, false);
             }
             if stop.load(Ordering::Relaxed) {
                 break;

@@ -6,7 +6,9 @@
 //! or truncated file publishes nothing. Then: the model (once; `update_connections` on every frame
 //! step so late joiners get it), and in file order — steps ascending, a step's split batches before
 //! its evolution sample — every split batch and every recorded evolution sample with the recorded
-//! bytes. Each [`FLAG_FRAME`] sample notifies `evolution` and is followed by a `unions` snapshot
+//! bytes. Each [`FLAG_FRAME`] sample is preceded by a split batch flagged [`FLAG_FRAME`] (the
+//! recorded one; an empty one made up when there is none, as where a stop or a cut recording
+//! turns a step into the last frame), notifies `evolution` and is followed by a `unions` snapshot
 //! computed from the model's initial unions and the split events so far (every event lists the
 //! union's masses and their parts; a part's new union is its smallest mass). With
 //! `sync_frames = K` the node then waits, as the physics does, until K distinct frame consumers
@@ -263,6 +265,10 @@ pub fn run(
     };
     let started = Instant::now();
     let mut ended = false;
+    // The event count of the last split batch flagged FLAG_FRAME sent: a frame sample whose count
+    // differs gets an empty one first (a recording cut short, or stopped between frame steps), so
+    // the topology publishes that frame.
+    let mut marked: Option<u64> = None;
     'passes: for pass in 0u64.. {
         summary.passes = pass + 1;
         let offset = pass * span;
@@ -279,6 +285,9 @@ pub fn run(
                     }
                     w.splits.send_recorded(header, &events)?;
                     summary.split_events += events.len() as u64;
+                    if header.flags & FLAG_FRAME != 0 {
+                        marked = Some(summary.split_events);
+                    }
                     if end {
                         ended = true;
                         break 'passes;
@@ -319,6 +328,18 @@ pub fn run(
                     }
                     let end = h.flags & FLAG_END_OF_RUN != 0;
                     let frame = h.flags & FLAG_FRAME != 0;
+                    if frame && marked != Some(h.split_events) {
+                        let header = SplitBatchHeader {
+                            contract_version: CONTRACT_VERSION,
+                            event_count: 0,
+                            first_sequence: summary.split_events,
+                            step: h.step,
+                            flags: FLAG_FRAME,
+                            reserved: 0,
+                        };
+                        w.splits.send_recorded(header, &[])?;
+                        marked = Some(h.split_events);
+                    }
                     w.evolution.send_slice(h, &positions)?;
                     last_positions = Some(positions);
                     summary.samples += 1;

@@ -262,7 +262,7 @@ fn an_unfinished_writer_leaves_nothing() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-const GOLDEN: &str = "277fa3c67040b81841bd411c0c09bf553cfbfd637e3252d2727934bb7913b95c";
+const GOLDEN: &str = "8ccd8d885513eb4e01895e149ccbf670d45b2db69871018e82bb11f0983b1d50";
 
 /// The same messages and manifest give the same bytes, pinned by a golden digest (a change of the
 /// recording format, the compression settings or the MCAP writer shows up here).

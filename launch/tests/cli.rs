@@ -187,11 +187,11 @@ fn the_stored_launch_file_is_made_usable_from_the_output_folder() {
 fn geometry_csv_refuses_arguments_it_does_not_know() {
     let csv = std::path::Path::new(launch_bin()).with_file_name("geometry-csv");
     let out = Command::new(csv)
-        .args(["--live", "--run-id", "x"])
+        .args(["--bogus", "--run-id", "x"])
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--live"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--bogus"));
 }
 
 #[test]

@@ -106,7 +106,7 @@ fn record_info_replay_round_trip_is_byte_exact() {
         recording.manifest.scenario_digest.clone(),
         "Complete:         yes".to_owned(),
         "Duration:         0.038095238 s".to_owned(),
-        "stream contract 1".to_owned(),
+        format!("stream contract {}", common::CONTRACT_VERSION),
     ] {
         assert!(
             text.contains(&needle),

@@ -28,6 +28,10 @@ struct Args {
     /// Pace the steps at the simulation rate in wall time (default: as fast as possible).
     #[arg(long)]
     realtime: bool,
+    /// Pace the steps at this many simulated seconds per wall second (implies --realtime; 1 is
+    /// real time, 0.25 slow motion).
+    #[arg(long, value_name = "X")]
+    rate: Option<f64>,
     /// Write a JSON summary to this file at exit.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -114,9 +118,19 @@ fn main() -> ExitCode {
         return ExitCode::from(2);
     }
     world.set_threads(threads);
+    let pace = match args.rate {
+        Some(r) if r.is_finite() && r > 0.0 => Some(r),
+        Some(r) => {
+            eprintln!(
+                "error: --rate: expected simulated seconds per wall second, a finite number > 0, found {r}"
+            );
+            return ExitCode::from(2);
+        }
+        None => args.realtime.then_some(1.0),
+    };
     let opts = RunOptions {
         steps,
-        realtime: args.realtime,
+        pace,
         sync_frames: args.sync_frames,
         frame_timeout: Duration::from_secs_f64(args.frame_timeout),
         scenario_digest: scenario.digest,

@@ -4,7 +4,8 @@
 //! Per step `s` (step 0 is the initial state): the split events dated `s` in batches of at most
 //! [`SPLIT_BATCH_CAPACITY`](common::stream::SPLIT_BATCH_CAPACITY) (then one notification), then
 //! the positions of step `s` with `split_events` = events sent so far. A frame step
-//! (`s % steps_per_frame == 0`, or the last step) carries [`FLAG_FRAME`], notifies `evolution`,
+//! (`s % steps_per_frame == 0`, or the last step) carries [`FLAG_FRAME`] on its positions and on
+//! its last split batch (an empty one if the step had no events), notifies `evolution`,
 //! refreshes the model's connections (late joiners get it from history) and is followed by a
 //! `unions` snapshot; with `sync_frames = N` it then waits until N distinct frame consumers
 //! acknowledged a step ≥ `s`. The last step carries [`FLAG_END_OF_RUN`], followed by an empty
@@ -37,8 +38,9 @@ use std::time::{Duration, Instant};
 pub struct RunOptions {
     /// Physics steps after the initial state (steps 0..=steps are published).
     pub steps: u64,
-    /// Pace steps at the simulation rate in wall time.
-    pub realtime: bool,
+    /// Pace steps in wall time at this many simulated seconds per wall second (1 = real time,
+    /// below 1 slow motion); `None`: as fast as possible.
+    pub pace: Option<f64>,
     /// Frame consumers to wait for on each frame step (0: never wait).
     pub sync_frames: usize,
     /// How long to wait for them on one frame step.
@@ -300,7 +302,7 @@ pub fn run(
             }
         }
         digest.update(events);
-        split_sender.send(s, events, 0)?;
+        split_sender.send(s, events, if frame { FLAG_FRAME } else { 0 })?;
         let c = world.counters();
         let header = EvolutionHeader {
             contract_version: CONTRACT_VERSION,
@@ -340,8 +342,8 @@ pub fn run(
             split_sender.send(s, &[], FLAG_END_OF_RUN)?;
             break;
         }
-        if opts.realtime {
-            let due = Duration::from_secs_f64((s + 1) as f64 * dt);
+        if let Some(rate) = opts.pace {
+            let due = Duration::from_secs_f64((s + 1) as f64 * dt / rate);
             let now = started.elapsed();
             if due > now {
                 std::thread::sleep(due - now);

@@ -19,7 +19,7 @@ fn small() -> Scenario {
 fn options(steps: u64) -> RunOptions {
     RunOptions {
         steps,
-        realtime: false,
+        pace: None,
         sync_frames: 0,
         frame_timeout: Duration::from_secs(5),
         scenario_digest: [0; 32],

@@ -243,7 +243,8 @@ fn opening_a_stream_of_another_contract_version_names_both_versions() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
-        stderr.contains("speaks version 99") && stderr.contains("this build speaks 1"),
+        stderr.contains("speaks version 99")
+            && stderr.contains(&format!("this build speaks {}", common::CONTRACT_VERSION)),
         "{stderr}"
     );
     done(writer);

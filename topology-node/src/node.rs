@@ -5,13 +5,15 @@
 //! 0), then repeatedly drains the split batches into a bounded queue and applies them in sequence
 //! order. A gap (the next queued event is beyond the next expected sequence: a late start, a restart,
 //! or an overflow) is repaired from the newest `unions` snapshot that reflects at least the gap
-//! point, waiting for one if needed; events the snapshot already reflects are skipped. After each
-//! drain the node publishes one topology frame; the batch flagged [`FLAG_END_OF_RUN`] ends the run
+//! point, waiting for one if needed; events the snapshot already reflects are skipped. Once every
+//! event up to a batch flagged [`FLAG_FRAME`] (the last batch of a frame step) is applied, and the
+//! topology changed since its last frame, the node publishes one topology frame: at most one per
+//! frame step, however the events were batched. The batch flagged [`FLAG_END_OF_RUN`] ends the run
 //! with a final frame carrying that flag.
 
 use anyhow::{Context as _, bail};
 use common::payload::{
-    CONTRACT_VERSION, FLAG_END_OF_RUN, SplitEvent, TopologyHeader, check_version,
+    CONTRACT_VERSION, FLAG_END_OF_RUN, FLAG_FRAME, SplitEvent, TopologyHeader, check_version,
 };
 use common::run::RunId;
 use common::stream::{
@@ -138,14 +140,15 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
     };
     // Events that arrive while the model is awaited and built are held, not left in the stream's
     // buffer (a reader that does not receive loses samples beyond it).
-    let mut pending: VecDeque<SplitEvent> = VecDeque::with_capacity(PENDING_CAPACITY);
-    let mut end_total: Option<u64> = None;
+    let mut inbox = Inbox {
+        pending: VecDeque::with_capacity(PENDING_CAPACITY),
+        end_total: None,
+        frame_mark: None,
+    };
     let Some(mut topo) = wait_model(
         &model_reader,
         stop,
-        &mut |summary_ref: &mut Summary| {
-            drain(&split_reader, &mut pending, &mut end_total, summary_ref)
-        },
+        &mut |summary_ref: &mut Summary| inbox.drain(&split_reader, summary_ref),
         &mut summary,
     )?
     else {
@@ -172,7 +175,12 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
             info!(events = topo.split_events(), "stopping on signal");
             break;
         }
-        drain(&split_reader, &mut pending, &mut end_total, &mut summary)?;
+        inbox.drain(&split_reader, &mut summary)?;
+        let Inbox {
+            pending,
+            end_total,
+            frame_mark,
+        } = &mut inbox;
         // Apply in order; a gap needs a snapshot that reflects at least the gap point.
         let started = Instant::now();
         let mut need: Option<u64> = None;
@@ -213,8 +221,13 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
                 continue;
             }
         }
-        publish_if_new(&writer, &mut topo, &mut published, &mut summary)?;
-        if let Some(total) = end_total
+        // A frame step's events are all applied: its frame (unless nothing changed since the
+        // last one, which then is the step's frame too).
+        if frame_mark.is_some_and(|m| topo.split_events() >= m) {
+            *frame_mark = None;
+            publish_if_new(&writer, &mut topo, &mut published, &mut summary)?;
+        }
+        if let Some(total) = *end_total
             && topo.split_events() >= total
             && pending.iter().all(|e| e.sequence < total)
         {
@@ -273,38 +286,54 @@ fn wait_model(
     }
 }
 
-/// Moves every queued split batch into `pending` (bounded: the oldest events go first, and a
-/// resynchronisation then covers them).
-fn drain(
-    reader: &Reader<SplitStream>,
-    pending: &mut VecDeque<SplitEvent>,
-    end_total: &mut Option<u64>,
-    summary: &mut Summary,
-) -> anyhow::Result<()> {
-    while let Some(batch) = reader.receive()? {
-        let h = *batch.user_header();
-        check_version("split stream", &h)?;
-        let events = batch.payload();
-        if h.event_count as usize != events.len() {
-            bail!(
-                "split batch at sequence {}: header says {} events, the sample holds {}",
-                h.first_sequence,
-                h.event_count,
-                events.len()
-            );
-        }
-        for ev in events {
-            if pending.len() == PENDING_CAPACITY {
-                pending.pop_front();
-                summary.events_dropped += 1;
+/// What the split stream has delivered and the node not yet applied.
+struct Inbox {
+    /// The events, in order (bounded: see [`PENDING_CAPACITY`]).
+    pending: VecDeque<SplitEvent>,
+    /// The run's event count, once the batch flagged [`FLAG_END_OF_RUN`] came.
+    end_total: Option<u64>,
+    /// The newest frame step's event count (its batch flagged [`FLAG_FRAME`]) not yet published.
+    frame_mark: Option<u64>,
+}
+
+impl Inbox {
+    /// Moves every queued split batch into `pending` (bounded: the oldest events go first, and a
+    /// resynchronisation then covers them).
+    fn drain(&mut self, reader: &Reader<SplitStream>, summary: &mut Summary) -> anyhow::Result<()> {
+        let Self {
+            pending,
+            end_total,
+            frame_mark,
+        } = self;
+        while let Some(batch) = reader.receive()? {
+            let h = *batch.user_header();
+            check_version("split stream", &h)?;
+            let events = batch.payload();
+            if h.event_count as usize != events.len() {
+                bail!(
+                    "split batch at sequence {}: header says {} events, the sample holds {}",
+                    h.first_sequence,
+                    h.event_count,
+                    events.len()
+                );
             }
-            pending.push_back(*ev);
+            for ev in events {
+                if pending.len() == PENDING_CAPACITY {
+                    pending.pop_front();
+                    summary.events_dropped += 1;
+                }
+                pending.push_back(*ev);
+            }
+            let total = h.first_sequence + u64::from(h.event_count);
+            if h.flags & FLAG_FRAME != 0 {
+                *frame_mark = Some(frame_mark.map_or(total, |m| m.max(total)));
+            }
+            if h.flags & FLAG_END_OF_RUN != 0 {
+                *end_total = Some(total);
+            }
         }
-        if h.flags & FLAG_END_OF_RUN != 0 {
-            *end_total = Some(h.first_sequence + u64::from(h.event_count));
-        }
+        Ok(())
     }
-    Ok(())
 }
 
 /// Resynchronises from the newest snapshot if it reflects at least `need` events.

@@ -4,8 +4,8 @@
 
 use common::ids::UnionId;
 use common::payload::{
-    BoundaryFace, CONTRACT_VERSION, FLAG_END_OF_RUN, SplitBatchHeader, SplitEvent, TopologyHeader,
-    UnionsHeader,
+    BoundaryFace, CONTRACT_VERSION, FLAG_END_OF_RUN, FLAG_FRAME, SplitBatchHeader, SplitEvent,
+    TopologyHeader, UnionsHeader,
 };
 use common::run::{RunId, remove_leftovers};
 use common::stream::{
@@ -325,10 +325,17 @@ fn follows_the_split_stream_and_ends_with_it() {
     assert_eq!((h.face_count, h.fragment_count, h.flags), (32, 1, 0));
 
     let mut tracker = UnionTracker::new(&model.masses);
+    // Seven steps of events; only the last is a frame step (its batch flagged FLAG_FRAME), so the
+    // node publishes one frame for all of them, not one per batch.
     let batches = make_events(&mut tracker, 1..8);
     let mut all = Vec::new();
     for (i, batch) in batches.iter().enumerate() {
-        physics.batch(batch, all.len() as u64, i as u64 + 1, 0);
+        let flags = if i + 1 == batches.len() {
+            FLAG_FRAME
+        } else {
+            0
+        };
+        physics.batch(batch, all.len() as u64, i as u64 + 1, flags);
         all.extend_from_slice(batch);
         physics.unions(&tracker, i as u64 + 1);
     }
@@ -353,6 +360,8 @@ fn follows_the_split_stream_and_ends_with_it() {
     assert_eq!(s["fragments"], topo.fragment_count());
     assert_eq!(s["darts"], 12 * 48);
     assert_eq!(s["resyncs"], 0);
+    // The initial frame, the frame step's, and the end's.
+    assert_eq!(s["frames"], 3);
     assert!(s["bytes_per_dart"].as_f64().expect("number") > 16.0);
     assert!(s["max_apply_micros"].is_u64());
     physics.finish();
@@ -377,7 +386,8 @@ fn a_late_start_resynchronises_from_the_unions_snapshot() {
         let us = tracker.splittable();
         let u = us[(step as usize * 7) % us.len()];
         let ev = tracker.split(u, step, |i| (i % 2) as u32).expect("splits");
-        physics.batch(&[ev], all.len() as u64, step, 0);
+        let flags = if step == 40 { FLAG_FRAME } else { 0 };
+        physics.batch(&[ev], all.len() as u64, step, flags);
         all.push(ev);
     }
     physics.unions(&tracker, 40);
@@ -389,7 +399,7 @@ fn a_late_start_resynchronises_from_the_unions_snapshot() {
     // Then live events, and the end.
     let more = make_events(&mut tracker, 41..43).concat();
     assert!(!more.is_empty());
-    physics.batch(&more, 40, 42, 0);
+    physics.batch(&more, 40, 42, FLAG_FRAME);
     all.extend_from_slice(&more);
     let total = all.len() as u64;
     physics.unions(&tracker, 42);
@@ -430,7 +440,7 @@ fn a_restarted_node_reaches_the_same_state() {
             &batch,
             all.len() as u64,
             batch.first().map_or(0, |e| e.step),
-            0,
+            FLAG_FRAME,
         );
         all.extend_from_slice(&batch);
     }
@@ -449,8 +459,10 @@ fn a_restarted_node_reaches_the_same_state() {
         }
     }
     physics.unions(&tracker, 43);
-    let mut second = spawn_node(&run, &summary);
     let total = all.len() as u64;
+    // Step 43 is a frame step (an empty batch says so when it had no event).
+    physics.batch(&[], total, 43, FLAG_FRAME);
+    let mut second = spawn_node(&run, &summary);
     let (h, faces) = wait_frame(reader, &mut second, |h| h.split_events == total);
     check_frame(&h, &faces, &expected(&model, &all));
     physics.batch(&[], total, 44, FLAG_END_OF_RUN);

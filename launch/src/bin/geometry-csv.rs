@@ -4,11 +4,14 @@
 //! line to `DIR/fragments.csv`: step, simulated time, fragments, boundary faces, crack faces, and
 //! the largest fragment's face count (written as `fragments.csv.partial`, renamed when the run
 //! is over or stopped — the summary's `ending` says which; a run that fails, a producer gone before
-//! the end of the run say, leaves none).
+//! the end of the run say, leaves none). With `--live` (what the launcher passes for `mode =
+//! "live"`) it polls the latest positions and topology every 20 ms, writes a line at most once per
+//! frame period of simulated time ([`LiveSampler`]) and acknowledges nothing.
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use common::payload::{FLAG_END_OF_RUN, FLAG_FRAME, face_kind};
+use common::protocol::{LIVE_PERIOD, LiveSampler};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Stream, StreamError, TopologyStream,
     UPSTREAM_GRACE, WriterWatch,
@@ -31,6 +34,9 @@ struct Args {
     /// Write the node's figures as JSON to this file at exit.
     #[arg(long)]
     summary: Option<PathBuf>,
+    /// Live mode: sample the latest frame, at most once per frame period, never acknowledge.
+    #[arg(long)]
+    live: bool,
 }
 
 fn main() -> std::process::ExitCode {
@@ -49,9 +55,10 @@ fn run(args: Args) -> Result<()> {
     };
     let model = s.model.reader()?;
     let acks = Stream::<FrameAckStream>::open(&node, &run)?.writer(1)?;
-    let entities = loop {
+    let (entities, steps_per_frame) = loop {
         if let Some(m) = model.receive()? {
-            break m.user_header().entity_count as usize;
+            let h = m.user_header();
+            break (h.entity_count as usize, h.steps_per_frame);
         }
         if stop.load(Ordering::Relaxed) {
             return Ok(());
@@ -70,10 +77,13 @@ fn run(args: Args) -> Result<()> {
         }
         _ => {}
     }
-    let result = frames(&s, &stop, entities, &partial, |step, flags| {
+    let sampler = args
+        .live
+        .then(|| LiveSampler::new(u64::from(steps_per_frame)));
+    let result = frames(&s, &stop, entities, &partial, sampler, |step, flags| {
         common::protocol::send_frame_ack(&acks, step, flags)
     });
-    let (frames, last, complete) = match result {
+    let (frames, skipped, last, complete) = match result {
         Ok(r) => r,
         Err(e) => {
             let _ = std::fs::remove_file(&partial);
@@ -82,10 +92,12 @@ fn run(args: Args) -> Result<()> {
     };
     std::fs::rename(&partial, &path)
         .with_context(|| format!("renaming {} to {}", partial.display(), path.display()))?;
-    common::protocol::send_frame_ack(&acks, u64::MAX, FLAG_END_OF_RUN)?;
+    if !args.live {
+        common::protocol::send_frame_ack(&acks, u64::MAX, FLAG_END_OF_RUN)?;
+    }
     if let Some(p) = &args.summary {
         let ending = if complete { "end_of_run" } else { "stopped" };
-        let s = serde_json::json!({"node": "geometry-csv", "ending": ending, "frames": frames, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string()});
+        let s = serde_json::json!({"node": "geometry-csv", "ending": ending, "live": args.live, "frames": frames, "frames_built": frames, "frame_steps_skipped": skipped, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string()});
         common::summary::write_json(p, &s).with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
@@ -101,8 +113,10 @@ struct Streams {
 }
 
 /// Writes the CSV of every frame into `path` (a line per frame, flushed) until the end of the run
-/// or a stop, acknowledging each frame step with `ack`. Returns the frames written, the last one's
-/// fragments and boundary faces, and whether the run ended (rather than was stopped). Fails when a
+/// or a stop, acknowledging each frame step with `ack`; live (with a sampler), a line for the
+/// frames it takes, acknowledging nothing. Returns the frames written, the frame steps skipped,
+/// the last one's fragments and boundary faces, and whether the run ended (rather than was
+/// stopped). Fails when a
 /// producer is gone (no writer for [`UPSTREAM_GRACE`]: killed, or exited) before the end of the
 /// run; the topology only once it has been seen (it may be started after this node).
 fn frames(
@@ -110,8 +124,9 @@ fn frames(
     stop: &AtomicBool,
     entities: usize,
     path: &Path,
+    mut live: Option<LiveSampler>,
     ack: impl Fn(u64, u32) -> Result<(), StreamError>,
-) -> Result<(u64, (u64, u64), bool)> {
+) -> Result<(u64, u64, (u64, u64), bool)> {
     let evolution = s.evolution.reader()?;
     let topology = s.topology.reader()?;
     let mut csv = std::io::BufWriter::new(
@@ -128,7 +143,16 @@ fn frames(
         WriterWatch::new(UPSTREAM_GRACE),
         WriterWatch::new(UPSTREAM_GRACE),
     );
+    let mut next_poll = std::time::Instant::now();
     'run: while !stop.load(Ordering::Relaxed) {
+        if live.is_some() {
+            // At most one poll per live period of wall time.
+            let now = std::time::Instant::now();
+            if next_poll > now {
+                std::thread::sleep(next_poll - now);
+            }
+            next_poll = next_poll.max(now) + LIVE_PERIOD;
+        }
         let Some(e) = evolution.latest()? else {
             if evolution_up.gone(&s.evolution) {
                 bail!(
@@ -141,6 +165,26 @@ fn frames(
         };
         let h = *e.user_header();
         drop(e);
+        let end = h.flags & FLAG_END_OF_RUN != 0;
+        if let Some(sampler) = live.as_mut() {
+            // Live: the latest topology, whatever its tag (the frame is "positions of step s on
+            // the newest topology"), and only for a new frame period.
+            if topology.has_samples() {
+                drop(held.take());
+                held = topology.latest()?;
+            }
+            let Some(t) = &held else { continue };
+            if !sampler.take(h.step, end) {
+                continue;
+            }
+            let th = *t.user_header();
+            last = line(&mut csv, path, &h, &th, t.payload(), &mut per_fragment)?;
+            frames += 1;
+            if end {
+                return Ok((frames, sampler.skipped(), last, true));
+            }
+            continue;
+        }
         if h.flags & (FLAG_FRAME | FLAG_END_OF_RUN) == 0 {
             continue;
         }
@@ -169,31 +213,43 @@ fn frames(
                 h.split_events
             );
         }
-        per_fragment.iter_mut().for_each(|c| *c = 0);
-        let mut cracks = 0;
-        for f in faces {
-            cracks += u64::from(f.kind == face_kind::CRACK);
-            if let Some(c) = per_fragment.get_mut(f.fragment.index()) {
-                *c += 1;
-            }
-        }
-        let largest = per_fragment.iter().max().copied().unwrap_or(0);
-        writeln!(
-            csv,
-            "{},{},{},{},{cracks},{largest}",
-            h.step,
-            h.sim_time,
-            th.fragment_count,
-            faces.len()
-        )?;
-        csv.flush()
-            .with_context(|| format!("writing {}", path.display()))?;
+        last = line(&mut csv, path, &h, &th, faces, &mut per_fragment)?;
         ack(h.step, 0)?;
         frames += 1;
-        last = (u64::from(th.fragment_count), faces.len() as u64);
-        if h.flags & FLAG_END_OF_RUN != 0 {
-            return Ok((frames, last, true));
+        if end {
+            return Ok((frames, 0, last, true));
         }
     }
-    Ok((frames, last, false))
+    Ok((frames, live.map_or(0, |l| l.skipped()), last, false))
+}
+
+/// Writes (and flushes) the CSV line of one frame; returns its fragments and boundary faces.
+fn line(
+    csv: &mut impl Write,
+    path: &Path,
+    h: &common::payload::EvolutionHeader,
+    th: &common::payload::TopologyHeader,
+    faces: &[common::payload::BoundaryFace],
+    per_fragment: &mut [u32],
+) -> Result<(u64, u64)> {
+    per_fragment.iter_mut().for_each(|c| *c = 0);
+    let mut cracks = 0;
+    for f in faces {
+        cracks += u64::from(f.kind == face_kind::CRACK);
+        if let Some(c) = per_fragment.get_mut(f.fragment.index()) {
+            *c += 1;
+        }
+    }
+    let largest = per_fragment.iter().max().copied().unwrap_or(0);
+    writeln!(
+        csv,
+        "{},{},{},{},{cracks},{largest}",
+        h.step,
+        h.sim_time,
+        th.fragment_count,
+        faces.len()
+    )
+    .and_then(|()| csv.flush())
+    .with_context(|| format!("writing {}", path.display()))?;
+    Ok((u64::from(th.fragment_count), faces.len() as u64))
 }

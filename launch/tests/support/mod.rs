@@ -195,16 +195,16 @@ pub fn produce_until(run: &RunId, script: &Script, sync: usize, until: u64) -> V
         };
     for s in 0..=until.min(script.steps) {
         let events = &script.events[s as usize];
-        for chunk in events.chunks(SPLIT_BATCH_CAPACITY) {
-            batch(s, chunk, 0, &mut seq, &mut sent);
+        let last = s == script.steps;
+        let frame = s % spf == 0 || last;
+        for (chunk, flags) in step_batches(events, frame) {
+            batch(s, chunk, flags, &mut seq, &mut sent);
         }
         for e in events {
             for (i, m) in e.masses().iter().enumerate() {
                 unions[m.index()] = e.new_union_of(i);
             }
         }
-        let last = s == script.steps;
-        let frame = s % spf == 0 || last;
         let eh = EvolutionHeader {
             contract_version: CONTRACT_VERSION,
             mass_count: n as u32,
@@ -489,6 +489,22 @@ pub fn write_recording_with(
     sent
 }
 
+/// A step's split batches as the physics sends them: at most [`SPLIT_BATCH_CAPACITY`] events each,
+/// the last one of a frame step flagged [`FLAG_FRAME`] (an empty one if the step had no event).
+fn step_batches(events: &[SplitEvent], frame: bool) -> Vec<(&[SplitEvent], u32)> {
+    let mut out: Vec<(&[SplitEvent], u32)> = events
+        .chunks(SPLIT_BATCH_CAPACITY)
+        .map(|c| (c, 0))
+        .collect();
+    if frame {
+        match out.last_mut() {
+            Some(last) => last.1 = FLAG_FRAME,
+            None => out.push((&[], FLAG_FRAME)),
+        }
+    }
+    out
+}
+
 /// What [`produce`] would send, without IPC.
 pub fn simulate(script: &Script) -> Vec<Sent> {
     let h = script.model.header;
@@ -505,13 +521,15 @@ pub fn simulate(script: &Script) -> Vec<Sent> {
     });
     let mut seq = 0u64;
     for s in 0..=script.steps {
-        for chunk in script.events[s as usize].chunks(SPLIT_BATCH_CAPACITY) {
+        let last = s == script.steps;
+        let frame = s % spf == 0 || last;
+        for (chunk, flags) in step_batches(&script.events[s as usize], frame) {
             let bh = SplitBatchHeader {
                 contract_version: CONTRACT_VERSION,
                 event_count: chunk.len() as u32,
                 first_sequence: seq,
                 step: s,
-                flags: 0,
+                flags,
                 reserved: 0,
             };
             seq += chunk.len() as u64;
@@ -524,8 +542,6 @@ pub fn simulate(script: &Script) -> Vec<Sent> {
                 bytes: b,
             });
         }
-        let last = s == script.steps;
-        let frame = s % spf == 0 || last;
         let eh = EvolutionHeader {
             contract_version: CONTRACT_VERSION,
             mass_count: n,
