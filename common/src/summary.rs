@@ -36,9 +36,39 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     result
 }
 
+/// CPU time this process has used so far (user + system, every thread), seconds; `None` where the
+/// platform does not say. Every node puts it in its summary, so a run shows where its CPU went.
+pub fn cpu_seconds() -> Option<f64> {
+    #[cfg(target_os = "linux")]
+    {
+        use nix::sys::resource::{UsageWho, getrusage};
+        use nix::sys::time::TimeValLike as _;
+        let u = getrusage(UsageWho::RUSAGE_SELF).ok()?;
+        let micros = u.user_time().num_microseconds() + u.system_time().num_microseconds();
+        Some(micros as f64 * 1e-6)
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cpu_time_grows_with_work() {
+        let before = cpu_seconds().unwrap();
+        let mut x = 1u64;
+        let t = std::time::Instant::now();
+        while t.elapsed() < std::time::Duration::from_millis(30) {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+        let after = cpu_seconds().unwrap();
+        assert!(after > before, "{before} → {after}");
+        assert!(after < 1e6, "{after}");
+    }
 
     #[test]
     fn writes_atomically_and_reads_back() {

@@ -2,8 +2,9 @@
 //! faces), split in two along a mid plane (faces of two fragments interleaved, so the
 //! counting-sort path runs), and fully split (294,000 faces, 49,000 fragments).
 //!
-//! Then, for the fully split block, the other per-frame costs (the topology and masses views, the
-//! digest, a glb, a PNG picture, an MCAP scene update), a few samples each.
+//! Then, for the block split in two (the size of a cracked block's frame) and the fully split
+//! one, the other per-frame costs (the topology and masses views, the digest, a glb, a PNG
+//! picture, an MCAP scene update, with its compressed bytes), a few samples each.
 //!
 //! Prints one JSON line per case: median / min / max milliseconds over the samples, and the heap
 //! allocations counted during the measured builds (0 = allocation-free after warm-up).
@@ -89,9 +90,9 @@ fn main() {
         }
         let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
         times.sort_by(f64::total_cmp);
-        if *name == "fully_split_70x70x10" {
+        if *name != "intact_70x70x10" {
             let mesh = a.mesh().clone();
-            outputs(&mesh, faces, &positions, &block);
+            outputs(name, &mesh, faces, &positions, &block);
         }
         println!(
             "{{\"bench\":\"frame_build\",\"case\":\"{name}\",\"faces\":{},\"triangles\":{triangles},\"fragments\":{fragments},\"samples\":{samples},\"median_ms\":{:.3},\"min_ms\":{:.3},\"max_ms\":{:.3},\"allocations\":{allocations}}}",
@@ -116,13 +117,20 @@ fn median_ms(samples: usize, mut f: impl FnMut()) -> f64 {
     t[samples / 2]
 }
 
-fn report(what: &str, samples: usize, ms: f64) {
+fn report(what: &str, case: &str, samples: usize, ms: f64) {
     println!(
-        "{{\"bench\":\"{what}\",\"case\":\"fully_split_70x70x10\",\"samples\":{samples},\"median_ms\":{ms:.3}}}"
+        "{{\"bench\":\"{what}\",\"case\":\"{case}\",\"samples\":{samples},\"median_ms\":{ms:.3}}}"
     );
 }
 
-fn outputs(mesh: &Mesh, faces: &[BoundaryFace], positions: &[Position], block: &BoxModel) {
+fn outputs(
+    case: &str,
+    mesh: &Mesh,
+    faces: &[BoundaryFace],
+    positions: &[Position],
+    block: &BoxModel,
+) {
+    let report = |what: &str, samples: usize, ms: f64| report(what, case, samples, ms);
     let Ok(entities) = EntityTable::from_model(&block.model_masses(), block.entity_count()) else {
         return;
     };
@@ -150,12 +158,31 @@ fn outputs(mesh: &Mesh, faces: &[BoundaryFace], positions: &[Position], block: &
         return;
     };
     let mut step = 0;
+    let samples = 9;
+    // A soft body moves every vertex every frame: a little deterministic noise on the positions,
+    // so the compression sees what a real run gives it.
+    let mut moving = mesh.clone();
+    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
     report(
         "mcap_scene_update",
-        3,
-        median_ms(3, || {
+        samples,
+        median_ms(samples, || {
             step += 21;
-            let _ = rec.record(mesh, step, step as f64 / 1050.0, "geometry", "");
+            for (p, rest) in moving.positions.iter_mut().zip(&mesh.positions) {
+                for a in 0..3 {
+                    rng ^= rng << 13;
+                    rng ^= rng >> 7;
+                    rng ^= rng << 17;
+                    p[a] = rest[a] + ((rng >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 1e-3;
+                }
+            }
+            let _ = rec.record(&moving, step, step as f64 / 1050.0, "geometry", "");
         }),
     );
+    if let Ok(file) = rec.finish() {
+        println!(
+            "{{\"bench\":\"mcap_bytes_per_frame\",\"case\":\"{case}\",\"frames\":{samples},\"bytes\":{}}}",
+            file.into_inner().len() / samples
+        );
+    }
 }

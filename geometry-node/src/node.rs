@@ -181,6 +181,9 @@ impl NodeSummary {
             "mcap_bytes": self.outputs.mcap_bytes,
             "mcap": self.outputs.mcap_path.as_ref().map(|p| p.display().to_string()),
             "last_picture": self.outputs.last_picture.as_ref().map(|p| p.display().to_string()),
+            // The process so far (outputs included), when the summary is written at exit.
+            "cpu_seconds": common::summary::cpu_seconds(),
+            "cpu_ms_per_frame": common::summary::cpu_seconds().map(|c| c * 1e3 / self.frames_built.max(1) as f64),
         })
     }
 }

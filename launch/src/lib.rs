@@ -375,6 +375,31 @@ fn print_main_figures(s: &serde_json::Value) {
             geo["frame_steps_skipped"],
         );
     }
+    // Where the time went: every stage's CPU (its summary's `cpu_seconds`), against the wall.
+    let mut cpu = Vec::new();
+    if let Some(nodes) = n.as_object() {
+        for (stage, node) in nodes {
+            let sm = &node["summary"];
+            let Some(c) = sm["cpu_seconds"].as_f64() else {
+                continue;
+            };
+            let per = if let Some(ms) = sm["cpu_ms_per_step"].as_f64() {
+                format!(" ({ms:.2} ms/step)")
+            } else if let Some(ms) = sm["cpu_ms_per_frame"].as_f64() {
+                format!(" ({ms:.1} ms/frame)")
+            } else {
+                String::new()
+            };
+            cpu.push(format!("{stage} {c:.1} s{per}"));
+        }
+    }
+    if !cpu.is_empty() {
+        eprintln!(
+            "launch: CPU — {}; wall {:.1} s",
+            cpu.join(", "),
+            s["wall_seconds"].as_f64().unwrap_or(0.0)
+        );
+    }
     eprintln!(
         "launch: summary in {}/summary.json",
         s["out"].as_str().unwrap_or(".")

@@ -423,6 +423,7 @@ pub mod node {
                 "fragments": self.fragments,
                 "faces_unsewn": self.faces_unsewn,
                 "faces_digest": self.faces_digest,
+                "cpu_seconds": common::summary::cpu_seconds(),
                 "end_of_run": self.end_of_run,
             })
         }

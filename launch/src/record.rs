@@ -143,6 +143,7 @@ impl RecordSummary {
         };
         serde_json::json!({
             "node": "recorder",
+            "cpu_seconds": common::summary::cpu_seconds(),
             "path": self.path.display().to_string(),
             "file_bytes": self.file_bytes,
             "messages": per(self.messages),

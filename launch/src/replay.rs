@@ -132,6 +132,7 @@ impl ReplaySummary {
         };
         serde_json::json!({
             "node": "replay",
+            "cpu_seconds": common::summary::cpu_seconds(),
             "recording": recording.path.display().to_string(),
             "steps": self.steps,
             "samples": self.samples,

@@ -135,6 +135,8 @@ pub struct RunSummary {
     /// With `--realtime`: the most the simulation fell behind the wall clock, seconds (0 when it
     /// kept up, or without `--realtime`).
     pub max_lag_seconds: f64,
+    /// CPU time of the stepping loop (every thread, user + system), seconds; 0 where unknown.
+    pub cpu_seconds: f64,
 }
 
 impl RunSummary {
@@ -159,6 +161,8 @@ impl RunSummary {
             "interrupted": self.interrupted,
             "realtime_factor": self.realtime_factor,
             "max_lag_seconds": self.max_lag_seconds,
+            "cpu_seconds": self.cpu_seconds,
+            "cpu_ms_per_step": if self.steps > 0 { self.cpu_seconds * 1e3 / self.steps as f64 } else { 0.0 },
         })
     }
 }
@@ -264,6 +268,7 @@ pub fn run(
     let dt = world.time_step();
     let mut digest = SplitsDigest::default();
     let started = Instant::now();
+    let cpu_started = common::summary::cpu_seconds();
     let mut s = 0u64;
     let mut interrupted = false;
     let mut final_positions = String::new();
@@ -385,6 +390,9 @@ pub fn run(
             0.0
         },
         max_lag_seconds: max_lag,
+        cpu_seconds: cpu_started
+            .zip(common::summary::cpu_seconds())
+            .map_or(0.0, |(a, b)| b - a),
     };
     tracing::info!(
         steps = summary.steps,

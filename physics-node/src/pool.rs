@@ -1,9 +1,12 @@
 //! A tiny persistent worker pool for the step's parallel phases.
 //!
-//! [`Pool::run`] calls `job(part)` for every `part in 0..parts()`, part 0 on the calling thread and
-//! the others on the pool's threads, and returns when all are done. Workers spin briefly between
-//! jobs (the phases of one step follow each other closely) and then park, so an idle pool costs no
-//! CPU (other nodes of the pipeline share the cores). Nothing is allocated per job.
+//! [`Pool::run`] calls `job(part)` for every `part in 0..parts`, on the calling thread and the
+//! pool's threads, and returns when all are done. Parts are handed out one at a time, to whichever
+//! thread is free first, and the caller waits for the parts, not for the threads: with more parts
+//! than threads, a thread that loses its core to another process (the pipeline's other nodes share
+//! the cores) holds up only the part it is in, and the others take the rest. Workers spin briefly
+//! between jobs (the phases of one step follow each other closely) and then park, so an idle pool
+//! costs no CPU. Nothing is allocated per job.
 //!
 //! Determinism does not depend on the pool: callers split work into fixed parts whose results do
 //! not depend on which thread computes them.
@@ -15,25 +18,32 @@ use std::time::{Duration, Instant};
 
 type Job = dyn Fn(usize) + Sync + 'static;
 
-/// A raw pointer to the current job. Only dereferenced between the epoch bump that published it
-/// and the `pending` count reaching zero, while [`Pool::run`] keeps the job alive.
+/// A raw pointer to the current job and its part count. Only dereferenced by a thread counted in
+/// [`Shared::active`] that read it from [`Shared::job`], while [`Pool::run`] keeps the job alive
+/// (it clears the slot and waits for `active` to be zero before it returns).
 #[derive(Clone, Copy)]
-struct JobPtr(*const Job);
+struct JobPtr(*const Job, usize);
 // SAFETY: the pointee is `Sync` and outlives every use (see `Pool::run`).
 unsafe impl Send for JobPtr {}
 // SAFETY: as above.
 unsafe impl Sync for JobPtr {}
 
 struct Shared {
-    /// A worker's part panicked (the caller re-raises it).
+    /// A part panicked (the caller re-raises it).
     panicked: AtomicBool,
+    /// Bumped for every job: wakes the workers.
     epoch: AtomicU64,
-    pending: AtomicUsize,
+    /// The next part to hand out.
+    next: AtomicUsize,
+    /// Parts finished (a panicked one included).
+    done: AtomicUsize,
+    /// Workers that may hold the job pointer.
+    active: AtomicUsize,
     quit: AtomicBool,
     job: std::sync::Mutex<Option<JobPtr>>,
 }
 
-/// The pool: `parts() − 1` worker threads plus the caller.
+/// The pool: `threads() − 1` worker threads plus the caller.
 pub(crate) struct Pool {
     shared: Arc<Shared>,
     threads: Vec<(JoinHandle<()>, Thread)>,
@@ -42,85 +52,117 @@ pub(crate) struct Pool {
 impl std::fmt::Debug for Pool {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Pool")
-            .field("parts", &self.parts())
+            .field("threads", &self.threads())
             .finish()
     }
 }
 
-/// How long a worker spins for the next job before parking.
+/// How long a thread spins (for the next job, or for the last parts) before it yields its core.
 const SPIN: Duration = Duration::from_micros(100);
 
 impl Pool {
-    /// A pool running jobs in `parts` parts (≥ 1; 1 means no threads at all).
-    pub(crate) fn new(parts: usize) -> Self {
+    /// A pool running jobs on `threads` threads, the caller's included (≥ 1; 1 means no threads
+    /// at all).
+    pub(crate) fn new(threads: usize) -> Self {
         let shared = Arc::new(Shared {
             panicked: AtomicBool::new(false),
             epoch: AtomicU64::new(0),
-            pending: AtomicUsize::new(0),
+            next: AtomicUsize::new(0),
+            done: AtomicUsize::new(0),
+            active: AtomicUsize::new(0),
             quit: AtomicBool::new(false),
             job: std::sync::Mutex::new(None),
         });
-        let mut threads = Vec::new();
-        for part in 1..parts.max(1) {
+        let mut spawned_threads = Vec::new();
+        for thread in 1..threads.max(1) {
             let sh = Arc::clone(&shared);
             let spawned = std::thread::Builder::new()
-                .name(format!("physics-{part}"))
-                .spawn(move || worker(&sh, part));
+                .name(format!("physics-{thread}"))
+                .spawn(move || worker(&sh));
             match spawned {
                 Ok(h) => {
                     let t = h.thread().clone();
-                    threads.push((h, t));
+                    spawned_threads.push((h, t));
                 }
-                // Fewer threads only means less parallelism; parts stay the same (see `run`).
+                // Fewer threads only means less parallelism; parts stay the same.
                 Err(e) => tracing::warn!(error = %e, "cannot spawn a physics worker thread"),
             }
         }
-        Self { shared, threads }
+        Self {
+            shared,
+            threads: spawned_threads,
+        }
     }
 
-    /// Number of parts a job is split into.
-    pub(crate) fn parts(&self) -> usize {
+    /// Threads a job runs on, the caller's included.
+    pub(crate) fn threads(&self) -> usize {
         self.threads.len() + 1
     }
 
-    /// Runs `job(part)` for every part and waits for all of them.
-    pub(crate) fn run(&self, job: &(dyn Fn(usize) + Sync)) {
-        if self.threads.is_empty() {
-            job(0);
+    /// Runs `job(part)` for every `part in 0..parts` and waits for all of them.
+    pub(crate) fn run(&self, parts: usize, job: &(dyn Fn(usize) + Sync)) {
+        if self.threads.is_empty() || parts <= 1 {
+            (0..parts).for_each(job);
             return;
         }
-        // SAFETY (lifetime erasure): workers only call the job between the epoch bump below and
-        // their `pending` decrement, and this function does not return before `pending` is zero,
-        // so `job` outlives every call.
+        let sh = &*self.shared;
+        // SAFETY (lifetime erasure): a worker calls the job only while counted in `active`, after
+        // reading it from `sh.job`; this function clears `sh.job` and waits for `active` to be
+        // zero before it returns, also when a part panics, so `job` outlives every call.
         let ptr: *const (dyn Fn(usize) + Sync) = job;
         // SAFETY: see above; only the lifetime of the trait object changes.
         let ptr: *const Job =
             unsafe { std::mem::transmute::<*const (dyn Fn(usize) + Sync), *const Job>(ptr) };
-        *self.shared.job.lock().unwrap_or_else(|p| p.into_inner()) = Some(JobPtr(ptr));
-        self.shared
-            .pending
-            .store(self.threads.len(), Ordering::Release);
-        self.shared.epoch.fetch_add(1, Ordering::AcqRel);
+        {
+            let mut slot = sh.job.lock().unwrap_or_else(|p| p.into_inner());
+            sh.next.store(0, Ordering::Relaxed);
+            sh.done.store(0, Ordering::Relaxed);
+            *slot = Some(JobPtr(ptr, parts));
+        }
+        sh.epoch.fetch_add(1, Ordering::AcqRel);
         for (_, t) in &self.threads {
             t.unpark();
         }
-        job(0);
-        let started = Instant::now();
-        while self.shared.pending.load(Ordering::Acquire) != 0 {
-            if started.elapsed() < SPIN {
-                std::hint::spin_loop();
-            } else {
-                std::thread::yield_now();
-            }
-        }
+        claim(sh, job, parts);
+        wait_until(|| sh.done.load(Ordering::Acquire) >= parts);
+        // Late workers find no job; those that hold it are waited for.
+        *sh.job.lock().unwrap_or_else(|p| p.into_inner()) = None;
+        wait_until(|| sh.active.load(Ordering::Acquire) == 0);
         assert!(
-            !self.shared.panicked.load(Ordering::Acquire),
-            "a physics worker thread panicked"
+            !sh.panicked.swap(false, Ordering::AcqRel),
+            "a part of the physics step panicked"
         );
     }
 }
 
-fn worker(sh: &Shared, part: usize) {
+/// Spins for [`SPIN`], then yields the core, until `ready()`.
+fn wait_until(ready: impl Fn() -> bool) {
+    let started = Instant::now();
+    while !ready() {
+        if started.elapsed() < SPIN {
+            std::hint::spin_loop();
+        } else {
+            std::thread::yield_now();
+        }
+    }
+}
+
+/// Runs parts of the current job until none is left. A panicking part counts as done (and is
+/// reported), or the caller would wait forever.
+fn claim(sh: &Shared, job: &(dyn Fn(usize) + Sync), parts: usize) {
+    loop {
+        let part = sh.next.fetch_add(1, Ordering::AcqRel);
+        if part >= parts {
+            return;
+        }
+        if std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(part))).is_err() {
+            sh.panicked.store(true, Ordering::Release);
+        }
+        sh.done.fetch_add(1, Ordering::AcqRel);
+    }
+}
+
+fn worker(sh: &Shared) {
     let mut seen = 0u64;
     loop {
         let started = Instant::now();
@@ -138,17 +180,14 @@ fn worker(sh: &Shared, part: usize) {
             }
         }
         seen = sh.epoch.load(Ordering::Acquire);
+        sh.active.fetch_add(1, Ordering::AcqRel);
         let job = *sh.job.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(JobPtr(ptr)) = job {
-            // SAFETY: `Pool::run` keeps the job alive until `pending` reaches zero (below).
-            let job = unsafe { &*ptr };
-            // A panicking part must still count as done, or the caller would wait forever.
-            let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(part)));
-            if run.is_err() {
-                sh.panicked.store(true, Ordering::Release);
-            }
+        if let Some(JobPtr(ptr, parts)) = job {
+            // SAFETY: counted in `active` and read from the slot, so `Pool::run` keeps the job
+            // alive until we leave (see there).
+            claim(sh, unsafe { &*ptr }, parts);
         }
-        sh.pending.fetch_sub(1, Ordering::AcqRel);
+        sh.active.fetch_sub(1, Ordering::AcqRel);
     }
 }
 
@@ -159,5 +198,49 @@ impl Drop for Pool {
             t.unpark();
             let _ = h.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_part_runs_once_whatever_the_threads() {
+        for threads in [1, 2, 3] {
+            let pool = Pool::new(threads);
+            for parts in [0, 1, 2, 5, 17] {
+                for _ in 0..50 {
+                    let hits: Vec<AtomicUsize> = (0..parts).map(|_| AtomicUsize::new(0)).collect();
+                    pool.run(parts, &|p| {
+                        hits[p].fetch_add(1, Ordering::Relaxed);
+                    });
+                    assert!(
+                        hits.iter().all(|h| h.load(Ordering::Relaxed) == 1),
+                        "{threads} threads, {parts} parts"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_panicking_part_is_reported_after_every_part_is_done() {
+        let pool = Pool::new(2);
+        let hits = AtomicUsize::new(0);
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            pool.run(6, &|p| {
+                hits.fetch_add(1, Ordering::Relaxed);
+                assert_ne!(p, 3, "part 3 fails");
+            });
+        }));
+        assert!(r.is_err());
+        assert_eq!(hits.load(Ordering::Relaxed), 6);
+        // The pool still works.
+        let n = AtomicUsize::new(0);
+        pool.run(4, &|_| {
+            n.fetch_add(1, Ordering::Relaxed);
+        });
+        assert_eq!(n.load(Ordering::Relaxed), 4);
     }
 }

@@ -11,6 +11,11 @@ use common::payload::{CONTRACT_VERSION, ModelHeader, ModelMass, Position, SplitE
 use std::mem::MaybeUninit;
 use std::sync::Mutex;
 
+/// Parts of the step per thread when it runs on several (see [`World::set_threads`]). Each part
+/// computes the entity slab before its first node slab again, so more parts cost a little more
+/// work (crack-a: 3 slabs of 70 with 4 parts) and balance better when a core is taken.
+pub const PARTS_PER_THREAD: usize = 2;
+
 /// Why a [`World`] cannot be built from some parameters.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BuildError {
@@ -648,12 +653,18 @@ impl World {
     /// Runs the step on `threads` threads (≥ 1; default 1). Results are bit-identical whatever the
     /// count: each part takes a fixed range of slabs and computes exactly what one thread would for
     /// them (every union's force rows are written by one entity slab each, in a fixed order);
-    /// tripped sensors are merged in node order.
+    /// tripped sensors are merged in node order. With several threads the step is cut into
+    /// [`PARTS_PER_THREAD`] parts per thread, handed to whichever thread is free: a thread that
+    /// loses its core to another process then holds up one part, not half the step.
     pub fn set_threads(&mut self, threads: usize) {
         // No more parts than slabs: a part without work is only a thread that waits.
-        let parts = threads.max(1).min(self.g.nslow);
-        self.pool = Pool::new(parts);
-        let parts = self.pool.parts();
+        let threads = threads.max(1).min(self.g.nslow);
+        self.pool = Pool::new(threads);
+        let parts = if self.pool.threads() > 1 {
+            (self.pool.threads() * PARTS_PER_THREAD).min(self.g.nslow)
+        } else {
+            1
+        };
         let split = |n: usize, p: usize| p * n / parts..(p + 1) * n / parts;
         self.parts = (0..parts)
             .map(|p| {
@@ -696,7 +707,7 @@ impl World {
 
     /// Threads the step runs on.
     pub fn threads(&self) -> usize {
-        self.pool.parts()
+        self.pool.threads()
     }
 
     /// Recomputes node `n`'s union labels from its active duplets and the union id of its masses,
@@ -797,7 +808,7 @@ impl World {
                 lane_by_lane: self.lane_by_lane,
             };
             let parts = &self.parts;
-            self.pool.run(&|part| {
+            self.pool.run(parts.len(), &|part| {
                 let mut part = parts[part].lock().unwrap_or_else(|p| p.into_inner());
                 forces::run(&pass, &mut part);
             });

@@ -96,6 +96,9 @@ impl Summary {
             "frames": self.frames,
             "max_publish_micros": self.max_publish_micros,
             "events_dropped": self.events_dropped,
+            // The process so far (construction included), when the summary is written at exit.
+            "cpu_seconds": common::summary::cpu_seconds(),
+            "cpu_ms_per_frame": common::summary::cpu_seconds().map(|c| c * 1e3 / self.frames.max(1) as f64),
         })
     }
 

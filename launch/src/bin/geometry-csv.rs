@@ -97,7 +97,7 @@ fn run(args: Args) -> Result<()> {
     }
     if let Some(p) = &args.summary {
         let ending = if complete { "end_of_run" } else { "stopped" };
-        let s = serde_json::json!({"node": "geometry-csv", "ending": ending, "live": args.live, "frames": frames, "frames_built": frames, "frame_steps_skipped": skipped, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string()});
+        let s = serde_json::json!({"node": "geometry-csv", "ending": ending, "live": args.live, "frames": frames, "frames_built": frames, "frame_steps_skipped": skipped, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string(), "cpu_seconds": common::summary::cpu_seconds()});
         common::summary::write_json(p, &s).with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
