@@ -1,7 +1,7 @@
 //! The geometry-node binary in a run whose physics and topology are played by this test, in
 //! process, with common's writers: it behaves like `physics-node --sync-frames 1` (waits for the
 //! geometry's acknowledgement on every frame step) plus a topology node that publishes a frame
-//! after each batch of split events.
+//! after the split events of a frame step.
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
