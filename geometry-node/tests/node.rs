@@ -209,21 +209,9 @@ impl Upstream {
 /// Plays one run against a spawned geometry-node (with `--summary <out>/summary.json`); returns
 /// its output folder and the acks seen.
 fn play(tag: &str, extra: &[&str]) -> (PathBuf, Vec<FrameAck>) {
-    let run = RunId::unique(tag);
-    let _leftovers = Leftovers(run.clone());
-    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
-        .join("geometry-node-runs")
-        .join(run.as_str());
-    let _ = std::fs::remove_dir_all(&out);
-    let node = run.node("physics").unwrap();
-    let up = Upstream::open(&node, &run);
-    up.publish_model(SPF as u32);
-    up.publish_topology(0);
-    let summary = out.join("summary.json");
-    let mut args: Vec<&str> = extra.to_vec();
-    let summary_arg = summary.to_string_lossy().into_owned();
-    args.extend(["--summary", &summary_arg]);
-    let mut child = spawn(&run, &out, &args);
+    let t = TestRun::start(tag);
+    let up = &t.up;
+    let mut child = t.spawn(extra);
     let mut acks = Vec::new();
     for step in 0..=LAST {
         let frame = up.publish_step(step);
@@ -257,9 +245,7 @@ fn play(tag: &str, extra: &[&str]) -> (PathBuf, Vec<FrameAck>) {
     acks.extend(end);
     let (status, stderr) = wait_exit(&mut child);
     assert!(status.success(), "geometry-node failed: {stderr}");
-    drop(up);
-    drop(node);
-    (out, acks)
+    (t.out.clone(), acks)
 }
 
 fn expected_digest(step: u64) -> String {
@@ -404,30 +390,9 @@ fn every_must_be_a_multiple_of_the_frame_period() {
 
 #[test]
 fn sigterm_finalizes_the_recording_and_the_summary() {
-    let run = RunId::unique("geom-term");
-    let _leftovers = Leftovers(run.clone());
-    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
-        .join("geometry-node-runs")
-        .join(run.as_str());
-    let _ = std::fs::remove_dir_all(&out);
-    let node = run.node("physics").unwrap();
-    let up = Upstream::open(&node, &run);
-    up.publish_model(SPF as u32);
-    up.publish_topology(0);
-    let summary = out.join("summary.json");
-    let summary_arg = summary.to_string_lossy().into_owned();
-    let mut child = spawn(
-        &run,
-        &out,
-        &[
-            "--mcap",
-            "run.mcap",
-            "--png-every",
-            "0",
-            "--summary",
-            &summary_arg,
-        ],
-    );
+    let t = TestRun::start("geom-term");
+    let (up, out) = (&t.up, &t.out);
+    let mut child = t.spawn(&["--mcap", "run.mcap", "--png-every", "0"]);
     up.publish_step(0);
     let got = up.acks_within(TIMEOUT, |a| a.step == 0 && a.flags == 0);
     assert!(got.iter().any(|a| a.step == 0), "{got:?}");
@@ -445,7 +410,7 @@ fn sigterm_finalizes_the_recording_and_the_summary() {
     let (status, stderr) = wait_exit(&mut child);
     assert!(status.success(), "{stderr}");
     let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(&t.summary).unwrap()).unwrap();
     assert_eq!(s["ending"], "stopped");
     assert_eq!(s["frames"], 1);
     // The recording was finalized: it has its summary section and the one frame.
@@ -455,9 +420,49 @@ fn sigterm_finalizes_the_recording_and_the_summary() {
     assert_eq!(summary.stats.unwrap().message_count, 2);
     // The last (only) frame got its picture even with --png-every 0.
     assert!(out.join("frame_000000.png").is_file());
-    drop(up);
-    drop(node);
-    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(out);
+}
+
+/// A run's upstream (model and initial topology published) and the node's paths. Fields drop in
+/// order: the ports before the leftovers are removed.
+struct TestRun {
+    up: Upstream,
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    out: PathBuf,
+    summary: PathBuf,
+    run: RunId,
+    _leftovers: Leftovers,
+}
+
+impl TestRun {
+    fn start(tag: &str) -> Self {
+        let run = RunId::unique(tag);
+        let leftovers = Leftovers(run.clone());
+        let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+            .join("geometry-node-runs")
+            .join(run.as_str());
+        let _ = std::fs::remove_dir_all(&out);
+        let node = run.node("physics").unwrap();
+        let up = Upstream::open(&node, &run);
+        up.publish_model(SPF as u32);
+        up.publish_topology(0);
+        Self {
+            up,
+            _node: node,
+            summary: out.join("summary.json"),
+            out,
+            run,
+            _leftovers: leftovers,
+        }
+    }
+
+    /// The geometry node with `extra` and its summary.
+    fn spawn(&self, extra: &[&str]) -> Child {
+        let summary = self.summary.to_string_lossy().into_owned();
+        let mut args = extra.to_vec();
+        args.extend(["--summary", &summary]);
+        spawn(&self.run, &self.out, &args)
+    }
 }
 
 /// Frame periods of a run whose last step is `last` (frame steps `k · SPF` up to it).
@@ -481,19 +486,9 @@ fn check_live_sampling(s: &serde_json::Value, last: u64) -> u64 {
 
 #[test]
 fn live_mode_takes_the_latest_frame_and_never_acknowledges() {
-    let run = RunId::unique("geom-live");
-    let _leftovers = Leftovers(run.clone());
-    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
-        .join("geometry-node-runs")
-        .join(run.as_str());
-    let _ = std::fs::remove_dir_all(&out);
-    let node = run.node("physics").unwrap();
-    let up = Upstream::open(&node, &run);
-    up.publish_model(SPF as u32);
-    up.publish_topology(0);
-    let summary = out.join("summary.json");
-    let summary_arg = summary.to_string_lossy().into_owned();
-    let mut child = spawn(&run, &out, &["--live", "--summary", &summary_arg]);
+    let live = TestRun::start("geom-live");
+    let (up, summary, out) = (&live.up, &live.summary, &live.out);
+    let mut child = live.spawn(&["--live"]);
     let mut acks = Vec::new();
     for step in 0..=LAST {
         up.publish_step(step);
@@ -511,7 +506,7 @@ fn live_mode_takes_the_latest_frame_and_never_acknowledges() {
     assert!(status.success(), "{stderr}");
     assert!(acks.is_empty(), "live mode acknowledged: {acks:?}");
     let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(summary).unwrap()).unwrap();
     assert_eq!(s["ending"], "end_of_run");
     assert_eq!(s["step_last"], LAST);
     // A physics slower than the clock (a step every 40 ms, the node polls every 20 ms): the node
@@ -525,27 +520,16 @@ fn live_mode_takes_the_latest_frame_and_never_acknowledges() {
     );
     assert_eq!(s["mesh_digest_last"], expected_digest(LAST));
     assert!(out.join(format!("frame_{LAST:06}.png")).is_file());
-    drop(up);
-    drop(node);
-    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(out);
+    drop(live);
 }
 
 #[test]
 fn live_frames_follow_the_wall_clock_when_the_physics_is_ahead_of_it() {
     const STEPS: u64 = 900;
-    let run = RunId::unique("geom-live-fast");
-    let _leftovers = Leftovers(run.clone());
-    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
-        .join("geometry-node-runs")
-        .join(run.as_str());
-    let _ = std::fs::remove_dir_all(&out);
-    let node = run.node("physics").unwrap();
-    let up = Upstream::open(&node, &run);
-    up.publish_model(SPF as u32);
-    up.publish_topology(0);
-    let summary = out.join("summary.json");
-    let summary_arg = summary.to_string_lossy().into_owned();
-    let mut child = spawn(&run, &out, &["--live", "--summary", &summary_arg]);
+    let live = TestRun::start("geom-live-fast");
+    let (run, up, summary, out) = (&live.run, &live.up, &live.summary, &live.out);
+    let mut child = live.spawn(&["--live"]);
     // The node is ready once it has read the model (it then polls at 50 Hz): deliver the
     // history for a while first.
     let ready = Instant::now();
@@ -573,7 +557,7 @@ fn live_frames_follow_the_wall_clock_when_the_physics_is_ahead_of_it() {
     let (status, stderr) = wait_exit(&mut child);
     assert!(status.success(), "{stderr}");
     let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(summary).unwrap()).unwrap();
     assert_eq!(s["ending"], "end_of_run");
     let built = check_live_sampling(&s, STEPS);
     // At most one frame per 20 ms of wall time (plus the first and the last), so most frame
@@ -589,9 +573,8 @@ fn live_frames_follow_the_wall_clock_when_the_physics_is_ahead_of_it() {
         "{s}"
     );
     assert_eq!(s["step_last"], STEPS);
-    drop(up);
-    drop(node);
-    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(out);
+    drop(live);
 }
 
 #[test]
