@@ -141,6 +141,16 @@ fn outputs(
             let _ = b.build(faces, positions, &entities);
         });
         report(&format!("view_{}", view.name()), 5, ms);
+        if view == View::Topology {
+            // Every entity as a shrunk volume: the picture with the most hidden triangles.
+            let mut r = Renderer::new(RenderOptions::default());
+            let mesh = b.mesh().clone();
+            report(
+                "render_png_800x600_topology_view",
+                3,
+                median_ms(3, || drop(encode_png(&r.render(&mesh)))),
+            );
+        }
     }
     report("mesh_digest", 5, median_ms(5, || drop(mesh.digest())));
     report(

@@ -8,8 +8,11 @@
 //! else the face's: smooth bends, crisp edges) by a key light from above, a weak fill light, a
 //! headlight and ambient, so exterior faces read light grey and crack surfaces warm orange. Faces
 //! are drawn two-sided (an element the physics turned inside out does not show as a hole).
-//! Rendering is single-threaded f32 arithmetic in a fixed order and the PNG encoder settings are
-//! pinned: identical meshes give identical bytes.
+//! Triangles are drawn nearest first, and one whose nearest point lies behind everything drawn in
+//! each 8 × 8-sample depth tile it overlaps is passed over without visiting its samples (the
+//! topology view's shrunk entity volumes are mostly hidden; a test checks the picture is the one
+//! without the test). Rendering is single-threaded f32 arithmetic in a fixed order and the PNG
+//! encoder settings are pinned: identical meshes give identical bytes.
 
 use crate::mesh::{FaceClass, Mesh, srgb_to_linear};
 
@@ -61,7 +64,18 @@ pub struct Renderer {
     depth: Vec<f32>,
     projected: Vec<[f32; 3]>,
     normals: Vec<[f32; 3]>,
+    /// Triangles, nearest first: `(!bits of the nearest 1/depth, triangle)`.
+    order: Vec<(u32, u32)>,
+    /// Per tile of [`TILE`]² samples: the farthest 1/depth written in it (0 where a sample is
+    /// still empty), and whether writes since made it stale.
+    tile_far: Vec<f32>,
+    tile_stale: Vec<bool>,
+    /// Visit every triangle's samples, hidden or not (tests: the same picture).
+    no_culling: bool,
 }
+
+/// Side of a depth tile, samples.
+const TILE: usize = 8;
 
 type V3 = [f32; 3];
 
@@ -91,6 +105,38 @@ fn linear_to_srgb(c: f32) -> u8 {
         1.055 * c.powf(1.0 / 2.4) - 0.055
     };
     (s * 255.0 + 0.5) as u8
+}
+
+/// `steps[k]`: the smallest linear value that [`linear_to_srgb`] maps to `k` or more (found by
+/// bisection over the f32 bit patterns, which order as the non-negative values do).
+fn srgb_steps() -> &'static [f32; 256] {
+    static STEPS: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
+    STEPS.get_or_init(|| {
+        let mut steps = [0.0f32; 256];
+        for (k, step) in steps.iter_mut().enumerate().skip(1) {
+            let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if usize::from(linear_to_srgb(f32::from_bits(mid))) >= k {
+                    hi = mid;
+                } else {
+                    lo = mid + 1;
+                }
+            }
+            *step = f32::from_bits(lo);
+        }
+        steps
+    })
+}
+
+/// [`linear_to_srgb`] without a `powf` per call: the last step at or below `c` (the same byte,
+/// since the curve only rises; a test compares the two).
+fn linear_to_srgb_fast(c: f32, steps: &[f32; 256]) -> u8 {
+    // Zero, negative and NaN give 0, as the curve's clamp does.
+    if c.is_nan() || c <= 0.0 {
+        return 0;
+    }
+    (steps.partition_point(|&t| t <= c) - 1) as u8
 }
 
 /// Camera looking at a mesh's bounding box.
@@ -186,6 +232,7 @@ impl Renderer {
             self.draw(mesh, &cam, w, h);
         }
         // Box-filter the samples down to pixels, in linear light.
+        let steps = srgb_steps();
         let mut rgb = Vec::with_capacity((o.width * o.height * 3) as usize);
         let inv = 1.0 / (ss * ss) as f32;
         let ss = ss as usize;
@@ -201,7 +248,7 @@ impl Renderer {
                         }
                     }
                 }
-                rgb.extend(acc.map(|c| linear_to_srgb(c * inv)));
+                rgb.extend(acc.map(|c| linear_to_srgb_fast(c * inv, steps)));
             }
         }
         Image {
@@ -267,7 +314,62 @@ impl Renderer {
                 + 0.12 * dot(n, fill).max(0.0)
                 + 0.30 * (-dot(n, cam.forward)).max(0.0)
         };
+        // Nearest first, so that a triangle behind what is already drawn is known hidden from
+        // the depth tiles it overlaps, without visiting its samples.
+        self.order.clear();
         for (t, tri) in mesh.triangles.iter().enumerate() {
+            let z = tri.map(|i| self.projected[i as usize][2]);
+            if z.contains(&0.0) {
+                continue;
+            }
+            let near = z[0].max(z[1]).max(z[2]);
+            self.order.push((!near.to_bits(), t as u32));
+        }
+        self.order.sort_unstable();
+        let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
+        self.tile_far.clear();
+        self.tile_far.resize(tiles_x * tiles_y, 0.0);
+        self.tile_stale.clear();
+        self.tile_stale.resize(tiles_x * tiles_y, false);
+        for k in 0..self.order.len() {
+            let (near, t) = self.order[k];
+            let near = f32::from_bits(!near);
+            let t = t as usize;
+            let tri = &mesh.triangles[t];
+            let [p0, p1, p2] = tri.map(|i| self.projected[i as usize]);
+            let area = (p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0]);
+            if area.abs() < 1e-12 {
+                continue;
+            }
+            let x0 = p0[0].min(p1[0]).min(p2[0]).floor().max(0.0) as usize;
+            let x1 = (p0[0].max(p1[0]).max(p2[0]).ceil() as isize).min(w as isize - 1);
+            let y0 = p0[1].min(p1[1]).min(p2[1]).floor().max(0.0) as usize;
+            let y1 = (p0[1].max(p1[1]).max(p2[1]).ceil() as isize).min(h as isize - 1);
+            if x1 < 0 || y1 < 0 || x0 > x1 as usize || y0 > y1 as usize {
+                continue;
+            }
+            let (x1, y1) = (x1 as usize, y1 as usize);
+            // Hidden when every tile it overlaps is nearer everywhere than its nearest point
+            // (with a margin over the rounding of the interpolated depth, so no sample it would
+            // have won is lost: the picture is the one without the test).
+            let (tx0, tx1, ty0, ty1) = (x0 / TILE, x1 / TILE, y0 / TILE, y1 / TILE);
+            let mut hidden = true;
+            'tiles: for ty in ty0..=ty1 {
+                for tx in tx0..=tx1 {
+                    let ti = ty * tiles_x + tx;
+                    if self.tile_stale[ti] {
+                        self.tile_far[ti] = tile_far(&self.depth, w, h, tx, ty);
+                        self.tile_stale[ti] = false;
+                    }
+                    if self.tile_far[ti] <= near * (1.0 + 1e-5) {
+                        hidden = false;
+                        break 'tiles;
+                    }
+                }
+            }
+            if hidden && !self.no_culling {
+                continue;
+            }
             let [a, b, c] = tri.map(|i| mesh.positions[i as usize]);
             let mut n = cross(sub(b, a), sub(c, a));
             // Two-sided: on a closed outward surface the depth test hides back faces anyway, but
@@ -284,25 +386,11 @@ impl Renderer {
                 let v = if flip { v.map(|c| -c) } else { v };
                 shade(if dot(v, n) >= SMOOTH { v } else { n })
             });
-            let [p0, p1, p2] = tri.map(|i| self.projected[i as usize]);
-            if p0[2] == 0.0 || p1[2] == 0.0 || p2[2] == 0.0 {
-                continue;
-            }
-            let area = (p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0]);
-            if area.abs() < 1e-12 {
-                continue;
-            }
             let inv_area = 1.0 / area;
-            let x0 = p0[0].min(p1[0]).min(p2[0]).floor().max(0.0) as usize;
-            let x1 = (p0[0].max(p1[0]).max(p2[0]).ceil() as isize).min(w as isize - 1);
-            let y0 = p0[1].min(p1[1]).min(p2[1]).floor().max(0.0) as usize;
-            let y1 = (p0[1].max(p1[1]).max(p2[1]).ceil() as isize).min(h as isize - 1);
-            if x1 < 0 || y1 < 0 {
-                continue;
-            }
-            for y in y0..=y1 as usize {
+            let mut wrote = false;
+            for y in y0..=y1 {
                 let py = y as f32 + 0.5;
-                for x in x0..=x1 as usize {
+                for x in x0..=x1 {
                     let px = x as f32 + 0.5;
                     let w0 = ((p2[0] - p1[0]) * (py - p1[1]) - (p2[1] - p1[1]) * (px - p1[0]))
                         * inv_area;
@@ -316,13 +404,29 @@ impl Renderer {
                     let i = y * w + x;
                     if z > self.depth[i] {
                         self.depth[i] = z;
+                        wrote = true;
                         let light = w0 * l0 + w1 * l1 + w2 * l2;
                         self.color[i] = albedo.map(|c| c * light);
                     }
                 }
             }
+            if wrote {
+                for ty in ty0..=ty1 {
+                    self.tile_stale[ty * tiles_x + tx0..=ty * tiles_x + tx1].fill(true);
+                }
+            }
         }
     }
+}
+
+/// The farthest 1/depth of tile `(tx, ty)` (0 while a sample of it is empty).
+fn tile_far(depth: &[f32], w: usize, h: usize, tx: usize, ty: usize) -> f32 {
+    let mut far = f32::INFINITY;
+    for y in ty * TILE..((ty + 1) * TILE).min(h) {
+        let row = &depth[y * w + tx * TILE..y * w + ((tx + 1) * TILE).min(w)];
+        far = row.iter().fold(far, |f, &d| f.min(d));
+    }
+    far
 }
 
 /// Encodes a picture as PNG with pinned settings (8-bit RGB, default compression, adaptive
@@ -341,4 +445,67 @@ pub fn encode_png(image: &Image) -> Result<Vec<u8>, png::EncodingError> {
         writer.finish()?;
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::BoxModel;
+    use crate::views::{EntityTable, FrameBuilder, View};
+
+    #[test]
+    fn the_srgb_steps_give_the_bytes_of_the_curve() {
+        let steps = srgb_steps();
+        let mut c = 0.0f32;
+        // Every value near every step, and a dense sweep of [0, 1].
+        for &t in steps.iter() {
+            for x in [
+                t,
+                f32::from_bits(t.to_bits().saturating_sub(1)),
+                f32::from_bits(t.to_bits() + 1),
+            ] {
+                assert_eq!(linear_to_srgb_fast(x, steps), linear_to_srgb(x), "{x}");
+            }
+        }
+        while c <= 1.0 {
+            assert_eq!(linear_to_srgb_fast(c, steps), linear_to_srgb(c), "{c}");
+            c += 1.0 / 3_000_017.0;
+        }
+        for x in [-1.0, 2.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            assert_eq!(linear_to_srgb_fast(x, steps), linear_to_srgb(x), "{x}");
+        }
+    }
+
+    #[test]
+    fn skipping_hidden_triangles_leaves_the_picture_unchanged() {
+        // The topology view of a fully split block: most of its triangles are hidden.
+        let block = BoxModel::new(8, 6, 4, 0.01);
+        let entities =
+            EntityTable::from_model(&block.model_masses(), block.entity_count()).unwrap();
+        let mut b = FrameBuilder::new(View::Topology, block.edge);
+        let mesh = b
+            .build(
+                &block.fully_split_faces(),
+                &block.rest_positions(),
+                &entities,
+            )
+            .unwrap()
+            .clone();
+        let options = RenderOptions {
+            width: 320,
+            height: 240,
+            supersample: 2,
+        };
+        let culled = Renderer::new(options).render(&mesh);
+        let mut all = Renderer::new(options);
+        all.no_culling = true;
+        assert!(culled == all.render(&mesh), "culling changed the picture");
+        // Not a blank picture: the block covers part of it (the background is one colour a
+        // row, and the framing leaves the first column to it).
+        let covered = (0..culled.height)
+            .flat_map(|y| (0..culled.width).map(move |x| (x, y)))
+            .filter(|&(x, y)| culled.pixel(x, y) != culled.pixel(0, y))
+            .count();
+        assert!(covered > 10_000, "{covered}");
+    }
 }
