@@ -3,8 +3,11 @@
 //!
 //! It subscribes to `splits` (first, so no event is missed), `evolution` and `model`, and is a frame
 //! consumer: it acknowledges every [`FLAG_FRAME`] evolution step on `frame-acks` once the sample is
-//! written, so with `--sync-frames 2` the physics waits for it as for the geometry, and no frame is
-//! lost. Split batches are kept until the evolution sample of their step arrives and are written
+//! copied out of shared memory, so with `--sync-frames 2` the physics waits for it as for the
+//! geometry, and no frame is lost, but not for the compression: a writer thread compresses and
+//! writes, fed through a queue of at most [`QUEUE_FRAMES`] frames (their buffers are reused), so
+//! the recorder holds at most that many frames' positions and the physics waits only when the
+//! writer is that far behind. Split batches are kept until the evolution sample of their step arrives and are written
 //! before it, so the file is in `(step, splits first)` order whatever the order the two streams were
 //! read in. An evolution sample is written only once every split event it counts has been received.
 //!
@@ -31,6 +34,9 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+
+/// Evolution samples copied and not yet written, at most (4.7 MB each on the paper's block).
+pub const QUEUE_FRAMES: usize = 4;
 
 /// How long the recorder waits for split events an evolution sample counts, or for the end-of-run
 /// split batch after the last sample.
@@ -222,9 +228,124 @@ pub fn run(opts: &RecordOptions, stop: &AtomicBool) -> Result<RecordSummary, Rec
     result
 }
 
+/// What the writer thread is given to write, in file order.
+enum Write {
+    Splits(SplitBatchHeader, Vec<SplitEvent>),
+    Evolution(EvolutionHeader, Vec<common::payload::Position>),
+    Finish(Box<Manifest>),
+}
+
+/// What the writer thread hands back: the file's bytes and the per-channel counts and bytes.
+type Written = (u64, [u64; 3], [u64; 3]);
+
+/// A [`RecordingWriter`] on its own thread: writes are queued (bounded), position buffers come
+/// back for reuse, and the first error ends the thread and is returned by [`Background::finish`]
+/// (or by the next write).
+struct Background {
+    queue: Option<std::sync::mpsc::SyncSender<Write>>,
+    free: std::sync::mpsc::Receiver<Vec<common::payload::Position>>,
+    thread: Option<std::thread::JoinHandle<Result<Written, RecordingError>>>,
+    /// The recording, for messages.
+    path: String,
+}
+
+impl Background {
+    fn start(mut writer: RecordingWriter, time_step: f64, path: String) -> std::io::Result<Self> {
+        let (queue, jobs) = std::sync::mpsc::sync_channel::<Write>(QUEUE_FRAMES);
+        let (give_back, free) = std::sync::mpsc::sync_channel(QUEUE_FRAMES + 1);
+        let thread_path = path.clone();
+        let thread = std::thread::Builder::new()
+            .name("recorder-writer".into())
+            .spawn(move || -> Result<Written, RecordingError> {
+                for job in jobs {
+                    match job {
+                        Write::Splits(h, events) => writer.splits(&h, &events, time_step)?,
+                        Write::Evolution(h, positions) => {
+                            writer.evolution(&h, &positions, time_step)?;
+                            let _ = give_back.try_send(positions);
+                        }
+                        Write::Finish(manifest) => {
+                            let (counts, bytes) = (writer.counts(), writer.message_bytes());
+                            let file = writer.finish(&manifest)?;
+                            return Ok((file, counts, bytes));
+                        }
+                    }
+                }
+                // The recorder went away without finishing: the writer's drop removes the file.
+                Err(RecordingError {
+                    path: thread_path,
+                    problem: "the recording was abandoned".into(),
+                })
+            })?;
+        Ok(Self {
+            queue: Some(queue),
+            free,
+            thread: Some(thread),
+            path,
+        })
+    }
+
+    /// Queues `job`; if the thread has stopped, its error.
+    fn send(&mut self, job: Write) -> Result<(), RecordError> {
+        let sent = self.queue.as_ref().is_some_and(|q| q.send(job).is_ok());
+        if sent {
+            return Ok(());
+        }
+        Err(self
+            .join()
+            .err()
+            .unwrap_or_else(|| self.error("the writer thread stopped")))
+    }
+
+    fn splits(&mut self, h: SplitBatchHeader, events: Vec<SplitEvent>) -> Result<(), RecordError> {
+        self.send(Write::Splits(h, events))
+    }
+
+    /// Copies `positions` (into a reused buffer) and queues them.
+    fn evolution(
+        &mut self,
+        h: EvolutionHeader,
+        positions: &[common::payload::Position],
+    ) -> Result<(), RecordError> {
+        let mut buf = self.free.try_recv().unwrap_or_default();
+        buf.clear();
+        buf.extend_from_slice(positions);
+        self.send(Write::Evolution(h, buf))
+    }
+
+    fn finish(mut self, manifest: Manifest) -> Result<Written, RecordError> {
+        self.send(Write::Finish(Box::new(manifest)))?;
+        self.join()
+    }
+
+    fn join(&mut self) -> Result<Written, RecordError> {
+        drop(self.queue.take());
+        match self.thread.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(r)) => r.map_err(RecordError::from),
+            Some(Err(_)) => Err(self.error("the writer thread panicked")),
+            None => Err(self.error("the writer thread already ended")),
+        }
+    }
+
+    fn error(&self, problem: &str) -> RecordError {
+        RecordError::from(RecordingError {
+            path: self.path.clone(),
+            problem: problem.into(),
+        })
+    }
+}
+
+impl Drop for Background {
+    /// An unfinished recording: the thread ends, and its writer removes the temporary file, before
+    /// the recorder goes on (or the process exits).
+    fn drop(&mut self) {
+        let _ = self.join();
+    }
+}
+
 struct Recorder<'a> {
     s: &'a Streams,
-    writer: RecordingWriter,
+    writer: Background,
     model: ModelHeader,
     pending: VecDeque<(SplitBatchHeader, Vec<SplitEvent>)>,
     /// Events received (written or pending).
@@ -278,7 +399,7 @@ impl Recorder<'_> {
                 break;
             }
             if let Some((h, events)) = self.pending.pop_front() {
-                self.writer.splits(&h, &events, self.model.time_step)?;
+                self.writer.splits(h, events)?;
             }
         }
         Ok(())
@@ -329,7 +450,7 @@ impl Recorder<'_> {
         }
         self.wait_for_events(h.step, h.split_events)?;
         self.flush(Some(h.step))?;
-        self.writer.evolution(&h, positions, self.model.time_step)?;
+        self.writer.evolution(h, positions)?;
         self.last_step = h.step;
         if frame {
             let spf = u64::from(self.model.steps_per_frame.max(1));
@@ -388,7 +509,13 @@ fn record(
     };
     let mut r = Recorder {
         s,
-        writer,
+        writer: Background::start(writer, model.time_step, opts.out.display().to_string())
+            .map_err(|e| {
+                RecordError::from(RecordingError {
+                    path: opts.out.display().to_string(),
+                    problem: format!("cannot start the writer thread: {e}"),
+                })
+            })?,
         model,
         pending: VecDeque::new(),
         received: 0,
@@ -446,8 +573,6 @@ fn record(
         r.drain_splits()?;
     }
     r.flush(None)?;
-    let messages = r.writer.counts();
-    let message_bytes = r.writer.message_bytes();
     manifest.scenario_digest = hex(&model.scenario_digest);
     manifest.seed = model.seed;
     manifest.time_step = model.time_step;
@@ -473,7 +598,7 @@ fn record(
             "frame steps were not recorded (was the physics run with --sync-frames counting the recorder?)"
         );
     }
-    let file_bytes = r.writer.finish(&manifest)?;
+    let (file_bytes, messages, message_bytes) = r.writer.finish(manifest)?;
     let summary = RecordSummary {
         path: opts.out.clone(),
         file_bytes,
