@@ -13,8 +13,7 @@
 //! than the clock gets fewer frames, never more. It
 //! never acknowledges, so it never slows the physics.
 
-use crate::mesh::Mesh;
-use crate::output::{OutputError, OutputFigures, OutputOptions, Outputs};
+use crate::output::{OutputError, OutputFigures, OutputOptions, OutputThread, Outputs};
 use crate::views::{EntityTable, FrameBuilder, FrameError, ModelError, View};
 use common::payload::{EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader};
 use common::protocol::{LIVE_PERIOD, LiveSampler, send_frame_ack};
@@ -239,7 +238,7 @@ struct Stats {
 /// Everything a frame needs after the samples are in hand.
 struct FrameSink<'a> {
     builder: FrameBuilder,
-    outputs: Outputs,
+    outputs: OutputThread,
     entities: &'a EntityTable,
     stats: Stats,
 }
@@ -418,7 +417,7 @@ fn run_with(
     );
     let mut r = FrameSink {
         builder: FrameBuilder::new(options.view, model.edge_length),
-        outputs: Outputs::open(options.outputs.clone(), generator)?,
+        outputs: OutputThread::open(options.outputs.clone(), generator)?,
         entities: &entities,
         stats: Stats::default(),
     };
@@ -427,8 +426,7 @@ fn run_with(
     } else {
         offline(s, &mut r, stop, every)?
     };
-    let last: Option<&Mesh> = r.stats.step_last.map(|_| r.builder.mesh());
-    let figures = r.outputs.finish(last)?;
+    let figures = r.outputs.finish()?;
     if !options.live {
         let step = r.stats.step_last.unwrap_or(0);
         goodbye(&s.acks, step)?;

@@ -74,6 +74,9 @@ pub enum OutputError {
         /// The cause.
         reason: String,
     },
+    /// The output thread could not start, or stopped without a word (a panic).
+    #[error("the output thread {0}")]
+    Thread(String),
 }
 
 /// Figures of a finished run's outputs.
@@ -306,5 +309,111 @@ impl Drop for Outputs {
             drop(r.recorder);
             let _ = std::fs::remove_file(&r.tmp);
         }
+    }
+}
+
+/// A frame handed to the output thread.
+enum Job {
+    Frame(Box<Mesh>, u64, f64, String),
+    Finish,
+}
+
+/// [`Outputs`] on their own thread, so that pictures, meshes and the MCAP scene never hold up the
+/// node's loop (offline, the acknowledgement of the next frame steps; live, the sampling). Frames
+/// are queued (at most [`OUTPUT_QUEUE`] waiting, so memory stays bounded and a slow output slows
+/// the loop rather than piling up) and written in order, so the files are the same bytes as
+/// [`Outputs`] writes. The first error stops the thread; the next call returns it.
+pub struct OutputThread {
+    queue: Option<std::sync::mpsc::SyncSender<Job>>,
+    thread: Option<std::thread::JoinHandle<Result<OutputFigures, OutputError>>>,
+}
+
+/// Frames waiting for the output thread, at most (one more is being written).
+pub const OUTPUT_QUEUE: usize = 1;
+
+impl std::fmt::Debug for OutputThread {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OutputThread").finish_non_exhaustive()
+    }
+}
+
+impl OutputThread {
+    /// Opens the outputs (errors such as an unwritable folder come back here) and starts the
+    /// thread.
+    pub fn open(options: OutputOptions, generator: &str) -> Result<Self, OutputError> {
+        let mut outputs = Outputs::open(options, generator)?;
+        let (queue, jobs) = std::sync::mpsc::sync_channel::<Job>(OUTPUT_QUEUE);
+        let thread = std::thread::Builder::new()
+            .name("geometry-outputs".into())
+            .spawn(move || -> Result<OutputFigures, OutputError> {
+                let mut last: Option<Box<Mesh>> = None;
+                for job in jobs {
+                    match job {
+                        Job::Frame(mesh, step, sim_time, digest) => {
+                            outputs.frame(&mesh, step, sim_time, &digest)?;
+                            last = Some(mesh);
+                        }
+                        Job::Finish => return outputs.finish(last.as_deref()),
+                    }
+                }
+                // Abandoned (an error upstream): dropping `outputs` removes the partial MCAP.
+                Err(OutputError::Thread("was abandoned".into()))
+            })
+            .map_err(|e| OutputError::Thread(format!("cannot start: {e}")))?;
+        Ok(Self {
+            queue: Some(queue),
+            thread: Some(thread),
+        })
+    }
+
+    /// Queues the outputs of one rendered frame (a copy of `mesh`).
+    pub fn frame(
+        &mut self,
+        mesh: &Mesh,
+        step: u64,
+        sim_time: f64,
+        digest: &str,
+    ) -> Result<(), OutputError> {
+        self.send(Job::Frame(
+            Box::new(mesh.clone()),
+            step,
+            sim_time,
+            digest.to_owned(),
+        ))
+    }
+
+    /// Writes what is queued, then finishes the outputs as [`Outputs::finish`] does with the last
+    /// queued frame's mesh.
+    pub fn finish(mut self) -> Result<OutputFigures, OutputError> {
+        self.send(Job::Finish)?;
+        self.join()
+    }
+
+    fn send(&mut self, job: Job) -> Result<(), OutputError> {
+        if self.queue.as_ref().is_some_and(|q| q.send(job).is_ok()) {
+            return Ok(());
+        }
+        // The thread stopped: its error.
+        match self.join() {
+            Err(e) => Err(e),
+            Ok(_) => Err(OutputError::Thread("already finished".into())),
+        }
+    }
+
+    fn join(&mut self) -> Result<OutputFigures, OutputError> {
+        drop(self.queue.take());
+        match self.thread.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(OutputError::Thread("panicked".into())),
+            None => Err(OutputError::Thread("already finished".into())),
+        }
+    }
+}
+
+impl Drop for OutputThread {
+    /// Unfinished (an error path): the thread ends and removes the partial MCAP before the node
+    /// goes on or exits.
+    fn drop(&mut self) {
+        let _ = self.join();
     }
 }
