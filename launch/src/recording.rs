@@ -1397,7 +1397,8 @@ impl Recording {
 /// manifest are copied unchanged and the file is replaced only once the new one is complete.
 /// Returns the number of scene messages added.
 pub fn add_scene(recording: &Path, scene: &Path) -> Result<u64, RecordingError> {
-    let rec = Recording::open(recording)?;
+    // Verified in full, but not kept decoded in memory: the messages are copied from the file.
+    let rec = Recording::open_with_budget(recording, 0)?;
     let mut writer = RecordingWriter::create(recording)?;
     for item in raw_messages(&rec.bytes) {
         let item = item.map_err(|e| RecordingError::new(recording, e))?;
