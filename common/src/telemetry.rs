@@ -3,6 +3,25 @@
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
+/// `eprintln!` that never panics: a closed stderr (the reader of a pipe gone, `… 2>&1 | head`)
+/// loses the line instead of ending the process with a panic.
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use ::std::io::Write as _;
+        let _ = ::std::writeln!(::std::io::stderr(), $($arg)*);
+    }};
+}
+
+/// `println!` that never panics on a closed stdout (see [`say!`]).
+#[macro_export]
+macro_rules! say_out {
+    ($($arg:tt)*) => {{
+        use ::std::io::Write as _;
+        let _ = ::std::writeln!(::std::io::stdout(), $($arg)*);
+    }};
+}
+
 /// Installs a `tracing` subscriber on stderr, filtered by `RUST_LOG` (default `info`), with
 /// terminal colours only where stderr is a terminal (a log file or a pipe gets plain text), and routes
 /// iceoryx2's own log lines into it. iceoryx2 logs at `warn` for conditions our code handles (a
@@ -16,18 +35,20 @@ pub fn init(binary: &str) {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
+        // Not `eprintln!` on a write error (a closed stderr): that would panic.
+        .log_internal_errors(false)
         .try_init();
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     tracing::debug!(binary, "tracing ready");
 }
 
-/// A flag set by SIGINT or SIGTERM. Loops check it at their natural boundary (a physics step, a
-/// frame) and stop cleanly. A second signal while the flag is set ends the process at once (exit
-/// 130), so a hung node can still be interrupted by hand.
+/// A flag set by SIGINT, SIGTERM or SIGHUP (the terminal closed). Loops check it at their natural
+/// boundary (a physics step, a frame) and stop cleanly. A second signal while the flag is set ends
+/// the process at once (exit 130), so a hung node can still be interrupted by hand.
 pub fn termination_flag() -> Arc<AtomicBool> {
-    use signal_hook::consts::{SIGINT, SIGTERM};
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
     let flag = Arc::new(AtomicBool::new(false));
-    for sig in [SIGINT, SIGTERM] {
+    for sig in [SIGINT, SIGTERM, SIGHUP] {
         let _ = signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&flag));
         let _ = signal_hook::flag::register(sig, Arc::clone(&flag));
     }
@@ -45,7 +66,7 @@ pub fn exit_code<E: std::fmt::Display>(
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("{binary}: error: {e:#}");
+            crate::say!("{binary}: error: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }

@@ -234,7 +234,7 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
             let _ = std::fs::remove_file(scene);
         }
     }
-    eprintln!("launch: run {} → {}", plan.run, plan.out.display());
+    common::say!("launch: run {} → {}", plan.run, plan.out.display());
     let stop = Duration::from_secs_f64(plan.file.run.stop_timeout_s.unwrap_or(5.0));
     let ready = Duration::from_secs_f64(plan.file.run.ready_timeout_s.unwrap_or(30.0));
     let outcome = supervise::supervise(
@@ -261,7 +261,7 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
                 run_mcap.display()
             )
         })?;
-        eprintln!(
+        common::say!(
             "launch: {added} scene messages of {} added to {}",
             scene.display(),
             run_mcap.display()
@@ -273,15 +273,15 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
         .with_context(|| format!("writing {}", path.display()))?;
     print_main_figures(&summary);
     if let Some(f) = &outcome.failure {
-        eprintln!("launch: {f}; the run was stopped");
+        common::say!("launch: {f}; the run was stopped");
         return Ok(1);
     }
     if outcome.interrupted {
-        eprintln!("launch: interrupted; nodes stopped");
+        common::say!("launch: interrupted; nodes stopped");
         return Ok(130);
     }
     if let Some(bad) = outcome.nodes.iter().find(|n| !n.success()) {
-        eprintln!(
+        common::say!(
             "launch: node `{}` ({}) failed: {}",
             bad.stage,
             bad.bin.display(),
@@ -347,7 +347,7 @@ fn print_main_figures(s: &serde_json::Value) {
     };
     let topo = &n["topology"]["summary"];
     let geo = &n["geometry"]["summary"];
-    eprintln!(
+    common::say!(
         "launch: {} in {:.1} s — steps {} ({} steps/s, real-time factor {}), split events {}; boundary faces {}, fragments {}; frames {}, mesh digest {}",
         s["status"].as_str().unwrap_or("?"),
         s["wall_seconds"].as_f64().unwrap_or(0.0),
@@ -366,7 +366,7 @@ fn print_main_figures(s: &serde_json::Value) {
     );
     if s["mode"] == "live" {
         // Live frames follow the simulated clock: fewer of them when the physics is behind it.
-        eprintln!(
+        common::say!(
             "launch: live — {} simulated seconds per wall second; geometry frames built {}, frame steps skipped {}",
             producer["realtime_factor"]
                 .as_f64()
@@ -394,13 +394,13 @@ fn print_main_figures(s: &serde_json::Value) {
         }
     }
     if !cpu.is_empty() {
-        eprintln!(
+        common::say!(
             "launch: CPU — {}; wall {:.1} s",
             cpu.join(", "),
             s["wall_seconds"].as_f64().unwrap_or(0.0)
         );
     }
-    eprintln!(
+    common::say!(
         "launch: summary in {}/summary.json",
         s["out"].as_str().unwrap_or(".")
     );

@@ -116,7 +116,7 @@ fn main() {
     let code = match run(Cli::parse(), &terminate) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("launch: error: {e:#}");
+            common::say!("launch: error: {e:#}");
             1
         }
     };
@@ -203,7 +203,11 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
         }
         Cmd::Info { recording } => {
             let r = launch::recording::Recording::open_with_budget(&recording, 0)?;
-            print!("{}", launch::info::report(&r));
+            {
+                use std::io::Write as _;
+                // A closed stdout (`launch info … | head`) loses the rest, without a panic.
+                let _ = write!(std::io::stdout(), "{}", launch::info::report(&r));
+            }
             Ok(0)
         }
         Cmd::RecordNode {

@@ -136,7 +136,7 @@ fn pump(
 ) -> JoinHandle<()> {
     std::thread::spawn(move || {
         for line in BufReader::new(stream).lines().map_while(Result::ok) {
-            eprintln!("[{stage}] {line}");
+            common::say!("[{stage}] {line}");
             if let Ok(mut f) = log.lock() {
                 let _ = writeln!(f, "{line}");
             }
@@ -174,6 +174,7 @@ pub fn supervise(
         // Own process group: a Ctrl-C at the terminal reaches the launcher only, which stops the
         // nodes in order instead of all at once.
         std::os::unix::process::CommandExt::process_group(&mut command, 0);
+        orphan_guard(&mut command);
         tracing::debug!(stage = spec.stage, bin = %spec.bin.display(), args = ?spec.args, "starting");
         let mut child = match command.spawn() {
             Ok(c) => c,
@@ -279,6 +280,29 @@ fn poll_exits(running: &mut [Running]) -> Option<String> {
     }
     failure
 }
+
+/// Has the node get SIGTERM when the launcher dies (killed, say), so no node runs on without it.
+/// Linux sends it when the thread that spawned the child ends: the launcher supervises from its
+/// main thread, which lives until the run is over.
+#[cfg(target_os = "linux")]
+fn orphan_guard(command: &mut Command) {
+    let launcher = std::process::id();
+    // SAFETY: the closure runs between fork and exec and only makes two system calls (prctl and
+    // getppid), both async-signal-safe; it allocates nothing.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(command, move || {
+            nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)?;
+            // The launcher died before the prctl: nobody would send the signal any more.
+            if nix::unistd::getppid().as_raw() as u32 != launcher {
+                return Err(std::io::Error::other("the launcher is gone"));
+            }
+            Ok(())
+        });
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn orphan_guard(_command: &mut Command) {}
 
 /// SIGTERM to every live child (last started first), then SIGKILL after `timeout`; reaps them all.
 fn stop_all(running: &mut [Running], timeout: Duration) {

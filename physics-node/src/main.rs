@@ -55,14 +55,14 @@ fn main() -> ExitCode {
     let scenario = match Scenario::load(&args.scenario) {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("error: {e}");
+            common::say!("error: {e}");
             return ExitCode::from(2);
         }
     };
     let mut world = match scenario.build() {
         Ok(w) => w,
         Err(e) => {
-            eprintln!("error: {e}");
+            common::say!("error: {e}");
             return ExitCode::from(2);
         }
     };
@@ -81,13 +81,13 @@ fn main() -> ExitCode {
         (Some(n), _) => n,
         (None, Some(s)) if s.is_finite() && s >= 0.0 => (s / world.time_step()).round() as u64,
         (None, Some(s)) => {
-            eprintln!("error: --seconds: expected a finite number ≥ 0, found {s}");
+            common::say!("error: --seconds: expected a finite number ≥ 0, found {s}");
             return ExitCode::from(2);
         }
         (None, None) => scenario.default_steps(),
     };
     if !(args.frame_timeout.is_finite() && args.frame_timeout > 0.0) {
-        eprintln!(
+        common::say!(
             "error: --frame-timeout: expected a number of seconds > 0, found {}",
             args.frame_timeout
         );
@@ -97,13 +97,13 @@ fn main() -> ExitCode {
         Some(id) => match common::RunId::new(id) {
             Ok(r) => r,
             Err(e) => {
-                eprintln!("error: --run-id: {e}");
+                common::say!("error: --run-id: {e}");
                 return ExitCode::from(2);
             }
         },
         None => {
             let r = common::RunId::unique("physics");
-            println!("run-id {r}");
+            common::say_out!("run-id {r}");
             r
         }
     };
@@ -114,14 +114,14 @@ fn main() -> ExitCode {
             .unwrap_or(1)
     });
     if threads == 0 {
-        eprintln!("error: --threads: expected an integer ≥ 1, found 0");
+        common::say!("error: --threads: expected an integer ≥ 1, found 0");
         return ExitCode::from(2);
     }
     world.set_threads(threads);
     let pace = match args.rate {
         Some(r) if r.is_finite() && r > 0.0 => Some(r),
         Some(r) => {
-            eprintln!(
+            common::say!(
                 "error: --rate: expected simulated seconds per wall second, a finite number > 0, found {r}"
             );
             return ExitCode::from(2);
@@ -144,7 +144,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            common::say!("error: {e:#}");
             ExitCode::from(1)
         }
     }

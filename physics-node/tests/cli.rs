@@ -184,8 +184,18 @@ fn a_diverging_run_stops_with_one_clear_error() {
 
 #[test]
 fn sigterm_stops_at_a_step_boundary_and_still_writes_the_summary() {
-    let summary = tmp("summary-term.json");
-    let run_id = common::RunId::unique("pn-term");
+    stops_cleanly_on(nix::sys::signal::Signal::SIGTERM, "term");
+}
+
+#[test]
+fn sighup_stops_like_sigterm() {
+    // The terminal that started it closed.
+    stops_cleanly_on(nix::sys::signal::Signal::SIGHUP, "hup");
+}
+
+fn stops_cleanly_on(signal: nix::sys::signal::Signal, tag: &str) {
+    let summary = tmp(&format!("summary-{tag}.json"));
+    let run_id = common::RunId::unique(&format!("pn-{tag}"));
     let mut child = bin()
         .arg("--scenario")
         .arg(small())
@@ -208,11 +218,8 @@ fn sigterm_stops_at_a_step_boundary_and_still_writes_the_summary() {
         std::thread::sleep(Duration::from_millis(20));
     }
     std::thread::sleep(Duration::from_millis(200));
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(child.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    )
-    .expect("SIGTERM to the node");
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), signal)
+        .expect("a signal to the node");
     let code = child.wait().unwrap();
     assert_eq!(code.code(), Some(0));
     let v: serde_json::Value =
@@ -223,4 +230,30 @@ fn sigterm_stops_at_a_step_boundary_and_still_writes_the_summary() {
         common::run::leftovers(&run_id).is_empty(),
         "nothing left in shared memory"
     );
+}
+
+#[test]
+fn closed_output_pipes_end_the_run_normally_without_a_panic() {
+    // `physics-node … 2>&1 | true`: whoever read the output is gone before the first line.
+    let mut child = bin()
+        .arg("--scenario")
+        .arg(small())
+        .args(["--steps", "300"])
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    drop(child.stderr.take());
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "no exit");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // 101 would be a panic ("failed printing to stderr").
+    assert_eq!(status.code(), Some(0), "{status}");
 }
