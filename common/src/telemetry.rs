@@ -1,7 +1,10 @@
 //! Logging and signal set-up shared by every binary.
 
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+/// Termination signals received so far (see [`supervisor_termination_flag`]).
+static SIGNALS: AtomicUsize = AtomicUsize::new(0);
 
 /// `eprintln!` that never panics: a closed stderr (the reader of a pipe gone, `… 2>&1 | head`)
 /// loses the line instead of ending the process with a panic.
@@ -53,6 +56,30 @@ pub fn termination_flag() -> Arc<AtomicBool> {
         let _ = signal_hook::flag::register(sig, Arc::clone(&flag));
     }
     flag
+}
+
+/// As [`termination_flag`], for a process that supervises others (the launcher): a second signal
+/// does not end it at once, it is counted ([`signals_received`]), so the supervisor can kill its
+/// children at once and still write its summary.
+pub fn supervisor_termination_flag() -> Arc<AtomicBool> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM, SIGHUP] {
+        let f = Arc::clone(&flag);
+        // SAFETY: the handler only does atomic operations, which are async-signal-safe.
+        let _ = unsafe {
+            signal_hook::low_level::register(sig, move || {
+                SIGNALS.fetch_add(1, Ordering::SeqCst);
+                f.store(true, Ordering::SeqCst);
+            })
+        };
+    }
+    flag
+}
+
+/// Termination signals received by a [`supervisor_termination_flag`] process.
+pub fn signals_received() -> usize {
+    SIGNALS.load(Ordering::SeqCst)
 }
 
 /// Ends a binary's `main` with `result`: success exits 0; an error prints one line,

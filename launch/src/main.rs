@@ -112,7 +112,9 @@ enum Cmd {
 
 fn main() {
     common::telemetry::init("launch");
-    let terminate = common::telemetry::termination_flag();
+    // A second Ctrl-C kills the nodes at once (they would get SIGTERM from their parent-death
+    // signal anyway), and the run still ends with its summary, `interrupted`.
+    let terminate = common::telemetry::supervisor_termination_flag();
     let code = match run(Cli::parse(), &terminate) {
         Ok(code) => code,
         Err(e) => {

@@ -304,21 +304,30 @@ fn orphan_guard(command: &mut Command) {
 #[cfg(not(target_os = "linux"))]
 fn orphan_guard(_command: &mut Command) {}
 
-/// SIGTERM to every live child (last started first), then SIGKILL after `timeout`; reaps them all.
+/// SIGTERM to every live child (last started first), then SIGKILL after `timeout`, or at once on
+/// a second termination signal to the launcher; reaps them all.
 fn stop_all(running: &mut [Running], timeout: Duration) {
     for r in running.iter().rev().filter(|r| r.outcome.is_none()) {
         let _ = kill(Pid::from_raw(r.child.id() as i32), Signal::SIGTERM);
     }
     let deadline = Instant::now() + timeout;
-    while running.iter().any(|r| r.outcome.is_none()) && Instant::now() < deadline {
+    while running.iter().any(|r| r.outcome.is_none())
+        && Instant::now() < deadline
+        && common::telemetry::signals_received() < 2
+    {
         let _ = poll_exits(running);
         std::thread::sleep(Duration::from_millis(10));
     }
+    let hurried = common::telemetry::signals_received() >= 2;
     for r in running.iter_mut().filter(|r| r.outcome.is_none()) {
-        tracing::warn!(
-            stage = r.spec.stage,
-            "did not stop within {timeout:?}: killing"
-        );
+        if hurried {
+            tracing::warn!(stage = r.spec.stage, "a second signal: killing");
+        } else {
+            tracing::warn!(
+                stage = r.spec.stage,
+                "did not stop within {timeout:?}: killing"
+            );
+        }
         let _ = r.child.kill();
         if let Ok(status) = r.child.wait() {
             r.outcome = Some(NodeOutcome::from_status(

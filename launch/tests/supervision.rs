@@ -8,7 +8,6 @@ mod support;
 
 use common::RunId;
 use std::io::{BufRead, BufReader};
-use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use support::*;
@@ -70,58 +69,115 @@ impl Drop for Cleanup {
     }
 }
 
+/// A live run of a minute and more (it is stopped long before), started by the launcher, with
+/// its three nodes up; the launcher's stderr is read on a thread (its nodes' lines too).
+struct LiveRun {
+    launcher: std::process::Child,
+    nodes: Vec<u32>,
+    reader: Option<std::thread::JoinHandle<Vec<String>>>,
+    out: std::path::PathBuf,
+    cleanup: Cleanup,
+}
+
+impl LiveRun {
+    fn start(tag: &str) -> Self {
+        stage_bins();
+        let dir = temp_dir(tag);
+        let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
+        let file = dir.join("long.toml");
+        let out = dir.join("out");
+        std::fs::write(
+            &file,
+            format!(
+                "[run]\nscenario = {:?}\nsteps = 100000\nmode = \"live\"\nout = {:?}\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n\n[geometry]\nbin = \"geometry-node\"\n",
+                scenarios().join("small.toml").canonicalize().unwrap(),
+                out,
+            ),
+        )
+        .unwrap();
+        let mut launcher = Command::new(launch_bin())
+            .arg("run")
+            .arg(&file)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Its first line names the run.
+        let mut lines = BufReader::new(launcher.stderr.take().unwrap()).lines();
+        let first = lines.next().unwrap().unwrap();
+        let run = first
+            .strip_prefix("launch: run ")
+            .and_then(|r| r.split(' ').next())
+            .unwrap_or_else(|| panic!("{first}"));
+        let run = RunId::new(run).unwrap();
+        cleanup.0 = Some(run.clone());
+        // Keep reading what it says, so no pipe fills up.
+        let reader = std::thread::spawn(move || lines.map_while(Result::ok).collect());
+        for name in ["physics", "topology", "geometry"] {
+            wait_alive(&run, name);
+        }
+        let nodes = children_of(launcher.id());
+        cleanup.2.clone_from(&nodes);
+        assert_eq!(nodes.len(), 3, "{nodes:?}");
+        Self {
+            launcher,
+            nodes,
+            reader: Some(reader),
+            out,
+            cleanup,
+        }
+    }
+
+    fn signal(&self, signal: nix::sys::signal::Signal) {
+        nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(self.launcher.id() as i32),
+            signal,
+        )
+        .unwrap();
+    }
+
+    /// Waits until no node of the run is left.
+    fn wait_nodes_gone(&self, within: Duration) {
+        let deadline = Instant::now() + within;
+        while self.nodes.iter().any(|&p| alive(p)) {
+            assert!(
+                Instant::now() < deadline,
+                "nodes outlived the launcher: {:?}",
+                self.nodes.iter().filter(|&&p| alive(p)).collect::<Vec<_>>()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
 #[test]
 fn nodes_stop_when_the_launcher_is_killed() {
-    stage_bins();
-    let dir = temp_dir("orphans");
-    let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
-    // A live run of a minute and more: it is killed long before.
-    let file = dir.join("long.toml");
-    std::fs::write(
-        &file,
-        format!(
-            "[run]\nscenario = {:?}\nsteps = 100000\nmode = \"live\"\nout = {:?}\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n\n[geometry]\nbin = \"geometry-node\"\n",
-            scenarios().join("small.toml").canonicalize().unwrap(),
-            dir.join("out"),
-        ),
-    )
-    .unwrap();
-    let mut launcher = Command::new(launch_bin())
-        .arg("run")
-        .arg(&file)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    // Its first line names the run.
-    let mut lines = BufReader::new(launcher.stderr.take().unwrap()).lines();
-    let first = lines.next().unwrap().unwrap();
-    let run = first
-        .strip_prefix("launch: run ")
-        .and_then(|r| r.split(' ').next())
-        .unwrap_or_else(|| panic!("{first}"));
-    let run = RunId::new(run).unwrap();
-    cleanup.0 = Some(run.clone());
-    // Keep reading what it says (its nodes' lines), so no pipe fills up.
-    let reader = std::thread::spawn(move || lines.map_while(Result::ok).count());
-    for name in ["physics", "topology", "geometry"] {
-        wait_alive(&run, name);
-    }
-    let nodes = children_of(launcher.id());
-    cleanup.2.clone_from(&nodes);
-    assert_eq!(nodes.len(), 3, "{nodes:?}");
-    launcher.kill().unwrap();
-    launcher.wait().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while nodes.iter().any(|&p| alive(p)) {
-        assert!(
-            Instant::now() < deadline,
-            "nodes outlived the launcher: {:?}",
-            nodes.iter().filter(|&&p| alive(p)).collect::<Vec<_>>()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let _ = reader.join();
-    assert!(Path::new(&dir).is_dir());
+    let mut r = LiveRun::start("orphans");
+    r.launcher.kill().unwrap();
+    r.launcher.wait().unwrap();
+    r.wait_nodes_gone(Duration::from_secs(30));
+    let _ = r.reader.take().map(std::thread::JoinHandle::join);
+    assert!(r.cleanup.1.is_dir());
+}
+
+#[test]
+fn a_second_interrupt_kills_the_nodes_at_once_and_still_writes_the_summary() {
+    let mut r = LiveRun::start("second-int");
+    r.signal(nix::sys::signal::Signal::SIGINT);
+    std::thread::sleep(Duration::from_millis(30));
+    r.signal(nix::sys::signal::Signal::SIGINT);
+    let started = Instant::now();
+    let status = r.launcher.wait().unwrap();
+    let lines = r.reader.take().unwrap().join().unwrap();
+    // Interrupted: exit 130, without waiting for the nodes' stop timeout (5 s).
+    assert_eq!(status.code(), Some(130), "{}", lines.join("\n"));
+    assert!(
+        started.elapsed() < Duration::from_secs(4),
+        "{:?}",
+        started.elapsed()
+    );
+    r.wait_nodes_gone(Duration::from_secs(5));
+    let s = json(&r.out.join("summary.json"));
+    assert_eq!(s["status"], "interrupted", "{s:#}");
 }
