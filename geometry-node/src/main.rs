@@ -21,7 +21,7 @@ struct Args {
     view: View,
     /// Render every K physics steps (live: at most once per K steps of simulated time); default:
     /// the model's frame period. Must be a multiple of it.
-    #[arg(long, value_name = "K")]
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
     every: Option<u64>,
     /// Live mode: polls the latest frame every 20 ms of wall time and renders at most one per K
     /// steps of simulated time (`--every`); never slows the physics.

@@ -600,4 +600,8 @@ fn bad_command_lines_fail_with_a_clear_message() {
         err.contains("wireframe") && err.contains("geometry"),
         "{err}"
     );
+    // Refused at once, not once the model arrives (no run exists here: it would wait).
+    let (status, err) = run(&["--every", "0", "--run-id", "every-zero"]);
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert!(err.contains("--every") && err.contains("1.."), "{err}");
 }

@@ -108,14 +108,21 @@ fn main() -> ExitCode {
         }
     };
     // Default: every core (the step is bit-identical whatever the count).
-    let threads = args.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let threads = args.threads.unwrap_or(cores);
     if threads == 0 {
         common::say!("error: --threads: expected an integer ≥ 1, found 0");
         return ExitCode::from(2);
+    }
+    if threads > cores {
+        // Allowed (the world caps it at its slabs), but the parts then wait on each other.
+        tracing::warn!(
+            threads,
+            cores,
+            "more threads than cores: the step's parts take turns on the cores, which is slower than one thread per core"
+        );
     }
     world.set_threads(threads);
     let pace = match args.rate {

@@ -257,3 +257,22 @@ fn closed_output_pipes_end_the_run_normally_without_a_panic() {
     // 101 would be a panic ("failed printing to stderr").
     assert_eq!(status.code(), Some(0), "{status}");
 }
+
+#[test]
+fn more_threads_than_cores_is_allowed_with_a_warning() {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let out = bin()
+        .arg("--scenario")
+        .arg(small())
+        .args(["--steps", "5", "--threads", &(cores + 1).to_string()])
+        .env("RUST_LOG", "info")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert_eq!(
+        err.matches("more threads than cores").count(),
+        1,
+        "warned once: {err}"
+    );
+}
