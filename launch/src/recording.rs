@@ -919,10 +919,17 @@ impl Recording {
     pub fn open_with_budget(path: &Path, budget: u64) -> Result<Self, RecordingError> {
         let bytes = std::fs::read(path)
             .map_err(|e| RecordingError::new(path, format!("cannot read the file: {e}")))?;
-        Self::verify(path, bytes, budget)
+        Self::verify(path, bytes, budget, &mut |_| Ok(()))
     }
 
-    fn verify(path: &Path, bytes: Vec<u8>, budget: u64) -> Result<Self, RecordingError> {
+    /// Verifies as [`Recording::open`] does, handing every message it checks to `each` (in file
+    /// order, once: [`add_scene`] copies them in the same pass).
+    fn verify(
+        path: &Path,
+        bytes: Vec<u8>,
+        budget: u64,
+        each: &mut dyn FnMut(&RawItem<'_>) -> Result<(), RecordingError>,
+    ) -> Result<Self, RecordingError> {
         let bad = |what: String| RecordingError::new(path, what);
         let len = bytes.len();
         if !bytes.starts_with(MAGIC) {
@@ -1074,7 +1081,7 @@ impl Recording {
             .iter()
             .map(|c| c.uncompressed_size)
             .sum();
-        this.check_messages(&bytes, uncompressed <= budget)?;
+        this.check_messages(&bytes, uncompressed <= budget, each)?;
         if let Some(stats) = &summary.stats {
             let counted: u64 = this.channels.iter().map(|c| c.messages).sum();
             if stats.message_count != counted {
@@ -1089,7 +1096,12 @@ impl Recording {
     }
 
     /// Walks every message once, checking layout, versions, order and sequences.
-    fn check_messages(&mut self, bytes: &[u8], preload: bool) -> Result<(), RecordingError> {
+    fn check_messages(
+        &mut self,
+        bytes: &[u8],
+        preload: bool,
+        each: &mut dyn FnMut(&RawItem<'_>) -> Result<(), RecordingError>,
+    ) -> Result<(), RecordingError> {
         let mut preloaded = Vec::new();
         let mut unions: Vec<UnionId> = Vec::new();
         let path = self.path.clone();
@@ -1107,6 +1119,7 @@ impl Recording {
             let item = item.map_err(|e| {
                 RecordingError::new(&path, format!("corrupt after message {index}: {e}"))
             })?;
+            each(&item)?;
             let topic = item.kind.topic();
             if ended {
                 return Err(bad(
@@ -1397,13 +1410,14 @@ impl Recording {
 /// manifest are copied unchanged and the file is replaced only once the new one is complete.
 /// Returns the number of scene messages added.
 pub fn add_scene(recording: &Path, scene: &Path) -> Result<u64, RecordingError> {
-    // Verified in full, but not kept decoded in memory: the messages are copied from the file.
-    let rec = Recording::open_with_budget(recording, 0)?;
+    let bytes = std::fs::read(recording)
+        .map_err(|e| RecordingError::new(recording, format!("cannot read the file: {e}")))?;
     let mut writer = RecordingWriter::create(recording)?;
-    for item in raw_messages(&rec.bytes) {
-        let item = item.map_err(|e| RecordingError::new(recording, e))?;
-        writer.raw(item.kind, item.log_time, &item.data)?;
-    }
+    // Verified in full and copied in the same pass (each chunk decompressed once), not kept
+    // decoded in memory. A check that fails drops the writer, which removes its file.
+    let rec = Recording::verify(recording, bytes, 0, &mut |item| {
+        writer.raw(item.kind, item.log_time, &item.data)
+    })?;
     let added = writer.append_foreign(scene)?;
     writer.finish(&rec.manifest)?;
     Ok(added)
