@@ -1,5 +1,5 @@
-//! The launcher's own lifetime: nodes never outlive it (PR_SET_PDEATHSIG), and a closed output
-//! pipe ends nothing with a panic.
+//! The launcher's own lifetime and live runs: nodes never outlive it (PR_SET_PDEATHSIG), a second
+//! interrupt kills them at once and still writes the summary, and `geometry-csv` runs live.
 
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
@@ -180,4 +180,44 @@ fn a_second_interrupt_kills_the_nodes_at_once_and_still_writes_the_summary() {
     r.wait_nodes_gone(Duration::from_secs(5));
     let s = json(&r.out.join("summary.json"));
     assert_eq!(s["status"], "interrupted", "{s:#}");
+}
+
+#[test]
+fn geometry_csv_runs_live_with_a_line_per_frame_period_at_most() {
+    stage_bins();
+    let dir = temp_dir("csv-live");
+    let cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let out = dir.join("out");
+    let file = dir.join("csv-live.toml");
+    // 420 steps: 21 frame periods, 0.4 s of wall time at the paced rate.
+    std::fs::write(
+        &file,
+        format!(
+            "[run]\nscenario = {:?}\nsteps = 420\nmode = \"live\"\nout = {:?}\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n\n[geometry]\nbin = \"geometry-csv\"\n",
+            scenarios().join("small.toml").canonicalize().unwrap(),
+            out,
+        ),
+    )
+    .unwrap();
+    let o = Command::new(launch_bin())
+        .arg("run")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = json(&out.join("summary.json"));
+    let g = &s["nodes"]["geometry"]["summary"];
+    assert_eq!(g["live"], true, "{g:#}");
+    assert_eq!(g["ending"], "end_of_run", "{g:#}");
+    let (built, skipped) = (
+        g["frames_built"].as_u64().unwrap(),
+        g["frame_steps_skipped"].as_u64().unwrap(),
+    );
+    // 21 frame periods (steps 0, 21, …, 420): each built or skipped, the last sample may add one.
+    assert!((21..=22).contains(&(built + skipped)), "{g:#}");
+    assert!(built >= 2, "{g:#}");
+    let text = std::fs::read_to_string(out.join("fragments.csv")).unwrap();
+    assert_eq!(text.lines().count() as u64, built + 1, "{text}");
+    assert!(text.lines().last().unwrap().starts_with("420,"), "{text}");
+    drop(cleanup);
 }
