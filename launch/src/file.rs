@@ -108,12 +108,12 @@ struct Raw {
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchFileError {
     /// The file cannot be read.
-    #[error("{path}: cannot read the launch file: {source}")]
+    #[error("{path}: cannot read the launch file: {cause}")]
     Read {
         /// The file.
         path: String,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message, not the error chain: printed once).
+        cause: std::io::Error,
     },
     /// The TOML is malformed or does not match the schema.
     #[error("{path}:{line}:{column}: {message}")]
@@ -152,9 +152,9 @@ impl LaunchFile {
     /// Reads and checks a launch file.
     pub fn load(path: &Path) -> Result<Self, LaunchFileError> {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| LaunchFileError::Read {
+        let text = std::fs::read_to_string(path).map_err(|cause| LaunchFileError::Read {
             path: shown.clone(),
-            source,
+            cause,
         })?;
         let raw: Raw = toml::from_str(&text).map_err(|e| {
             let (line, column) = e.span().map_or((1, 1), |s| line_column(&text, s.start));

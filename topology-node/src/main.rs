@@ -32,6 +32,16 @@ fn run(args: Args) -> anyhow::Result<()> {
         run,
         summary: args.summary,
     };
-    node::run(&options, &stop).context("topology node")?;
-    Ok(())
+    let result = node::run(&options, &stop).context("topology node");
+    // Our ports are gone: if no other process of the run is left (a node started by hand), remove
+    // the run's last iceoryx2 files too; under a launcher, the launcher does it at the end.
+    if options
+        .run
+        .alive_nodes()
+        .map(|n| n.is_empty())
+        .unwrap_or(false)
+    {
+        common::run::remove_leftovers(&options.run);
+    }
+    result.map(|_| ())
 }

@@ -28,6 +28,8 @@ use topology_node::Topology;
 use topology_node::topology::ApplyError;
 use tracing::{debug, info, warn};
 
+/// How long the node waits for the model before it says what it waits for.
+const WAITING_SAID_AFTER: Duration = Duration::from_secs(2);
 /// How long a wait blocks before the loop checks the termination flag again.
 const POLL: Duration = Duration::from_millis(50);
 /// Events held while waiting for a resynchronisation snapshot (the stream's whole buffer, 64
@@ -149,6 +151,7 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
         frame_mark: None,
     };
     let Some(mut topo) = wait_model(
+        run,
         &model_reader,
         stop,
         &mut |summary_ref: &mut Summary| inbox.drain(&split_reader, summary_ref),
@@ -264,12 +267,23 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
 
 /// Waits for the model, builds its topology. `None` if stopped first. `idle` runs between waits.
 fn wait_model(
+    run: &RunId,
     reader: &Reader<ModelStream>,
     stop: &AtomicBool,
     idle: &mut dyn FnMut(&mut Summary) -> anyhow::Result<()>,
     summary: &mut Summary,
 ) -> anyhow::Result<Option<Topology>> {
+    let started = Instant::now();
+    let mut said = false;
     loop {
+        if !said && started.elapsed() > WAITING_SAID_AFTER {
+            // A hand-started node with no producer would otherwise wait without a word.
+            said = true;
+            info!(
+                run = run.as_str(),
+                "waiting for the model (is a physics or replay node running with this --run-id?)"
+            );
+        }
         if stop.load(Ordering::Relaxed) {
             return Ok(None);
         }

@@ -521,3 +521,35 @@ fn a_bad_model_is_refused_with_a_clear_error() {
     assert!(!err.contains("panicked"), "{err}");
     physics.finish();
 }
+
+#[test]
+fn a_node_started_alone_says_what_it_waits_for_and_leaves_nothing() {
+    let run = RunId::unique("topo-alone");
+    let _guard = RunGuard(run.clone());
+    let summary = std::env::temp_dir().join(format!("{run}.summary.json"));
+    let mut child = spawn_node(&run, &summary);
+    let start = Instant::now();
+    while !run.alive_nodes().unwrap().iter().any(|n| n == "topology") {
+        assert!(start.elapsed() < PATIENCE, "never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // It says so after 2 s of waiting.
+    std::thread::sleep(Duration::from_millis(2500));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .expect("SIGTERM to the node");
+    let (status, err) = wait_exit(&mut child);
+    assert!(status.success(), "{status}\n{err}");
+    assert!(
+        err.contains("waiting for the model") && err.contains(run.as_str()),
+        "{err}"
+    );
+    assert!(
+        common::run::leftovers(&run).is_empty(),
+        "{:?}",
+        common::run::leftovers(&run)
+    );
+    let _ = std::fs::remove_file(&summary);
+}
