@@ -161,6 +161,8 @@ pub struct NodeSummary {
 impl NodeSummary {
     /// The summary as JSON.
     pub fn to_json(&self, run: &RunId) -> serde_json::Value {
+        // The process so far (outputs included), when the summary is written at exit.
+        let cpu = common::summary::cpu_seconds();
         serde_json::json!({
             "node": "geometry",
             "run_id": run.as_str(),
@@ -180,9 +182,8 @@ impl NodeSummary {
             "mcap_bytes": self.outputs.mcap_bytes,
             "mcap": self.outputs.mcap_path.as_ref().map(|p| p.display().to_string()),
             "last_picture": self.outputs.last_picture.as_ref().map(|p| p.display().to_string()),
-            // The process so far (outputs included), when the summary is written at exit.
-            "cpu_seconds": common::summary::cpu_seconds(),
-            "cpu_ms_per_frame": common::summary::cpu_seconds().map(|c| c * 1e3 / self.frames_built.max(1) as f64),
+            "cpu_seconds": cpu,
+            "cpu_ms_per_frame": cpu.map(|c| c * 1e3 / self.frames_built.max(1) as f64),
         })
     }
 }

@@ -108,23 +108,11 @@ fn triad(threads: usize) -> f64 {
     24.0 * n as f64 / best / 1e9
 }
 
-/// CPU time of this process so far (user + system), seconds, from `/proc/self/stat` (Linux; 0
-/// elsewhere). With a loaded machine, wall-clock steps/s understate the engine; CPU time per step
-/// does not (for one thread).
+/// CPU time of this process so far (user + system), seconds (0 where the platform does not say).
+/// With a loaded machine, wall-clock steps/s understate the engine; CPU time per step does not (for
+/// one thread).
 fn cpu_seconds() -> f64 {
-    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
-        return 0.0;
-    };
-    // Fields after the parenthesised command name: state is field 3, utime 14, stime 15.
-    let Some(rest) = stat.rsplit(')').next() else {
-        return 0.0;
-    };
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = [11, 12]
-        .iter()
-        .filter_map(|&i| fields.get(i).and_then(|f| f.parse::<f64>().ok()))
-        .sum();
-    ticks / 100.0
+    common::summary::cpu_seconds().unwrap_or(0.0)
 }
 
 fn main() {

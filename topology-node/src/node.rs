@@ -81,6 +81,8 @@ pub struct Summary {
 impl Summary {
     /// The summary as JSON.
     pub fn to_json(&self, run: &RunId) -> serde_json::Value {
+        // The process so far (construction included), when the summary is written at exit.
+        let cpu = common::summary::cpu_seconds();
         serde_json::json!({
             "node": "topology",
             "run_id": run.as_str(),
@@ -98,9 +100,8 @@ impl Summary {
             "frames": self.frames,
             "max_publish_micros": self.max_publish_micros,
             "events_dropped": self.events_dropped,
-            // The process so far (construction included), when the summary is written at exit.
-            "cpu_seconds": common::summary::cpu_seconds(),
-            "cpu_ms_per_frame": common::summary::cpu_seconds().map(|c| c * 1e3 / self.frames.max(1) as f64),
+            "cpu_seconds": cpu,
+            "cpu_ms_per_frame": cpu.map(|c| c * 1e3 / self.frames.max(1) as f64),
         })
     }
 
