@@ -250,7 +250,11 @@ struct Background {
 }
 
 impl Background {
-    fn start(mut writer: RecordingWriter, time_step: f64, path: String) -> std::io::Result<Self> {
+    fn start(
+        mut writer: RecordingWriter,
+        time_step: f64,
+        path: String,
+    ) -> Result<Self, RecordError> {
         let (queue, jobs) = std::sync::mpsc::sync_channel::<Write>(QUEUE_FRAMES);
         let (give_back, free) = std::sync::mpsc::sync_channel(QUEUE_FRAMES + 1);
         let thread_path = path.clone();
@@ -276,13 +280,18 @@ impl Background {
                     path: thread_path,
                     problem: "the recording was abandoned".into(),
                 })
-            })?;
-        Ok(Self {
+            });
+        let mut this = Self {
             queue: Some(queue),
             free,
-            thread: Some(thread),
+            thread: None,
             path,
-        })
+        };
+        match thread {
+            Ok(t) => this.thread = Some(t),
+            Err(e) => return Err(this.error(&format!("cannot start the writer thread: {e}"))),
+        }
+        Ok(this)
     }
 
     /// Queues `job`; if the thread has stopped, its error.
@@ -509,13 +518,7 @@ fn record(
     };
     let mut r = Recorder {
         s,
-        writer: Background::start(writer, model.time_step, opts.out.display().to_string())
-            .map_err(|e| {
-                RecordError::from(RecordingError {
-                    path: opts.out.display().to_string(),
-                    problem: format!("cannot start the writer thread: {e}"),
-                })
-            })?,
+        writer: Background::start(writer, model.time_step, opts.out.display().to_string())?,
         model,
         pending: VecDeque::new(),
         received: 0,

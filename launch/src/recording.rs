@@ -917,9 +917,7 @@ impl Recording {
 
     /// As [`Recording::open`], decoding the messages into memory only if they fit `budget` bytes.
     pub fn open_with_budget(path: &Path, budget: u64) -> Result<Self, RecordingError> {
-        let bytes = std::fs::read(path)
-            .map_err(|e| RecordingError::new(path, format!("cannot read the file: {e}")))?;
-        Self::verify(path, bytes, budget, &mut |_| Ok(()))
+        Self::verify(path, read_file(path)?, budget, &mut |_| Ok(()))
     }
 
     /// Verifies as [`Recording::open`] does, handing every message it checks to `each` (in file
@@ -1410,17 +1408,22 @@ impl Recording {
 /// manifest are copied unchanged and the file is replaced only once the new one is complete.
 /// Returns the number of scene messages added.
 pub fn add_scene(recording: &Path, scene: &Path) -> Result<u64, RecordingError> {
-    let bytes = std::fs::read(recording)
-        .map_err(|e| RecordingError::new(recording, format!("cannot read the file: {e}")))?;
     let mut writer = RecordingWriter::create(recording)?;
     // Verified in full and copied in the same pass (each chunk decompressed once), not kept
-    // decoded in memory. A check that fails drops the writer, which removes its file.
-    let rec = Recording::verify(recording, bytes, 0, &mut |item| {
+    // decoded in memory; only the manifest is kept, so the file's bytes are freed before the
+    // scene is read. A check that fails drops the writer, which removes its file.
+    let manifest = Recording::verify(recording, read_file(recording)?, 0, &mut |item| {
         writer.raw(item.kind, item.log_time, &item.data)
-    })?;
+    })?
+    .manifest;
     let added = writer.append_foreign(scene)?;
-    writer.finish(&rec.manifest)?;
+    writer.finish(&manifest)?;
     Ok(added)
+}
+
+/// The whole file, or an error naming it.
+fn read_file(path: &Path) -> Result<Vec<u8>, RecordingError> {
+    std::fs::read(path).map_err(|e| RecordingError::new(path, format!("cannot read the file: {e}")))
 }
 
 /// Every message of an MCAP buffer with its channel; chunk CRCs checked.
