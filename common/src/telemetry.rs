@@ -6,6 +6,13 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 /// Termination signals received so far (see [`supervisor_termination_flag`]).
 static SIGNALS: AtomicUsize = AtomicUsize::new(0);
 
+/// The signals that ask a process to stop: Ctrl-C, a kill, the terminal closing.
+const TERMINATION_SIGNALS: [i32; 3] = [
+    signal_hook::consts::SIGINT,
+    signal_hook::consts::SIGTERM,
+    signal_hook::consts::SIGHUP,
+];
+
 /// `eprintln!` that never panics: a closed stderr (the reader of a pipe gone, `… 2>&1 | head`)
 /// loses the line instead of ending the process with a panic.
 #[macro_export]
@@ -49,9 +56,8 @@ pub fn init(binary: &str) {
 /// boundary (a physics step, a frame) and stop cleanly. A second signal while the flag is set ends
 /// the process at once (exit 130), so a hung node can still be interrupted by hand.
 pub fn termination_flag() -> Arc<AtomicBool> {
-    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
     let flag = Arc::new(AtomicBool::new(false));
-    for sig in [SIGINT, SIGTERM, SIGHUP] {
+    for sig in TERMINATION_SIGNALS {
         let _ = signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&flag));
         let _ = signal_hook::flag::register(sig, Arc::clone(&flag));
     }
@@ -62,9 +68,8 @@ pub fn termination_flag() -> Arc<AtomicBool> {
 /// does not end it at once, it is counted ([`signals_received`]), so the supervisor can kill its
 /// children at once and still write its summary.
 pub fn supervisor_termination_flag() -> Arc<AtomicBool> {
-    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
     let flag = Arc::new(AtomicBool::new(false));
-    for sig in [SIGINT, SIGTERM, SIGHUP] {
+    for sig in TERMINATION_SIGNALS {
         let f = Arc::clone(&flag);
         // SAFETY: the handler only does atomic operations, which are async-signal-safe.
         let _ = unsafe {

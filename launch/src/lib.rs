@@ -347,6 +347,9 @@ fn print_main_figures(s: &serde_json::Value) {
     };
     let topo = &n["topology"]["summary"];
     let geo = &n["geometry"]["summary"];
+    let realtime = producer["realtime_factor"]
+        .as_f64()
+        .map_or("?".into(), |v| format!("{v:.2}"));
     common::say!(
         "launch: {} in {:.1} s — steps {} ({} steps/s, real-time factor {}), split events {}; boundary faces {}, fragments {}; frames {}, mesh digest {}",
         s["status"].as_str().unwrap_or("?"),
@@ -355,9 +358,7 @@ fn print_main_figures(s: &serde_json::Value) {
         producer["steps_per_second"]
             .as_f64()
             .map_or("?".into(), |v| format!("{v:.0}")),
-        producer["realtime_factor"]
-            .as_f64()
-            .map_or("?".into(), |v| format!("{v:.2}")),
+        realtime,
         producer["split_events"],
         topo["boundary_faces"],
         topo["fragments"],
@@ -367,10 +368,7 @@ fn print_main_figures(s: &serde_json::Value) {
     if s["mode"] == "live" {
         // Live frames follow the simulated clock: fewer of them when the physics is behind it.
         common::say!(
-            "launch: live — {} simulated seconds per wall second; geometry frames built {}, frame steps skipped {}",
-            producer["realtime_factor"]
-                .as_f64()
-                .map_or("?".into(), |v| format!("{v:.2}")),
+            "launch: live — {realtime} simulated seconds per wall second; geometry frames built {}, frame steps skipped {}",
             geo["frames_built"],
             geo["frame_steps_skipped"],
         );
