@@ -69,6 +69,26 @@ impl Drop for Cleanup {
     }
 }
 
+/// A live launch file in `dir` for `steps` steps of the small scenario with `geometry` as the
+/// geometry stage; returns it and its output folder.
+fn live_launch_file(
+    dir: &std::path::Path,
+    steps: u64,
+    geometry: &str,
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let (file, out) = (dir.join("live.toml"), dir.join("out"));
+    std::fs::write(
+        &file,
+        format!(
+            "[run]\nscenario = {:?}\nsteps = {steps}\nmode = \"live\"\nout = {:?}\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n\n[geometry]\nbin = \"{geometry}\"\n",
+            scenarios().join("small.toml").canonicalize().unwrap(),
+            out,
+        ),
+    )
+    .unwrap();
+    (file, out)
+}
+
 /// A live run of a minute and more (it is stopped long before), started by the launcher, with
 /// its three nodes up; the launcher's stderr is read on a thread (its nodes' lines too).
 struct LiveRun {
@@ -84,17 +104,7 @@ impl LiveRun {
         stage_bins();
         let dir = temp_dir(tag);
         let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
-        let file = dir.join("long.toml");
-        let out = dir.join("out");
-        std::fs::write(
-            &file,
-            format!(
-                "[run]\nscenario = {:?}\nsteps = 100000\nmode = \"live\"\nout = {:?}\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n\n[geometry]\nbin = \"geometry-node\"\n",
-                scenarios().join("small.toml").canonicalize().unwrap(),
-                out,
-            ),
-        )
-        .unwrap();
+        let (file, out) = live_launch_file(&dir, 100_000, "geometry-node");
         let mut launcher = Command::new(launch_bin())
             .arg("run")
             .arg(&file)
@@ -187,18 +197,8 @@ fn geometry_csv_runs_live_with_a_line_per_frame_period_at_most() {
     stage_bins();
     let dir = temp_dir("csv-live");
     let cleanup = Cleanup(None, dir.clone(), Vec::new());
-    let out = dir.join("out");
-    let file = dir.join("csv-live.toml");
     // 420 steps: 21 frame periods, 0.4 s of wall time at the paced rate.
-    std::fs::write(
-        &file,
-        format!(
-            "[run]\nscenario = {:?}\nsteps = 420\nmode = \"live\"\nout = {:?}\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n\n[geometry]\nbin = \"geometry-csv\"\n",
-            scenarios().join("small.toml").canonicalize().unwrap(),
-            out,
-        ),
-    )
-    .unwrap();
+    let (file, out) = live_launch_file(&dir, 420, "geometry-csv");
     let o = Command::new(launch_bin())
         .arg("run")
         .arg(&file)

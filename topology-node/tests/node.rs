@@ -204,6 +204,15 @@ fn spawn_node(run: &RunId, summary: &PathBuf) -> NodeProcess {
     NodeProcess(child)
 }
 
+/// SIGTERM to the node.
+fn terminate(child: &Child) {
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .expect("SIGTERM to the node");
+}
+
 fn wait_exit(child: &mut Child) -> (std::process::ExitStatus, String) {
     let start = Instant::now();
     loop {
@@ -488,11 +497,7 @@ fn sigterm_stops_cleanly_with_a_summary() {
     let reader = &observer.reader;
     let mut child = spawn_node(&run, &summary);
     let _ = wait_frame(reader, &mut child, |h| h.split_events == 0);
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(child.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    )
-    .expect("SIGTERM to the node");
+    terminate(&child);
     let (status, err) = wait_exit(&mut child);
     assert!(status.success(), "{status}\n{err}");
     let s = read_summary(&summary);
@@ -535,11 +540,7 @@ fn a_node_started_alone_says_what_it_waits_for_and_leaves_nothing() {
     }
     // It says so after 2 s of waiting.
     std::thread::sleep(Duration::from_millis(2500));
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(child.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    )
-    .expect("SIGTERM to the node");
+    terminate(&child);
     let (status, err) = wait_exit(&mut child);
     assert!(status.success(), "{status}\n{err}");
     assert!(
