@@ -31,6 +31,7 @@
 //! `f32`. The physics step is Δt = 1/1050 s by default and a frame is every 21st step (50 Hz) in
 //! simulated time. Corner and face numbering of an entity: [`lattice`]. Ids: [`ids`].
 
+pub mod address;
 pub mod ids;
 pub mod lattice;
 pub mod memory;

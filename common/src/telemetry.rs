@@ -32,14 +32,16 @@ macro_rules! say_out {
     }};
 }
 
-/// Installs a `tracing` subscriber on stderr, filtered by `RUST_LOG` (default `info`), with
+/// Installs a `tracing` subscriber on stderr, filtered by `RUST_LOG` (default `info`, the Foxglove server at `warn`), with
 /// terminal colours only where stderr is a terminal (a log file or a pipe gets plain text), and routes
 /// iceoryx2's own log lines into it. iceoryx2 logs at `warn` for conditions our code handles (a
 /// service that does not exist yet, a reader that is not connected), so its level defaults to
 /// `error`; `IOX2_LOG_LEVEL` raises it.
 pub fn init(binary: &str) {
     use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    // The Foxglove server's own start and stop lines repeat ours: only its warnings.
+    let filter =
+        EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,foxglove=warn"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -14,7 +14,7 @@
 use common::payload::{BoundaryFace, Position};
 use geometry_node::export;
 use geometry_node::mesh::{Affectation, Mesh};
-use geometry_node::recording::SceneRecorder;
+use geometry_node::recording::{FrameInfo, SceneRecorder};
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
 use geometry_node::synthetic::BoxModel;
 use geometry_node::views::{EntityTable, FrameBuilder, View};
@@ -186,7 +186,12 @@ fn outputs(
                     p[a] = rest[a] + ((rng >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 1e-3;
                 }
             }
-            let _ = rec.record(&moving, step, step as f64 / 1050.0, "geometry", "");
+            let info = FrameInfo {
+                step,
+                sim_time: step as f64 / 1050.0,
+                split_events: 0,
+            };
+            let _ = rec.record(&moving, &info, "geometry", "");
         }),
     );
     if let Ok(file) = rec.finish() {

@@ -60,6 +60,7 @@ pub mod recording;
 pub mod render;
 pub mod synthetic;
 pub mod views;
+pub mod ws;
 
 pub use mesh::{Affectation, FaceClass, FragmentRange, Mesh};
 pub use views::{EntityTable, FrameBuilder, View};

@@ -6,6 +6,7 @@ use geometry_node::node::{self, NodeOptions};
 use geometry_node::output::OutputOptions;
 use geometry_node::render::RenderOptions;
 use geometry_node::views::View;
+use geometry_node::ws::WsAddress;
 use std::path::PathBuf;
 
 /// Affectation at 50 Hz: meshes, pictures and a Foxglove-ready MCAP from the physics' evolution
@@ -48,6 +49,10 @@ struct Args {
     /// Write the run's figures as JSON to this file.
     #[arg(long, value_name = "FILE")]
     summary: Option<PathBuf>,
+    /// Serve the live view to Foxglove (WebSocket) on [ADDR:]PORT; ADDR defaults to 127.0.0.1
+    /// (this machine only). Port 0 picks a free port; the URL is logged and in the summary.
+    #[arg(long, value_name = "[ADDR:]PORT")]
+    ws: Option<WsAddress>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -74,6 +79,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             render: RenderOptions::default(),
         },
         summary: args.summary,
+        ws: args.ws,
     };
     let generator = concat!("geometry-node ", env!("CARGO_PKG_VERSION"));
     node::run(&options, &stop, generator).context("geometry node")?;

@@ -14,7 +14,9 @@
 //! never acknowledges, so it never slows the physics.
 
 use crate::output::{OutputError, OutputFigures, OutputOptions, OutputThread, Outputs};
+use crate::recording::{FrameInfo, Pace};
 use crate::views::{EntityTable, FrameBuilder, FrameError, ModelError, View};
+use crate::ws::{LiveView, LiveViewError, LiveViewFigures, WsAddress};
 use common::payload::{EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader};
 use common::protocol::{LIVE_PERIOD, LiveSampler, send_frame_ack};
 use common::run::{RunError, RunId};
@@ -23,6 +25,7 @@ use common::stream::{
     StreamSpec, TopologyStream, UPSTREAM_GRACE, Writer, WriterWatch,
 };
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tracing::{debug, info, warn};
@@ -49,6 +52,8 @@ pub struct NodeOptions {
     pub outputs: OutputOptions,
     /// Where to write the summary JSON.
     pub summary: Option<PathBuf>,
+    /// Serve the live view (Foxglove WebSocket) on this address.
+    pub ws: Option<WsAddress>,
 }
 
 /// Why the node stopped with an error. Messages say what was expected.
@@ -107,6 +112,9 @@ pub enum NodeError {
         /// The grace period.
         grace: Duration,
     },
+    /// The live view could not start.
+    #[error(transparent)]
+    LiveView(#[from] LiveViewError),
     /// The summary file could not be written.
     #[error("cannot write summary {path}: {source}")]
     Summary {
@@ -156,6 +164,8 @@ pub struct NodeSummary {
     pub mesh_digest_last: Option<String>,
     /// Step of the last rendered frame.
     pub step_last: Option<u64>,
+    /// The live view's figures, when it ran.
+    pub live_view: Option<LiveViewFigures>,
 }
 
 impl NodeSummary {
@@ -184,6 +194,9 @@ impl NodeSummary {
             "last_picture": self.outputs.last_picture.as_ref().map(|p| p.display().to_string()),
             "cpu_seconds": cpu,
             "cpu_ms_per_frame": cpu.map(|c| c * 1e3 / self.frames_built.max(1) as f64),
+            "ws_address": self.live_view.as_ref().map(|v| v.address.clone()),
+            "ws_frames_sent": self.live_view.as_ref().map(|v| v.frames_sent),
+            "ws_clients_max": self.live_view.as_ref().map(|v| v.clients_max),
         })
     }
 }
@@ -236,12 +249,49 @@ struct Stats {
     step_last: Option<u64>,
 }
 
+/// The physics' pace between the frames the node builds (wall clock), smoothed over about
+/// [`PACE_SMOOTHING`].
+#[derive(Debug, Default)]
+struct PaceMeter {
+    last: Option<(u64, f64, Instant)>,
+    pace: Option<Pace>,
+}
+
+/// Time constant of the pace's exponential smoothing.
+const PACE_SMOOTHING: Duration = Duration::from_millis(500);
+
+impl PaceMeter {
+    fn frame(&mut self, step: u64, sim_time: f64, now: Instant) -> Option<Pace> {
+        if let Some((s0, t0, w0)) = self.last {
+            let wall = now.duration_since(w0).as_secs_f64();
+            if wall > 0.0 && step >= s0 {
+                let sample = Pace {
+                    steps_per_s: (step - s0) as f64 / wall,
+                    realtime_factor: (sim_time - t0) / wall,
+                };
+                let a = 1.0 - (-wall / PACE_SMOOTHING.as_secs_f64()).exp();
+                self.pace = Some(match self.pace {
+                    None => sample,
+                    Some(p) => Pace {
+                        steps_per_s: p.steps_per_s + a * (sample.steps_per_s - p.steps_per_s),
+                        realtime_factor: p.realtime_factor
+                            + a * (sample.realtime_factor - p.realtime_factor),
+                    },
+                });
+            }
+        }
+        self.last = Some((step, sim_time, now));
+        self.pace
+    }
+}
+
 /// Everything a frame needs after the samples are in hand.
 struct FrameSink<'a> {
     builder: FrameBuilder,
     outputs: OutputThread,
     entities: &'a EntityTable,
     stats: Stats,
+    pace: PaceMeter,
 }
 
 impl FrameSink<'_> {
@@ -275,7 +325,13 @@ impl FrameSink<'_> {
             ms,
             "frame built"
         );
-        self.outputs.frame(mesh, h.step, h.sim_time, &digest)?;
+        let info = FrameInfo {
+            step: h.step,
+            sim_time: h.sim_time,
+            split_events: h.split_events,
+        };
+        let pace = self.pace.frame(h.step, h.sim_time, Instant::now());
+        self.outputs.frame(mesh, &info, pace.as_ref(), &digest)?;
         self.stats.digest_last = Some(digest);
         Ok(())
     }
@@ -359,6 +415,24 @@ pub fn run(
     stop: &AtomicBool,
     generator: &str,
 ) -> Result<NodeSummary, NodeError> {
+    // Before the node exists (the launcher's sign of readiness): a taken port fails the start.
+    let live_view = match &options.ws {
+        None => None,
+        Some(address) => {
+            let view = LiveView::start(address, "fracture pipeline: geometry-node")?;
+            if !address.is_loopback() {
+                warn!(
+                    address = %view.address(),
+                    "the live view listens beyond this machine: anyone who can reach it sees the run"
+                );
+            }
+            info!(
+                "live view on {}: in Foxglove, Open connection → Foxglove WebSocket → this URL",
+                view.url()
+            );
+            Some(Arc::new(view))
+        }
+    };
     let node = options.run.node("geometry")?;
     let streams = open_streams(&node, &options.run)?;
     info!(
@@ -367,7 +441,16 @@ pub fn run(
         live = options.live,
         "geometry node ready"
     );
-    let result = run_with(options, &streams, stop, generator);
+    let result = run_with(options, &streams, stop, generator, live_view.clone());
+    // Every connection closed and the port free before the summary says the run is over.
+    let live_figures = live_view.map(|v| {
+        v.stop();
+        v.figures()
+    });
+    let result = result.map(|mut summary| {
+        summary.live_view = live_figures;
+        summary
+    });
     if result.is_err() && !options.live {
         // Do not leave the physics waiting for a consumer that has gone.
         let _ = goodbye(&streams.acks, u64::MAX);
@@ -389,9 +472,10 @@ fn run_with(
     s: &Streams,
     stop: &AtomicBool,
     generator: &str,
+    live_view: Option<Arc<LiveView>>,
 ) -> Result<NodeSummary, NodeError> {
     let Some((model, entities)) = wait_model(s, stop)? else {
-        let outputs = Outputs::open(options.outputs.clone(), generator)?;
+        let outputs = Outputs::open(options.outputs.clone(), generator, live_view)?;
         let figures = outputs.finish(None)?;
         return Ok(summary(
             Ending::Stopped,
@@ -418,9 +502,10 @@ fn run_with(
     );
     let mut r = FrameSink {
         builder: FrameBuilder::new(options.view, model.edge_length),
-        outputs: OutputThread::open(options.outputs.clone(), generator)?,
+        outputs: OutputThread::open(options.outputs.clone(), generator, live_view)?,
         entities: &entities,
         stats: Stats::default(),
+        pace: PaceMeter::default(),
     };
     let (ending, acked) = if options.live {
         (live(s, &mut r, stop, every)?, 0)
@@ -466,6 +551,7 @@ fn summary(
         frame_build_ms_max: stats.build_ms_max,
         mesh_digest_last: stats.digest_last,
         step_last: stats.step_last,
+        live_view: None,
     }
 }
 

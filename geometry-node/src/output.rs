@@ -7,13 +7,17 @@
 
 use crate::export::{self, ExportError};
 use crate::mesh::Mesh;
-use crate::recording::{RecordingError, SceneRecorder};
+use crate::recording::{
+    FrameInfo, Pace, RecordingError, SceneEncoder, SceneRecorder, frame_message, sim_time_ns,
+};
 use crate::render::{RenderOptions, Renderer, encode_png};
 use crate::views::View;
+use crate::ws::LiveView;
 use common::summary::write_atomic;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// What to write, and where.
 #[derive(Debug, Clone)]
@@ -105,6 +109,8 @@ pub struct Outputs {
     options: OutputOptions,
     renderer: Renderer,
     recording: Option<Recording>,
+    encoder: SceneEncoder,
+    live: Option<Arc<LiveView>>,
     generator: String,
     frames: u64,
     pictures: u64,
@@ -131,8 +137,12 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
 
 impl Outputs {
     /// Creates the folder and opens the MCAP recording. `generator` names the writer in every file
-    /// (pin it: it is part of the bytes).
-    pub fn open(options: OutputOptions, generator: &str) -> Result<Self, OutputError> {
+    /// (pin it: it is part of the bytes). Frames also go to the `live` view, if any.
+    pub fn open(
+        options: OutputOptions,
+        generator: &str,
+        live: Option<Arc<LiveView>>,
+    ) -> Result<Self, OutputError> {
         std::fs::create_dir_all(&options.dir).map_err(io_err(&options.dir))?;
         let recording = match &options.mcap {
             None => None,
@@ -172,6 +182,8 @@ impl Outputs {
             renderer: Renderer::new(options.render),
             options,
             recording,
+            encoder: SceneEncoder::default(),
+            live,
             generator: generator.to_owned(),
             frames: 0,
             pictures: 0,
@@ -186,14 +198,15 @@ impl Outputs {
         self.options.dir.join(format!("frame_{step:06}.{ext}"))
     }
 
-    /// Writes the outputs of one rendered frame.
+    /// Writes the outputs of one rendered frame, and sends it to the live view with `pace`.
     pub fn frame(
         &mut self,
         mesh: &Mesh,
-        step: u64,
-        sim_time: f64,
+        info: &FrameInfo,
+        pace: Option<&Pace>,
         digest: &str,
     ) -> Result<(), OutputError> {
+        let FrameInfo { step, sim_time, .. } = *info;
         let comment = format!(
             "{} step {step} t={sim_time}s view {} mesh {digest}",
             self.generator,
@@ -236,16 +249,45 @@ impl Outputs {
         if every > 0 && self.frames.is_multiple_of(every) {
             self.picture(mesh, step)?;
         }
-        if let Some(r) = &mut self.recording {
-            r.recorder
-                .record(mesh, step, sim_time, self.options.view.name(), digest)
-                .map_err(|source| OutputError::Recording {
-                    path: r.path.clone(),
-                    source,
-                })?;
-        }
+        self.scene(mesh, info, pace, digest)?;
         self.frames += 1;
         self.last_step = Some(step);
+        Ok(())
+    }
+
+    /// The frame's scene messages, encoded once, into the MCAP recording and the live view.
+    fn scene(
+        &mut self,
+        mesh: &Mesh,
+        info: &FrameInfo,
+        pace: Option<&Pace>,
+        digest: &str,
+    ) -> Result<(), OutputError> {
+        if self.recording.is_none() && self.live.is_none() {
+            return Ok(());
+        }
+        let path = self
+            .recording
+            .as_ref()
+            .map_or_else(|| PathBuf::from("(live view)"), |r| r.path.clone());
+        let failed = |source| OutputError::Recording {
+            path: path.clone(),
+            source,
+        };
+        let view = self.options.view.name();
+        let time_ns = sim_time_ns(info.sim_time);
+        let frame = frame_message(mesh, info, view, digest, None).map_err(failed)?;
+        let scene = self.encoder.encode(mesh, time_ns).map_err(failed)?;
+        if let Some(r) = &mut self.recording {
+            r.recorder.write(time_ns, scene, &frame).map_err(failed)?;
+        }
+        if let Some(live) = &self.live {
+            let paced = match pace {
+                Some(p) => frame_message(mesh, info, view, digest, Some(p)).map_err(failed)?,
+                None => frame,
+            };
+            live.publish(time_ns, scene, &paced);
+        }
         Ok(())
     }
 
@@ -314,7 +356,7 @@ impl Drop for Outputs {
 
 /// A frame handed to the output thread.
 enum Job {
-    Frame(Box<Mesh>, u64, f64, String),
+    Frame(Box<Mesh>, FrameInfo, Option<Pace>, String),
     Finish,
 }
 
@@ -340,8 +382,12 @@ impl std::fmt::Debug for OutputThread {
 impl OutputThread {
     /// Opens the outputs (errors such as an unwritable folder come back here) and starts the
     /// thread.
-    pub fn open(options: OutputOptions, generator: &str) -> Result<Self, OutputError> {
-        let mut outputs = Outputs::open(options, generator)?;
+    pub fn open(
+        options: OutputOptions,
+        generator: &str,
+        live: Option<Arc<LiveView>>,
+    ) -> Result<Self, OutputError> {
+        let mut outputs = Outputs::open(options, generator, live)?;
         let (queue, jobs) = std::sync::mpsc::sync_channel::<Job>(OUTPUT_QUEUE);
         let thread = std::thread::Builder::new()
             .name("geometry-outputs".into())
@@ -349,8 +395,8 @@ impl OutputThread {
                 let mut last: Option<Box<Mesh>> = None;
                 for job in jobs {
                     match job {
-                        Job::Frame(mesh, step, sim_time, digest) => {
-                            outputs.frame(&mesh, step, sim_time, &digest)?;
+                        Job::Frame(mesh, info, pace, digest) => {
+                            outputs.frame(&mesh, &info, pace.as_ref(), &digest)?;
                             last = Some(mesh);
                         }
                         Job::Finish => return outputs.finish(last.as_deref()),
@@ -370,14 +416,14 @@ impl OutputThread {
     pub fn frame(
         &mut self,
         mesh: &Mesh,
-        step: u64,
-        sim_time: f64,
+        info: &FrameInfo,
+        pace: Option<&Pace>,
         digest: &str,
     ) -> Result<(), OutputError> {
         self.send(Job::Frame(
             Box::new(mesh.clone()),
-            step,
-            sim_time,
+            *info,
+            pace.copied(),
             digest.to_owned(),
         ))
     }

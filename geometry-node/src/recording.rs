@@ -6,9 +6,13 @@
 //!   `TriangleListPrimitive` per face class (points, indices, a single colour) so crack surfaces keep
 //!   their colour even where they share vertices with exterior faces. Entities of fragments that
 //!   disappeared since the previous frame are deleted by id.
-//! - `/fracture/frame`: JSON (`jsonschema`) with step, simulated time, face, fragment and triangle
-//!   counts and the mesh digest.
+//! - `/fracture/frame`: JSON (`jsonschema`) with step, simulated time, the split events so far,
+//!   face, fragment and triangle counts and the mesh digest. The live view's copy of it also carries
+//!   the physics' steps/s and real-time factor as the geometry saw them (wall-clock figures, so they
+//!   stay out of the file: the same run gives the same bytes).
 //!
+//! [`SceneEncoder`] makes the messages; [`SceneRecorder`] writes them; the live view
+//! ([`crate::ws`]) sends the very same bytes.
 //! Log time = publish time = simulated time in nanoseconds. Chunks are zstd-compressed at a pinned
 //! level, single-threaded, with a pinned chunk size, and the writer identifies itself with a pinned
 //! library string: identical runs give identical bytes.
@@ -29,7 +33,10 @@ pub const ZSTD_LEVEL: u32 = 3;
 /// Uncompressed chunk size target, bytes.
 pub const CHUNK_SIZE: u64 = 4 << 20;
 
-const FRAME_SCHEMA: &str = r#"{"type":"object","title":"fracture.Frame","properties":{"step":{"type":"integer"},"sim_time":{"type":"number"},"faces":{"type":"integer"},"fragments":{"type":"integer"},"triangles":{"type":"integer"},"view":{"type":"string"},"mesh_digest":{"type":"string"}},"required":["step","sim_time","faces","fragments","triangles","view","mesh_digest"]}"#;
+/// JSON schema of the `/fracture/frame` messages (`steps_per_s` and `realtime_factor` only live).
+pub const FRAME_SCHEMA: &str = r#"{"type":"object","title":"fracture.Frame","properties":{"step":{"type":"integer"},"sim_time":{"type":"number"},"split_events":{"type":"integer"},"faces":{"type":"integer"},"fragments":{"type":"integer"},"triangles":{"type":"integer"},"view":{"type":"string"},"mesh_digest":{"type":"string"},"steps_per_s":{"type":"number"},"realtime_factor":{"type":"number"}},"required":["step","sim_time","split_events","faces","fragments","triangles","view","mesh_digest"]}"#;
+/// Name of the frame-statistics schema.
+pub const FRAME_SCHEMA_NAME: &str = "fracture.Frame";
 
 /// An MCAP error, or a protobuf encoding error.
 #[derive(Debug, thiserror::Error)]
@@ -59,6 +66,61 @@ pub fn sim_time_ns(seconds: f64) -> u64 {
     }
 }
 
+/// One frame's identity: what the physics said of it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameInfo {
+    /// The physics step.
+    pub step: u64,
+    /// Its simulated time, seconds.
+    pub sim_time: f64,
+    /// Split events emitted up to this step (the evolution header's count).
+    pub split_events: u64,
+}
+
+/// The physics' pace as the geometry saw it (wall clock): only for the live view.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Pace {
+    /// Physics steps per wall second.
+    pub steps_per_s: f64,
+    /// Simulated seconds per wall second.
+    pub realtime_factor: f64,
+}
+
+/// The `/fracture/frame` message of a frame, as JSON bytes; with `pace`, the live view's copy.
+pub fn frame_message(
+    mesh: &Mesh,
+    info: &FrameInfo,
+    view: &str,
+    digest: &str,
+    pace: Option<&Pace>,
+) -> Result<Vec<u8>, RecordingError> {
+    let mut stats = serde_json::json!({
+        "step": info.step,
+        "sim_time": info.sim_time,
+        "split_events": info.split_events,
+        "faces": mesh.face_count,
+        "fragments": mesh.fragments.len(),
+        "triangles": mesh.triangles.len(),
+        "view": view,
+        "mesh_digest": digest,
+    });
+    if let (Some(p), Some(map)) = (pace, stats.as_object_mut()) {
+        map.insert("steps_per_s".into(), p.steps_per_s.into());
+        map.insert("realtime_factor".into(), p.realtime_factor.into());
+    }
+    serde_json::to_vec(&stats).map_err(|e| RecordingError::Encode(e.to_string()))
+}
+
+/// Makes the `/fracture/scene` messages: one `foxglove.SceneUpdate` per frame, with deletions of the
+/// fragments gone since the previous frame it encoded (so every frame must go through one encoder).
+#[derive(Debug, Default)]
+pub struct SceneEncoder {
+    live: Vec<u32>,
+    next_live: Vec<u32>,
+    buf: Vec<u8>,
+    remap: Vec<u32>,
+}
+
 /// The MCAP recording of a run.
 pub struct SceneRecorder<W: Write + Seek> {
     writer: mcap::Writer<W>,
@@ -66,10 +128,7 @@ pub struct SceneRecorder<W: Write + Seek> {
     frame: u16,
     sequence: u32,
     last_ns: Option<u64>,
-    live: Vec<u32>,
-    next_live: Vec<u32>,
-    buf: Vec<u8>,
-    remap: Vec<u32>,
+    encoder: SceneEncoder,
 }
 
 impl<W: Write + Seek> std::fmt::Debug for SceneRecorder<W> {
@@ -91,12 +150,11 @@ impl<W: Write + Seek> SceneRecorder<W> {
             .profile("")
             .library(library)
             .create(w)?;
-        let schema = fg::SceneUpdate::get_schema()
-            .ok_or_else(|| RecordingError::Encode("foxglove.SceneUpdate has no schema".into()))?;
+        let schema = scene_schema()?;
         let scene_schema = writer.add_schema(&schema.name, &schema.encoding, &schema.data)?;
         let scene = writer.add_channel(scene_schema, SCENE_TOPIC, "protobuf", &BTreeMap::new())?;
         let frame_schema =
-            writer.add_schema("fracture.Frame", "jsonschema", FRAME_SCHEMA.as_bytes())?;
+            writer.add_schema(FRAME_SCHEMA_NAME, "jsonschema", FRAME_SCHEMA.as_bytes())?;
         let frame = writer.add_channel(frame_schema, FRAME_TOPIC, "json", &BTreeMap::new())?;
         Ok(Self {
             writer,
@@ -104,10 +162,7 @@ impl<W: Write + Seek> SceneRecorder<W> {
             frame,
             sequence: 0,
             last_ns: None,
-            live: Vec::new(),
-            next_live: Vec::new(),
-            buf: Vec::new(),
-            remap: Vec::new(),
+            encoder: SceneEncoder::default(),
         })
     }
 
@@ -116,16 +171,32 @@ impl<W: Write + Seek> SceneRecorder<W> {
         self.sequence
     }
 
-    /// Records one frame: its scene update and its statistics.
+    /// Encodes and records one frame: its scene update and its statistics.
     pub fn record(
         &mut self,
         mesh: &Mesh,
-        step: u64,
-        sim_time: f64,
+        info: &FrameInfo,
         view: &str,
         digest: &str,
     ) -> Result<(), RecordingError> {
-        let time_ns = sim_time_ns(sim_time);
+        let time_ns = sim_time_ns(info.sim_time);
+        let frame = frame_message(mesh, info, view, digest, None)?;
+        let mut encoder = core::mem::take(&mut self.encoder);
+        let written = encoder
+            .encode(mesh, time_ns)
+            .and_then(|scene| self.write(time_ns, scene, &frame));
+        self.encoder = encoder;
+        written
+    }
+
+    /// Records one frame's messages, made by a [`SceneEncoder`] and [`frame_message`] (without
+    /// pace); log time `time_ns`.
+    pub fn write(
+        &mut self,
+        time_ns: u64,
+        scene: &[u8],
+        frame: &[u8],
+    ) -> Result<(), RecordingError> {
         if let Some(previous_ns) = self.last_ns
             && time_ns < previous_ns
         {
@@ -134,36 +205,46 @@ impl<W: Write + Seek> SceneRecorder<W> {
                 previous_ns,
             });
         }
-        let update = self.scene_update(mesh, time_ns);
-        self.buf.clear();
-        update
-            .encode(&mut self.buf)
-            .map_err(|e| RecordingError::Encode(e.to_string()))?;
         let header = mcap::records::MessageHeader {
             channel_id: self.scene,
             sequence: self.sequence,
             log_time: time_ns,
             publish_time: time_ns,
         };
-        self.writer.write_to_known_channel(&header, &self.buf)?;
-        let stats = serde_json::json!({
-            "step": step,
-            "sim_time": sim_time,
-            "faces": mesh.face_count,
-            "fragments": mesh.fragments.len(),
-            "triangles": mesh.triangles.len(),
-            "view": view,
-            "mesh_digest": digest,
-        });
-        let text = serde_json::to_vec(&stats).map_err(|e| RecordingError::Encode(e.to_string()))?;
+        self.writer.write_to_known_channel(&header, scene)?;
         let header = mcap::records::MessageHeader {
             channel_id: self.frame,
             ..header
         };
-        self.writer.write_to_known_channel(&header, &text)?;
+        self.writer.write_to_known_channel(&header, frame)?;
         self.sequence += 1;
         self.last_ns = Some(time_ns);
         Ok(())
+    }
+
+    /// Writes the summary and indexes and returns the underlying writer.
+    pub fn finish(mut self) -> Result<W, RecordingError> {
+        self.writer.finish()?;
+        Ok(self.writer.into_inner())
+    }
+}
+
+/// The `foxglove.SceneUpdate` schema (from the `foxglove` crate).
+pub fn scene_schema() -> Result<foxglove::Schema, RecordingError> {
+    fg::SceneUpdate::get_schema()
+        .ok_or_else(|| RecordingError::Encode("foxglove.SceneUpdate has no schema".into()))
+}
+
+impl SceneEncoder {
+    /// Encodes the scene update of `mesh` at log time `time_ns`; the bytes live until the next
+    /// call.
+    pub fn encode(&mut self, mesh: &Mesh, time_ns: u64) -> Result<&[u8], RecordingError> {
+        let update = self.scene_update(mesh, time_ns);
+        self.buf.clear();
+        update
+            .encode(&mut self.buf)
+            .map_err(|e| RecordingError::Encode(e.to_string()))?;
+        Ok(&self.buf)
     }
 
     fn scene_update(&mut self, mesh: &Mesh, time_ns: u64) -> fg::SceneUpdate {
@@ -271,11 +352,5 @@ impl<W: Write + Seek> SceneRecorder<W> {
             deletions,
             entities,
         }
-    }
-
-    /// Writes the summary and indexes and returns the underlying writer.
-    pub fn finish(mut self) -> Result<W, RecordingError> {
-        self.writer.finish()?;
-        Ok(self.writer.into_inner())
     }
 }

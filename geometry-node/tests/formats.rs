@@ -4,7 +4,7 @@
 
 use geometry_node::export;
 use geometry_node::mesh::{Affectation, FaceClass, Mesh};
-use geometry_node::recording::{FRAME_TOPIC, SCENE_TOPIC, SceneRecorder};
+use geometry_node::recording::{FRAME_TOPIC, FrameInfo, SCENE_TOPIC, SceneRecorder};
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
 use geometry_node::synthetic::BoxModel;
 use geometry_node::views::{EntityTable, FrameBuilder, View};
@@ -313,8 +313,12 @@ fn pictures_show_cracks_and_are_deterministic() {
 fn record(meshes: &[Mesh]) -> Vec<u8> {
     let mut rec = SceneRecorder::new(Cursor::new(Vec::new()), "test").unwrap();
     for (i, m) in meshes.iter().enumerate() {
-        rec.record(m, 21 * i as u64, i as f64 * 0.02, "geometry", &m.digest())
-            .unwrap();
+        let info = FrameInfo {
+            step: 21 * i as u64,
+            sim_time: i as f64 * 0.02,
+            split_events: i as u64,
+        };
+        rec.record(m, &info, "geometry", &m.digest()).unwrap();
     }
     rec.finish().unwrap().into_inner()
 }

@@ -18,8 +18,12 @@
 //! [geometry]
 //! bin = "geometry-node"
 //! args = ["--glb", "--png-every", "10"]
+//!
+//! [view]                               # optional
+//! ws = "127.0.0.1:8765"                # live Foxglove view: [ADDR:]PORT (ADDR: loopback), 0 = any port
 //! ```
 
+use common::address::WsAddress;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -38,6 +42,22 @@ pub struct LaunchFile {
     pub topology: Stage,
     /// `[geometry]`.
     pub geometry: Stage,
+    /// `[view]`.
+    pub view: ViewSection,
+}
+
+/// `[view]` of a launch file: how a person watches the run.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViewSection {
+    /// Serve the live Foxglove view (`geometry-node --ws`) on this address.
+    #[serde(default, deserialize_with = "ws_address")]
+    pub ws: Option<WsAddress>,
+}
+
+fn ws_address<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<WsAddress>, D::Error> {
+    let text = String::deserialize(d)?;
+    text.parse().map(Some).map_err(serde::de::Error::custom)
 }
 
 /// Offline runs are deterministic (the producer waits for frame consumers on frame steps); live runs
@@ -102,6 +122,8 @@ struct Raw {
     physics: Stage,
     topology: Stage,
     geometry: Stage,
+    #[serde(default)]
+    view: ViewSection,
 }
 
 /// A launch file that cannot be used.
@@ -222,6 +244,7 @@ impl LaunchFile {
             physics: raw.physics,
             topology: raw.topology,
             geometry: raw.geometry,
+            view: raw.view,
         })
     }
 
@@ -289,6 +312,26 @@ mod tests {
         let p = write("noscen", &GOOD.replace("scenario.toml", "nope.toml"));
         let e = LaunchFile::load(&p).unwrap_err().to_string();
         assert!(e.contains("nope.toml") && e.contains("no such file"), "{e}");
+    }
+
+    #[test]
+    fn the_live_view_address_is_checked_where_it_is_written() {
+        let p = write("ws", &format!("{GOOD}\n[view]\nws = \"8765\"\n"));
+        let f = LaunchFile::load(&p).unwrap();
+        assert_eq!(f.view.ws.unwrap().to_string(), "127.0.0.1:8765");
+        assert!(
+            LaunchFile::load(&write("nows", GOOD))
+                .unwrap()
+                .view
+                .ws
+                .is_none()
+        );
+        let p = write("badws", &format!("{GOOD}\n[view]\nws = \"localhost\"\n"));
+        let e = LaunchFile::load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("l.toml:16:") && e.contains("expected PORT"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -190,6 +190,9 @@ impl Plan {
         if !offline {
             args.push("--live".into());
         }
+        if let Some(ws) = &file.view.ws {
+            args.extend(["--ws".into(), ws.to_string()]);
+        }
         args.extend(file.geometry.args.iter().cloned());
         nodes.push(NodeSpec {
             stage: "geometry".into(),
@@ -334,6 +337,7 @@ pub fn gather(plan: &Plan, outcome: &RunOutcome) -> serde_json::Value {
         "replayed": plan.replay.as_ref().map(|r| r.recording.display().to_string()),
         "out": plan.out.display().to_string(),
         "wall_seconds": outcome.wall_seconds,
+        "ws": nodes.get("geometry").map(|g| g["summary"]["ws_address"].clone()),
         "nodes": nodes,
     })
 }
@@ -396,6 +400,13 @@ fn print_main_figures(s: &serde_json::Value) {
             "launch: CPU — {}; wall {:.1} s",
             cpu.join(", "),
             s["wall_seconds"].as_f64().unwrap_or(0.0)
+        );
+    }
+    if let Some(ws) = geo["ws_address"].as_str() {
+        common::say!(
+            "launch: live view served on ws://{ws}: {} frames sent, at most {} viewers at once",
+            geo["ws_frames_sent"],
+            geo["ws_clients_max"]
         );
     }
     common::say!(

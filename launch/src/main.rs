@@ -23,6 +23,10 @@ enum Cmd {
         /// Output folder (overrides the launch file's).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Serve the live Foxglove view on [ADDR:]PORT (overrides the launch file's `[view] ws`;
+        /// ADDR defaults to 127.0.0.1; port 0 picks a free one).
+        #[arg(long, value_name = "[ADDR:]PORT")]
+        ws: Option<common::address::WsAddress>,
     },
     /// As `run`, and record the run to DIR/run.mcap (model, every split event, evolution
     /// functions at frame steps, manifest).
@@ -32,6 +36,10 @@ enum Cmd {
         /// Output folder (overrides the launch file's).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Serve the live Foxglove view on [ADDR:]PORT (overrides the launch file's `[view] ws`;
+        /// ADDR defaults to 127.0.0.1; port 0 picks a free one).
+        #[arg(long, value_name = "[ADDR:]PORT")]
+        ws: Option<common::address::WsAddress>,
     },
     /// Replay a recording in place of the physics; topology and geometry run unchanged.
     Replay {
@@ -52,6 +60,10 @@ enum Cmd {
         /// Output folder (default: `replay` next to the recording).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Serve the live Foxglove view on [ADDR:]PORT (overrides the launch file's `[view] ws`;
+        /// ADDR defaults to 127.0.0.1; port 0 picks a free one).
+        #[arg(long, value_name = "[ADDR:]PORT")]
+        ws: Option<common::address::WsAddress>,
     },
     /// Show what a recording holds: channels, message counts, duration, scenario, versions.
     Info {
@@ -138,19 +150,30 @@ fn pace(rate: Option<f64>, max_speed: bool) -> Result<launch::replay::Pace> {
     Ok(launch::replay::Pace::Rate(rate))
 }
 
+/// The launch file with `--ws`, if given, in place of its `[view] ws`.
+fn with_ws(
+    mut file: launch::file::LaunchFile,
+    ws: Option<common::address::WsAddress>,
+) -> launch::file::LaunchFile {
+    if ws.is_some() {
+        file.view.ws = ws;
+    }
+    file
+}
+
 fn absolute(p: &Path) -> Result<PathBuf> {
     std::fs::canonicalize(p).with_context(|| format!("{}: no such file", p.display()))
 }
 
 fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
     match cli.command {
-        Cmd::Run { file, out } => {
-            let file = launch::file::LaunchFile::load(&file)?;
+        Cmd::Run { file, out, ws } => {
+            let file = with_ws(launch::file::LaunchFile::load(&file)?, ws);
             let plan = launch::Plan::new(file, out, None)?;
             launch::execute(&plan, terminate)
         }
-        Cmd::Record { file, out } => {
-            let file = launch::file::LaunchFile::load(&file)?;
+        Cmd::Record { file, out, ws } => {
+            let file = with_ws(launch::file::LaunchFile::load(&file)?, ws);
             let plan = launch::Plan::with_record(file, out, None, Some(true))?;
             launch::execute(&plan, terminate)
         }
@@ -161,6 +184,7 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
             looped,
             with,
             out,
+            ws,
         } => {
             pace(rate, max_speed)?;
             // Refuse a damaged recording before anything starts (the replay node verifies it again
@@ -186,7 +210,7 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
                 None => launch::replay::stored_launch_file(&verified, &out)?,
             };
             drop(verified);
-            let file = launch::file::LaunchFile::load(&file)?;
+            let file = with_ws(launch::file::LaunchFile::load(&file)?, ws);
             let mut args = Vec::new();
             if max_speed {
                 args.push("--max-speed".to_owned());

@@ -12,63 +12,6 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use support::*;
 
-/// Pids of the live (not zombie) processes whose parent is `parent`.
-fn children_of(parent: u32) -> Vec<u32> {
-    let mut out = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Some(pid) = entry
-            .file_name()
-            .to_str()
-            .and_then(|n| n.parse::<u32>().ok())
-        else {
-            continue;
-        };
-        if let Some((state, ppid)) = stat(pid)
-            && ppid == parent
-            && state != 'Z'
-        {
-            out.push(pid);
-        }
-    }
-    out
-}
-
-/// State and parent pid of `pid`, from /proc/pid/stat (the command may hold spaces: read after
-/// its closing parenthesis).
-fn stat(pid: u32) -> Option<(char, u32)> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let rest = &text[text.rfind(')')? + 2..];
-    let mut fields = rest.split(' ');
-    let state = fields.next()?.chars().next()?;
-    let ppid = fields.next()?.parse().ok()?;
-    Some((state, ppid))
-}
-
-fn alive(pid: u32) -> bool {
-    stat(pid).is_some_and(|(state, _)| state != 'Z')
-}
-
-/// Kills the nodes left (a failed test), removes the run's shared memory and the test's folder,
-/// also when the test fails.
-struct Cleanup(Option<RunId>, std::path::PathBuf, Vec<u32>);
-
-impl Drop for Cleanup {
-    fn drop(&mut self) {
-        for &pid in &self.2 {
-            if alive(pid) {
-                let _ = nix::sys::signal::kill(
-                    nix::unistd::Pid::from_raw(pid as i32),
-                    nix::sys::signal::Signal::SIGKILL,
-                );
-            }
-        }
-        if let Some(run) = &self.0 {
-            common::run::remove_leftovers(run);
-        }
-        let _ = std::fs::remove_dir_all(&self.1);
-    }
-}
-
 /// A live launch file in `dir` for `steps` steps of the small scenario with `geometry` as the
 /// geometry stage; returns it and its output folder.
 fn live_launch_file(

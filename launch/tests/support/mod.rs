@@ -665,3 +665,60 @@ pub fn wait_alive(run: &RunId, name: &str) {
         std::thread::sleep(Duration::from_millis(5));
     }
 }
+
+/// Pids of the live (not zombie) processes whose parent is `parent`.
+pub fn children_of(parent: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Some(pid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|n| n.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if let Some((state, ppid)) = stat(pid)
+            && ppid == parent
+            && state != 'Z'
+        {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+/// State and parent pid of `pid`, from /proc/pid/stat (the command may hold spaces: read after
+/// its closing parenthesis).
+pub fn stat(pid: u32) -> Option<(char, u32)> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let rest = &text[text.rfind(')')? + 2..];
+    let mut fields = rest.split(' ');
+    let state = fields.next()?.chars().next()?;
+    let ppid = fields.next()?.parse().ok()?;
+    Some((state, ppid))
+}
+
+pub fn alive(pid: u32) -> bool {
+    stat(pid).is_some_and(|(state, _)| state != 'Z')
+}
+
+/// Kills the nodes left (a failed test), removes the run's shared memory and the test's folder,
+/// also when the test fails.
+pub struct Cleanup(pub Option<RunId>, pub PathBuf, pub Vec<u32>);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        for &pid in &self.2 {
+            if alive(pid) {
+                let _ = nix::sys::signal::kill(
+                    nix::unistd::Pid::from_raw(pid as i32),
+                    nix::sys::signal::Signal::SIGKILL,
+                );
+            }
+        }
+        if let Some(run) = &self.0 {
+            common::run::remove_leftovers(run);
+        }
+        let _ = std::fs::remove_dir_all(&self.1);
+    }
+}
