@@ -226,6 +226,59 @@ impl LiveSampler {
     }
 }
 
+/// The physics' pace as a consumer sees it (wall clock).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Pace {
+    /// Physics steps per wall second.
+    pub steps_per_s: f64,
+    /// Simulated seconds per wall second.
+    pub realtime_factor: f64,
+}
+
+/// Measures the physics' [`Pace`] from the (step, simulated time) pairs a consumer sees, smoothed
+/// exponentially with a time constant of [`PACE_SMOOTHING`].
+#[derive(Debug, Default, Clone)]
+pub struct PaceMeter {
+    last: Option<(u64, f64, Instant)>,
+    pace: Option<Pace>,
+}
+
+/// Time constant of [`PaceMeter`]'s smoothing.
+pub const PACE_SMOOTHING: Duration = Duration::from_millis(500);
+
+impl PaceMeter {
+    /// Takes the sample of `step` at simulated time `sim_time`, seen at `now`; returns the pace so
+    /// far (`None` until two samples are apart in wall time).
+    pub fn sample(&mut self, step: u64, sim_time: f64, now: Instant) -> Option<Pace> {
+        if let Some((s0, t0, w0)) = self.last {
+            let wall = now.duration_since(w0).as_secs_f64();
+            if wall <= 0.0 || step < s0 {
+                return self.pace;
+            }
+            let sample = Pace {
+                steps_per_s: (step - s0) as f64 / wall,
+                realtime_factor: (sim_time - t0) / wall,
+            };
+            let a = 1.0 - (-wall / PACE_SMOOTHING.as_secs_f64()).exp();
+            self.pace = Some(match self.pace {
+                None => sample,
+                Some(p) => Pace {
+                    steps_per_s: p.steps_per_s + a * (sample.steps_per_s - p.steps_per_s),
+                    realtime_factor: p.realtime_factor
+                        + a * (sample.realtime_factor - p.realtime_factor),
+                },
+            });
+        }
+        self.last = Some((step, sim_time, now));
+        self.pace
+    }
+
+    /// The pace so far.
+    pub fn pace(&self) -> Option<Pace> {
+        self.pace
+    }
+}
+
 /// Frame consumers did not acknowledge a frame step in time.
 #[derive(Debug, thiserror::Error)]
 pub enum FrameWaitError {
@@ -346,6 +399,24 @@ mod tests {
     use super::*;
     use crate::run::remove_leftovers;
     use crate::stream::{SplitStream, Stream};
+
+    #[test]
+    fn the_pace_meter_follows_the_samples_and_smooths_them() {
+        let mut m = PaceMeter::default();
+        let t0 = Instant::now();
+        assert_eq!(m.sample(0, 0.0, t0), None);
+        // 1050 steps (1 simulated second) in one wall second.
+        let p = m.sample(1050, 1.0, t0 + Duration::from_secs(1)).unwrap();
+        assert!((p.steps_per_s - 1050.0).abs() < 1e-9 && (p.realtime_factor - 1.0).abs() < 1e-9);
+        // Then twice as fast for 10 ms: the smoothed figure moves only part of the way.
+        let p = m
+            .sample(1071, 1.02, t0 + Duration::from_millis(1010))
+            .unwrap();
+        assert!(p.steps_per_s > 1050.0 && p.steps_per_s < 1100.0, "{p:?}");
+        // A sample from the past (a restarted producer) changes nothing.
+        assert_eq!(m.sample(5, 0.0, t0 + Duration::from_millis(1020)), Some(p));
+        assert_eq!(m.pace(), Some(p));
+    }
 
     #[test]
     fn frame_sync_counts_distinct_consumers_and_lets_leavers_go() {

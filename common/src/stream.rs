@@ -96,13 +96,15 @@ pub trait StreamSpec: 'static {
     }
 }
 
+/// Latest-value streams: room for the stage downstream, the recorder, the launcher's progress
+/// display and one spare (a restarted or swapped-in reader).
 const LATEST: Qos = Qos {
     safe_overflow: true,
     history: 1,
     buffer: 1,
     borrowed: 1,
     max_publishers: 2,
-    max_subscribers: 3,
+    max_subscribers: 4,
     loaned: 1,
 };
 
@@ -113,10 +115,7 @@ impl StreamSpec for ModelStream {
     type Payload = ModelMass;
     type Header = ModelHeader;
     const NAME: &'static str = "model";
-    const QOS: Qos = Qos {
-        max_subscribers: 4,
-        ..LATEST
-    };
+    const QOS: Qos = LATEST;
 }
 
 /// The evolution functions: the position of every mass, every step.
@@ -811,15 +810,15 @@ mod tests {
     #[test]
     fn budgets_match_the_documented_figures() {
         // 70×70×10 block: 392,000 masses, 49,000 entities, at most 294,000 boundary faces.
-        assert_eq!(EvolutionStream::QOS.samples_per_publisher(), 8);
+        assert_eq!(EvolutionStream::QOS.samples_per_publisher(), 10);
         assert_eq!(
             EvolutionStream::shared_memory_bytes(392_000),
-            8 * (40 + 392_000 * 12)
+            10 * (40 + 392_000 * 12)
         );
         assert_eq!(SplitStream::QOS.samples_per_publisher(), 3 * 66 + 32 + 1);
         assert_eq!(
             TopologyStream::shared_memory_bytes(294_000),
-            8 * (32 + 294_000 * 44)
+            10 * (32 + 294_000 * 44)
         );
     }
 

@@ -38,13 +38,22 @@ macro_rules! say_out {
 /// service that does not exist yet, a reader that is not connected), so its level defaults to
 /// `error`; `IOX2_LOG_LEVEL` raises it.
 pub fn init(binary: &str) {
+    init_with_writer(binary, std::io::stderr);
+}
+
+/// As [`init`], with the lines written through `writer` (the launcher's: above its progress bar).
+/// Colours still follow whether stderr is a terminal.
+pub fn init_with_writer<W>(binary: &str, writer: W)
+where
+    W: for<'a> tracing_subscriber::fmt::MakeWriter<'a> + Send + Sync + 'static,
+{
     use tracing_subscriber::EnvFilter;
     // The Foxglove server's own start and stop lines repeat ours: only its warnings.
     let filter =
         EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,foxglove=warn"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+        .with_writer(writer)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         // Not `eprintln!` on a write error (a closed stderr): that would panic.

@@ -14,11 +14,11 @@
 //! never acknowledges, so it never slows the physics.
 
 use crate::output::{OutputError, OutputFigures, OutputOptions, OutputThread, Outputs};
-use crate::recording::{FrameInfo, Pace};
+use crate::recording::FrameInfo;
 use crate::views::{EntityTable, FrameBuilder, FrameError, ModelError, View};
 use crate::ws::{LiveView, LiveViewError, LiveViewFigures, WsAddress};
 use common::payload::{EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader};
-use common::protocol::{LIVE_PERIOD, LiveSampler, send_frame_ack};
+use common::protocol::{LIVE_PERIOD, LiveSampler, PaceMeter, send_frame_ack};
 use common::run::{RunError, RunId};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Reader, Received, Stream, StreamError,
@@ -249,42 +249,6 @@ struct Stats {
     step_last: Option<u64>,
 }
 
-/// The physics' pace between the frames the node builds (wall clock), smoothed over about
-/// [`PACE_SMOOTHING`].
-#[derive(Debug, Default)]
-struct PaceMeter {
-    last: Option<(u64, f64, Instant)>,
-    pace: Option<Pace>,
-}
-
-/// Time constant of the pace's exponential smoothing.
-const PACE_SMOOTHING: Duration = Duration::from_millis(500);
-
-impl PaceMeter {
-    fn frame(&mut self, step: u64, sim_time: f64, now: Instant) -> Option<Pace> {
-        if let Some((s0, t0, w0)) = self.last {
-            let wall = now.duration_since(w0).as_secs_f64();
-            if wall > 0.0 && step >= s0 {
-                let sample = Pace {
-                    steps_per_s: (step - s0) as f64 / wall,
-                    realtime_factor: (sim_time - t0) / wall,
-                };
-                let a = 1.0 - (-wall / PACE_SMOOTHING.as_secs_f64()).exp();
-                self.pace = Some(match self.pace {
-                    None => sample,
-                    Some(p) => Pace {
-                        steps_per_s: p.steps_per_s + a * (sample.steps_per_s - p.steps_per_s),
-                        realtime_factor: p.realtime_factor
-                            + a * (sample.realtime_factor - p.realtime_factor),
-                    },
-                });
-            }
-        }
-        self.last = Some((step, sim_time, now));
-        self.pace
-    }
-}
-
 /// Everything a frame needs after the samples are in hand.
 struct FrameSink<'a> {
     builder: FrameBuilder,
@@ -330,7 +294,7 @@ impl FrameSink<'_> {
             sim_time: h.sim_time,
             split_events: h.split_events,
         };
-        let pace = self.pace.frame(h.step, h.sim_time, Instant::now());
+        let pace = self.pace.sample(h.step, h.sim_time, Instant::now());
         self.outputs.frame(mesh, &info, pace.as_ref(), &digest)?;
         self.stats.digest_last = Some(digest);
         Ok(())

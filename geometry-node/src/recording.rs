@@ -19,6 +19,7 @@
 
 use crate::mesh::{FaceClass, Mesh};
 use common::ids::FragmentId;
+pub use common::protocol::Pace;
 use foxglove::Encode as _;
 use foxglove::messages as fg;
 use std::collections::BTreeMap;
@@ -75,15 +76,6 @@ pub struct FrameInfo {
     pub sim_time: f64,
     /// Split events emitted up to this step (the evolution header's count).
     pub split_events: u64,
-}
-
-/// The physics' pace as the geometry saw it (wall clock): only for the live view.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Pace {
-    /// Physics steps per wall second.
-    pub steps_per_s: f64,
-    /// Simulated seconds per wall second.
-    pub realtime_factor: f64,
 }
 
 /// The `/fracture/frame` message of a frame, as JSON bytes; with `pace`, the live view's copy.

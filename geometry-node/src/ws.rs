@@ -205,4 +205,32 @@ mod tests {
         view.stop();
         std::net::TcpListener::bind(("127.0.0.1", port)).expect("the port is free after stop");
     }
+
+    /// Offers `subprotocol` to a server; the HTTP status of the answer.
+    fn handshake(port: u16, subprotocol: &str) -> u16 {
+        use tungstenite::client::IntoClientRequest as _;
+        let mut request = format!("ws://127.0.0.1:{port}")
+            .into_client_request()
+            .unwrap();
+        request
+            .headers_mut()
+            .insert("Sec-WebSocket-Protocol", subprotocol.parse().unwrap());
+        match tungstenite::connect(request) {
+            Ok((_, response)) => response.status().as_u16(),
+            Err(tungstenite::Error::Http(response)) => response.status().as_u16(),
+            Err(e) => panic!("{subprotocol}: {e}"),
+        }
+    }
+
+    #[test]
+    fn the_sdk_subprotocol_is_served_and_the_legacy_one_refused() {
+        // Which viewers connect (README): those that offer foxglove.sdk.v1 (the Foxglove app 2.x,
+        // Lichtblick since December 2025); those that offer only foxglove.websocket.v1 get a 400.
+        let view = LiveView::start(&"0".parse().unwrap(), "test").unwrap();
+        let port = view.address().port;
+        assert_eq!(handshake(port, "foxglove.sdk.v1"), 101);
+        assert_eq!(handshake(port, "foxglove.sdk.v1.1"), 101);
+        assert_eq!(handshake(port, "foxglove.websocket.v1"), 400);
+        view.stop();
+    }
 }

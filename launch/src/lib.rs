@@ -24,6 +24,7 @@
 pub mod file;
 pub mod info;
 pub mod oracle;
+pub mod progress;
 pub mod record;
 pub mod recording;
 pub mod replay;
@@ -45,6 +46,8 @@ pub struct ReplayPlan {
     pub recording: PathBuf,
     /// Arguments for the replay node after the standard ones (`--rate X`, `--max-speed`, `--loop`).
     pub args: Vec<String>,
+    /// Simulated seconds it replays (`None`: forever, `--loop`).
+    pub seconds: Option<f64>,
 }
 
 /// What one `launch run|record|replay` starts.
@@ -212,6 +215,26 @@ impl Plan {
 }
 
 impl Plan {
+    /// How long the run is: the launch file's steps or seconds, the replayed recording's length,
+    /// or the scenario's `[simulation] duration`.
+    pub fn total(&self) -> progress::Total {
+        use progress::Total;
+        if let Some(r) = &self.replay {
+            return r.seconds.map_or(Total::Unknown, Total::Seconds);
+        }
+        if let Some(steps) = self.file.run.steps {
+            return Total::Steps(steps);
+        }
+        if let Some(seconds) = self.file.run.seconds {
+            return Total::Seconds(seconds);
+        }
+        std::fs::read_to_string(&self.file.run.scenario)
+            .ok()
+            .and_then(|t| t.parse::<toml::Table>().ok())
+            .and_then(|t| t.get("simulation")?.get("duration")?.as_float())
+            .map_or(Total::Unknown, Total::Seconds)
+    }
+
     /// The geometry stage's `--mcap FILE` (relative to the output folder), if it writes one.
     pub fn scene_file(&self) -> Option<PathBuf> {
         let geometry = self.nodes.iter().find(|n| n.stage == "geometry")?;
@@ -240,6 +263,8 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
     common::say!("launch: run {} → {}", plan.run, plan.out.display());
     let stop = Duration::from_secs_f64(plan.file.run.stop_timeout_s.unwrap_or(5.0));
     let ready = Duration::from_secs_f64(plan.file.run.ready_timeout_s.unwrap_or(30.0));
+    let terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut progress = progress::Progress::new(&plan.run, plan.total(), terminal);
     let outcome = supervise::supervise(
         &plan.run,
         &plan.nodes,
@@ -247,7 +272,9 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
         ready,
         stop,
         terminate,
+        &mut || progress.tick(),
     );
+    progress.finish();
     // Every child is reaped by now: what is left of the run in shared memory can go.
     common::run::remove_leftovers(&plan.run);
     let outcome = outcome?;

@@ -123,7 +123,7 @@ enum Cmd {
 }
 
 fn main() {
-    common::telemetry::init("launch");
+    common::telemetry::init_with_writer("launch", launch::progress::line_writer);
     // A second Ctrl-C kills the nodes at once (they would get SIGTERM from their parent-death
     // signal anyway), and the run still ends with its summary, `interrupted`.
     let terminate = common::telemetry::supervisor_termination_flag();
@@ -209,6 +209,7 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
                 Some(f) => f,
                 None => launch::replay::stored_launch_file(&verified, &out)?,
             };
+            let seconds = verified.duration_seconds();
             drop(verified);
             let file = with_ws(launch::file::LaunchFile::load(&file)?, ws);
             let mut args = Vec::new();
@@ -223,6 +224,7 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
             let replay = launch::ReplayPlan {
                 recording: absolute(&recording)?,
                 args,
+                seconds: (!looped).then_some(seconds),
             };
             let plan = launch::Plan::with_record(file, Some(out), Some(replay), Some(false))?;
             launch::execute(&plan, terminate)

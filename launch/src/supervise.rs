@@ -136,7 +136,7 @@ fn pump(
 ) -> JoinHandle<()> {
     std::thread::spawn(move || {
         for line in BufReader::new(stream).lines().map_while(Result::ok) {
-            common::say!("[{stage}] {line}");
+            crate::progress::say(&format!("[{stage}] {line}"));
             if let Ok(mut f) = log.lock() {
                 let _ = writeln!(f, "{line}");
             }
@@ -144,7 +144,8 @@ fn pump(
     })
 }
 
-/// Runs `nodes` to completion under supervision.
+/// Runs `nodes` to completion under supervision; `tick` is called every 10–20 ms meanwhile (the
+/// progress display).
 pub fn supervise(
     run: &RunId,
     nodes: &[NodeSpec],
@@ -152,6 +153,7 @@ pub fn supervise(
     ready_timeout: Duration,
     stop_timeout: Duration,
     terminate: &Arc<AtomicBool>,
+    tick: &mut dyn FnMut(),
 ) -> Result<RunOutcome> {
     std::fs::create_dir_all(log_dir).with_context(|| format!("creating {}", log_dir.display()))?;
     let started = Instant::now();
@@ -229,6 +231,7 @@ pub fn supervise(
                 ));
                 break;
             }
+            tick();
             std::thread::sleep(Duration::from_millis(10));
         }
         if failure.is_none() {
@@ -244,6 +247,7 @@ pub fn supervise(
         if running.iter().all(|r| r.outcome.is_some()) {
             break;
         }
+        tick();
         std::thread::sleep(Duration::from_millis(20));
     }
     let interrupted = terminate.load(Ordering::Relaxed);
