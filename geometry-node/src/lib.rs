@@ -51,6 +51,7 @@
 //! the split events dated ≤ s"; its time is the simulated time `s · Δt` (Δt = 1/1050 s by default),
 //! written into every output (MCAP log time in nanoseconds).
 
+pub mod animation;
 pub mod check;
 pub mod export;
 pub mod mesh;

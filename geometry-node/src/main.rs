@@ -2,6 +2,7 @@
 
 use anyhow::Context as _;
 use clap::Parser;
+use geometry_node::animation::AnimationOptions;
 use geometry_node::node::{self, NodeOptions};
 use geometry_node::output::OutputOptions;
 use geometry_node::render::RenderOptions;
@@ -46,6 +47,19 @@ struct Args {
     /// Record the run's scene to this MCAP file (relative paths are under --out).
     #[arg(long, value_name = "FILE")]
     mcap: Option<PathBuf>,
+    /// Write the rendered frames as one animated PNG (APNG) to this file (relative paths are under
+    /// --out); the options below set it.
+    #[arg(long, value_name = "FILE")]
+    animation: Option<PathBuf>,
+    /// Playback frame rate of the animation, frames per second.
+    #[arg(long, value_name = "FPS", default_value_t = 25, value_parser = clap::value_parser!(u16).range(1..=100))]
+    animation_fps: u16,
+    /// Picture size of the animation.
+    #[arg(long, value_name = "WxH", default_value = "320x240", value_parser = geometry_node::animation::parse_size)]
+    animation_size: (u32, u32),
+    /// Frames in the animation at most: a longer run keeps every 2nd, 4th, … rendered frame.
+    #[arg(long, value_name = "N", default_value_t = 120, value_parser = clap::value_parser!(u32).range(2..=10_000))]
+    animation_frames: u32,
     /// Write the run's figures as JSON to this file.
     #[arg(long, value_name = "FILE")]
     summary: Option<PathBuf>,
@@ -77,6 +91,13 @@ fn run(args: Args) -> anyhow::Result<()> {
             mcap: args.mcap,
             view: args.view,
             render: RenderOptions::default(),
+            animation: args.animation.map(|path| AnimationOptions {
+                path,
+                fps: args.animation_fps,
+                width: args.animation_size.0,
+                height: args.animation_size.1,
+                max_frames: args.animation_frames,
+            }),
         },
         summary: args.summary,
         ws: args.ws,

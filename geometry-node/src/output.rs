@@ -5,6 +5,7 @@
 //! a PNG, so a run leaves at least one picture. Every file is written to a temporary sibling and
 //! renamed (the MCAP file when it is finalized), so nothing half-written looks valid.
 
+use crate::animation::{Animation, AnimationError, AnimationFigures, AnimationOptions};
 use crate::export::{self, ExportError};
 use crate::mesh::Mesh;
 use crate::recording::{
@@ -38,6 +39,8 @@ pub struct OutputOptions {
     pub view: View,
     /// Picture size.
     pub render: RenderOptions,
+    /// The run as one animated picture, if asked.
+    pub animation: Option<AnimationOptions>,
 }
 
 /// An output could not be written.
@@ -78,6 +81,9 @@ pub enum OutputError {
         /// The cause.
         reason: String,
     },
+    /// The animation could not be written.
+    #[error(transparent)]
+    Animation(#[from] AnimationError),
     /// The output thread could not start, or stopped without a word (a panic).
     #[error("the output thread {0}")]
     Thread(String),
@@ -96,6 +102,8 @@ pub struct OutputFigures {
     pub mcap_path: Option<PathBuf>,
     /// Path of the last picture, if any.
     pub last_picture: Option<PathBuf>,
+    /// The animation written, if any.
+    pub animation: Option<AnimationFigures>,
 }
 
 struct Recording {
@@ -111,6 +119,7 @@ pub struct Outputs {
     recording: Option<Recording>,
     encoder: SceneEncoder,
     live: Option<Arc<LiveView>>,
+    animation: Option<Animation>,
     generator: String,
     frames: u64,
     pictures: u64,
@@ -178,12 +187,17 @@ impl Outputs {
                 })
             }
         };
+        let animation = options
+            .animation
+            .clone()
+            .map(|a| Animation::new(a, &options.dir));
         Ok(Self {
             renderer: Renderer::new(options.render),
             options,
             recording,
             encoder: SceneEncoder::default(),
             live,
+            animation,
             generator: generator.to_owned(),
             frames: 0,
             pictures: 0,
@@ -250,6 +264,9 @@ impl Outputs {
             self.picture(mesh, step)?;
         }
         self.scene(mesh, info, pace, digest)?;
+        if let Some(a) = &mut self.animation {
+            a.frame(mesh);
+        }
         self.frames += 1;
         self.last_step = Some(step);
         Ok(())
@@ -324,6 +341,9 @@ impl Outputs {
             last_picture: self.last_picture.clone(),
             ..Default::default()
         };
+        if let Some(a) = self.animation.take() {
+            figures.animation = a.finish()?;
+        }
         if let Some(r) = self.recording.take() {
             let recording_err = |source| OutputError::Recording {
                 path: r.path.clone(),

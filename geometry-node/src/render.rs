@@ -72,6 +72,9 @@ pub struct Renderer {
     tile_stale: Vec<bool>,
     /// Visit every triangle's samples, hidden or not (tests: the same picture).
     no_culling: bool,
+    /// Frame the union of every box so far ([`Renderer::steady`]).
+    steady: bool,
+    framed: Option<(V3, V3)>,
 }
 
 /// Side of a depth tile, samples.
@@ -206,6 +209,17 @@ impl Renderer {
         self.options
     }
 
+    /// A renderer whose camera never moves in: it frames the union of every frame's box so far, so
+    /// the frames of one run make a steady animation (it zooms out only when a fragment leaves
+    /// the picture).
+    pub fn steady(options: RenderOptions) -> Self {
+        Self {
+            options,
+            steady: true,
+            ..Self::default()
+        }
+    }
+
     /// Renders `mesh`, framed automatically.
     pub fn render(&mut self, mesh: &Mesh) -> Image {
         let o = self.options;
@@ -224,7 +238,21 @@ impl Renderer {
             let c = [0, 1, 2].map(|a| top[a] + t * (bottom[a] - top[a]));
             self.color.extend(std::iter::repeat_n(c, w));
         }
-        if let Some((lo, hi)) = self.framing_bounds(mesh) {
+        let framing = self.framing_bounds(mesh).map(|(lo, hi)| {
+            if !self.steady {
+                return (lo, hi);
+            }
+            let (lo, hi) = match self.framed {
+                None => (lo, hi),
+                Some((l, h)) => (
+                    [0, 1, 2].map(|a| l[a].min(lo[a])),
+                    [0, 1, 2].map(|a| h[a].max(hi[a])),
+                ),
+            };
+            self.framed = Some((lo, hi));
+            (lo, hi)
+        });
+        if let Some((lo, hi)) = framing {
             let cam = Camera::framing(lo, hi, w as f32, h as f32);
             self.projected.clear();
             self.projected
