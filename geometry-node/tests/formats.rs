@@ -435,3 +435,62 @@ fn an_empty_frame_still_gives_valid_files() {
     let image = Renderer::new(RenderOptions::default()).render(&mesh);
     assert_eq!(image.rgb.len(), 800 * 600 * 3);
 }
+
+/// The shipped Foxglove layout shows what the node sends: its 3D panel follows the scene's frame
+/// and shows the scene topic, and every plotted path is a field of the `/fracture/frame` schema.
+#[test]
+fn the_foxglove_layout_plots_fields_the_frame_messages_have() {
+    use geometry_node::recording::FRAME_SCHEMA;
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/foxglove-layout.json");
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let schema: serde_json::Value = serde_json::from_str(FRAME_SCHEMA).unwrap();
+    let fields = schema["properties"].as_object().unwrap();
+    let panels = layout["configById"].as_object().unwrap();
+    let mut plotted = Vec::new();
+    let mut three_d = 0;
+    for (id, config) in panels {
+        if id.starts_with("3D!") {
+            three_d += 1;
+            assert_eq!(config["followTf"], "world", "{id}");
+            assert_eq!(config["topics"][SCENE_TOPIC]["visible"], true, "{id}");
+        }
+        if id.starts_with("Plot!") {
+            for p in config["paths"].as_array().unwrap() {
+                let value = p["value"].as_str().unwrap();
+                let field = value
+                    .strip_prefix(&format!("{FRAME_TOPIC}."))
+                    .unwrap_or_else(|| panic!("{id}: {value} is not on {FRAME_TOPIC}"));
+                assert!(
+                    fields.contains_key(field),
+                    "{id}: no field {field} in the frame schema"
+                );
+                plotted.push(field.to_owned());
+            }
+        }
+    }
+    assert_eq!(three_d, 1);
+    for f in ["fragments", "faces", "split_events", "realtime_factor"] {
+        assert!(
+            plotted.iter().any(|p| p == f),
+            "{f} not plotted: {plotted:?}"
+        );
+    }
+    // Every panel of the tree is configured, and every configured panel is in the tree.
+    fn leaves(node: &serde_json::Value, out: &mut Vec<String>) {
+        match node {
+            serde_json::Value::String(s) => out.push(s.clone()),
+            n => {
+                leaves(&n["first"], out);
+                leaves(&n["second"], out);
+            }
+        }
+    }
+    let mut tree = Vec::new();
+    leaves(&layout["layout"], &mut tree);
+    tree.sort();
+    let mut ids: Vec<_> = panels.keys().cloned().collect();
+    ids.sort();
+    assert_eq!(tree, ids);
+}
