@@ -12,7 +12,9 @@
 //! - [`views::FrameBuilder`]: the three views of the paper's Fig. 7 ([`views::View`]: masses,
 //!   topology, geometry), from the model's [`views::EntityTable`].
 //! - [`export`]: `.glb`, `.ply`, `.obj`; [`render::Renderer`]: headless PNG pictures;
-//!   [`recording::SceneRecorder`]: the MCAP recording (`foxglove.SceneUpdate`).
+//!   [`recording::SceneRecorder`]: the MCAP recording (`foxglove.SceneUpdate`, made by
+//!   [`recording::SceneEncoder`]); [`ws::LiveView`]: the same messages to Foxglove, live;
+//!   [`animation::Animation`]: an animated PNG of the run.
 //! - [`node`]: the process's run loop over the iceoryx2 streams (offline, frame-acknowledged; or
 //!   live at 50 Hz of wall time); [`synthetic`]: box models and their topology frames for tests and
 //!   benchmarks; [`check`]: closedness and volume of fragment surfaces.
@@ -35,12 +37,14 @@
 //! # The binary
 //!
 //! `geometry-node [--run-id ID] [--view geometry|topology|masses] [--every K] [--live] [--out DIR]
-//! [--glb] [--ply] [--obj] [--png-every N] [--mcap FILE] [--summary FILE]` plays the geometry stage
-//! of a run ([`node`]). In `--out` it writes `frame_<step:06>.glb/.ply/.obj` per rendered frame when
-//! asked, a PNG every N rendered frames and always the last frame's, and the MCAP recording
-//! ([`recording`]); `--summary` gets `frames`, `boundary_faces_last`, `fragments_last`,
-//! `frame_build_ms_mean`, `frame_build_ms_max`, `mesh_digest_last` ([`mesh::Mesh::digest`]) and
-//! `mcap_bytes`, among others.
+//! [--glb] [--ply] [--obj] [--png-every N] [--mcap FILE] [--animation FILE] [--ws [ADDR:]PORT]
+//! [--summary FILE]` plays the geometry stage of a run ([`node`]). In `--out` it writes
+//! `frame_<step:06>.glb/.ply/.obj` per rendered frame when asked, a PNG every N rendered frames and
+//! always the last frame's, the MCAP recording ([`recording`]) and the run as one animated PNG
+//! ([`animation`]); `--ws` serves the live Foxglove view ([`ws`]) with the MCAP's channels;
+//! `--summary` gets `frames`, `boundary_faces_last`, `fragments_last`, `frame_build_ms_mean`,
+//! `frame_build_ms_max`, `mesh_digest_last` ([`mesh::Mesh::digest`]), `mcap_bytes` and `ws_address`,
+//! among others.
 //!
 //! # Conventions
 //!

@@ -160,7 +160,7 @@ pub struct NodeSummary {
     pub frame_build_ms_mean: f64,
     /// Largest frame build time, milliseconds.
     pub frame_build_ms_max: f64,
-    /// [`Mesh::digest`] of the last rendered frame.
+    /// [`crate::mesh::Mesh::digest`] of the last rendered frame.
     pub mesh_digest_last: Option<String>,
     /// Step of the last rendered frame.
     pub step_last: Option<u64>,

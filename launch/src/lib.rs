@@ -3,7 +3,8 @@
 //! downstream nodes.
 //!
 //! Principal types: [`file::LaunchFile`] (the TOML launch file), [`Plan`] (what one invocation
-//! starts), [`supervise::supervise`] (start in order, wait until ready, watch, stop, reap).
+//! starts), [`supervise::supervise`] (start in order, wait until ready, watch, stop, reap),
+//! [`progress::Progress`] (the run's progress from its streams' headers, as a bar or plain lines).
 //!
 //! ```no_run
 //! let file = launch::file::LaunchFile::load("launch/quickstart.toml".as_ref())?;
