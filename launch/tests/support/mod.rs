@@ -11,6 +11,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 use topology_node::fixtures::{Model, UnionTracker, box_model};
 
+pub mod viewer;
+
 /// The `launch` binary.
 pub fn launch_bin() -> &'static str {
     env!("CARGO_BIN_EXE_launch")
