@@ -10,7 +10,6 @@
 //!     cargo build --release --workspace && cargo bench -p launch --bench live_view [-- --rounds=N]
 
 #[path = "../tests/support/mod.rs"]
-#[allow(clippy::unwrap_used, dead_code)]
 mod support;
 
 use support::viewer::{connect_with, launch, scenario_launch_file, subscribe};
