@@ -238,8 +238,13 @@ impl Plan {
 
     /// The geometry stage's `--mcap FILE` (relative to the output folder), if it writes one.
     pub fn scene_file(&self) -> Option<PathBuf> {
+        self.geometry_file("--mcap")
+    }
+
+    /// The file the geometry stage's `flag FILE` names (relative to the output folder).
+    fn geometry_file(&self, flag: &str) -> Option<PathBuf> {
         let geometry = self.nodes.iter().find(|n| n.stage == "geometry")?;
-        let i = geometry.args.iter().position(|a| a == "--mcap")?;
+        let i = geometry.args.iter().position(|a| a == flag)?;
         geometry.args.get(i + 1).map(|f| self.out.join(f))
     }
 }
@@ -249,18 +254,14 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
     std::fs::create_dir_all(&plan.out)
         .with_context(|| format!("creating the output folder {}", plan.out.display()))?;
     // Nothing from an earlier run may pass for this run's results.
-    for stale in std::iter::once("summary".to_owned())
-        .chain(plan.nodes.iter().map(|n| format!("{}.summary", n.stage)))
-    {
-        let _ = std::fs::remove_file(plan.out.join(format!("{stale}.json")));
+    let removed = remove_stale_outputs(plan);
+    if removed > 0 {
+        common::say!(
+            "launch: removed {removed} files an earlier run left in {}",
+            plan.out.display()
+        );
     }
     let scene = plan.record.then(|| plan.scene_file()).flatten();
-    if plan.record {
-        let _ = std::fs::remove_file(plan.out.join("run.mcap"));
-        if let Some(scene) = &scene {
-            let _ = std::fs::remove_file(scene);
-        }
-    }
     common::say!("launch: run {} → {}", plan.run, plan.out.display());
     let stop = Duration::from_secs_f64(plan.file.run.stop_timeout_s.unwrap_or(5.0));
     let ready = Duration::from_secs_f64(plan.file.run.ready_timeout_s.unwrap_or(30.0));
@@ -276,7 +277,10 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
         &mut || progress.tick(),
     );
     progress.finish();
-    // Every child is reaped by now: what is left of the run in shared memory can go.
+    // Every child is reaped by now: a temporary file left in the output folder belongs to a node
+    // that was killed before it could rename it, and what is left of the run in shared memory
+    // can go.
+    remove_temporaries(&plan.out);
     common::run::remove_leftovers(&plan.run);
     let outcome = outcome?;
     let ok = outcome.failure.is_none()
@@ -323,6 +327,82 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
     Ok(0)
 }
 
+/// Whether `name` is a file the pipeline writes into an output folder: the summaries, the
+/// recording, frame files, `fragments.csv`, and the temporary siblings every writer renames into
+/// place (`.NAME.PID.tmp`, `NAME.partial`), which a killed node leaves behind.
+fn is_pipeline_output(name: &str) -> bool {
+    let frame = name.strip_prefix("frame_").and_then(|r| r.split_once('.'));
+    let frame = frame.is_some_and(|(digits, ext)| {
+        digits.len() == 6
+            && digits.bytes().all(|b| b.is_ascii_digit())
+            && ["glb", "ply", "obj", "mtl", "png"].contains(&ext)
+    });
+    frame
+        || name == "summary.json"
+        || name.ends_with(".summary.json")
+        || name == "run.mcap"
+        || name == "fragments.csv"
+        || name.ends_with(".partial")
+        || (name.starts_with('.') && name.ends_with(".tmp"))
+}
+
+/// Removes from the output folder what an earlier run left: every [`is_pipeline_output`] file,
+/// the scene and animation files the earlier run's `summary.json` names and this run's geometry
+/// will write (`--mcap`, `--animation`), and the logs. Other files stay. Returns how many went.
+fn remove_stale_outputs(plan: &Plan) -> usize {
+    let mut removed = 0;
+    let mut remove = |p: &Path| {
+        if std::fs::remove_file(p).is_ok() {
+            removed += 1;
+        }
+    };
+    let earlier = read_summary(&plan.out.join("summary.json"));
+    for key in ["mcap", "animation"] {
+        let named = earlier["nodes"]["geometry"]["summary"][key].as_str();
+        if let Some(name) = named.and_then(|p| Path::new(p).file_name()) {
+            remove(&plan.out.join(name));
+        }
+    }
+    if let Ok(entries) = std::fs::read_dir(&plan.out) {
+        for e in entries.flatten() {
+            let name = e.file_name();
+            if e.file_type().is_ok_and(|t| t.is_file())
+                && name.to_str().is_some_and(is_pipeline_output)
+            {
+                remove(&e.path());
+            }
+        }
+    }
+    for flag in ["--mcap", "--animation"] {
+        if let Some(f) = plan.geometry_file(flag) {
+            remove(&f);
+        }
+    }
+    if let Ok(entries) = std::fs::read_dir(plan.out.join("logs")) {
+        for e in entries.flatten() {
+            if e.path().extension().is_some_and(|x| x == "log") {
+                remove(&e.path());
+            }
+        }
+    }
+    removed
+}
+
+/// Removes the temporary siblings (`.NAME.PID.tmp`) writers leave when killed mid-write.
+fn remove_temporaries(dir: &Path) {
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for e in entries.flatten() {
+            let name = e.file_name();
+            if name
+                .to_str()
+                .is_some_and(|n| n.starts_with('.') && n.ends_with(".tmp"))
+            {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+}
+
 fn read_summary(path: &Path) -> serde_json::Value {
     std::fs::read_to_string(path)
         .ok()
@@ -363,6 +443,8 @@ pub fn gather(plan: &Plan, outcome: &RunOutcome) -> serde_json::Value {
         "mode": format!("{:?}", plan.file.run.mode).to_lowercase(),
         "recorded": plan.record,
         "replayed": plan.replay.as_ref().map(|r| r.recording.display().to_string()),
+        // A replay of a recording whose run never reached its end is that much of a run.
+        "replayed_incomplete": nodes.get("replay").map(|r| r["summary"]["recording_complete"] == false),
         "out": plan.out.display().to_string(),
         "wall_seconds": outcome.wall_seconds,
         "ws": nodes.get("geometry").map(|g| g["summary"]["ws_address"].clone()),
@@ -397,6 +479,12 @@ fn print_main_figures(s: &serde_json::Value) {
         geo["frames"],
         geo["mesh_digest_last"],
     );
+    if s["replayed_incomplete"] == true {
+        common::say!(
+            "launch: the replayed recording is incomplete (its run ended without an end of run): this replay ends at its last step {}",
+            producer["steps"]
+        );
+    }
     if s["mode"] == "live" {
         // Live frames follow the simulated clock: fewer of them when the physics is behind it.
         common::say!(
@@ -441,4 +529,36 @@ fn print_main_figures(s: &serde_json::Value) {
         "launch: summary in {}/summary.json",
         s["out"].as_str().unwrap_or(".")
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::is_pipeline_output;
+
+    #[test]
+    fn only_the_pipelines_own_files_count_as_stale() {
+        for ours in [
+            "frame_000021.glb",
+            "frame_003150.png",
+            "frame_000000.mtl",
+            "summary.json",
+            "geometry.summary.json",
+            "run.mcap",
+            "fragments.csv",
+            "fragments.csv.partial",
+            ".scene.mcap.1234.tmp",
+        ] {
+            assert!(is_pipeline_output(ours), "{ours}");
+        }
+        for theirs in [
+            "notes.txt",
+            "frame_21.glb",
+            "frame_000021.blend",
+            "my.mcap",
+            "frame_00002a.png",
+            "tmp",
+        ] {
+            assert!(!is_pipeline_output(theirs), "{theirs}");
+        }
+    }
 }

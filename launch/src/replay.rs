@@ -134,6 +134,9 @@ impl ReplaySummary {
             "node": "replay",
             "cpu_seconds": common::summary::cpu_seconds(),
             "recording": recording.path.display().to_string(),
+            // The recorder saw no end of run (the recorded run failed or was stopped): the replay
+            // ends where the recording does, which is not where the run would have.
+            "recording_complete": recording.manifest.complete,
             "steps": self.steps,
             "samples": self.samples,
             "frames": self.frames,
@@ -243,6 +246,12 @@ pub fn run(
         looped = opts.looped,
         "replay ready"
     );
+    if !recording.manifest.complete {
+        tracing::warn!(
+            last_step = recording.manifest.last_step,
+            "the recording is incomplete (its run ended without an end of run): the replay ends at its last step"
+        );
+    }
     let dt = model.time_step;
     let spf = u64::from(model.steps_per_frame.max(1));
     let span = (recording.step_range.1 / spf + 1) * spf;

@@ -153,7 +153,7 @@ fn a_recording_cut_short_by_sigterm_replays_with_end_markers_made_up() {
 
     let run2 = RunId::unique("cutreplay");
     let consumer = Consumer::new(&run2, "consumer", false);
-    let mut replay = Command::new(launch_bin())
+    let replay = Command::new(launch_bin())
         .args([
             "replay-node",
             "--run-id",
@@ -161,14 +161,25 @@ fn a_recording_cut_short_by_sigterm_replays_with_end_markers_made_up() {
             "--sync-frames",
             "1",
             "--max-speed",
-            "--recording",
+            "--summary",
         ])
+        .arg(dir.join("cut-replay.json"))
+        .arg("--recording")
         .arg(dir.join("run.mcap"))
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let seen = consumer.consume();
-    assert!(replay.wait().unwrap().success());
+    let out = replay.wait_with_output().unwrap();
+    assert!(out.status.success());
     common::run::remove_leftovers(&run2);
+    // The replay says the recording is incomplete: in its log and in its summary.
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("the recording is incomplete"), "{log}");
+    assert_eq!(
+        json(&dir.join("cut-replay.json"))["recording_complete"],
+        false
+    );
     assert_eq!(seen.frames.len() as u64, frames_sent);
     // Identical bytes except the flags of the last frame (end of run added).
     let frames: Vec<&Sent> = sent.iter().filter(|s| s.frame).collect();

@@ -6,9 +6,7 @@
 
 mod support;
 
-use common::RunId;
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 use support::*;
 
@@ -48,22 +46,8 @@ impl LiveRun {
         let dir = temp_dir(tag);
         let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
         let (file, out) = live_launch_file(&dir, 100_000, "geometry-node");
-        let mut launcher = Command::new(launch_bin())
-            .arg("run")
-            .arg(&file)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
         // Its first line names the run.
-        let mut lines = BufReader::new(launcher.stderr.take().unwrap()).lines();
-        let first = lines.next().unwrap().unwrap();
-        let run = first
-            .strip_prefix("launch: run ")
-            .and_then(|r| r.split(' ').next())
-            .unwrap_or_else(|| panic!("{first}"));
-        let run = RunId::new(run).unwrap();
+        let (launcher, lines, run) = spawn_run(&file);
         cleanup.0 = Some(run.clone());
         // Keep reading what it says, so no pipe fills up.
         let reader = std::thread::spawn(move || lines.map_while(Result::ok).collect());

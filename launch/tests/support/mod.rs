@@ -724,3 +724,31 @@ impl Drop for Cleanup {
         let _ = std::fs::remove_dir_all(&self.1);
     }
 }
+
+/// Starts `launch run FILE` with stderr piped; returns it, the rest of its stderr lines, and the
+/// run id its first line names.
+pub fn spawn_run(
+    file: &Path,
+) -> (
+    std::process::Child,
+    std::io::Lines<std::io::BufReader<std::process::ChildStderr>>,
+    RunId,
+) {
+    use std::io::BufRead as _;
+    let mut child = Command::new(launch_bin())
+        .arg("run")
+        .arg(file)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let first = lines.next().unwrap().unwrap();
+    let run = first
+        .strip_prefix("launch: run ")
+        .and_then(|r| r.split(' ').next())
+        .unwrap_or_else(|| panic!("{first}"));
+    let run = RunId::new(run).unwrap();
+    (child, lines, run)
+}

@@ -1,13 +1,11 @@
 //! A Foxglove WebSocket viewer for the live-view tests and bench: launch files with the view on,
 //! a launcher whose live view URL is read from its lines, and a client on loopback.
 
-use super::{Cleanup, launch_bin, scenarios};
-use common::RunId;
+use super::{Cleanup, scenarios, spawn_run};
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 use tungstenite::Message;
 use tungstenite::client::IntoClientRequest as _;
@@ -47,21 +45,8 @@ pub struct Launched {
 }
 
 pub fn launch(file: &Path, cleanup: &mut Cleanup) -> Launched {
-    let mut child = Command::new(launch_bin())
-        .arg("run")
-        .arg(file)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let first = lines.next().unwrap().unwrap();
-    let run = first
-        .strip_prefix("launch: run ")
-        .and_then(|r| r.split(' ').next())
-        .unwrap_or_else(|| panic!("{first}"));
-    cleanup.0 = Some(RunId::new(run).unwrap());
+    let (child, mut lines, run) = spawn_run(file);
+    cleanup.0 = Some(run);
     cleanup.2.push(child.id());
     let mut seen = Vec::new();
     let port = loop {
