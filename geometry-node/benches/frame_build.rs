@@ -194,7 +194,7 @@ fn outputs(
             let _ = rec.record(&moving, &info, "geometry", "");
         }),
     );
-    if let Ok(file) = rec.finish() {
+    if let Ok(file) = rec.finish(true) {
         println!(
             "{{\"bench\":\"mcap_bytes_per_frame\",\"case\":\"{case}\",\"frames\":{samples},\"bytes\":{}}}",
             file.into_inner().len() / samples

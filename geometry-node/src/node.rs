@@ -443,7 +443,7 @@ fn run_with(
 ) -> Result<NodeSummary, NodeError> {
     let Some((model, entities)) = wait_model(s, stop)? else {
         let outputs = Outputs::open(options.outputs.clone(), generator, live_view)?;
-        let figures = outputs.finish(None)?;
+        let figures = outputs.finish(None, false)?;
         return Ok(summary(
             Ending::Stopped,
             options.view,
@@ -479,7 +479,7 @@ fn run_with(
     } else {
         offline(s, &mut r, stop, every)?
     };
-    let figures = r.outputs.finish()?;
+    let figures = r.outputs.finish(ending == Ending::EndOfRun)?;
     if !options.live {
         let step = r.stats.step_last.unwrap_or(0);
         goodbye(&s.acks, step)?;

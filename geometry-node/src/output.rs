@@ -328,8 +328,13 @@ impl Outputs {
     }
 
     /// Finishes the run's outputs: the last frame's picture (`last` is its mesh) if it has none
-    /// yet, and the MCAP summary and indexes, then the rename that makes it visible.
-    pub fn finish(mut self, last: Option<&Mesh>) -> Result<OutputFigures, OutputError> {
+    /// yet, and the MCAP summary and indexes (with `complete`, whether the run reached its end, in
+    /// its `fracture-scene` metadata), then the rename that makes it visible.
+    pub fn finish(
+        mut self,
+        last: Option<&Mesh>,
+        complete: bool,
+    ) -> Result<OutputFigures, OutputError> {
         if let (Some(mesh), Some(step)) = (last, self.last_step)
             && !self.last_has_picture
         {
@@ -349,7 +354,7 @@ impl Outputs {
                 path: r.path.clone(),
                 source,
             };
-            let writer = r.recorder.finish().map_err(recording_err)?;
+            let writer = r.recorder.finish(complete).map_err(recording_err)?;
             let file = writer.into_inner().map_err(|e| OutputError::Io {
                 path: r.tmp.clone(),
                 source: e.into_error(),
@@ -377,7 +382,8 @@ impl Drop for Outputs {
 /// A frame handed to the output thread.
 enum Job {
     Frame(Box<Mesh>, FrameInfo, Option<Pace>, String),
-    Finish,
+    /// Whether the run reached its end.
+    Finish(bool),
 }
 
 /// [`Outputs`] on their own thread, so that pictures, meshes and the MCAP scene never hold up the
@@ -419,7 +425,7 @@ impl OutputThread {
                             outputs.frame(&mesh, &info, pace.as_ref(), &digest)?;
                             last = Some(mesh);
                         }
-                        Job::Finish => return outputs.finish(last.as_deref()),
+                        Job::Finish(complete) => return outputs.finish(last.as_deref(), complete),
                     }
                 }
                 // Abandoned (an error upstream): dropping `outputs` removes the partial MCAP.
@@ -450,8 +456,8 @@ impl OutputThread {
 
     /// Writes what is queued, then finishes the outputs as [`Outputs::finish`] does with the last
     /// queued frame's mesh.
-    pub fn finish(mut self) -> Result<OutputFigures, OutputError> {
-        self.send(Job::Finish)?;
+    pub fn finish(mut self, complete: bool) -> Result<OutputFigures, OutputError> {
+        self.send(Job::Finish(complete))?;
         self.join()
     }
 

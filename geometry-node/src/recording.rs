@@ -29,6 +29,9 @@ use std::io::{Seek, Write};
 pub const SCENE_TOPIC: &str = "/fracture/scene";
 /// Topic of the frame-statistics channel.
 pub const FRAME_TOPIC: &str = "/fracture/frame";
+/// Name of the metadata record that says whether the scene is complete (a run that was stopped
+/// or failed upstream still finalizes its scene, marked `complete = false`).
+pub const SCENE_METADATA: &str = "fracture-scene";
 /// zstd level of the chunks.
 pub const ZSTD_LEVEL: u32 = 3;
 /// Uncompressed chunk size target, bytes.
@@ -214,8 +217,23 @@ impl<W: Write + Seek> SceneRecorder<W> {
         Ok(())
     }
 
-    /// Writes the summary and indexes and returns the underlying writer.
-    pub fn finish(mut self) -> Result<W, RecordingError> {
+    /// Writes the [`SCENE_METADATA`] record (`complete`: the run reached its end of run, so the
+    /// scene holds every frame it was to have; `frames`; `last_step`), the summary and indexes,
+    /// and returns the underlying writer.
+    pub fn finish(mut self, complete: bool) -> Result<W, RecordingError> {
+        let metadata = BTreeMap::from([
+            ("complete".to_owned(), complete.to_string()),
+            ("frames".to_owned(), self.sequence.to_string()),
+            (
+                "last_time_ns".to_owned(),
+                self.last_ns
+                    .map_or_else(|| "none".to_owned(), |t| t.to_string()),
+            ),
+        ]);
+        self.writer.write_metadata(&mcap::records::Metadata {
+            name: SCENE_METADATA.to_owned(),
+            metadata,
+        })?;
         self.writer.finish()?;
         Ok(self.writer.into_inner())
     }

@@ -320,7 +320,7 @@ fn record(meshes: &[Mesh]) -> Vec<u8> {
         };
         rec.record(m, &info, "geometry", &m.digest()).unwrap();
     }
-    rec.finish().unwrap().into_inner()
+    rec.finish(true).unwrap().into_inner()
 }
 
 #[test]
@@ -493,4 +493,37 @@ fn the_foxglove_layout_plots_fields_the_frame_messages_have() {
     let mut ids: Vec<_> = panels.keys().cloned().collect();
     ids.sort();
     assert_eq!(tree, ids);
+}
+
+/// A scene finalized by a run that did not reach its end says so inside the file.
+#[test]
+fn a_scene_says_whether_its_run_reached_the_end() {
+    use geometry_node::recording::SCENE_METADATA;
+    let b = BoxModel::new(2, 2, 1, 0.01);
+    let mut a = Affectation::new();
+    let mesh = a
+        .build(&b.intact_faces(), &b.rest_positions())
+        .unwrap()
+        .clone();
+    for complete in [true, false] {
+        let mut rec = SceneRecorder::new(Cursor::new(Vec::new()), "test").unwrap();
+        let info = FrameInfo {
+            step: 21,
+            sim_time: 0.02,
+            split_events: 0,
+        };
+        rec.record(&mesh, &info, "geometry", &mesh.digest())
+            .unwrap();
+        let bytes = rec.finish(complete).unwrap().into_inner();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let index = summary
+            .metadata_indexes
+            .iter()
+            .find(|m| m.name == SCENE_METADATA)
+            .expect("scene metadata");
+        let m = mcap::read::metadata(&bytes, index).unwrap();
+        assert_eq!(m.metadata["complete"], complete.to_string());
+        assert_eq!(m.metadata["frames"], "1");
+        assert_eq!(m.metadata["last_time_ns"], "20000000");
+    }
 }
