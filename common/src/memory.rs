@@ -31,8 +31,25 @@ pub fn huge_page_vec<T>(len: usize) -> Vec<T> {
     v
 }
 
+/// Memory the kernel says it can give without swapping (`MemAvailable` of `/proc/meminfo`), bytes;
+/// `None` where that is not known.
+pub fn available_bytes() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_available_memory_is_known_on_linux() {
+        if cfg!(target_os = "linux") {
+            let a = super::available_bytes().unwrap();
+            assert!(a > 1 << 20, "{a}");
+        }
+    }
+
     #[test]
     fn huge_page_vectors_are_ordinary_vectors() {
         let mut v = super::huge_page_vec::<f64>(3 << 20);

@@ -385,6 +385,16 @@ impl Scenario {
 
     /// Parses and validates scenario `text`; `file` names it in errors.
     pub fn parse(file: &Path, text: &str) -> Result<Self, ScenarioError> {
+        Self::parse_with_memory(file, text, None)
+    }
+
+    /// As [`Scenario::parse`], refusing a model whose [`memory_estimate`] exceeds `available`
+    /// bytes (default: what the machine has available now).
+    pub fn parse_with_memory(
+        file: &Path,
+        text: &str,
+        available: Option<u64>,
+    ) -> Result<Self, ScenarioError> {
         let parsed: File = toml::from_str(text).map_err(|e| {
             let (line, column) = e.span().map_or((1, 1), |s| line_column(text, s.start));
             ScenarioError::Parse {
@@ -418,6 +428,23 @@ impl Scenario {
             return Err(invalid(
                 "model.size",
                 format!("model.size: expected at most 50,000,000 cells, found {cells}"),
+            ));
+        }
+        // Before anything the size of the model is allocated: a model the machine cannot hold is
+        // one clear error, not an aborted allocation.
+        let needed = memory_estimate(m.size);
+        if let Some(available) = available.or_else(common::memory::available_bytes)
+            && needed > available
+        {
+            return Err(invalid(
+                "model.size",
+                format!(
+                    "model.size {:?} needs about {:.1} GB of memory ({cells} cells at about {} bytes each), and this machine has {:.1} GB available: expected a smaller model",
+                    m.size,
+                    needed as f64 / 1e9,
+                    BYTES_PER_CELL,
+                    available as f64 / 1e9
+                ),
             ));
         }
         let e = m.edge_length;
@@ -586,6 +613,19 @@ impl Scenario {
     pub fn default_steps(&self) -> u64 {
         (self.duration / self.parameters.time_step).round() as u64
     }
+}
+
+/// Memory of the physics node per cell of the model's bounding box, bytes, with a margin: the
+/// 70×70×10 block (49,000 cells) peaks at 109 MB of resident memory, about 2.1 kB a cell over the
+/// process's own 7 MB (`/usr/bin/time -f %M physics-node --scenario scenarios/crack-a.toml
+/// --steps 50`); the small models cost more per cell (the tear: 3 kB).
+pub const BYTES_PER_CELL: u64 = 3_000;
+
+/// What a model of `size` cells needs in memory, bytes, about: [`BYTES_PER_CELL`] per cell of its
+/// bounding box (the engine's arrays follow the box, carved or not), and 32 MB for the process.
+pub fn memory_estimate(size: [u32; 3]) -> u64 {
+    let cells: u64 = size.iter().map(|&s| u64::from(s)).product();
+    cells * BYTES_PER_CELL + (32 << 20)
 }
 
 enum Carve {

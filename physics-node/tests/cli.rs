@@ -52,6 +52,23 @@ fn a_bad_scenario_gives_one_clear_error_and_exit_2() {
 }
 
 #[test]
+fn a_model_too_large_for_the_machine_is_one_clear_error_not_an_abort() {
+    // 46.7 M cells: about 140 GB, more than any machine this runs on has available (it used to
+    // abort in an allocation, exit 134).
+    let file = tmp("huge.toml");
+    std::fs::write(&file, "[model]\nsize = [360, 360, 360]\n").unwrap();
+    let out = bin().arg("--scenario").arg(&file).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains(&format!("{}:2:", file.display())), "{err}");
+    assert!(
+        err.contains("GB of memory") && err.contains("available"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
+
+#[test]
 fn a_run_writes_its_summary() {
     let summary = tmp("summary.json");
     let run_id = common::RunId::unique("pn-cli");

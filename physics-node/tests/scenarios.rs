@@ -65,6 +65,28 @@ fn invalid_values_name_the_line_and_the_expectation() {
 }
 
 #[test]
+fn a_model_the_machine_cannot_hold_is_refused_before_it_is_allocated() {
+    let text = "[model]\nsize = [70, 70, 10]\n";
+    // 49,000 cells need about 180 MB: refused with 100 MB available, taken with 1 GB.
+    let e = Scenario::parse_with_memory(Path::new("test.toml"), text, Some(100 << 20))
+        .err()
+        .unwrap();
+    let msg = e.to_string();
+    assert!(msg.starts_with("test.toml:2:"), "{msg}");
+    assert!(
+        msg.contains("GB of memory") && msg.contains("0.1 GB available"),
+        "{msg}"
+    );
+    assert!(Scenario::parse_with_memory(Path::new("test.toml"), text, Some(1 << 30)).is_ok());
+    assert_eq!(
+        scenario::memory_estimate([70, 70, 10]),
+        49_000 * scenario::BYTES_PER_CELL + (32 << 20)
+    );
+    // The measured peak of the 70×70×10 block (109 MB) is under the estimate.
+    assert!(scenario::memory_estimate([70, 70, 10]) > 109 << 20);
+}
+
+#[test]
 fn unstable_scenarios_are_refused_with_the_bound() {
     let e =
         parse("[model]\nsize = [2, 2, 2]\n\n[material]\nedge_stiffness = 5000.0\n").unwrap_err();
