@@ -41,10 +41,10 @@ struct Args {
     /// Offline: how long to wait for the frame consumers on one frame step, seconds.
     #[arg(long, default_value_t = 30.0)]
     frame_timeout: f64,
-    /// Threads the physics step runs on (results are bit-identical for any count; default: the
-    /// available cores).
-    #[arg(long)]
-    threads: Option<usize>,
+    /// Threads the physics step runs on, 1 to 1024 (results are bit-identical for any count;
+    /// default: the available cores).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    threads: Option<u16>,
 }
 
 fn main() -> ExitCode {
@@ -111,11 +111,7 @@ fn main() -> ExitCode {
     let cores = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
-    let threads = args.threads.unwrap_or(cores);
-    if threads == 0 {
-        common::say!("error: --threads: expected an integer ≥ 1, found 0");
-        return ExitCode::from(2);
-    }
+    let threads = args.threads.map_or(cores, usize::from);
     if threads > cores {
         // Allowed (the world caps it at its slabs), but the parts then wait on each other.
         tracing::warn!(

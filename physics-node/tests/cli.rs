@@ -69,6 +69,25 @@ fn a_model_too_large_for_the_machine_is_one_clear_error_not_an_abort() {
 }
 
 #[test]
+fn a_thread_count_out_of_range_is_refused_at_parse_time() {
+    for bad in ["0", "100000", "many"] {
+        let out = bin()
+            .arg("--scenario")
+            .arg(small())
+            .args(["--threads", bad])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {err}");
+        assert!(err.contains("--threads"), "{bad}: {err}");
+        assert!(
+            !err.contains("physics ready"),
+            "{bad}: started anyway: {err}"
+        );
+    }
+}
+
+#[test]
 fn a_run_writes_its_summary() {
     let summary = tmp("summary.json");
     let run_id = common::RunId::unique("pn-cli");
