@@ -343,7 +343,7 @@ fn is_pipeline_output(name: &str) -> bool {
         || name == "run.mcap"
         || name == "fragments.csv"
         || name.ends_with(".partial")
-        || (name.starts_with('.') && name.ends_with(".tmp"))
+        || is_temporary(name)
 }
 
 /// Removes from the output folder what an earlier run left: every [`is_pipeline_output`] file,
@@ -388,15 +388,17 @@ fn remove_stale_outputs(plan: &Plan) -> usize {
     removed
 }
 
+/// Whether `name` is a writer's temporary sibling (`.NAME.PID.tmp`, renamed into place when done).
+fn is_temporary(name: &str) -> bool {
+    name.starts_with('.') && name.ends_with(".tmp")
+}
+
 /// Removes the temporary siblings (`.NAME.PID.tmp`) writers leave when killed mid-write.
 fn remove_temporaries(dir: &Path) {
     if let Ok(entries) = std::fs::read_dir(dir) {
         for e in entries.flatten() {
             let name = e.file_name();
-            if name
-                .to_str()
-                .is_some_and(|n| n.starts_with('.') && n.ends_with(".tmp"))
-            {
+            if name.to_str().is_some_and(is_temporary) {
                 let _ = std::fs::remove_file(e.path());
             }
         }
