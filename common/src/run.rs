@@ -16,6 +16,19 @@ pub const MAX_RUN_ID_LEN: usize = 48;
 /// Where iceoryx2 keeps shared memory on Linux.
 pub const SHM_DIR: &str = "/dev/shm";
 
+/// The environment variable in which the launcher tells a stage it restarted which restart it is
+/// (1, 2, …); absent on a first start.
+pub const RESTART_ENV: &str = "FRACTURE_RESTART";
+
+/// Which restart of its stage this process is, from [`RESTART_ENV`]: 0 on a first start (or when
+/// the variable is not a number).
+pub fn restart_attempt() -> u32 {
+    std::env::var(RESTART_ENV)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0)
+}
+
 /// Errors of run set-up.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {

@@ -162,8 +162,14 @@ pub struct NodeSummary {
     pub frame_build_ms_max: f64,
     /// [`crate::mesh::Mesh::digest`] of the last rendered frame.
     pub mesh_digest_last: Option<String>,
+    /// Step of the first rendered frame (later than 0 offline when the node joined the run late,
+    /// as a restarted one does: its scene then lacks the frames before it).
+    pub step_first: Option<u64>,
     /// Step of the last rendered frame.
     pub step_last: Option<u64>,
+    /// `FRACTURE_RESTART` of the launcher: which restart of the stage this process is (0: the
+    /// first start).
+    pub restart: u32,
     /// The live view's figures, when it ran.
     pub live_view: Option<LiveViewFigures>,
 }
@@ -188,7 +194,9 @@ impl NodeSummary {
             "frame_build_ms_mean": self.frame_build_ms_mean,
             "frame_build_ms_max": self.frame_build_ms_max,
             "mesh_digest_last": self.mesh_digest_last,
+            "step_first": self.step_first,
             "step_last": self.step_last,
+            "restart": self.restart,
             "mcap_bytes": self.outputs.mcap_bytes,
             "mcap": self.outputs.mcap_path.as_ref().map(|p| p.display().to_string()),
             "last_picture": self.outputs.last_picture.as_ref().map(|p| p.display().to_string()),
@@ -249,6 +257,7 @@ struct Stats {
     faces_last: u64,
     fragments_last: u64,
     digest_last: Option<String>,
+    step_first: Option<u64>,
     step_last: Option<u64>,
 }
 
@@ -284,6 +293,7 @@ impl FrameSink<'_> {
         self.stats.build_ms_max = self.stats.build_ms_max.max(ms);
         self.stats.faces_last = faces.len() as u64;
         self.stats.fragments_last = u64::from(topology.user_header().fragment_count);
+        self.stats.step_first.get_or_insert(h.step);
         self.stats.step_last = Some(h.step);
         debug!(
             step = h.step,
@@ -479,7 +489,21 @@ fn run_with(
     } else {
         offline(s, &mut r, stop, every)?
     };
-    let figures = r.outputs.finish(ending == Ending::EndOfRun)?;
+    // Offline, every frame step from 0 on is the node's to draw: a scene that starts later (the
+    // node was restarted, or started by hand mid-run) lacks the frames before and is not complete.
+    // Live frames are samples, so only a restart says that some are missing.
+    let whole = if options.live {
+        common::run::restart_attempt() == 0
+    } else {
+        r.stats.step_first.is_none_or(|s| s == 0)
+    };
+    let figures = r.outputs.finish(ending == Ending::EndOfRun && whole)?;
+    if !whole {
+        warn!(
+            first_step = r.stats.step_first,
+            "this node joined the run late: its outputs lack the frames before its first, and its scene is marked incomplete"
+        );
+    }
     if !options.live {
         let step = r.stats.step_last.unwrap_or(0);
         goodbye(&s.acks, step)?;
@@ -517,7 +541,9 @@ fn summary(
         },
         frame_build_ms_max: stats.build_ms_max,
         mesh_digest_last: stats.digest_last,
+        step_first: stats.step_first,
         step_last: stats.step_last,
+        restart: common::run::restart_attempt(),
         live_view: None,
     }
 }

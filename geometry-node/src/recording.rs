@@ -122,6 +122,7 @@ pub struct SceneRecorder<W: Write + Seek> {
     scene: u16,
     frame: u16,
     sequence: u32,
+    first_ns: Option<u64>,
     last_ns: Option<u64>,
     encoder: SceneEncoder,
 }
@@ -156,6 +157,7 @@ impl<W: Write + Seek> SceneRecorder<W> {
             scene,
             frame,
             sequence: 0,
+            first_ns: None,
             last_ns: None,
             encoder: SceneEncoder::default(),
         })
@@ -213,17 +215,23 @@ impl<W: Write + Seek> SceneRecorder<W> {
         };
         self.writer.write_to_known_channel(&header, frame)?;
         self.sequence += 1;
+        self.first_ns.get_or_insert(time_ns);
         self.last_ns = Some(time_ns);
         Ok(())
     }
 
     /// Writes the [`SCENE_METADATA`] record (`complete`: the run reached its end of run, so the
-    /// scene holds every frame it was to have; `frames`; `last_step`), the summary and indexes,
+    /// scene holds every frame it was to have; `frames`; `first_time_ns` and `last_time_ns`), the summary and indexes,
     /// and returns the underlying writer.
     pub fn finish(mut self, complete: bool) -> Result<W, RecordingError> {
         let metadata = BTreeMap::from([
             ("complete".to_owned(), complete.to_string()),
             ("frames".to_owned(), self.sequence.to_string()),
+            (
+                "first_time_ns".to_owned(),
+                self.first_ns
+                    .map_or_else(|| "none".to_owned(), |t| t.to_string()),
+            ),
             (
                 "last_time_ns".to_owned(),
                 self.last_ns

@@ -524,6 +524,7 @@ fn a_scene_says_whether_its_run_reached_the_end() {
         let m = mcap::read::metadata(&bytes, index).unwrap();
         assert_eq!(m.metadata["complete"], complete.to_string());
         assert_eq!(m.metadata["frames"], "1");
+        assert_eq!(m.metadata["first_time_ns"], "20000000");
         assert_eq!(m.metadata["last_time_ns"], "20000000");
     }
 }

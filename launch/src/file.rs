@@ -14,6 +14,8 @@
 //!
 //! [topology]
 //! bin = "topology-node"
+//! restart = "on-failure"               # or "never" (the default): start it again if it fails
+//! max_restarts = 3                     # restarts allowed in one run (default 3)
 //!
 //! [geometry]
 //! bin = "geometry-node"
@@ -113,6 +115,59 @@ pub struct Stage {
     /// Extra arguments, appended after the standard ones.
     #[serde(default)]
     pub args: Vec<String>,
+    /// What the launcher does when the stage fails.
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// Restarts allowed in one run, with `restart = "on-failure"` (default [`DEFAULT_MAX_RESTARTS`]).
+    #[serde(default)]
+    pub max_restarts: Option<u32>,
+}
+
+/// `restart` of a stage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// A failure stops the run.
+    #[default]
+    Never,
+    /// A failed stage is started again, up to `max_restarts` times.
+    OnFailure,
+}
+
+/// Restarts a stage with `restart = "on-failure"` gets in one run, unless `max_restarts` says.
+pub const DEFAULT_MAX_RESTARTS: u32 = 3;
+
+/// The most `max_restarts` may be.
+pub const MAX_RESTARTS_LIMIT: u32 = 100;
+
+impl Stage {
+    /// The supervisor's policy for this stage.
+    pub fn restart(&self) -> crate::supervise::Restart {
+        match self.restart {
+            RestartPolicy::Never => crate::supervise::Restart::Never,
+            RestartPolicy::OnFailure => crate::supervise::Restart::OnFailure {
+                max: self.max_restarts.unwrap_or(DEFAULT_MAX_RESTARTS),
+            },
+        }
+    }
+
+    /// Checks the restart keys of section `name`.
+    fn check_restart(&self, name: &str) -> Result<(), String> {
+        if name == "physics" && self.restart != RestartPolicy::Never {
+            return Err(
+                "[physics] restart = \"on-failure\": the physics cannot be restarted (its state lives only in its process, and a new one would start the simulation over): expected \"never\"".into(),
+            );
+        }
+        match (self.restart, self.max_restarts) {
+            (RestartPolicy::Never, Some(_)) => Err(format!(
+                "[{name}] max_restarts is set but restart is \"never\": expected restart = \"on-failure\" with it"
+            )),
+            (_, Some(n)) if !(1..=MAX_RESTARTS_LIMIT).contains(&n) => Err(format!(
+                "[{name}] max_restarts = {n}: expected 1 to {MAX_RESTARTS_LIMIT}"
+            )),
+            _ => Ok(()),
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -236,6 +291,7 @@ impl LaunchFile {
                     "[{name}] bin is empty: expected a binary name or path"
                 )));
             }
+            stage.check_restart(name).map_err(invalid)?;
         }
         Ok(Self {
             path: path.to_path_buf(),
@@ -332,6 +388,47 @@ mod tests {
             e.contains("l.toml:16:") && e.contains("expected PORT"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn restart_policies_are_read_and_checked() {
+        use crate::supervise::Restart;
+        let on = GOOD.replace("bin = \"t\"", "bin = \"t\"\nrestart = \"on-failure\"");
+        let f = LaunchFile::load(&write("restart", &on)).unwrap();
+        assert_eq!(f.topology.restart(), Restart::OnFailure { max: 3 });
+        assert_eq!(f.geometry.restart(), Restart::Never);
+        let two = on.replace("on-failure\"", "on-failure\"\nmax_restarts = 2");
+        let f = LaunchFile::load(&write("restart2", &two)).unwrap();
+        assert_eq!(f.topology.restart(), Restart::OnFailure { max: 2 });
+        for (tag, text, expected) in [
+            (
+                "physics",
+                GOOD.replace("bin = \"p\"", "bin = \"p\"\nrestart = \"on-failure\""),
+                "the physics cannot be restarted",
+            ),
+            (
+                "zero",
+                on.replace("on-failure\"", "on-failure\"\nmax_restarts = 0"),
+                "max_restarts = 0: expected 1 to 100",
+            ),
+            (
+                "never",
+                GOOD.replace("bin = \"g\"", "bin = \"g\"\nmax_restarts = 2"),
+                "[geometry] max_restarts is set but restart is \"never\"",
+            ),
+        ] {
+            let e = LaunchFile::load(&write(tag, &text))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(expected), "{e}");
+        }
+        let e = LaunchFile::load(&write(
+            "typo",
+            &GOOD.replace("bin = \"t\"", "bin = \"t\"\nrestart = \"always\""),
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("l.toml:10:") && e.contains("on-failure"), "{e}");
     }
 
     #[test]

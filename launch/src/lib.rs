@@ -117,6 +117,7 @@ impl Plan {
                 ready_node: "replay".into(),
                 bin: launch_exe.clone(),
                 args,
+                restart: supervise::Restart::Never,
             });
         } else {
             let mut args = vec![
@@ -144,6 +145,7 @@ impl Plan {
                 ready_node: "physics".into(),
                 bin: bin("physics", &file.physics.bin)?,
                 args,
+                restart: supervise::Restart::Never,
             });
         }
         if record {
@@ -168,6 +170,7 @@ impl Plan {
                 ready_node: "recorder".into(),
                 bin: launch_exe,
                 args,
+                restart: supervise::Restart::Never,
             });
         }
         let mut args = vec![
@@ -182,6 +185,7 @@ impl Plan {
             ready_node: "topology".into(),
             bin: bin("topology", &file.topology.bin)?,
             args,
+            restart: file.topology.restart(),
         });
         let mut args = vec![
             "--run-id".to_owned(),
@@ -203,6 +207,7 @@ impl Plan {
             ready_node: "geometry".into(),
             bin: bin("geometry", &file.geometry.bin)?,
             args,
+            restart: file.geometry.restart(),
         });
         Ok(Self {
             file,
@@ -423,6 +428,10 @@ pub fn gather(plan: &Plan, outcome: &RunOutcome) -> serde_json::Value {
                 "bin": spec.bin.display().to_string(),
                 "exit": o.map(|o| o.describe()).unwrap_or_else(|| "not started".into()),
                 "killed": o.map(|o| o.killed).unwrap_or(false),
+                "restarts": o.map(|o| o.restarts.iter().map(|r| serde_json::json!({
+                    "after": r.after,
+                    "at_seconds": r.at_seconds,
+                })).collect::<Vec<_>>()).unwrap_or_default(),
                 "summary": read_summary(&plan.out.join(format!("{}.summary.json", spec.stage))),
             }),
         );
@@ -486,6 +495,36 @@ fn print_main_figures(s: &serde_json::Value) {
             "launch: the replayed recording is incomplete (its run ended without an end of run): this replay ends at its last step {}",
             producer["steps"]
         );
+    }
+    if let Some(nodes) = n.as_object() {
+        for (stage, node) in nodes {
+            let Some(restarts) = node["restarts"].as_array().filter(|r| !r.is_empty()) else {
+                continue;
+            };
+            let when: Vec<String> = restarts
+                .iter()
+                .map(|r| {
+                    format!(
+                        "after {} at {:.1} s",
+                        r["after"].as_str().unwrap_or("?"),
+                        r["at_seconds"].as_f64().unwrap_or(0.0)
+                    )
+                })
+                .collect();
+            let first = &node["summary"]["step_first"];
+            let lacks = if stage == "geometry" && first.as_u64().is_some_and(|s| s > 0) {
+                format!(
+                    "; the restarted geometry drew from step {first} on: its scene MCAP lacks the frames before and is marked incomplete (frame files written before the restart stay)"
+                )
+            } else {
+                String::new()
+            };
+            common::say!(
+                "launch: {stage} restarted {} time(s) ({}){lacks}",
+                restarts.len(),
+                when.join(", ")
+            );
+        }
     }
     if s["mode"] == "live" {
         // Live frames follow the simulated clock: fewer of them when the physics is behind it.

@@ -5,6 +5,11 @@
 //! to `DIR/logs/<stage>.log` and, prefixed with `[stage]`, to our stderr. When a child exits non-zero
 //! the run stops: the others get SIGTERM, then SIGKILL after the stop deadline, every child is reaped,
 //! and the run's shared memory is removed.
+//!
+//! Unless its [`Restart`] policy says otherwise: a stage with `on-failure` that exits non-zero or is
+//! killed is started again, with the same arguments and `FRACTURE_RESTART=<n>` in its environment,
+//! at most `max` times in the run; the rest of the run goes on meanwhile. Its log gets a line
+//! marking each restart, and [`NodeOutcome::restarts`] says what each attempt ended with.
 
 use anyhow::{Context, Result, bail};
 use common::RunId;
@@ -29,6 +34,32 @@ pub struct NodeSpec {
     pub bin: PathBuf,
     /// Arguments.
     pub args: Vec<String>,
+    /// What happens when it fails.
+    pub restart: Restart,
+}
+
+/// What the launcher does when a stage fails (exits non-zero or is killed by a signal).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Restart {
+    /// The run stops (the default).
+    #[default]
+    Never,
+    /// The stage is started again, at most `max` times in the run; after that the run stops.
+    OnFailure {
+        /// Restarts allowed in one run.
+        max: u32,
+    },
+}
+
+pub use common::run::RESTART_ENV;
+
+/// One restart of a stage.
+#[derive(Debug, Clone)]
+pub struct Restarted {
+    /// How the attempt before it ended ("killed by signal 9").
+    pub after: String,
+    /// When it was started again, wall seconds since the run started.
+    pub at_seconds: f64,
 }
 
 /// How a process of the run ended.
@@ -44,6 +75,8 @@ pub struct NodeOutcome {
     pub signal: Option<i32>,
     /// Whether the launcher had to kill it after the stop deadline.
     pub killed: bool,
+    /// The restarts before the attempt that ended so, in order.
+    pub restarts: Vec<Restarted>,
 }
 
 impl NodeOutcome {
@@ -55,6 +88,7 @@ impl NodeOutcome {
             code: status.code(),
             signal: status.signal(),
             killed,
+            restarts: Vec::new(),
         }
     }
 
@@ -125,8 +159,85 @@ pub fn resolve_bin(bin: &str, base: &Path) -> Result<PathBuf> {
 struct Running {
     spec: NodeSpec,
     child: Child,
+    log: Arc<std::sync::Mutex<std::fs::File>>,
     pumps: Vec<JoinHandle<()>>,
     outcome: Option<NodeOutcome>,
+    restarts: Vec<Restarted>,
+    /// The launcher is stopping it: no restart.
+    stopping: bool,
+}
+
+impl Running {
+    /// Starts `spec` (`attempt` 0, then 1, 2, … for restarts), its output pumped into `log`.
+    fn start(
+        spec: &NodeSpec,
+        log: Arc<std::sync::Mutex<std::fs::File>>,
+        attempt: usize,
+    ) -> Result<(Child, Vec<JoinHandle<()>>), String> {
+        let mut command = Command::new(&spec.bin);
+        command
+            .args(&spec.args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        if attempt > 0 {
+            command.env(RESTART_ENV, attempt.to_string());
+        }
+        // Own process group: a Ctrl-C at the terminal reaches the launcher only, which stops the
+        // nodes in order instead of all at once.
+        std::os::unix::process::CommandExt::process_group(&mut command, 0);
+        orphan_guard(&mut command);
+        tracing::debug!(stage = spec.stage, bin = %spec.bin.display(), args = ?spec.args, attempt, "starting");
+        let mut child = command.spawn().map_err(|e| {
+            format!(
+                "node `{}` ({}) could not start: {e}",
+                spec.stage,
+                spec.bin.display()
+            )
+        })?;
+        let mut pumps = Vec::new();
+        if let Some(out) = child.stdout.take() {
+            pumps.push(pump(spec.stage.clone(), out, Arc::clone(&log)));
+        }
+        if let Some(err) = child.stderr.take() {
+            pumps.push(pump(spec.stage.clone(), err, log));
+        }
+        Ok((child, pumps))
+    }
+
+    /// Starts it again after it ended with `outcome`, if its policy allows and the run goes on;
+    /// returns whether it did.
+    fn restart(&mut self, outcome: &NodeOutcome, since: Instant) -> Result<bool, String> {
+        let Restart::OnFailure { max } = self.spec.restart else {
+            return Ok(false);
+        };
+        if self.stopping
+            || self.restarts.len() >= max as usize
+            || common::telemetry::signals_received() > 0
+        {
+            return Ok(false);
+        }
+        let attempt = self.restarts.len() + 1;
+        let after = outcome.describe();
+        tracing::warn!(
+            stage = self.spec.stage,
+            "failed ({after}): restarting it ({attempt} of at most {max})"
+        );
+        if let Ok(mut f) = self.log.lock() {
+            let _ = writeln!(
+                f,
+                "--- launch: restart {attempt} of {max}, after {after} ---"
+            );
+        }
+        let (child, pumps) = Self::start(&self.spec, Arc::clone(&self.log), attempt)?;
+        self.child = child;
+        self.pumps.extend(pumps);
+        self.restarts.push(Restarted {
+            after,
+            at_seconds: since.elapsed().as_secs_f64(),
+        });
+        Ok(true)
+    }
 }
 
 fn pump(
@@ -167,45 +278,26 @@ pub fn supervise(
         let log = std::fs::File::create(&log_path)
             .with_context(|| format!("creating {}", log_path.display()))?;
         let log = Arc::new(std::sync::Mutex::new(log));
-        let mut command = Command::new(&spec.bin);
-        command
-            .args(&spec.args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
-        // Own process group: a Ctrl-C at the terminal reaches the launcher only, which stops the
-        // nodes in order instead of all at once.
-        std::os::unix::process::CommandExt::process_group(&mut command, 0);
-        orphan_guard(&mut command);
-        tracing::debug!(stage = spec.stage, bin = %spec.bin.display(), args = ?spec.args, "starting");
-        let mut child = match command.spawn() {
-            Ok(c) => c,
+        let (child, pumps) = match Running::start(spec, Arc::clone(&log), 0) {
+            Ok(started) => started,
             Err(e) => {
-                failure = Some(format!(
-                    "node `{}` ({}) could not start: {e}",
-                    spec.stage,
-                    spec.bin.display()
-                ));
+                failure = Some(e);
                 break;
             }
         };
-        let mut pumps = Vec::new();
-        if let Some(out) = child.stdout.take() {
-            pumps.push(pump(spec.stage.clone(), out, Arc::clone(&log)));
-        }
-        if let Some(err) = child.stderr.take() {
-            pumps.push(pump(spec.stage.clone(), err, log));
-        }
         running.push(Running {
             spec: spec.clone(),
             child,
+            log,
             pumps,
             outcome: None,
+            restarts: Vec::new(),
+            stopping: false,
         });
         // Wait until ready, or until it (or an earlier node) dies.
         let deadline = Instant::now() + ready_timeout;
         loop {
-            if let Some(f) = poll_exits(&mut running) {
+            if let Some(f) = poll_exits(&mut running, started) {
                 failure = Some(f);
                 break;
             }
@@ -240,7 +332,7 @@ pub fn supervise(
     }
     // Watch until everything has exited, a node fails, or we are told to stop.
     while failure.is_none() && !terminate.load(Ordering::Relaxed) {
-        if let Some(f) = poll_exits(&mut running) {
+        if let Some(f) = poll_exits(&mut running, started) {
             failure = Some(f);
             break;
         }
@@ -251,7 +343,7 @@ pub fn supervise(
         std::thread::sleep(Duration::from_millis(20));
     }
     let interrupted = terminate.load(Ordering::Relaxed);
-    stop_all(&mut running, stop_timeout);
+    stop_all(&mut running, stop_timeout, started);
     for r in &mut running {
         for p in r.pumps.drain(..) {
             let _ = p.join();
@@ -265,12 +357,23 @@ pub fn supervise(
     })
 }
 
-/// Records exits; returns a failure line for the first node that exited non-zero.
-fn poll_exits(running: &mut [Running]) -> Option<String> {
+/// Records exits, restarting the failed nodes whose policy says so; returns a failure line for
+/// the first node that failed for good.
+fn poll_exits(running: &mut [Running], since: Instant) -> Option<String> {
     let mut failure = None;
     for r in running.iter_mut().filter(|r| r.outcome.is_none()) {
         if let Ok(Some(status)) = r.child.try_wait() {
-            let o = NodeOutcome::from_status(&r.spec.stage, &r.spec.bin, status, false);
+            let mut o = NodeOutcome::from_status(&r.spec.stage, &r.spec.bin, status, false);
+            if !o.success() {
+                match r.restart(&o, since) {
+                    Ok(true) => continue,
+                    Ok(false) => {}
+                    Err(e) => {
+                        failure.get_or_insert(e);
+                    }
+                }
+            }
+            o.restarts.clone_from(&r.restarts);
             if !o.success() && failure.is_none() {
                 failure = Some(format!(
                     "node `{}` ({}) failed: {}",
@@ -310,7 +413,10 @@ fn orphan_guard(_command: &mut Command) {}
 
 /// SIGTERM to every live child (last started first), then SIGKILL after `timeout`, or at once on
 /// a second termination signal to the launcher; reaps them all.
-fn stop_all(running: &mut [Running], timeout: Duration) {
+fn stop_all(running: &mut [Running], timeout: Duration, since: Instant) {
+    for r in running.iter_mut() {
+        r.stopping = true;
+    }
     for r in running.iter().rev().filter(|r| r.outcome.is_none()) {
         let _ = kill(Pid::from_raw(r.child.id() as i32), Signal::SIGTERM);
     }
@@ -319,7 +425,7 @@ fn stop_all(running: &mut [Running], timeout: Duration) {
         && Instant::now() < deadline
         && common::telemetry::signals_received() < 2
     {
-        let _ = poll_exits(running);
+        let _ = poll_exits(running, since);
         std::thread::sleep(Duration::from_millis(10));
     }
     let hurried = common::telemetry::signals_received() >= 2;
@@ -334,12 +440,9 @@ fn stop_all(running: &mut [Running], timeout: Duration) {
         }
         let _ = r.child.kill();
         if let Ok(status) = r.child.wait() {
-            r.outcome = Some(NodeOutcome::from_status(
-                &r.spec.stage,
-                &r.spec.bin,
-                status,
-                true,
-            ));
+            let mut o = NodeOutcome::from_status(&r.spec.stage, &r.spec.bin, status, true);
+            o.restarts.clone_from(&r.restarts);
+            r.outcome = Some(o);
         }
     }
 }

@@ -726,7 +726,7 @@ impl Drop for Cleanup {
 }
 
 /// Starts `launch run FILE` with stderr piped; returns it, the rest of its stderr lines, and the
-/// run id its first line names.
+/// run id its `launch: run` line names.
 pub fn spawn_run(
     file: &Path,
 ) -> (
@@ -744,7 +744,11 @@ pub fn spawn_run(
         .spawn()
         .unwrap();
     let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
-    let first = lines.next().unwrap().unwrap();
+    // Its first line names the run (after the stale outputs it removed, if any).
+    let mut first = lines.next().unwrap().unwrap();
+    while first.starts_with("launch: removed ") {
+        first = lines.next().unwrap().unwrap();
+    }
     let run = first
         .strip_prefix("launch: run ")
         .and_then(|r| r.split(' ').next())
