@@ -291,9 +291,19 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
     let ok = outcome.failure.is_none()
         && !outcome.interrupted
         && outcome.nodes.iter().all(|n| n.success());
+    let mut merge_seconds = None;
     if ok && let Some(scene) = scene.filter(|p| p.is_file()) {
         // One file for the run and its scene: the geometry's Foxglove channels join the recording.
+        // Streamed, a chunk at a time; it takes a while for a long run, so say so first.
         let run_mcap = plan.out.join("run.mcap");
+        let mib = |p: &Path| std::fs::metadata(p).map_or(0.0, |m| m.len() as f64 / 1048576.0);
+        common::say!(
+            "launch: adding the scene ({:.0} MiB) to {} ({:.0} MiB)…",
+            mib(&scene),
+            run_mcap.display(),
+            mib(&run_mcap)
+        );
+        let t0 = std::time::Instant::now();
         let added = recording::add_scene(&run_mcap, &scene).with_context(|| {
             format!(
                 "adding the scene of {} to {}",
@@ -301,13 +311,19 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<i32> {
                 run_mcap.display()
             )
         })?;
+        let took = t0.elapsed().as_secs_f64();
+        merge_seconds = Some(took);
         common::say!(
-            "launch: {added} scene messages of {} added to {}",
+            "launch: {added} scene messages of {} added to {} in {took:.1} s",
             scene.display(),
             run_mcap.display()
         );
     }
-    let summary = gather(plan, &outcome);
+    let mut summary = gather(plan, &outcome);
+    // The run's wall time covers the merge too; the supervised part is kept beside it.
+    summary["supervised_seconds"] = outcome.wall_seconds.into();
+    summary["scene_merge_seconds"] = merge_seconds.into();
+    summary["wall_seconds"] = (outcome.wall_seconds + merge_seconds.unwrap_or(0.0)).into();
     let path = plan.out.join("summary.json");
     common::summary::write_json(&path, &summary)
         .with_context(|| format!("writing {}", path.display()))?;

@@ -41,8 +41,10 @@
 //! so a recording that failed or was killed never looks valid. [`Recording::open`] verifies a file
 //! completely (magic, data and summary CRCs, chunk CRCs, every message's layout, contract version,
 //! order, sequence numbers, and that every split event fits the union membership) before anyone
-//! uses it, and keeps the decoded samples in memory when they fit [`PRELOAD_BUDGET`], so a replay
-//! publishes each with a single copy.
+//! uses it. It streams the file (a chunk at a time, plus the summary section), so `launch info`
+//! and [`add_scene`] need the same memory whatever the recording's length (`tests/memory.rs`: about
+//! 10 MB for a 30 × 30 × 10 box, 80 MB for the 70 × 70 × 10 block). A replay keeps the decoded samples
+//! in memory when they fit [`PRELOAD_BUDGET`], so it publishes each with a single copy.
 //!
 //! The scene (`foxglove.SceneUpdate`) is not in the recording: the geometry node writes it to its
 //! own MCAP (`geometry-node --mcap`), and a replay regenerates it bit for bit.
@@ -686,15 +688,12 @@ impl RecordingWriter {
     /// recording, unchanged. Returns the number of messages copied.
     fn append_foreign(&mut self, source: &Path) -> Result<u64, RecordingError> {
         let bad = |what: String| RecordingError::new(source, what);
-        let bytes = std::fs::read(source).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let file = std::fs::File::open(source).map_err(|e| bad(format!("cannot read: {e}")))?;
         let Some(writer) = self.writer.as_mut() else {
             return Err(RecordingError::new(&self.path, "already finished"));
         };
-        let stream = mcap::MessageStream::new_with_options(
-            &bytes,
-            mcap::read::Options::ValidateChunkCrcs.into(),
-        )
-        .map_err(|e| bad(format!("not a readable MCAP file: {e}")))?;
+        // Streamed: a chunk at a time, whatever the scene's length.
+        let stream = mcap_messages(std::io::BufReader::with_capacity(1 << 20, file));
         let mut ids: BTreeMap<u16, u16> = BTreeMap::new();
         let mut copied = 0u64;
         for m in stream {
@@ -817,8 +816,8 @@ pub struct ChannelInfo {
 pub struct Recording {
     /// The file.
     pub path: PathBuf,
-    /// Its bytes.
-    pub bytes: Vec<u8>,
+    /// Its size, bytes.
+    size: u64,
     /// The manifest.
     pub manifest: Manifest,
     /// The model header.
@@ -917,68 +916,84 @@ impl Recording {
 
     /// As [`Recording::open`], decoding the messages into memory only if they fit `budget` bytes.
     pub fn open_with_budget(path: &Path, budget: u64) -> Result<Self, RecordingError> {
-        Self::verify(path, read_file(path)?, budget, &mut |_| Ok(()))
+        Self::verify(path, budget, &mut |_| Ok(()))
     }
 
     /// Verifies as [`Recording::open`] does, handing every message it checks to `each` (in file
-    /// order, once: [`add_scene`] copies them in the same pass).
+    /// order, once: [`add_scene`] copies them in the same pass). The file is streamed: memory
+    /// holds a chunk or two and the summary section, whatever the recording's length.
     fn verify(
         path: &Path,
-        bytes: Vec<u8>,
         budget: u64,
         each: &mut dyn FnMut(&RawItem<'_>) -> Result<(), RecordingError>,
     ) -> Result<Self, RecordingError> {
         let bad = |what: String| RecordingError::new(path, what);
-        let len = bytes.len();
-        if !bytes.starts_with(MAGIC) {
-            return Err(bad(if len < MAGIC.len() {
+        let mut file =
+            std::fs::File::open(path).map_err(|e| bad(format!("cannot read the file: {e}")))?;
+        let len = file
+            .metadata()
+            .map_err(|e| bad(format!("cannot read the file: {e}")))?
+            .len();
+        let at = |file: &mut std::fs::File, offset: u64, n: u64| {
+            read_at(file, offset, n).map_err(|e| bad(format!("cannot read the file: {e}")))
+        };
+        let head = at(&mut file, 0, len.min(MAGIC.len() as u64))?;
+        if !head.starts_with(MAGIC) {
+            return Err(bad(if head.len() < MAGIC.len() {
                 format!("truncated: {len} bytes, not even the MCAP magic")
             } else {
                 "not an MCAP file (no MCAP magic at the start)".to_owned()
             }));
         }
-        let tail = len.saturating_sub(MAGIC.len() + FOOTER_RECORD);
-        if len < 2 * MAGIC.len() + FOOTER_RECORD
-            || !bytes.ends_with(MAGIC)
-            || bytes[tail] != OP_FOOTER
-        {
+        let tail_len = (MAGIC.len() + FOOTER_RECORD) as u64;
+        let tail_at = len.saturating_sub(tail_len);
+        let tail = if len >= (2 * MAGIC.len() + FOOTER_RECORD) as u64 {
+            at(&mut file, tail_at, tail_len)?
+        } else {
+            Vec::new()
+        };
+        if tail.is_empty() || !tail.ends_with(MAGIC) || tail[0] != OP_FOOTER {
             return Err(bad(format!(
                 "truncated: {len} bytes and no MCAP footer and end magic at the end (the file was cut \
                  short or its writer never finished)"
             )));
         }
-        let footer = &bytes[tail + 9..len - MAGIC.len()];
-        let summary_start = u64_at(footer, 0) as usize;
+        let footer = &tail[9..tail.len() - MAGIC.len()];
+        let summary_start = u64_at(footer, 0);
         let summary_crc = u32_at(footer, 16);
-        if summary_start < MAGIC.len() + DATA_END_RECORD || summary_start > tail {
+        if summary_start < (MAGIC.len() + DATA_END_RECORD) as u64 || summary_start > tail_at {
             return Err(bad(format!(
                 "corrupt: the footer's summary offset {summary_start} is outside the file (expected a recording with a summary section)"
             )));
         }
-        let data_end = summary_start - DATA_END_RECORD;
-        if bytes[data_end] != OP_DATA_END {
+        let data_end = summary_start - DATA_END_RECORD as u64;
+        let data_end_record = at(&mut file, data_end, DATA_END_RECORD as u64)?;
+        if data_end_record[0] != OP_DATA_END {
             return Err(bad(format!(
                 "corrupt: no data-end record before the summary at byte {summary_start}"
             )));
         }
-        let data_crc = u32_at(&bytes, data_end + 9);
+        let data_crc = u32_at(&data_end_record, 9);
         if data_crc != 0 {
-            let found = crc32fast::hash(&bytes[..data_end]);
+            let found = crc_of(&mut file, data_end)
+                .map_err(|e| bad(format!("cannot read the file: {e}")))?;
             if found != data_crc {
                 return Err(bad(format!(
                     "corrupt: data section CRC is {found:08x}, the file says {data_crc:08x} (damaged bytes in the first {data_end})"
                 )));
             }
         }
+        // The summary section and the footer: a few records per chunk, small beside the data.
+        let summary_bytes = at(&mut file, summary_start, len - summary_start)?;
         if summary_crc != 0 {
-            let found = crc32fast::hash(&bytes[summary_start..len - MAGIC.len() - 4]);
+            let found = crc32fast::hash(&summary_bytes[..summary_bytes.len() - MAGIC.len() - 4]);
             if found != summary_crc {
                 return Err(bad(format!(
                     "corrupt: summary section CRC is {found:08x}, the file says {summary_crc:08x}"
                 )));
             }
         }
-        let summary = mcap::Summary::read(&bytes)
+        let summary = read_summary(&mut file, len)
             .map_err(|e| bad(format!("corrupt summary section: {e}")))?
             .ok_or_else(|| bad("no summary section: expected a finished recording".to_owned()))?;
         let manifest = summary
@@ -991,7 +1006,7 @@ impl Recording {
                 ))
             })
             .and_then(|index| {
-                mcap::read::metadata(&bytes, index)
+                read_metadata(&mut file, len, index)
                     .map_err(|e| bad(format!("corrupt manifest: {e}")))
             })?;
         let manifest = Manifest::from_map(&manifest.metadata).map_err(bad)?;
@@ -1059,7 +1074,7 @@ impl Recording {
         }
         let mut this = Self {
             path: path.to_path_buf(),
-            bytes: Vec::new(),
+            size: len,
             manifest,
             model: ModelHeader::default(),
             channels,
@@ -1079,7 +1094,10 @@ impl Recording {
             .iter()
             .map(|c| c.uncompressed_size)
             .sum();
-        this.check_messages(&bytes, uncompressed <= budget, each)?;
+        drop(summary_bytes);
+        std::io::Seek::rewind(&mut file).map_err(|e| bad(format!("cannot read the file: {e}")))?;
+        let messages = raw_messages(std::io::BufReader::with_capacity(1 << 20, file));
+        this.check_messages(messages, uncompressed <= budget, each)?;
         if let Some(stats) = &summary.stats {
             let counted: u64 = this.channels.iter().map(|c| c.messages).sum();
             if stats.message_count != counted {
@@ -1089,14 +1107,13 @@ impl Recording {
                 )));
             }
         }
-        this.bytes = bytes;
         Ok(this)
     }
 
     /// Walks every message once, checking layout, versions, order and sequences.
     fn check_messages(
         &mut self,
-        bytes: &[u8],
+        messages: impl Iterator<Item = Result<RawItem<'static>, String>>,
         preload: bool,
         each: &mut dyn FnMut(&RawItem<'_>) -> Result<(), RecordingError>,
     ) -> Result<(), RecordingError> {
@@ -1113,7 +1130,7 @@ impl Recording {
         let mut last_step = 0u64;
         let mut ended = false;
         let mut times: Option<(u64, u64)> = None;
-        for (index, item) in (0u64..).zip(raw_messages(bytes)) {
+        for (index, item) in (0u64..).zip(messages) {
             let item = item.map_err(|e| {
                 RecordingError::new(&path, format!("corrupt after message {index}: {e}"))
             })?;
@@ -1345,9 +1362,20 @@ impl Recording {
         Ok(())
     }
 
-    /// Every message, in file order (already verified by [`Recording::open`]).
-    pub fn messages(&self) -> impl Iterator<Item = Result<RawItem<'_>, RecordingError>> + '_ {
-        raw_messages(&self.bytes).map(|r| r.map_err(|e| RecordingError::new(&self.path, e)))
+    /// Every message, in file order (already verified by [`Recording::open`]), read from the
+    /// file again as it goes.
+    pub fn messages(&self) -> impl Iterator<Item = Result<RawItem<'static>, RecordingError>> + '_ {
+        let file = std::fs::File::open(&self.path)
+            .map_err(|e| RecordingError::new(&self.path, format!("cannot read the file: {e}")));
+        let (file, opened) = match file {
+            Ok(f) => (Some(f), None),
+            Err(e) => (None, Some(Err(e))),
+        };
+        opened.into_iter().chain(
+            file.into_iter()
+                .flat_map(|f| raw_messages(std::io::BufReader::with_capacity(1 << 20, f)))
+                .map(|r| r.map_err(|e| RecordingError::new(&self.path, e))),
+        )
     }
 
     /// Wall-clock-free duration of the recording: simulated seconds from first to last message.
@@ -1357,7 +1385,7 @@ impl Recording {
 
     /// Size of the file, bytes.
     pub fn size(&self) -> u64 {
-        self.bytes.len() as u64
+        self.size
     }
 
     /// The model's masses (rest positions, entities, corners, initial unions).
@@ -1409,10 +1437,9 @@ impl Recording {
 /// Returns the number of scene messages added.
 pub fn add_scene(recording: &Path, scene: &Path) -> Result<u64, RecordingError> {
     let mut writer = RecordingWriter::create(recording)?;
-    // Verified in full and copied in the same pass (each chunk decompressed once), not kept
-    // decoded in memory; only the manifest is kept, so the file's bytes are freed before the
-    // scene is read. A check that fails drops the writer, which removes its file.
-    let manifest = Recording::verify(recording, read_file(recording)?, 0, &mut |item| {
+    // Verified in full and copied in the same pass (each chunk decompressed once), streamed, not
+    // kept in memory. A check that fails drops the writer, which removes its file.
+    let manifest = Recording::verify(recording, 0, &mut |item| {
         writer.raw(item.kind, item.log_time, &item.data)
     })?
     .manifest;
@@ -1421,35 +1448,110 @@ pub fn add_scene(recording: &Path, scene: &Path) -> Result<u64, RecordingError> 
     Ok(added)
 }
 
-/// The whole file, or an error naming it.
-fn read_file(path: &Path) -> Result<Vec<u8>, RecordingError> {
-    std::fs::read(path).map_err(|e| RecordingError::new(path, format!("cannot read the file: {e}")))
+/// `n` bytes of `file` from `offset`.
+fn read_at(file: &mut std::fs::File, offset: u64, n: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::{Read as _, Seek as _};
+    file.seek(std::io::SeekFrom::Start(offset))?;
+    let mut out = Vec::new();
+    file.take(n).read_to_end(&mut out)?;
+    if (out.len() as u64) < n {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::UnexpectedEof,
+            format!("{} bytes at byte {offset}, expected {n}", out.len()),
+        ));
+    }
+    Ok(out)
 }
 
-/// Every message of an MCAP buffer with its channel; chunk CRCs checked.
-fn raw_messages(bytes: &[u8]) -> impl Iterator<Item = Result<RawItem<'_>, String>> + '_ {
-    let stream =
-        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::ValidateChunkCrcs.into());
-    let (stream, first_err) = match stream {
-        Ok(s) => (Some(s), None),
-        Err(e) => (None, Some(e.to_string())),
+/// The CRC-32 of the first `n` bytes of `file`, read a block at a time.
+fn crc_of(file: &mut std::fs::File, n: u64) -> std::io::Result<u32> {
+    use std::io::{Read as _, Seek as _};
+    file.seek(std::io::SeekFrom::Start(0))?;
+    let mut hasher = crc32fast::Hasher::new();
+    let mut left = file.take(n);
+    let mut block = vec![0u8; 1 << 20];
+    loop {
+        let got = left.read(&mut block)?;
+        if got == 0 {
+            break;
+        }
+        hasher.update(&block[..got]);
+    }
+    Ok(hasher.finalize())
+}
+
+/// The summary section of an MCAP file of `len` bytes, read with seeks (not the whole file).
+fn read_summary(file: &mut std::fs::File, len: u64) -> mcap::McapResult<Option<mcap::Summary>> {
+    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    use std::io::{Read as _, Seek as _};
+    let mut reader =
+        SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(len));
+    while let Some(event) = reader.next_event() {
+        match event? {
+            SummaryReadEvent::ReadRequest(need) => {
+                let got = file.read(reader.insert(need))?;
+                reader.notify_read(got);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                reader.notify_seeked(file.seek(to)?);
+            }
+        }
+    }
+    Ok(reader.finish())
+}
+
+/// The metadata record `index` points at, in an MCAP file of `len` bytes.
+fn read_metadata(
+    file: &mut std::fs::File,
+    len: u64,
+    index: &mcap::records::MetadataIndex,
+) -> mcap::McapResult<mcap::records::Metadata> {
+    if index
+        .offset
+        .checked_add(index.length)
+        .is_none_or(|end| end > len)
+    {
+        return Err(mcap::McapError::BadIndex);
+    }
+    let record = read_at(file, index.offset, index.length)?;
+    let local = mcap::records::MetadataIndex {
+        offset: 0,
+        ..index.clone()
     };
-    first_err
-        .map(Err)
-        .into_iter()
-        .chain(stream.into_iter().flatten().filter_map(|m| {
-            let m = match m {
-                Ok(m) => m,
-                Err(e) => return Some(Err(e.to_string())),
-            };
-            // Foreign channels (the merged scene) are not part of the replayed streams.
-            let kind = Kind::from_topic(&m.channel.topic)?;
-            Some(Ok(RawItem {
-                kind,
-                log_time: m.log_time,
-                data: m.data,
-            }))
+    mcap::read::metadata(&record, &local)
+}
+
+/// Largest record the readers accept: a corrupt length field gives an error, not an allocation
+/// of its size. Far above any chunk the writers make ([`CHUNK_SIZE`], or one evolution message).
+const RECORD_LENGTH_LIMIT: usize = 1 << 30;
+
+/// Streams the messages of an MCAP file with their channels; chunk CRCs checked.
+fn mcap_messages<R: std::io::Read>(source: R) -> mcap::io::MessageReader<R> {
+    mcap::io::MessageReader::new_with_options(
+        source,
+        mcap::sans_io::LinearReaderOptions::default()
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(RECORD_LENGTH_LIMIT),
+    )
+}
+
+/// Every message of the recording `source` streams, with its channel.
+fn raw_messages<R: std::io::Read>(
+    source: R,
+) -> impl Iterator<Item = Result<RawItem<'static>, String>> {
+    mcap_messages(source).filter_map(|m| {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => return Some(Err(e.to_string())),
+        };
+        // Foreign channels (the merged scene) are not part of the replayed streams.
+        let kind = Kind::from_topic(&m.channel.topic)?;
+        Some(Ok(RawItem {
+            kind,
+            log_time: m.log_time,
+            data: m.data,
         }))
+    })
 }
 
 /// Writes `text` to `path` (for `launch replay` without `--with`).

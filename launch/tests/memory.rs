@@ -1,0 +1,211 @@
+//! Memory that does not grow with the recording: `launch info` and the scene merge of
+//! `launch record` ([`launch::recording::add_scene`]) stream the file, so their peak resident
+//! memory is the same for a recording ten times longer, and stays under 100 MB.
+//!
+//! A test binary without libtest's harness: each measurement runs in a child process (this binary
+//! again, `--helper`), which reports its own peak (`VmHWM`), so nothing else the tests do counts.
+//!
+//!     cargo test --release -p launch --test memory
+
+#![allow(clippy::unwrap_used, clippy::print_stdout)] // a test: panics are failures
+#![cfg(target_os = "linux")]
+
+mod support;
+
+use common::payload::*;
+use launch::recording::{Manifest, Recording, RecordingWriter};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+
+/// Frames of the short recording and of the long one (ten times as many).
+const SHORT: u64 = 12;
+const LONG: u64 = 120;
+/// The bar for `launch info` and the merge, whatever the length.
+const LIMIT_MB: f64 = 100.0;
+/// What the long recording may add to the short one's peak (holding the file would add ~90 MB).
+const GROWTH_MB: f64 = 12.0;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(i) = args.iter().position(|a| a == "--helper") {
+        helper(&args[i + 1..]);
+        return;
+    }
+    // `cargo test -- --list` and filters: this binary has one test.
+    if args.iter().any(|a| a == "--list") {
+        println!("memory: test");
+        return;
+    }
+    let dir = support::temp_dir("memory");
+    let _cleanup = support::Cleanup(None, dir.clone(), Vec::new());
+    let mut peaks = BTreeMap::new();
+    for (name, frames) in [("short", SHORT), ("long", LONG)] {
+        let recording = dir.join(format!("{name}.mcap"));
+        let scene = dir.join(format!("{name}-scene.mcap"));
+        write_recording(&recording, frames);
+        write_scene(&scene, frames);
+        let size = std::fs::metadata(&recording).unwrap().len() as f64 / 1e6;
+        let info = measure(&["info", recording.to_str().unwrap()]);
+        let merge = measure(&[
+            "merge",
+            recording.to_str().unwrap(),
+            scene.to_str().unwrap(),
+        ]);
+        let merged = std::fs::metadata(&recording).unwrap().len() as f64 / 1e6;
+        println!(
+            "memory: {name}: {frames} frames, {size:.0} MB recording ({merged:.0} MB with its scene): info peak {info:.1} MB, merge peak {merge:.1} MB"
+        );
+        peaks.insert(name, (info, merge, merged));
+    }
+    let (short, long) = (peaks["short"], peaks["long"]);
+    assert!(
+        long.2 > 8.0 * short.2,
+        "the long recording is not much longer: {long:?} {short:?}"
+    );
+    for (what, s, l) in [("info", short.0, long.0), ("merge", short.1, long.1)] {
+        assert!(l < LIMIT_MB, "{what}: {l:.1} MB for the long recording");
+        assert!(
+            l < s + GROWTH_MB,
+            "{what}: {l:.1} MB for the long recording, {s:.1} MB for the short one: memory grows with the length"
+        );
+    }
+    println!("test memory ... ok");
+}
+
+/// Runs this binary as a helper and returns the peak resident memory it reports, MB.
+fn measure(args: &[&str]) -> f64 {
+    let out = Command::new(std::env::current_exe().unwrap())
+        .arg("--helper")
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "helper {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let kb: f64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("peak_kb "))
+        .unwrap_or_else(|| panic!("helper {args:?} said {text:?}"))
+        .parse()
+        .unwrap();
+    kb / 1024.0
+}
+
+/// In the child: what `launch info` does, or the merge; then the peak.
+fn helper(args: &[String]) {
+    match args.first().map(String::as_str) {
+        Some("info") => {
+            let r = Recording::open_with_budget(Path::new(&args[1]), 0).unwrap();
+            let report = launch::info::report(&r);
+            assert!(report.contains("/fracture/evolution"), "{report}");
+        }
+        Some("merge") => {
+            let added =
+                launch::recording::add_scene(Path::new(&args[1]), Path::new(&args[2])).unwrap();
+            assert!(added > 0);
+        }
+        other => panic!("unknown helper {other:?}"),
+    }
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let hwm = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .unwrap()
+        .trim()
+        .trim_end_matches(" kB")
+        .to_owned();
+    println!("peak_kb {hwm}");
+}
+
+/// xorshift64: incompressible low-order bits, as real positions have.
+fn next(rng: &mut u64) -> u64 {
+    *rng ^= *rng << 13;
+    *rng ^= *rng >> 7;
+    *rng ^= *rng << 17;
+    *rng
+}
+
+/// A recording of a 30 × 30 × 10 box (72,000 masses, 0.86 MB a frame), `frames` frames.
+fn write_recording(path: &Path, frames: u64) {
+    let model = topology_node::fixtures::box_model(30, 30, 10);
+    let h = model.header;
+    let n = model.masses.len();
+    let spf = u64::from(h.steps_per_frame);
+    let steps = (frames - 1) * spf;
+    let mut positions: Vec<Position> = model.masses.iter().map(|m| m.rest).collect();
+    let mut rng = 0x1234_5678_9abc_def0u64;
+    let mut w = RecordingWriter::create(path).unwrap();
+    w.model(&h, model.masses.iter().copied()).unwrap();
+    for s in (0..=steps).step_by(spf as usize) {
+        for p in positions.iter_mut() {
+            let r = next(&mut rng);
+            p.x += ((r & 0xffff) as f32 - 32768.0) * 1e-9;
+            p.y += (((r >> 16) & 0xffff) as f32 - 32768.0) * 1e-9;
+            p.z += (((r >> 32) & 0xffff) as f32 - 32768.0) * 1e-9;
+        }
+        let eh = EvolutionHeader {
+            contract_version: CONTRACT_VERSION,
+            mass_count: n as u32,
+            step: s,
+            sim_time: s as f64 * h.time_step,
+            split_events: 0,
+            flags: FLAG_FRAME | if s == steps { FLAG_END_OF_RUN } else { 0 },
+            reserved: 0,
+        };
+        w.evolution(&eh, &positions, h.time_step).unwrap();
+    }
+    let end = SplitBatchHeader {
+        contract_version: CONTRACT_VERSION,
+        first_sequence: 0,
+        step: steps,
+        flags: FLAG_END_OF_RUN,
+        ..Default::default()
+    };
+    w.splits(&end, &[], h.time_step).unwrap();
+    let manifest = Manifest {
+        contract_version: CONTRACT_VERSION,
+        time_step: h.time_step,
+        steps_per_frame: h.steps_per_frame,
+        mass_count: h.mass_count,
+        entity_count: h.entity_count,
+        complete: true,
+        frames,
+        last_step: steps,
+        ..Default::default()
+    };
+    w.finish(&manifest).unwrap();
+}
+
+/// A foreign scene MCAP as the geometry writes one: `frames` messages of 0.5 MB.
+fn write_scene(path: &Path, frames: u64) {
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .create(file)
+        .unwrap();
+    let schema = w
+        .add_schema("foxglove.SceneUpdate", "protobuf", b"synthetic")
+        .unwrap();
+    let channel = w
+        .add_channel(schema, "/fracture/scene", "protobuf", &BTreeMap::new())
+        .unwrap();
+    let mut rng = 0x0fed_cba9_8765_4321u64;
+    let mut data = vec![0u8; 1 << 19];
+    for i in 0..frames {
+        for b in data.chunks_mut(8) {
+            b.copy_from_slice(&next(&mut rng).to_le_bytes()[..b.len()]);
+        }
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: i as u32,
+            log_time: i * 20_000_000,
+            publish_time: i * 20_000_000,
+        };
+        w.write_to_known_channel(&header, &data).unwrap();
+    }
+    w.finish().unwrap();
+}
