@@ -21,6 +21,9 @@
 //! bin = "geometry-node"
 //! args = ["--glb", "--png-every", "10"]
 //!
+//! [recorder]                           # optional, with record = true
+//! restart = "on-failure"               # a restarted recorder writes a resumed recording
+//!
 //! [view]                               # optional
 //! ws = "127.0.0.1:8765"                # live Foxglove view: [ADDR:]PORT (ADDR: loopback), 0 = any port
 //! ```
@@ -46,6 +49,28 @@ pub struct LaunchFile {
     pub geometry: Stage,
     /// `[view]`.
     pub view: ViewSection,
+    /// `[recorder]`.
+    pub recorder: RecorderSection,
+}
+
+/// `[recorder]` of a launch file (optional): the recorder of `record = true` and `launch record`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecorderSection {
+    /// What the launcher does when the recorder fails. A restarted recorder writes a *resumed*
+    /// recording: from the frame step it joined at, with the physics' unions snapshot of that step.
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// Restarts allowed in one run, with `restart = "on-failure"` (default [`DEFAULT_MAX_RESTARTS`]).
+    #[serde(default)]
+    pub max_restarts: Option<u32>,
+}
+
+impl RecorderSection {
+    /// The supervisor's policy for the recorder.
+    pub fn restart(&self) -> crate::supervise::Restart {
+        restart_of(self.restart, self.max_restarts)
+    }
 }
 
 /// `[view]` of a launch file: how a person watches the run.
@@ -143,30 +168,34 @@ pub const MAX_RESTARTS_LIMIT: u32 = 100;
 impl Stage {
     /// The supervisor's policy for this stage.
     pub fn restart(&self) -> crate::supervise::Restart {
-        match self.restart {
-            RestartPolicy::Never => crate::supervise::Restart::Never,
-            RestartPolicy::OnFailure => crate::supervise::Restart::OnFailure {
-                max: self.max_restarts.unwrap_or(DEFAULT_MAX_RESTARTS),
-            },
-        }
+        restart_of(self.restart, self.max_restarts)
     }
+}
 
-    /// Checks the restart keys of section `name`.
-    fn check_restart(&self, name: &str) -> Result<(), String> {
-        if name == "physics" && self.restart != RestartPolicy::Never {
-            return Err(
-                "[physics] restart = \"on-failure\": the physics cannot be restarted (its state lives only in its process, and a new one would start the simulation over): expected \"never\"".into(),
-            );
-        }
-        match (self.restart, self.max_restarts) {
-            (RestartPolicy::Never, Some(_)) => Err(format!(
-                "[{name}] max_restarts is set but restart is \"never\": expected restart = \"on-failure\" with it"
-            )),
-            (_, Some(n)) if !(1..=MAX_RESTARTS_LIMIT).contains(&n) => Err(format!(
-                "[{name}] max_restarts = {n}: expected 1 to {MAX_RESTARTS_LIMIT}"
-            )),
-            _ => Ok(()),
-        }
+fn restart_of(policy: RestartPolicy, max: Option<u32>) -> crate::supervise::Restart {
+    match policy {
+        RestartPolicy::Never => crate::supervise::Restart::Never,
+        RestartPolicy::OnFailure => crate::supervise::Restart::OnFailure {
+            max: max.unwrap_or(DEFAULT_MAX_RESTARTS),
+        },
+    }
+}
+
+/// Checks the restart keys of section `name`.
+fn check_restart(name: &str, policy: RestartPolicy, max: Option<u32>) -> Result<(), String> {
+    if name == "physics" && policy != RestartPolicy::Never {
+        return Err(
+            "[physics] restart = \"on-failure\": the physics cannot be restarted (its state lives only in its process, and a new one would start the simulation over): expected \"never\"".into(),
+        );
+    }
+    match (policy, max) {
+        (RestartPolicy::Never, Some(_)) => Err(format!(
+            "[{name}] max_restarts is set but restart is \"never\": expected restart = \"on-failure\" with it"
+        )),
+        (_, Some(n)) if !(1..=MAX_RESTARTS_LIMIT).contains(&n) => Err(format!(
+            "[{name}] max_restarts = {n}: expected 1 to {MAX_RESTARTS_LIMIT}"
+        )),
+        _ => Ok(()),
     }
 }
 
@@ -179,6 +208,8 @@ struct Raw {
     geometry: Stage,
     #[serde(default)]
     view: ViewSection,
+    #[serde(default)]
+    recorder: RecorderSection,
 }
 
 /// A launch file that cannot be used.
@@ -291,8 +322,10 @@ impl LaunchFile {
                     "[{name}] bin is empty: expected a binary name or path"
                 )));
             }
-            stage.check_restart(name).map_err(invalid)?;
+            check_restart(name, stage.restart, stage.max_restarts).map_err(invalid)?;
         }
+        check_restart("recorder", raw.recorder.restart, raw.recorder.max_restarts)
+            .map_err(invalid)?;
         Ok(Self {
             path: path.to_path_buf(),
             text,
@@ -301,6 +334,7 @@ impl LaunchFile {
             topology: raw.topology,
             geometry: raw.geometry,
             view: raw.view,
+            recorder: raw.recorder,
         })
     }
 

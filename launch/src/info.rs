@@ -72,6 +72,23 @@ pub fn report(r: &Recording) -> String {
             "no (the recording was stopped before the end of the run)".to_owned()
         },
     );
+    if r.unions_snapshot().is_some() {
+        line(
+            "Resumed",
+            format!(
+                "at step {} (the recorder joined the run late, so the steps before are not recorded; it starts from the physics' unions snapshot)",
+                m.first_step
+            ),
+        );
+    } else if m.first_step > 0 {
+        line(
+            "Starts",
+            format!(
+                "at step {} (the recorder joined the run late; every split event from the run's start is recorded)",
+                m.first_step
+            ),
+        );
+    }
     if m.frames_missed > 0 {
         line("Frames missed", m.frames_missed.to_string());
     }
@@ -109,7 +126,10 @@ pub fn report(r: &Recording) -> String {
         ),
     );
     let _ = writeln!(s, "Channels:");
-    for c in &r.channels {
+    // The unions channel exists only in resumed recordings.
+    for c in r.channels.iter().filter(|c| {
+        c.messages > 0 || !c.schema.is_empty() || c.topic != crate::recording::TOPIC_UNIONS
+    }) {
         let _ = writeln!(
             s,
             "  Topic: {:<22} | Type: {:<20} | Count: {:>7} | Bytes: {:>12} | Serialization: {} (schema {})",

@@ -170,7 +170,7 @@ impl Plan {
                 ready_node: "recorder".into(),
                 bin: launch_exe,
                 args,
-                restart: supervise::Restart::Never,
+                restart: file.recorder.restart(),
             });
         }
         let mut args = vec![
@@ -506,6 +506,14 @@ fn print_main_figures(s: &serde_json::Value) {
         geo["frames"],
         geo["mesh_digest_last"],
     );
+    if let Some(first) = n["replay"]["summary"]["recording_first_step"]
+        .as_u64()
+        .filter(|&f| f > 0)
+    {
+        common::say!(
+            "launch: the replayed recording is resumed (its recorder joined the run late): it starts at step {first}, so the replay does too"
+        );
+    }
     if s["replayed_incomplete"] == true {
         common::say!(
             "launch: the replayed recording is incomplete (its run ended without an end of run): this replay ends at its last step {}",
@@ -531,6 +539,11 @@ fn print_main_figures(s: &serde_json::Value) {
             let lacks = if stage == "geometry" && first.as_u64().is_some_and(|s| s > 0) {
                 format!(
                     "; the restarted geometry drew from step {first} on: its scene MCAP lacks the frames before and is marked incomplete (frame files written before the restart stay)"
+                )
+            } else if stage == "recorder" {
+                let first = &node["summary"]["first_step"];
+                format!(
+                    "; the restarted recorder's run.mcap starts at step {first}: the steps before are not in it (`launch info` says so too)"
                 )
             } else {
                 String::new()

@@ -15,20 +15,26 @@
 //! frame steps, so steps in between that the recorder could not keep up with are missing (the
 //! recording stays consistent: each sample still comes with exactly the events dated before it).
 //!
+//! A recorder that joins a run late (restarted by the launcher after a crash) cannot have the split
+//! events sent before it came: it records a *resumed* recording ([`crate::recording`]). At the
+//! first frame step it sees, it takes the physics' `unions` snapshot of that step, writes it after
+//! the model, and records from there; the manifest's `first_step` says where it starts.
+//!
 //! The file is finished (manifest, summary, rename into place) on the producer's end of run and on
 //! SIGINT/SIGTERM; the manifest's `complete` tells which. On any error the temporary file is
 //! removed, so a failed recording never looks valid.
 
-use crate::recording::{Kind, Manifest, RecordingError, RecordingWriter, hex};
+use crate::recording::{KINDS, Kind, Manifest, RecordingError, RecordingWriter, hex};
+use common::UnionId;
 use common::payload::{
     CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader, SplitBatchHeader,
-    SplitEvent,
+    SplitEvent, UnionsHeader,
 };
 use common::protocol::send_frame_ack;
 use common::run::{RunError, RunId};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Reader, SplitStream, Stream, StreamError,
-    UPSTREAM_GRACE, Writer, WriterWatch,
+    UPSTREAM_GRACE, UnionsStream, Writer, WriterWatch,
 };
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -120,9 +126,9 @@ pub struct RecordSummary {
     /// Its size, bytes.
     pub file_bytes: u64,
     /// Messages per channel ([`Kind::ALL`] order).
-    pub messages: [u64; 3],
+    pub messages: [u64; KINDS],
     /// Uncompressed message bytes per channel.
-    pub message_bytes: [u64; 3],
+    pub message_bytes: [u64; KINDS],
     /// Frame steps recorded.
     pub frames: u64,
     /// Frame steps not seen.
@@ -133,6 +139,8 @@ pub struct RecordSummary {
     pub complete: bool,
     /// Stopped by SIGINT/SIGTERM.
     pub interrupted: bool,
+    /// Step the recording starts at (0, or later for a resumed recording: the recorder joined late).
+    pub first_step: u64,
     /// Wall time, seconds.
     pub wall_seconds: f64,
 }
@@ -140,7 +148,7 @@ pub struct RecordSummary {
 impl RecordSummary {
     /// The summary as JSON.
     pub fn to_json(&self) -> serde_json::Value {
-        let per = |v: [u64; 3]| {
+        let per = |v: [u64; KINDS]| {
             let mut m = serde_json::Map::new();
             for k in Kind::ALL {
                 m.insert(k.topic().to_owned(), v[k as usize].into());
@@ -159,6 +167,7 @@ impl RecordSummary {
             "split_events": self.split_events,
             "complete": self.complete,
             "interrupted": self.interrupted,
+            "first_step": self.first_step,
             "wall_seconds": self.wall_seconds,
         })
     }
@@ -169,6 +178,8 @@ struct Streams {
     _splits: Stream<SplitStream>,
     evolution: Stream<EvolutionStream>,
     split_reader: Reader<SplitStream>,
+    _unions: Stream<UnionsStream>,
+    unions_reader: Reader<UnionsStream>,
     evolution_reader: Reader<EvolutionStream>,
     model_reader: Reader<ModelStream>,
     acks: Writer<FrameAckStream>,
@@ -196,6 +207,8 @@ pub fn run(opts: &RecordOptions, stop: &AtomicBool) -> Result<RecordSummary, Rec
     // The splits reader first: a lossless writer holds events only for connected readers.
     let splits = Stream::<SplitStream>::open(&node, &opts.run)?;
     let split_reader = splits.reader()?;
+    let unions = Stream::<UnionsStream>::open(&node, &opts.run)?;
+    let unions_reader = unions.reader()?;
     let evolution = Stream::<EvolutionStream>::open(&node, &opts.run)?;
     let evolution_reader = evolution.reader()?;
     let model = Stream::<ModelStream>::open(&node, &opts.run)?;
@@ -206,6 +219,8 @@ pub fn run(opts: &RecordOptions, stop: &AtomicBool) -> Result<RecordSummary, Rec
         _splits: splits,
         evolution,
         split_reader,
+        _unions: unions,
+        unions_reader,
         evolution_reader,
         model_reader,
         acks,
@@ -230,13 +245,14 @@ pub fn run(opts: &RecordOptions, stop: &AtomicBool) -> Result<RecordSummary, Rec
 
 /// What the writer thread is given to write, in file order.
 enum Write {
+    Unions(UnionsHeader, Vec<UnionId>),
     Splits(SplitBatchHeader, Vec<SplitEvent>),
     Evolution(EvolutionHeader, Vec<common::payload::Position>),
     Finish(Box<Manifest>),
 }
 
 /// What the writer thread hands back: the file's bytes and the per-channel counts and bytes.
-type Written = (u64, [u64; 3], [u64; 3]);
+type Written = (u64, [u64; KINDS], [u64; KINDS]);
 
 /// A [`RecordingWriter`] on its own thread: writes are queued (bounded), position buffers come
 /// back for reuse, and the first error ends the thread and is returned by [`Background::finish`]
@@ -263,6 +279,7 @@ impl Background {
             .spawn(move || -> Result<Written, RecordingError> {
                 for job in jobs {
                     match job {
+                        Write::Unions(h, unions) => writer.unions(&h, &unions, time_step)?,
                         Write::Splits(h, events) => writer.splits(&h, &events, time_step)?,
                         Write::Evolution(h, positions) => {
                             writer.evolution(&h, &positions, time_step)?;
@@ -304,6 +321,10 @@ impl Background {
             .join()
             .err()
             .unwrap_or_else(|| self.error("the writer thread stopped")))
+    }
+
+    fn unions(&mut self, h: UnionsHeader, unions: Vec<UnionId>) -> Result<(), RecordError> {
+        self.send(Write::Unions(h, unions))
     }
 
     fn splits(&mut self, h: SplitBatchHeader, events: Vec<SplitEvent>) -> Result<(), RecordError> {
@@ -357,8 +378,12 @@ struct Recorder<'a> {
     writer: Background,
     model: ModelHeader,
     pending: VecDeque<(SplitBatchHeader, Vec<SplitEvent>)>,
-    /// Events received (written or pending).
+    /// Events received (written or pending): the sequence the next batch must start at, once
+    /// the recording has started.
     received: u64,
+    /// The step the recording starts at, once its first frame step is written (0, or later for
+    /// a resumed recording).
+    first_step: Option<u64>,
     end_batch: bool,
     frames: u64,
     frames_missed: u64,
@@ -369,6 +394,12 @@ struct Recorder<'a> {
 impl Recorder<'_> {
     fn drain_splits(&mut self) -> Result<(), RecordError> {
         while let Some(sample) = self.s.split_reader.receive()? {
+            if self.first_step.is_none() {
+                // Which events the recording keeps is decided at its first frame step.
+                let h = *sample.user_header();
+                self.pending.push_back((h, sample.payload().to_vec()));
+                continue;
+            }
             let h = *sample.user_header();
             let events = sample.payload();
             if h.event_count as usize != events.len() {
@@ -399,6 +430,94 @@ impl Recorder<'_> {
             self.pending.push_back((h, events.to_vec()));
         }
         Ok(())
+    }
+
+    /// Starts the recording at the frame step `h`. When every split event from the run's first
+    /// is at hand, the recording is whole; else (the recorder joined late) it starts from the
+    /// `unions` snapshot of that step. Returns `false` when this frame cannot start it (the newest
+    /// snapshot is of a later step; a later frame will).
+    fn start(&mut self, h: &EvolutionHeader) -> Result<bool, RecordError> {
+        let whole = match self.pending.front() {
+            Some((b, _)) => b.first_sequence == 0,
+            None => h.split_events == 0,
+        };
+        let snapshot = if whole { None } else { self.snapshot(h)? };
+        if !whole && snapshot.is_none() {
+            return Ok(false);
+        }
+        // Events a snapshot reflects are in it; the rest must follow on without a gap.
+        let (base, after) = snapshot
+            .as_ref()
+            .map_or((0, None), |(u, _)| (u.split_events, Some(u.step)));
+        self.pending
+            .retain(|(b, _)| after.is_none_or(|step| b.step > step));
+        self.received = base;
+        for (b, events) in &self.pending {
+            if b.first_sequence != self.received {
+                return Err(RecordError::Gap {
+                    expected: self.received,
+                    found: b.first_sequence,
+                });
+            }
+            self.received += events.len() as u64;
+            self.end_batch |= b.flags & FLAG_END_OF_RUN != 0;
+        }
+        if let Some((u, unions)) = snapshot {
+            tracing::warn!(
+                step = u.step,
+                split_events = u.split_events,
+                "joined the run late (restarted?): this recording starts at step {} from the physics' unions snapshot; the steps before are not in it",
+                u.step
+            );
+            self.writer.unions(u, unions)?;
+        }
+        // Frames before the start are not missed ones: the manifest's first_step says it.
+        self.first_step = Some(h.step);
+        self.last_frame = h
+            .step
+            .checked_sub(u64::from(self.model.steps_per_frame.max(1)));
+        Ok(true)
+    }
+
+    /// The physics' `unions` snapshot of frame step `h`, which it sends right after the frame's
+    /// evolution sample; `None` if the newest one is of another step.
+    fn snapshot(
+        &mut self,
+        h: &EvolutionHeader,
+    ) -> Result<Option<(UnionsHeader, Vec<UnionId>)>, RecordError> {
+        let started = Instant::now();
+        loop {
+            if let Some(sample) = self.s.unions_reader.latest()? {
+                let u = *sample.user_header();
+                if u.step >= h.step {
+                    if u.step != h.step || u.split_events != h.split_events {
+                        return Ok(None);
+                    }
+                    if sample.payload().len() != self.model.mass_count as usize {
+                        return Err(RecordError::BadSample {
+                            stream: "unions",
+                            what: format!(
+                                "snapshot of step {} holds {} masses, the model has {}",
+                                u.step,
+                                sample.payload().len(),
+                                self.model.mass_count
+                            ),
+                        });
+                    }
+                    return Ok(Some((u, sample.payload().to_vec())));
+                }
+            }
+            if started.elapsed() > SPLIT_WAIT {
+                return Err(RecordError::BadSample {
+                    stream: "unions",
+                    what: format!(
+                        "joined the run late, and no unions snapshot of step {} came within {SPLIT_WAIT:?} to start the recording from",
+                        h.step
+                    ),
+                });
+            }
+            self.s.unions_reader.wait(Duration::from_millis(5))?;
+        }
     }
 
     /// Writes the pending batches dated ≤ `step` (all with `None`).
@@ -456,6 +575,9 @@ impl Recorder<'_> {
                     self.model.mass_count
                 ),
             });
+        }
+        if self.first_step.is_none() && (!frame || !self.start(&h)?) {
+            return Ok(false);
         }
         self.wait_for_events(h.step, h.split_events)?;
         self.flush(Some(h.step))?;
@@ -522,6 +644,7 @@ fn record(
         model,
         pending: VecDeque::new(),
         received: 0,
+        first_step: None,
         end_batch: false,
         frames: 0,
         frames_missed: 0,
@@ -587,6 +710,7 @@ fn record(
     manifest.split_events = r.received;
     manifest.last_step = r.last_step;
     manifest.frames_missed = r.frames_missed;
+    manifest.first_step = r.first_step.unwrap_or(0);
     if !manifest.scenario_text.is_empty()
         && blake3::hash(manifest.scenario_text.as_bytes()).as_bytes() != &model.scenario_digest
     {
@@ -612,6 +736,7 @@ fn record(
         split_events: r.received,
         complete,
         interrupted,
+        first_step: r.first_step.unwrap_or(0),
         wall_seconds: started.elapsed().as_secs_f64(),
     };
     tracing::info!(

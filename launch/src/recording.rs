@@ -8,6 +8,12 @@
 //! | [`TOPIC_MODEL`] | `fracture.Model` | the model (exactly one, first) | 0 |
 //! | [`TOPIC_SPLITS`] | `fracture.SplitBatch` | split batch (every one, lossless, the end-of-run batch too) | its step |
 //! | [`TOPIC_EVOLUTION`] | `fracture.Evolution` | frame step (every step with `--every-step`) | its step |
+//! | [`TOPIC_UNIONS`] | `fracture.Unions` | only in a *resumed* recording: one, second, the union of every mass where it starts | its step |
+//!
+//! A recording made by a recorder that joined the run late (it was restarted) is *resumed*: it
+//! cannot hold the split events it never received, so after the model it holds the physics'
+//! `unions` snapshot of its first frame step, and its split events go on from that snapshot's
+//! count. The manifest's `first_step` says where it starts (0 for a whole run).
 //!
 //! Every message is encoded [`MESSAGE_ENCODING`] (`fracture-raw-v1`): the little-endian bytes of the
 //! stream's `#[repr(C)]` header ([`common::payload`]) immediately followed by the little-endian bytes
@@ -51,7 +57,7 @@
 
 use common::payload::{
     CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader, ModelMass,
-    Position, SplitBatchHeader, SplitEvent,
+    Position, SplitBatchHeader, SplitEvent, UnionsHeader,
 };
 use common::{EntityId, MassId, UnionId};
 use std::borrow::Cow;
@@ -69,6 +75,8 @@ pub const TOPIC_MODEL: &str = "/fracture/model";
 pub const TOPIC_SPLITS: &str = "/fracture/splits";
 /// The evolution-functions channel.
 pub const TOPIC_EVOLUTION: &str = "/fracture/evolution";
+/// The union-membership snapshot a resumed recording starts from.
+pub const TOPIC_UNIONS: &str = "/fracture/unions";
 /// Name of the manifest metadata record.
 pub const MANIFEST: &str = "fracture-run-manifest";
 /// `format` value of the manifest.
@@ -222,6 +230,38 @@ impl Wire for SplitBatchHeader {
     }
 }
 
+impl Wire for UnionsHeader {
+    const SIZE: usize = 32;
+    fn put(&self, out: &mut Vec<u8>) {
+        out.extend_from_slice(&self.contract_version.to_le_bytes());
+        out.extend_from_slice(&self.mass_count.to_le_bytes());
+        out.extend_from_slice(&self.step.to_le_bytes());
+        out.extend_from_slice(&self.split_events.to_le_bytes());
+        out.extend_from_slice(&self.flags.to_le_bytes());
+        out.extend_from_slice(&self.reserved.to_le_bytes());
+    }
+    fn get(b: &[u8]) -> Self {
+        Self {
+            contract_version: u32_at(b, 0),
+            mass_count: u32_at(b, 4),
+            step: u64_at(b, 8),
+            split_events: u64_at(b, 16),
+            flags: u32_at(b, 24),
+            reserved: u32_at(b, 28),
+        }
+    }
+}
+
+impl Wire for UnionId {
+    const SIZE: usize = 4;
+    fn put(&self, out: &mut Vec<u8>) {
+        out.extend_from_slice(&self.0.to_le_bytes());
+    }
+    fn get(b: &[u8]) -> Self {
+        UnionId(u32_at(b, 0))
+    }
+}
+
 impl Wire for SplitEvent {
     const SIZE: usize = 64;
     fn put(&self, out: &mut Vec<u8>) {
@@ -326,11 +366,16 @@ pub enum Kind {
     Splits,
     /// [`TOPIC_EVOLUTION`].
     Evolution,
+    /// [`TOPIC_UNIONS`] (resumed recordings only).
+    Unions,
 }
 
+/// Channels of a recording ([`Kind`] order).
+pub const KINDS: usize = 4;
+
 impl Kind {
-    /// All channels, in the order they are declared in a file.
-    pub const ALL: [Kind; 3] = [Kind::Model, Kind::Splits, Kind::Evolution];
+    /// All channels, in the order they are declared in a file ([`Kind::Unions`] only when used).
+    pub const ALL: [Kind; KINDS] = [Kind::Model, Kind::Splits, Kind::Evolution, Kind::Unions];
 
     /// The MCAP topic.
     pub const fn topic(self) -> &'static str {
@@ -338,6 +383,7 @@ impl Kind {
             Kind::Model => TOPIC_MODEL,
             Kind::Splits => TOPIC_SPLITS,
             Kind::Evolution => TOPIC_EVOLUTION,
+            Kind::Unions => TOPIC_UNIONS,
         }
     }
 
@@ -347,6 +393,7 @@ impl Kind {
             Kind::Model => "fracture.Model",
             Kind::Splits => "fracture.SplitBatch",
             Kind::Evolution => "fracture.Evolution",
+            Kind::Unions => "fracture.Unions",
         }
     }
 
@@ -382,6 +429,11 @@ pub fn schema_text(kind: Kind) -> String {
              sim_time f64 (s), split_events u64 (events dated <= step), flags u32 (1 = end of run, \
              2 = frame), reserved u32",
             "mass_count × fracture::Position, 12 bytes: x, y, z f32 (m), indexed by mass id",
+        ),
+        Kind::Unions => (
+            "fracture::UnionsHeader, 32 bytes: contract_version u32, mass_count u32, step u64, \
+             split_events u64 (events the snapshot reflects), flags u32, reserved u32",
+            "mass_count × u32: the union of each mass (its smallest mass id), indexed by mass id",
         ),
     };
     format!(
@@ -443,6 +495,9 @@ pub struct Manifest {
     pub last_step: u64,
     /// Frame steps the recorder did not see (it was not waited for).
     pub frames_missed: u64,
+    /// The first frame step recorded: 0, or later when the recorder joined the run late (a
+    /// resumed recording, or one whose split events all came from the splits stream's history).
+    pub first_step: u64,
 }
 
 impl Manifest {
@@ -473,6 +528,10 @@ impl Manifest {
         put("split_events", self.split_events.to_string());
         put("last_step", self.last_step.to_string());
         put("frames_missed", self.frames_missed.to_string());
+        // Only in resumed recordings: a whole one's manifest (and bytes) stay as they were.
+        if self.first_step > 0 {
+            put("first_step", self.first_step.to_string());
+        }
         m
     }
 
@@ -513,6 +572,10 @@ impl Manifest {
             split_events: parse("split_events", get("split_events")?)?,
             last_step: parse("last_step", get("last_step")?)?,
             frames_missed: parse("frames_missed", get("frames_missed")?)?,
+            // Absent from recordings made before resumed ones existed: they start at 0.
+            first_step: m
+                .get("first_step")
+                .map_or(Ok(0), |v| parse("first_step", v.clone()))?,
         })
     }
 }
@@ -547,9 +610,10 @@ pub struct RecordingWriter {
     path: PathBuf,
     tmp: PathBuf,
     writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
-    channels: [u16; 3],
-    counts: [u64; 3],
-    bytes: [u64; 3],
+    /// Channel ids ([`Kind::Unions`]: 0 until the first snapshot declares it).
+    channels: [u16; KINDS],
+    counts: [u64; KINDS],
+    bytes: [u64; KINDS],
     buf: Vec<u8>,
 }
 
@@ -591,15 +655,15 @@ impl RecordingWriter {
             path: path.to_path_buf(),
             tmp,
             writer: None,
-            channels: [0; 3],
-            counts: [0; 3],
-            bytes: [0; 3],
+            channels: [0; KINDS],
+            counts: [0; KINDS],
+            bytes: [0; KINDS],
             buf: Vec::new(),
         };
         let mut writer = options
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(|e| this.err("cannot start the MCAP file", e))?;
-        for kind in Kind::ALL {
+        for kind in [Kind::Model, Kind::Splits, Kind::Evolution] {
             let schema = writer
                 .add_schema(
                     kind.schema_name(),
@@ -622,6 +686,9 @@ impl RecordingWriter {
 
     fn write(&mut self, kind: Kind, log_time: u64) -> Result<(), RecordingError> {
         let i = kind.index();
+        if kind == Kind::Unions && self.counts[i] == 0 {
+            self.declare_unions()?;
+        }
         let header = mcap::records::MessageHeader {
             channel_id: self.channels[i],
             sequence: self.counts[i] as u32,
@@ -651,6 +718,38 @@ impl RecordingWriter {
             m.put(&mut self.buf);
         }
         self.write(Kind::Model, 0)
+    }
+
+    /// Records the union-membership snapshot a resumed recording starts from (right after the
+    /// model; declares its channel).
+    pub fn unions(
+        &mut self,
+        header: &UnionsHeader,
+        unions: &[UnionId],
+        time_step: f64,
+    ) -> Result<(), RecordingError> {
+        self.buf.clear();
+        encode(header, unions, &mut self.buf);
+        self.write(Kind::Unions, log_time(header.step, time_step))
+    }
+
+    /// Declares the [`Kind::Unions`] channel, which only resumed recordings have.
+    fn declare_unions(&mut self) -> Result<(), RecordingError> {
+        let kind = Kind::Unions;
+        let Some(writer) = self.writer.as_mut() else {
+            return Err(RecordingError::new(&self.path, "already finished"));
+        };
+        let schema = writer
+            .add_schema(
+                kind.schema_name(),
+                SCHEMA_ENCODING,
+                schema_text(kind).as_bytes(),
+            )
+            .map_err(|e| RecordingError::new(&self.path, format!("cannot add a schema: {e}")))?;
+        self.channels[kind.index()] = writer
+            .add_channel(schema, kind.topic(), MESSAGE_ENCODING, &BTreeMap::new())
+            .map_err(|e| RecordingError::new(&self.path, format!("cannot add a channel: {e}")))?;
+        Ok(())
     }
 
     /// Records a split batch.
@@ -740,12 +839,12 @@ impl RecordingWriter {
     }
 
     /// Messages written per channel.
-    pub fn counts(&self) -> [u64; 3] {
+    pub fn counts(&self) -> [u64; KINDS] {
         self.counts
     }
 
     /// Message bytes written per channel (uncompressed).
-    pub fn message_bytes(&self) -> [u64; 3] {
+    pub fn message_bytes(&self) -> [u64; KINDS] {
         self.bytes
     }
 
@@ -842,6 +941,8 @@ pub struct Recording {
     pub has_end_split_batch: bool,
     /// The model's masses.
     masses: Vec<ModelMass>,
+    /// A resumed recording's starting union membership ([`Kind::Unions`]).
+    unions_snapshot: Option<(UnionsHeader, Vec<UnionId>)>,
     /// Every split batch and evolution sample, decoded at verification (when they fit
     /// [`PRELOAD_BUDGET`]), so a replay publishes them with one copy each.
     preloaded: Option<Vec<Preloaded>>,
@@ -875,6 +976,8 @@ pub enum Item<'a> {
     Splits(Decoded<'a, SplitBatchHeader, SplitEvent>),
     /// An evolution sample.
     Evolution(Decoded<'a, EvolutionHeader, Position>),
+    /// A resumed recording's starting union membership.
+    Unions(Decoded<'a, UnionsHeader, UnionId>),
 }
 
 /// A raw message: its channel and bytes.
@@ -895,6 +998,7 @@ impl RawItem<'_> {
             Kind::Model => Item::Model(decode(&self.data)?),
             Kind::Splits => Item::Splits(decode(&self.data)?),
             Kind::Evolution => Item::Evolution(decode(&self.data)?),
+            Kind::Unions => Item::Unions(decode(&self.data)?),
         })
     }
 }
@@ -1087,6 +1191,7 @@ impl Recording {
             ends_with_end_of_run: false,
             has_end_split_batch: false,
             masses: Vec::new(),
+            unions_snapshot: None,
             preloaded: None,
         };
         let uncompressed: u64 = summary
@@ -1184,6 +1289,51 @@ impl Recording {
                     self.masses = d.to_vec();
                     unions = self.masses.iter().map(|m| m.initial_union).collect();
                     (h.contract_version, (0, 0))
+                }
+                Item::Unions(d) => {
+                    let h = d.header;
+                    let Some(m) = model else {
+                        return Err(bad(index, topic, "comes before the model".into()));
+                    };
+                    if index != 1 {
+                        return Err(bad(
+                            index,
+                            topic,
+                            "a resumed recording has exactly one unions snapshot, right after the model".into(),
+                        ));
+                    }
+                    if h.mass_count != m.mass_count || d.len() != m.mass_count as usize {
+                        return Err(bad(
+                            index,
+                            topic,
+                            format!(
+                                "header says {} masses, payload has {}, the model has {}",
+                                h.mass_count,
+                                d.len(),
+                                m.mass_count
+                            ),
+                        ));
+                    }
+                    let snapshot = d.to_vec();
+                    // Every union is named by its smallest mass, which is in it.
+                    if let Some((i, u)) = snapshot
+                        .iter()
+                        .enumerate()
+                        .find(|&(i, u)| u.0 as usize > i || snapshot[u.0 as usize] != *u)
+                    {
+                        return Err(bad(
+                            index,
+                            topic,
+                            format!(
+                                "mass {i} is in union {u}, which is not a mass of itself at or below it"
+                            ),
+                        ));
+                    }
+                    unions.clone_from(&snapshot);
+                    next_sequence = h.split_events;
+                    self.split_events = next_sequence;
+                    self.unions_snapshot = Some((h, snapshot));
+                    (h.contract_version, (h.step, 0))
                 }
                 Item::Splits(d) => {
                     let h = d.header;
@@ -1393,6 +1543,14 @@ impl Recording {
         &self.masses
     }
 
+    /// A resumed recording's starting union membership (the physics' `unions` snapshot of its
+    /// first frame step); `None` for a recording of the whole run.
+    pub fn unions_snapshot(&self) -> Option<(&UnionsHeader, &[UnionId])> {
+        self.unions_snapshot
+            .as_ref()
+            .map(|(h, u)| (h, u.as_slice()))
+    }
+
     /// Whether the samples were decoded into memory at verification.
     pub fn is_preloaded(&self) -> bool {
         self.preloaded.is_some()
@@ -1417,7 +1575,7 @@ impl Recording {
                 };
                 let bad = |e: String| RecordingError::new(&self.path, e);
                 match m.decode() {
-                    Ok(Item::Model(_)) => None,
+                    Ok(Item::Model(_) | Item::Unions(_)) => None,
                     Ok(Item::Splits(d)) => {
                         Some(Ok(Sample::Splits(d.header, Cow::Owned(d.to_vec()))))
                     }

@@ -10,7 +10,9 @@
 //! recorded one; an empty one made up when there is none, as where a stop or a cut recording
 //! turns a step into the last frame), notifies `evolution` and is followed by a `unions` snapshot
 //! computed from the model's initial unions and the split events so far (every event lists the
-//! union's masses and their parts; a part's new union is its smallest mass). With
+//! union's masses and their parts; a part's new union is its smallest mass). A resumed recording
+//! starts from its own snapshot instead, and its split sequence from the snapshot's count: a
+//! topology node resynchronises from the first snapshot, as it would after a restart. With
 //! `sync_frames = K` the node then waits, as the physics does, until K distinct frame consumers
 //! (by publisher id) acknowledged a step ≥ the frame's, or fails after the timeout. The last sample
 //! carries [`FLAG_END_OF_RUN`] and is followed by the end-of-run split batch (the recorded one, or
@@ -103,7 +105,8 @@ pub struct ReplaySummary {
     pub samples: u64,
     /// Frame steps published.
     pub frames: u64,
-    /// Split events published.
+    /// Split events of the run by the end of the replay: those published, plus, for a resumed
+    /// recording, those its starting snapshot reflects.
     pub split_events: u64,
     /// Split events in batches no reader took.
     pub split_events_undelivered: u64,
@@ -137,6 +140,7 @@ impl ReplaySummary {
             // The recorder saw no end of run (the recorded run failed or was stopped): the replay
             // ends where the recording does, which is not where the run would have.
             "recording_complete": recording.manifest.complete,
+            "recording_first_step": recording.manifest.first_step,
             "steps": self.steps,
             "samples": self.samples,
             "frames": self.frames,
@@ -259,13 +263,18 @@ pub fn run(
     let evolution_messages =
         recording.channels[crate::recording::Kind::Evolution as usize].messages;
     let first_step = recording.step_range.0;
-    let mut unions = Unions::new(masses);
+    // A resumed recording starts from its snapshot: its split events go on from the snapshot's
+    // count, so a topology node downstream resynchronises from the first `unions` snapshot sent.
+    let (mut unions, first_sequence) = match recording.unions_snapshot() {
+        Some((h, snapshot)) => (Unions(snapshot.to_vec()), h.split_events),
+        None => (Unions::new(masses), 0),
+    };
     let mut last_positions = None;
     let mut summary = ReplaySummary {
         steps: 0,
         samples: 0,
         frames: 0,
-        split_events: 0,
+        split_events: first_sequence,
         split_events_undelivered: 0,
         passes: 0,
         wall_seconds: 0.0,

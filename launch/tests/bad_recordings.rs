@@ -247,6 +247,75 @@ fn protocol_violations_are_refused_by_name() {
 }
 
 #[test]
+fn resumed_recordings_open_and_bad_snapshots_are_refused_by_name() {
+    let dir = temp_dir("resumed");
+    let dt = 1.0 / 1050.0;
+    let snapshot = |s: &Script, step: u64, split_events: u64| {
+        let unions: Vec<common::UnionId> = s.model.masses.iter().map(|m| m.initial_union).collect();
+        let h = common::payload::UnionsHeader {
+            contract_version: CONTRACT_VERSION,
+            mass_count: unions.len() as u32,
+            step,
+            split_events,
+            flags: 0,
+            reserved: 0,
+        };
+        (h, unions)
+    };
+    // A recording that starts at step 4, after 7 events it does not hold.
+    let p = dir.join("resumed.mcap");
+    write_bad(&p, |w, s| {
+        let (u, unions) = snapshot(s, 4, 7);
+        w.unions(&u, &unions, dt).unwrap();
+        let (h, x) = evo(4, 7, s.model.masses.len());
+        w.evolution(&h, &x, dt).unwrap();
+    });
+    let r = Recording::open(&p).unwrap();
+    assert_eq!(r.unions_snapshot().map(|(h, _)| h.step), Some(4));
+    assert_eq!((r.split_events, r.step_range), (7, (4, 4)));
+    // Its events must go on from the snapshot's count.
+    let p = dir.join("resumed-gap.mcap");
+    write_bad(&p, |w, s| {
+        let (u, unions) = snapshot(s, 4, 7);
+        w.unions(&u, &unions, dt).unwrap();
+        let b = SplitBatchHeader {
+            contract_version: CONTRACT_VERSION,
+            event_count: 0,
+            first_sequence: 0,
+            step: 5,
+            flags: 0,
+            reserved: 0,
+        };
+        w.splits(&b, &[], dt).unwrap();
+    });
+    let e = Recording::open(&p).unwrap_err().to_string();
+    assert!(e.contains("first sequence 0, expected 7"), "{e}");
+    // A snapshot anywhere but right after the model.
+    let p = dir.join("late-snapshot.mcap");
+    write_bad(&p, |w, s| {
+        let (h, x) = evo(0, 0, s.model.masses.len());
+        w.evolution(&h, &x, dt).unwrap();
+        let (u, unions) = snapshot(s, 4, 0);
+        w.unions(&u, &unions, dt).unwrap();
+    });
+    let e = Recording::open(&p).unwrap_err().to_string();
+    assert!(e.contains("right after the model"), "{e}");
+    // A union named by a mass that is not in it.
+    let p = dir.join("bad-union.mcap");
+    write_bad(&p, |w, s| {
+        let (u, mut unions) = snapshot(s, 4, 0);
+        unions[3] = common::UnionId(5);
+        w.unions(&u, &unions, dt).unwrap();
+    });
+    let e = Recording::open(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("mass 3 is in union 5") && e.contains("/fracture/unions"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn an_unfinished_writer_leaves_nothing() {
     let dir = temp_dir("unfinished");
     let path = dir.join("run.mcap");

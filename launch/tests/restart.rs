@@ -1,6 +1,7 @@
 //! The restart policy: a stage with `restart = "on-failure"` that is killed mid-run is started
-//! again and the run ends as an undisturbed one (the same last mesh); without the policy, or once
-//! its `max_restarts` are spent, the kill fails the run.
+//! again and the run ends as an undisturbed one (the same last mesh); a restarted recorder writes
+//! a resumed recording that replays to that mesh too; without the policy, or once its
+//! `max_restarts` are spent, the kill fails the run.
 
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
@@ -14,11 +15,16 @@ use support::*;
 /// An offline tear run (3 s, 3150 steps) without recording, a `.glb` every 210 steps and a scene
 /// MCAP; `topology` and `geometry` are extra lines for those sections.
 fn launch_file(dir: &Path, topology: &str, geometry: &str) -> (PathBuf, PathBuf) {
+    launch_file_with(dir, "", topology, geometry)
+}
+
+/// As [`launch_file`], with `run` extra lines in `[run]` (and `[recorder]` sections after it).
+fn launch_file_with(dir: &Path, run: &str, topology: &str, geometry: &str) -> (PathBuf, PathBuf) {
     let (file, out) = (dir.join("tear.toml"), dir.join("out"));
     std::fs::write(
         &file,
         format!(
-            "[run]\nscenario = {:?}\nmode = \"offline\"\nout = {:?}\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n{topology}\n\n[geometry]\nbin = \"geometry-node\"\n{geometry}\nargs = [\"--every\", \"210\", \"--glb\", \"--mcap\", \"scene.mcap\"]\n",
+            "[run]\nscenario = {:?}\nmode = \"offline\"\nout = {:?}\n{run}\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n{topology}\n\n[geometry]\nbin = \"geometry-node\"\n{geometry}\nargs = [\"--every\", \"210\", \"--glb\", \"--mcap\", \"scene.mcap\"]\n",
             scenarios().join("tear.toml").canonicalize().unwrap(),
             out,
         ),
@@ -75,15 +81,16 @@ fn glb_frames(out: &Path) -> usize {
     })
 }
 
-/// The pid of the launcher's live child running `<stage>-node`, waiting for one until `deadline`
-/// (a restart in progress has none for a moment); 0 once the launcher has none and has exited.
+/// The pid of the launcher's live child running `<stage>-node` (a binary, or `launch
+/// record-node`), waiting for one until `deadline` (a restart in progress has none for a moment);
+/// 0 once the launcher has none and has exited.
 fn stage_pid(launcher: u32, stage: &str, deadline: Instant) -> u32 {
     let bin = format!("{stage}-node");
     loop {
         for pid in children_of(launcher) {
             let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-            let first = cmdline.split(|&b| b == 0).next().unwrap_or_default();
-            if String::from_utf8_lossy(first).ends_with(&bin) {
+            let mut words = cmdline.split(|&b| b == 0).take(2);
+            if words.any(|w| String::from_utf8_lossy(w).ends_with(&bin)) {
                 return pid;
             }
         }
@@ -185,6 +192,79 @@ fn a_killed_topology_is_restarted_resynchronises_and_loses_no_frame() {
     let frames = |e: &Ended| e.summary["nodes"]["geometry"]["summary"]["frames"].clone();
     assert_eq!(frames(&hit), frames(&calm));
     assert_eq!(scene_metadata(&out.join("scene.mcap"))["complete"], "true");
+}
+
+#[test]
+fn a_killed_recorder_is_restarted_and_its_resumed_recording_replays_to_the_same_mesh() {
+    stage_bins();
+    let dir = temp_dir("restart-recorder");
+    let _cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let (file, out) = launch_file_with(
+        &dir,
+        "record = true\n\n[recorder]\nrestart = \"on-failure\"",
+        "",
+        "",
+    );
+    let calm = run("calm", &file, &out, "record", &[]);
+    assert_eq!(calm.code, Some(0), "{:?}", calm.lines);
+    let hit = run("hit", &file, &out, "record", &[4]);
+    assert_eq!(hit.code, Some(0), "{:?}", hit.lines);
+    assert_eq!(digest(&hit), digest(&calm));
+    let recorder = &hit.summary["nodes"]["recorder"];
+    assert_eq!(
+        recorder["restarts"].as_array().unwrap().len(),
+        1,
+        "{recorder}"
+    );
+    let first = recorder["summary"]["first_step"].as_u64().unwrap();
+    assert!(first >= 630 && first.is_multiple_of(21), "{first}");
+    // The recording says where it starts, and holds the snapshot it starts from.
+    let recording = out.join("run.mcap");
+    let r = launch::recording::Recording::open(&recording).unwrap();
+    assert_eq!(r.manifest.first_step, first);
+    assert!(r.manifest.complete);
+    let (h, unions) = r.unions_snapshot().unwrap();
+    assert_eq!((h.step, unions.len()), (first, r.masses().len()));
+    assert_eq!(r.step_range.0, first);
+    let info = std::process::Command::new(launch_bin())
+        .arg("info")
+        .arg(&recording)
+        .output()
+        .unwrap();
+    let info = String::from_utf8(info.stdout).unwrap();
+    assert!(
+        info.contains(&format!("Resumed:          at step {first}")),
+        "{info}"
+    );
+    // Replayed, it ends with the live run's last mesh: the topology resynchronises from the
+    // snapshot, the geometry draws from the recording's start.
+    let replayed = dir.join("replayed");
+    let (mut child, lines, run) = {
+        let mut c = std::process::Command::new(launch_bin());
+        c.arg("replay")
+            .arg(&recording)
+            .arg("--max-speed")
+            .arg("--out")
+            .arg(&replayed)
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped());
+        spawn_command(c)
+    };
+    let _replay_cleanup = Cleanup(Some(run), PathBuf::new(), Vec::new());
+    let said: Vec<String> = lines.map_while(Result::ok).collect();
+    assert!(child.wait().unwrap().success(), "{said:?}");
+    let summary = json(&replayed.join("summary.json"));
+    assert_eq!(
+        summary["nodes"]["geometry"]["summary"]["mesh_digest_last"],
+        *digest(&calm),
+        "{said:?}"
+    );
+    assert!(
+        said.iter()
+            .any(|l| l.contains(&format!("it starts at step {first}"))),
+        "{said:?}"
+    );
 }
 
 #[test]

@@ -195,7 +195,12 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
         while need.is_none() {
             let expected = topo.split_events();
             let Some(ev) = pending.front() else {
-                if let Some(total) = end_total.filter(|&t| t > expected) {
+                // Nothing pending, yet the end of run or a frame step counts more events: they
+                // were sent before this node came (a replay of a resumed recording starts so).
+                if let Some(total) = end_total
+                    .filter(|&t| t > expected)
+                    .or_else(|| frame_mark.filter(|&m| m > expected))
+                {
                     need = Some(total);
                 }
                 break;

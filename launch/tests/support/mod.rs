@@ -465,6 +465,7 @@ pub fn write_recording_with(
                 frames += 1;
             }
             Kind::Evolution => {}
+            Kind::Unions => unreachable!("a scripted run from its start has no snapshot"),
         }
     }
     let manifest = Manifest {
@@ -734,15 +735,26 @@ pub fn spawn_run(
     std::io::Lines<std::io::BufReader<std::process::ChildStderr>>,
     RunId,
 ) {
-    use std::io::BufRead as _;
-    let mut child = Command::new(launch_bin())
-        .arg("run")
+    let mut c = Command::new(launch_bin());
+    c.arg("run")
         .arg(file)
         .stdin(std::process::Stdio::null())
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+        .stderr(std::process::Stdio::piped());
+    spawn_command(c)
+}
+
+/// Starts a `launch run|record|replay` command whose stderr is piped; returns it, the rest of its
+/// stderr lines, and the run id its `launch: run` line names.
+pub fn spawn_command(
+    mut command: Command,
+) -> (
+    std::process::Child,
+    std::io::Lines<std::io::BufReader<std::process::ChildStderr>>,
+    RunId,
+) {
+    use std::io::BufRead as _;
+    let mut child = command.spawn().unwrap();
     let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
     // Its first line names the run (after the stale outputs it removed, if any).
     let mut first = lines.next().unwrap().unwrap();
