@@ -25,6 +25,10 @@ struct Args {
     /// the model's frame period. Must be a multiple of it.
     #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
     every: Option<u64>,
+    /// Check every frame's fragments (geometry view): closed and consistently oriented by
+    /// topological vertex, with a positive volume; the first fault is an error.
+    #[arg(long)]
+    check: bool,
     /// Live mode: polls the latest frame every 20 ms of wall time and renders at most one per K
     /// steps of simulated time (`--every`); never slows the physics.
     #[arg(long)]
@@ -77,11 +81,18 @@ fn run(args: Args) -> anyhow::Result<()> {
     common::telemetry::init("geometry-node");
     let stop = common::telemetry::termination_flag();
     let run = common::RunId::new(&args.run_id).context("--run-id")?;
+    if args.check && args.view != View::Geometry {
+        anyhow::bail!(
+            "--check with --view {}: the check is of the geometry view's fragment surfaces, expected --view geometry",
+            args.view.name()
+        );
+    }
     let options = NodeOptions {
         run,
         view: args.view,
         every: args.every,
         live: args.live,
+        check: args.check,
         outputs: OutputOptions {
             dir: args.out,
             glb: args.glb,

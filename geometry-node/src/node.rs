@@ -54,6 +54,9 @@ pub struct NodeOptions {
     pub summary: Option<PathBuf>,
     /// Serve the live view (Foxglove WebSocket) on this address.
     pub ws: Option<WsAddress>,
+    /// Check every frame's fragments against what the geometry view promises
+    /// ([`crate::check::surface_fault`]); the first fault stops the node with an error.
+    pub check: bool,
 }
 
 /// Why the node stopped with an error. Messages say what was expected.
@@ -76,6 +79,16 @@ pub enum NodeError {
         /// The cause.
         #[source]
         source: FrameError,
+    },
+    /// A fragment's surface broke what the geometry view promises (`--check`).
+    #[error("step {step}: fragment {fragment}: {fault}")]
+    Surface {
+        /// The step.
+        step: u64,
+        /// The fragment.
+        fragment: common::ids::FragmentId,
+        /// What is wrong.
+        fault: crate::check::SurfaceFault,
     },
     /// An output could not be written.
     #[error(transparent)]
@@ -146,6 +159,8 @@ pub struct NodeSummary {
     pub frames_acked: u64,
     /// Frames built (each rendered to the outputs asked for).
     pub frames_built: u64,
+    /// Frames whose every fragment passed [`crate::check::surface_fault`] (`--check`).
+    pub frames_checked: u64,
     /// Frame steps that got no frame although one was due (every `every` steps): live, those the
     /// sampling passed over (the physics went on past them between two polls); offline, those
     /// whose topology was already ahead.
@@ -187,6 +202,7 @@ impl NodeSummary {
             "frames": self.outputs.frames,
             "frames_acked": self.frames_acked,
             "frames_built": self.frames_built,
+            "frames_checked": self.frames_checked,
             "frame_steps_skipped": self.frame_steps_skipped,
             "pictures": self.outputs.pictures,
             "boundary_faces_last": self.boundary_faces_last,
@@ -259,11 +275,13 @@ struct Stats {
     digest_last: Option<String>,
     step_first: Option<u64>,
     step_last: Option<u64>,
+    checked: u64,
 }
 
 /// Everything a frame needs after the samples are in hand.
 struct FrameSink<'a> {
     builder: FrameBuilder,
+    check: bool,
     outputs: OutputThread,
     entities: &'a EntityTable,
     stats: Stats,
@@ -287,6 +305,18 @@ impl FrameSink<'_> {
                 source,
             })?;
         let ms = t0.elapsed().as_secs_f64() * 1e3;
+        if self.check {
+            for f in &mesh.fragments {
+                if let Some(fault) = crate::check::surface_fault(mesh, f) {
+                    return Err(NodeError::Surface {
+                        step: h.step,
+                        fragment: f.fragment,
+                        fault,
+                    });
+                }
+            }
+            self.stats.checked += 1;
+        }
         let digest = mesh.digest();
         self.stats.builds += 1;
         self.stats.build_ms_sum += ms;
@@ -479,6 +509,7 @@ fn run_with(
     );
     let mut r = FrameSink {
         builder: FrameBuilder::new(options.view, model.edge_length),
+        check: options.check,
         outputs: OutputThread::open(options.outputs.clone(), generator, live_view)?,
         entities: &entities,
         stats: Stats::default(),
@@ -530,6 +561,7 @@ fn summary(
         view,
         frames_acked: acked,
         frames_built: stats.builds,
+        frames_checked: stats.checked,
         frame_steps_skipped: stats.skipped,
         outputs,
         boundary_faces_last: stats.faces_last,
