@@ -10,8 +10,10 @@
 //!     cargo bench -p launch --bench replay            (add `-- 12x12x3` for one size only)
 
 use common::RunId;
-use common::payload::*;
-use launch::recording::{Manifest, Recording, RecordingWriter};
+use launch::recording::Recording;
+
+#[path = "../tests/support/synthetic.rs"]
+mod synthetic;
 use launch::replay::{Pace, ReplayOptions};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
@@ -28,61 +30,17 @@ fn main() {
 }
 
 fn bench(name: &str, nx: u32, ny: u32, nz: u32) {
-    let model = topology_node::fixtures::box_model(nx, ny, nz);
-    let h = model.header;
-    let n = model.masses.len();
     let dir = std::env::temp_dir().join(format!("launch-bench-{}", RunId::unique("b")));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("run.mcap");
-    let steps = 1050u64;
-    let spf = u64::from(h.steps_per_frame);
-    let mut positions: Vec<Position> = model.masses.iter().map(|m| m.rest).collect();
-    let mut rng = 0x1234_5678_9abc_def0u64;
     let t0 = Instant::now();
-    let mut w = RecordingWriter::create(&path).expect("create");
-    w.model(&h, model.masses.iter().copied()).expect("model");
-    let mut frames = 0u64;
-    for s in (0..=steps).step_by(spf as usize) {
-        for p in positions.iter_mut() {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            p.z += ((rng & 0xffff) as f32 - 32768.0) * 1e-9;
-        }
-        let eh = EvolutionHeader {
-            contract_version: CONTRACT_VERSION,
-            mass_count: n as u32,
-            step: s,
-            sim_time: s as f64 * h.time_step,
-            split_events: 0,
-            flags: FLAG_FRAME | if s == steps { FLAG_END_OF_RUN } else { 0 },
-            reserved: 0,
-        };
-        w.evolution(&eh, &positions, h.time_step)
-            .expect("evolution");
-        frames += 1;
-    }
-    let end = SplitBatchHeader {
-        contract_version: CONTRACT_VERSION,
-        first_sequence: 0,
-        step: steps,
-        flags: FLAG_END_OF_RUN,
-        ..Default::default()
-    };
-    w.splits(&end, &[], h.time_step).expect("end batch");
-    let raw: u64 = w.message_bytes().iter().sum();
-    let manifest = Manifest {
-        contract_version: CONTRACT_VERSION,
-        time_step: h.time_step,
-        steps_per_frame: h.steps_per_frame,
-        mass_count: h.mass_count,
-        entity_count: h.entity_count,
-        complete: true,
-        frames,
-        last_step: steps,
-        ..Default::default()
-    };
-    let size = w.finish(&manifest).expect("finish");
+    let written = synthetic::write(&path, (nx, ny, nz), 1050);
+    let (n, frames, raw, size) = (
+        written.masses,
+        written.frames,
+        written.message_bytes,
+        written.file_bytes,
+    );
     let record_s = t0.elapsed().as_secs_f64();
 
     let t1 = Instant::now();

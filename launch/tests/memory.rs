@@ -12,8 +12,7 @@
 
 mod support;
 
-use common::payload::*;
-use launch::recording::{Manifest, Recording, RecordingWriter};
+use launch::recording::Recording;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
@@ -23,7 +22,7 @@ const SHORT: u64 = 12;
 const LONG: u64 = 120;
 /// The bar for `launch info` and the merge, whatever the length.
 const LIMIT_MB: f64 = 100.0;
-/// What the long recording may add to the short one's peak (holding the file would add ~90 MB).
+/// What the long recording may add to the short one's peak (holding the file would add ~35 MB).
 const GROWTH_MB: f64 = 12.0;
 
 fn main() {
@@ -121,7 +120,7 @@ fn helper(args: &[String]) {
     println!("peak_kb {hwm}");
 }
 
-/// xorshift64: incompressible low-order bits, as real positions have.
+/// xorshift64.
 fn next(rng: &mut u64) -> u64 {
     *rng ^= *rng << 13;
     *rng ^= *rng >> 7;
@@ -131,53 +130,9 @@ fn next(rng: &mut u64) -> u64 {
 
 /// A recording of a 30 × 30 × 10 box (72,000 masses, 0.86 MB a frame), `frames` frames.
 fn write_recording(path: &Path, frames: u64) {
-    let model = topology_node::fixtures::box_model(30, 30, 10);
-    let h = model.header;
-    let n = model.masses.len();
-    let spf = u64::from(h.steps_per_frame);
-    let steps = (frames - 1) * spf;
-    let mut positions: Vec<Position> = model.masses.iter().map(|m| m.rest).collect();
-    let mut rng = 0x1234_5678_9abc_def0u64;
-    let mut w = RecordingWriter::create(path).unwrap();
-    w.model(&h, model.masses.iter().copied()).unwrap();
-    for s in (0..=steps).step_by(spf as usize) {
-        for p in positions.iter_mut() {
-            let r = next(&mut rng);
-            p.x += ((r & 0xffff) as f32 - 32768.0) * 1e-9;
-            p.y += (((r >> 16) & 0xffff) as f32 - 32768.0) * 1e-9;
-            p.z += (((r >> 32) & 0xffff) as f32 - 32768.0) * 1e-9;
-        }
-        let eh = EvolutionHeader {
-            contract_version: CONTRACT_VERSION,
-            mass_count: n as u32,
-            step: s,
-            sim_time: s as f64 * h.time_step,
-            split_events: 0,
-            flags: FLAG_FRAME | if s == steps { FLAG_END_OF_RUN } else { 0 },
-            reserved: 0,
-        };
-        w.evolution(&eh, &positions, h.time_step).unwrap();
-    }
-    let end = SplitBatchHeader {
-        contract_version: CONTRACT_VERSION,
-        first_sequence: 0,
-        step: steps,
-        flags: FLAG_END_OF_RUN,
-        ..Default::default()
-    };
-    w.splits(&end, &[], h.time_step).unwrap();
-    let manifest = Manifest {
-        contract_version: CONTRACT_VERSION,
-        time_step: h.time_step,
-        steps_per_frame: h.steps_per_frame,
-        mass_count: h.mass_count,
-        entity_count: h.entity_count,
-        complete: true,
-        frames,
-        last_step: steps,
-        ..Default::default()
-    };
-    w.finish(&manifest).unwrap();
+    let spf = 21;
+    let written = support::synthetic::write(path, (30, 30, 10), (frames - 1) * spf);
+    assert_eq!(written.frames, frames);
 }
 
 /// A foreign scene MCAP as the geometry writes one: `frames` messages of 0.5 MB.
