@@ -520,10 +520,12 @@ impl Recorder<'_> {
         }
     }
 
-    /// Writes the pending batches dated ≤ `step` (all with `None`).
+    /// Writes the pending batches dated ≤ `step` (all with `None`). The end-of-run batch waits
+    /// for `None`: it is the file's last message, after the final evolution sample of its step,
+    /// even when it arrived before that sample was read.
     fn flush(&mut self, step: Option<u64>) -> Result<(), RecordError> {
         while let Some((h, _)) = self.pending.front() {
-            if step.is_some_and(|s| h.step > s) {
+            if step.is_some_and(|s| h.step > s || h.flags & FLAG_END_OF_RUN != 0) {
                 break;
             }
             if let Some((h, events)) = self.pending.pop_front() {
