@@ -701,6 +701,17 @@ fn record(
         r.drain_splits()?;
     }
     r.flush(None)?;
+    // A stopped physics still sends an end of run, at the step it stopped at. When the recorder
+    // was told to stop too (the launcher stops every node on Ctrl-C), that run was cut short: the
+    // recording must not say it is complete.
+    if complete && stop.load(Ordering::Relaxed) {
+        tracing::warn!(
+            last_step = r.last_step,
+            "stopped by a signal: the recording holds the producer's end of run, but the run was cut short, so it is marked incomplete"
+        );
+        complete = false;
+        interrupted = true;
+    }
     manifest.scenario_digest = hex(&model.scenario_digest);
     manifest.seed = model.seed;
     manifest.time_step = model.time_step;

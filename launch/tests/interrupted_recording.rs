@@ -1,6 +1,7 @@
-//! A recorded run stopped by Ctrl-C keeps a recording that verifies: the end-of-run split batch
-//! is its last message even when it arrived before the final evolution sample was read (it used
-//! to be written before that sample, and `launch info` refused the file).
+//! A recorded run stopped by Ctrl-C keeps a recording that verifies and says it is incomplete:
+//! the end-of-run split batch is its last message even when it arrived before the final evolution
+//! sample was read (it used to be written before that sample, and `launch info` refused the file),
+//! and the physics' end of run at the step it stopped at does not make it complete.
 
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
@@ -52,4 +53,7 @@ fn a_recorded_run_stopped_by_an_interrupt_leaves_a_recording_that_verifies() {
         .unwrap_or_else(|e| panic!("{e}; the launcher said {said:?}"));
     assert!(r.step_range.1 < 3150, "{:?}", r.step_range);
     assert!(r.frames >= 5, "{}", r.frames);
+    // Cut short: it says so, whether or not the physics' end of run (sent when it stops) was
+    // recorded.
+    assert!(!r.manifest.complete, "{:?}", r.manifest);
 }
