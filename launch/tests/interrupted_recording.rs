@@ -8,7 +8,6 @@
 
 mod support;
 
-use std::time::{Duration, Instant};
 use support::*;
 
 #[test]
@@ -30,16 +29,7 @@ fn a_recorded_run_stopped_by_an_interrupt_leaves_a_recording_that_verifies() {
     cleanup.0 = Some(run);
     let said = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
     // Stopped mid-run: once the geometry has drawn a few frames (the tear has 16).
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while std::fs::read_dir(&out).map_or(0, |d| {
-        d.flatten()
-            .filter(|e| e.file_name().to_string_lossy().ends_with(".glb"))
-            .count()
-    }) < 5
-    {
-        assert!(Instant::now() < deadline, "never 5 frames");
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    wait_glb_frames(&out, 5);
     nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(launcher.id() as i32),
         nix::sys::signal::Signal::SIGINT,

@@ -42,17 +42,14 @@ struct Ended {
 
 /// Runs `file`; each time `out` holds `kill_at[k]` `.glb` frames, SIGKILLs the `stage` child of
 /// the launcher alive then (so a later kill hits the restarted process).
-fn run(tag: &str, file: &Path, out: &Path, stage: &str, kill_at: &[usize]) -> Ended {
+fn run(file: &Path, out: &Path, stage: &str, kill_at: &[usize]) -> Ended {
     let (mut launcher, lines, run) = spawn_run(file);
     // The run's shared memory; `out` stays for the test to read (its folder goes at its end).
     let _cleanup = Cleanup(Some(run), PathBuf::new(), Vec::new());
     let reader = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
     for &frames in kill_at {
+        wait_glb_frames(out, frames);
         let deadline = Instant::now() + Duration::from_secs(120);
-        while glb_frames(out) < frames {
-            assert!(Instant::now() < deadline, "{tag}: never {frames} frames");
-            std::thread::sleep(Duration::from_millis(2));
-        }
         let pid = stage_pid(launcher.id(), stage, deadline);
         nix::sys::signal::kill(
             nix::unistd::Pid::from_raw(pid as i32),
@@ -71,14 +68,6 @@ fn run(tag: &str, file: &Path, out: &Path, stage: &str, kill_at: &[usize]) -> En
         summary: json(&out.join("summary.json")),
         lines,
     }
-}
-
-fn glb_frames(out: &Path) -> usize {
-    std::fs::read_dir(out).map_or(0, |d| {
-        d.flatten()
-            .filter(|e| e.file_name().to_string_lossy().ends_with(".glb"))
-            .count()
-    })
 }
 
 /// The pid of the launcher's live child running `<stage>-node` (a binary, or `launch
@@ -126,10 +115,10 @@ fn a_killed_geometry_is_restarted_and_the_run_ends_with_the_undisturbed_mesh() {
     let dir = temp_dir("restart-geometry");
     let _cleanup = Cleanup(None, dir.clone(), Vec::new());
     let (file, out) = launch_file(&dir, "", ON_FAILURE);
-    let calm = run("calm", &file, &out, "geometry", &[]);
+    let calm = run(&file, &out, "geometry", &[]);
     assert_eq!(calm.code, Some(0), "{:?}", calm.lines);
     assert_eq!(scene_metadata(&out.join("scene.mcap"))["complete"], "true");
-    let hit = run("hit", &file, &out, "geometry", &[4]);
+    let hit = run(&file, &out, "geometry", &[4]);
     assert_eq!(hit.code, Some(0), "{:?}", hit.lines);
     assert_eq!(hit.summary["status"], "ok");
     assert_eq!(digest(&hit), digest(&calm));
@@ -173,9 +162,9 @@ fn a_killed_topology_is_restarted_resynchronises_and_loses_no_frame() {
     let dir = temp_dir("restart-topology");
     let _cleanup = Cleanup(None, dir.clone(), Vec::new());
     let (file, out) = launch_file(&dir, ON_FAILURE, "");
-    let calm = run("calm", &file, &out, "topology", &[]);
+    let calm = run(&file, &out, "topology", &[]);
     assert_eq!(calm.code, Some(0), "{:?}", calm.lines);
-    let hit = run("hit", &file, &out, "topology", &[4]);
+    let hit = run(&file, &out, "topology", &[4]);
     assert_eq!(hit.code, Some(0), "{:?}", hit.lines);
     assert_eq!(digest(&hit), digest(&calm));
     let topology = &hit.summary["nodes"]["topology"];
@@ -205,9 +194,9 @@ fn a_killed_recorder_is_restarted_and_its_resumed_recording_replays_to_the_same_
         "",
         "",
     );
-    let calm = run("calm", &file, &out, "record", &[]);
+    let calm = run(&file, &out, "record", &[]);
     assert_eq!(calm.code, Some(0), "{:?}", calm.lines);
-    let hit = run("hit", &file, &out, "record", &[4]);
+    let hit = run(&file, &out, "record", &[4]);
     assert_eq!(hit.code, Some(0), "{:?}", hit.lines);
     assert_eq!(digest(&hit), digest(&calm));
     let recorder = &hit.summary["nodes"]["recorder"];
@@ -273,7 +262,7 @@ fn without_a_policy_or_past_max_restarts_a_killed_stage_fails_the_run() {
     let dir = temp_dir("restart-spent");
     let _cleanup = Cleanup(None, dir.clone(), Vec::new());
     let (file, out) = launch_file(&dir, "", "");
-    let never = run("never", &file, &out, "geometry", &[3]);
+    let never = run(&file, &out, "geometry", &[3]);
     assert_eq!(never.code, Some(1), "{:?}", never.lines);
     assert_eq!(never.summary["status"], "failed");
     assert!(
@@ -285,7 +274,7 @@ fn without_a_policy_or_past_max_restarts_a_killed_stage_fails_the_run() {
         never.summary
     );
     let (file, out) = launch_file(&dir, "", &format!("{ON_FAILURE}\nmax_restarts = 1"));
-    let spent = run("spent", &file, &out, "geometry", &[3, 6]);
+    let spent = run(&file, &out, "geometry", &[3, 6]);
     assert_eq!(spent.code, Some(1), "{:?}", spent.lines);
     assert_eq!(spent.summary["status"], "failed");
     let geometry = &spent.summary["nodes"]["geometry"];

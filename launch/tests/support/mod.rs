@@ -706,6 +706,29 @@ pub fn alive(pid: u32) -> bool {
     stat(pid).is_some_and(|(state, _)| state != 'Z')
 }
 
+/// Frame files (`.glb`) in `out`.
+pub fn glb_frames(out: &Path) -> usize {
+    std::fs::read_dir(out).map_or(0, |d| {
+        d.flatten()
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".glb"))
+            .count()
+    })
+}
+
+/// Waits until the geometry has written `n` frame files to `out` (a run's progress, for a test
+/// that disturbs it mid-way), failing after two minutes.
+pub fn wait_glb_frames(out: &Path, n: usize) {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while glb_frames(out) < n {
+        assert!(
+            Instant::now() < deadline,
+            "never {n} frames in {}",
+            out.display()
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
 /// Kills the nodes left (a failed test), removes the run's shared memory and the test's folder,
 /// also when the test fails.
 pub struct Cleanup(pub Option<RunId>, pub PathBuf, pub Vec<u32>);
