@@ -479,6 +479,39 @@ pub fn gather(plan: &Plan, outcome: &RunOutcome) -> serde_json::Value {
     })
 }
 
+/// Where the cracks are, from the topology's crack map: the crack faces, and how many lie in each
+/// band of tiles along x and along y (`None` when the topology gave no map).
+fn crack_profiles(cracks: &serde_json::Value) -> Option<String> {
+    let rows: Vec<Vec<u64>> = cracks["map"]["rows"]
+        .as_array()?
+        .iter()
+        .map(|r| {
+            r.as_array()
+                .map(|r| r.iter().filter_map(|v| v.as_u64()).collect())
+        })
+        .collect::<Option<_>>()?;
+    let columns = rows.first()?.len();
+    let along_x: Vec<String> = (0..columns)
+        .map(|i| {
+            rows.iter()
+                .map(|r| r.get(i).copied().unwrap_or(0))
+                .sum::<u64>()
+                .to_string()
+        })
+        .collect();
+    let along_y: Vec<String> = rows
+        .iter()
+        .map(|r| r.iter().sum::<u64>().to_string())
+        .collect();
+    let tile_cm = cracks["map"]["tile_m"].as_f64()? * 100.0;
+    Some(format!(
+        "crack faces {}; per {tile_cm:.0} cm band along x: {}; along y: {}",
+        cracks["faces"],
+        along_x.join(" "),
+        along_y.join(" ")
+    ))
+}
+
 fn print_main_figures(s: &serde_json::Value) {
     let n = &s["nodes"];
     let producer = if n["physics"].is_object() {
@@ -506,6 +539,9 @@ fn print_main_figures(s: &serde_json::Value) {
         geo["frames"],
         geo["mesh_digest_last"],
     );
+    if let Some(profiles) = crack_profiles(&topo["cracks"]) {
+        common::say!("launch: {profiles}");
+    }
     if let Some(first) = n["replay"]["summary"]["recording_first_step"]
         .as_u64()
         .filter(|&f| f > 0)

@@ -8,6 +8,8 @@
 //! - [`topology::Topology`]: the map built from the model message (one hexahedron per entity, α3-sewn
 //!   where two entities' faces share their 4 corner unions), the mass ↔ volume-corner association,
 //!   split-event application, resynchronisation from a union snapshot, boundary faces and fragments;
+//! - [`cracks::CrackMap`]: where the crack faces are (count, extent and a tile map at rest), kept
+//!   up to date from the faces unsewn since the last frame;
 //! - [`fixtures`]: box and voxel models exactly as the physics publishes them, and a reference union
 //!   tracker that emits valid split events (for tests and benches).
 //!
@@ -35,6 +37,7 @@
 //! entity, a topological vertex by the smallest mass of its corners. No geometry is read: the
 //! topology comes from the union membership only, so any voxel shape works.
 
+pub mod cracks;
 pub mod fixtures;
 pub mod gmap;
 pub mod layout;

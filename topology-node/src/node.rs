@@ -25,6 +25,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use topology_node::Topology;
+use topology_node::cracks::{CrackMap, FrameFigures};
 use topology_node::topology::ApplyError;
 use tracing::{debug, info, warn};
 
@@ -76,6 +77,10 @@ pub struct Summary {
     pub max_publish_micros: u64,
     /// Events dropped from the pending queue while waiting for a snapshot.
     pub events_dropped: u64,
+    /// Where the crack faces are (updated at every frame published).
+    pub cracks: CrackMap,
+    /// The figures of every frame published, in order.
+    pub timeline: Vec<FrameFigures>,
 }
 
 impl Summary {
@@ -100,6 +105,8 @@ impl Summary {
             "frames": self.frames,
             "max_publish_micros": self.max_publish_micros,
             "events_dropped": self.events_dropped,
+            "cracks": self.cracks.to_json(),
+            "timeline": self.timeline.iter().map(|f| self.cracks.figures_json(f)).collect::<Vec<_>>(),
             "cpu_seconds": cpu,
             "cpu_ms_per_frame": cpu.map(|c| c * 1e3 / self.frames.max(1) as f64),
         })
@@ -301,6 +308,7 @@ fn wait_model(
             check_version("model stream", &header)?;
             let topo = Topology::from_model(&header, sample.payload())
                 .context("building the topology from the model stream")?;
+            summary.cracks = CrackMap::new(&header, sample.payload());
             idle(summary)?;
             return Ok(Some(topo));
         }
@@ -418,6 +426,8 @@ fn publish(
 ) -> anyhow::Result<()> {
     let started = Instant::now();
     topo.refresh();
+    summary.cracks.update(topo);
+    summary.timeline.push(summary.cracks.figures(topo));
     let header = TopologyHeader {
         contract_version: CONTRACT_VERSION,
         face_count: topo.boundary_face_count() as u32,

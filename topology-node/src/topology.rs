@@ -258,6 +258,8 @@ pub struct Topology {
     next_sequence: u64,
     last_step: u64,
     faces_unsewn: u64,
+    /// The two entities of every face unsewn, in the order unsewn (what [`crate::cracks`] maps).
+    unsewn: Vec<[u32; 2]>,
     /// Topological vertex of every volume corner (`8·e + c`) on an α3-free face, valid unless
     /// dirty.
     vertex: Vec<VertexId>,
@@ -391,6 +393,7 @@ impl Topology {
             next_sequence: 0,
             last_step: 0,
             faces_unsewn: 0,
+            unsewn: Vec::new(),
             vertex: vec![VertexId(0); n],
             dirty_faces: Vec::with_capacity(dirty_capacity(n)),
             all_dirty: true,
@@ -492,6 +495,12 @@ impl Topology {
         self.faces_unsewn
     }
 
+    /// The two entities of every face unsewn so far, in the order unsewn (one entry per face, so
+    /// its length is [`Topology::faces_unsewn`]).
+    pub fn unsewn_pairs(&self) -> &[[u32; 2]] {
+        &self.unsewn
+    }
+
     /// Number of α3-free faces.
     pub fn boundary_face_count(&self) -> usize {
         self.boundary_count
@@ -520,6 +529,7 @@ impl Topology {
             + self.vertex.capacity() * 4
             + self.dirty_faces.capacity() * 4
             + self.fragment.capacity() * 4
+            + self.unsewn.capacity() * 8
     }
 
     /// Unsews an entity's face from its neighbour (a whole face, both sides), updating the
@@ -551,6 +561,7 @@ impl Topology {
         self.free_faces[b] |= 1 << g;
         self.boundary_count += 2;
         self.faces_unsewn += 1;
+        self.unsewn.push([e as u32, b as u32]);
         self.fragments_dirty = true;
         if !self.all_dirty {
             if self.dirty_faces.len() + 2 > self.dirty_faces.capacity() {

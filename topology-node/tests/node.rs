@@ -371,6 +371,19 @@ fn follows_the_split_stream_and_ends_with_it() {
     assert_eq!(s["resyncs"], 0);
     // The initial frame, the frame step's, and the end's.
     assert_eq!(s["frames"], 3);
+    // Each one's figures, and where the crack faces are: the node's map agrees with a map of
+    // the expected topology.
+    let timeline = s["timeline"].as_array().expect("timeline");
+    assert_eq!(timeline.len(), 3, "{timeline:?}");
+    assert_eq!(timeline[0]["crack_faces"], 0);
+    assert_eq!(timeline[0]["extent_m"], serde_json::Value::Null);
+    assert_eq!(timeline[2]["crack_faces"], topo.faces_unsewn());
+    assert_eq!(timeline[2]["fragments"], topo.fragment_count());
+    assert_eq!(timeline[2]["step"], h.step);
+    let mut map = topology_node::cracks::CrackMap::new(&model.header, &model.masses);
+    map.update(&topo);
+    assert_eq!(s["cracks"], map.to_json());
+    assert_eq!(s["cracks"]["faces"], topo.faces_unsewn());
     assert!(s["bytes_per_dart"].as_f64().expect("number") > 16.0);
     assert!(s["max_apply_micros"].is_u64());
     physics.finish();
