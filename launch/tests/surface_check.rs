@@ -1,7 +1,8 @@
 //! What a geometry-view fragment promises (`geometry_node::check::surface_fault`: closed and
 //! consistently oriented by topological vertex, a positive volume), checked by the geometry node
 //! itself (`--check`) on every frame of the quick start's scenario and of crack-a, the paper's
-//! 70 × 70 × 10 block: a fault fails the run with the step, the fragment and the edge.
+//! 70 × 70 × 10 block of Fig. 6a (about 1,500 fragments at its end, most of them debris along its
+//! supports and its fold): a fault fails the run with the step, the fragment and the edge.
 
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
@@ -46,5 +47,5 @@ fn every_frame_of_crack_a_keeps_the_surface_promise() {
     let g = checked_run("check-crack-a", "crack-a.toml");
     assert_eq!(g["frames_checked"], 151, "{g}");
     assert_eq!(g["frames"], 151, "{g}");
-    assert!(g["fragments_last"].as_u64().unwrap() > 100, "{g}");
+    assert!(g["fragments_last"].as_u64().unwrap() > 1000, "{g}");
 }

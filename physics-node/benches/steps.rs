@@ -1,9 +1,10 @@
 //! Steps per second of the engine for 10×10×10, 35×35×10 and 70×70×10 boxes in four states:
 //! *intact*; *fully split* (every duplet inactivated before timing: eight unions per node, the
 //! paper's "fully stable" bound); *mixed* (every other duplet inactivated: nearly every node mixes
-//! several unions, the worst case for the vector reads); and *realistic* (the crack-a scenario,
-//! scaled to the size, run to 2 s of simulated time before timing, with its clamps, and cracking
-//! on while timed). Each step includes the publish write (every mass's position as f32 into a
+//! several unions, the worst case for the vector reads); and *realistic*
+//! (`scenarios/line-load.toml`, the block bent by a line load, which was crack-a until the Fig. 6
+//! pair replaced it; scaled to the size, run to 2 s of simulated time before timing, with its
+//! clamps, and cracking on while timed). Each step includes the publish write (every mass's position as f32 into a
 //! 64-byte aligned buffer the size of an evolution sample: 4.7 MB at 70×70×10).
 //!
 //! `cargo bench -p physics-node --bench steps` prints one JSON line per case. Options after `--`:
@@ -32,7 +33,7 @@ use std::time::Instant;
 type Cut = fn(usize) -> bool;
 
 /// The states timed: name, and which duplets are inactivated before timing (the realistic state
-/// is reached by running crack-a instead).
+/// is reached by running the line-load block instead).
 const STATES: [(&str, Cut); 4] = [
     ("intact", |_| false),
     ("fully-split", |_| true),
@@ -55,11 +56,11 @@ fn boxed(size: [u32; 3], cut: impl FnMut(usize) -> bool, threads: usize) -> Worl
     w
 }
 
-/// crack-a, scaled to `size`, run to [`REALISTIC_SECONDS`].
+/// The line-load block, scaled to `size`, run to [`REALISTIC_SECONDS`].
 fn realistic(size: [u32; 3], threads: usize) -> World {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/crack-a.toml");
-    let s = physics_node::scenario::Scenario::load(&path).expect("crack-a.toml loads");
-    let mut w = World::new(&s.parameters.scaled_to(size)).expect("crack-a builds");
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/line-load.toml");
+    let s = physics_node::scenario::Scenario::load(&path).expect("line-load.toml loads");
+    let mut w = World::new(&s.parameters.scaled_to(size)).expect("line-load builds");
     w.set_union_shortcuts(!std::env::args().any(|a| a == "--no-shortcuts"));
     w.set_threads(threads);
     let steps = (REALISTIC_SECONDS / w.time_step()).round() as usize;

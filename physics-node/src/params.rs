@@ -259,8 +259,9 @@ impl Clamp {
     }
 }
 
-/// An initial velocity field: masses within `radius` of `centre` at rest start at `velocity`
-/// (scaled by `½·(1 + cos(π·r/radius))` at distance `r` when `smooth`).
+/// An initial velocity field: masses within `radius` of `centre` at rest start at
+/// `velocity + spin × (p − centre)` (a rigid motion: a translation and a turn about `centre`),
+/// scaled by `½·(1 + cos(π·r/radius))` at distance `r` when `smooth`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct InitialVelocity {
     /// Whether the speed falls off smoothly to 0 at `radius` (default false: uniform).
@@ -271,6 +272,42 @@ pub struct InitialVelocity {
     pub radius: f64,
     /// Velocity, m/s.
     pub velocity: [f64; 3],
+    /// Angular velocity about `centre`, rad/s (`[0, 0, 0]`: a translation).
+    pub spin: [f64; 3],
+}
+
+impl InitialVelocity {
+    /// A translation of every mass at `velocity`.
+    pub fn uniform(velocity: [f64; 3]) -> Self {
+        Self {
+            smooth: false,
+            centre: [0.0; 3],
+            radius: f64::INFINITY,
+            velocity,
+            spin: [0.0; 3],
+        }
+    }
+
+    /// The field's velocity at rest position `p` (0 outside `radius`), m/s.
+    pub fn at(&self, p: [f64; 3]) -> Option<[f64; 3]> {
+        let d = sub(p, self.centre);
+        let dist = dot(d, d).sqrt();
+        if dist > self.radius {
+            return None;
+        }
+        let scale = if self.smooth && self.radius.is_finite() {
+            0.5 * (1.0 + (std::f64::consts::PI * dist / self.radius).cos())
+        } else {
+            1.0
+        };
+        let w = self.spin;
+        let turn = [
+            w[1] * d[2] - w[2] * d[1],
+            w[2] * d[0] - w[0] * d[2],
+            w[0] * d[1] - w[1] * d[0],
+        ];
+        Some([0, 1, 2].map(|a| (self.velocity[a] + turn[a]) * scale))
+    }
 }
 
 pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {

@@ -50,12 +50,21 @@
 //! velocity = [-0.05, 0.0, 0.0]
 //! ramp = 0.2                  # seconds to reach `velocity` (default 0)
 //!
-//! [[impact]]                  # initial velocity of the masses within `radius` of `centre`
-//! centre = [0.1, 0.1, 0.02]
+//! [initial]                   # the initial state: every mass starts at velocity + spin × (p − centre)
+//! velocity = [0.0, 0.0, -0.1] # m/s (default 0)
+//! spin = [0.5, 0.0, 0.0]      # rad/s, a turn about `centre` (default 0)
+//! centre = [0.1, 0.1, 0.01]   # default: the centre of the model's bounding box
+//!
+//! [[impact]]                  # then, within `radius` of `centre`, the masses start instead at
+//! centre = [0.1, 0.1, 0.02]   # velocity + spin × (p − centre) (a later impact wins)
 //! radius = 0.03
 //! velocity = [0.0, 0.0, -3.0]
-//! smooth = false              # true: speed falls off as ½(1 + cos(π r / radius))
+//! spin = [0.0, 0.0, 0.0]      # default 0
+//! smooth = false              # true: the speed falls off as ½(1 + cos(π r / radius))
 //! ```
+//!
+//! `[initial]` and `[[impact]]` are the *initial state* of the model: the paper's two crack
+//! animations (Fig. 6, `scenarios/crack-a.toml` and `crack-b.toml`) share every other section.
 
 use crate::model::{DupletSet, VoxelMask};
 use crate::params::*;
@@ -124,6 +133,7 @@ struct File {
     ground: Option<GroundSection>,
     #[serde(default)]
     clamp: Vec<ClampSection>,
+    initial: Option<InitialSection>,
     #[serde(default)]
     impact: Vec<ImpactSection>,
 }
@@ -314,9 +324,22 @@ struct ClampSection {
 struct ImpactSection {
     centre: [f64; 3],
     radius: Option<f64>,
+    #[serde(default)]
     velocity: [f64; 3],
     #[serde(default)]
+    spin: [f64; 3],
+    #[serde(default)]
     smooth: bool,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InitialSection {
+    #[serde(default)]
+    velocity: [f64; 3],
+    #[serde(default)]
+    spin: [f64; 3],
+    centre: Option<[f64; 3]>,
 }
 
 /// A loaded scenario: the parameters, its default run length and the digest of its bytes.
@@ -331,6 +354,8 @@ pub struct Scenario {
     /// BLAKE3 digest of the file's bytes.
     pub digest: [u8; 32],
     text: String,
+    /// Whether the file has an `[initial]` section (the first initial velocity field).
+    has_initial: bool,
 }
 
 /// Line and column (1-based, column in characters) of byte `offset` in `text`.
@@ -543,14 +568,23 @@ impl Scenario {
                 })
                 .collect(),
             initial_velocities: parsed
-                .impact
+                .initial
                 .iter()
                 .map(|i| InitialVelocity {
+                    // Default: the turn is about the centre of the model's bounding box.
+                    centre: i.centre.unwrap_or_else(|| {
+                        [0, 1, 2].map(|a| m.origin[a] + 0.5 * e * f64::from(m.size[a]))
+                    }),
+                    spin: i.spin,
+                    ..InitialVelocity::uniform(i.velocity)
+                })
+                .chain(parsed.impact.iter().map(|i| InitialVelocity {
                     centre: i.centre,
                     radius: i.radius.unwrap_or(f64::INFINITY),
                     velocity: i.velocity,
+                    spin: i.spin,
                     smooth: i.smooth,
-                })
+                }))
                 .collect(),
             time_step: sim.time_step,
             steps_per_frame: sim.steps_per_frame,
@@ -570,6 +604,7 @@ impl Scenario {
             duration: sim.duration,
             digest: *blake3::hash(text.as_bytes()).as_bytes(),
             text: text.to_owned(),
+            has_initial: parsed.initial.is_some(),
         };
         // Validate the parameters once here, so errors carry a line (the world is rebuilt by `build`).
         scenario.validate()?;
@@ -592,8 +627,37 @@ impl Scenario {
         World::new(&self.parameters).map_err(|e| self.error(e))
     }
 
+    /// The file's name for the engine's parameter `what`: the engine's initial velocity fields are
+    /// the file's `[initial]` (first, when there is one) and then its `[[impact]]`s.
+    fn section_of(&self, what: &str) -> String {
+        let Some((index, field)) = what
+            .strip_prefix("impact[")
+            .and_then(|r| r.split_once(']'))
+            .and_then(|(i, f)| Some((i.parse::<usize>().ok()?, f)))
+        else {
+            return what.to_owned();
+        };
+        match (self.has_initial, index) {
+            (true, 0) => format!("initial{field}"),
+            (true, i) => format!("impact[{}]{field}", i - 1),
+            (false, _) => what.to_owned(),
+        }
+    }
+
     /// Maps an engine error to the scenario's file and line.
     pub fn error(&self, e: BuildError) -> ScenarioError {
+        let e = match e {
+            BuildError::Invalid {
+                what,
+                expected,
+                found,
+            } => BuildError::Invalid {
+                what: self.section_of(&what),
+                expected,
+                found,
+            },
+            other => other,
+        };
         let path = match &e {
             BuildError::Invalid { what, .. } => what.clone(),
             BuildError::Empty | BuildError::TooLarge { .. } => "model.size".to_owned(),
@@ -617,7 +681,7 @@ impl Scenario {
 
 /// Memory of the physics node per cell of the model's bounding box, bytes, with a margin: the
 /// 70×70×10 block (49,000 cells) peaks at 109 MB of resident memory, about 2.1 kB a cell over the
-/// process's own 7 MB (`/usr/bin/time -f %M physics-node --scenario scenarios/crack-a.toml
+/// process's own 7 MB (`/usr/bin/time -f %M physics-node --scenario scenarios/line-load.toml
 /// --steps 50`); the small models cost more per cell (the tear: 3 kB).
 pub const BYTES_PER_CELL: u64 = 3_000;
 

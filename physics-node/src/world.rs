@@ -3,7 +3,7 @@
 use crate::kernel::forces::{self, Forces, Part};
 use crate::kernel::{DUP_SLOTS, EMPTY, GUARD, Grid, Ground, LANES, Material, PLANES, Shared};
 use crate::model::{FACE_PLUS, NONE, Structure, node_components};
-use crate::params::{PhysicsParameters, dot, sub};
+use crate::params::{PhysicsParameters, dot};
 use crate::pool::Pool;
 use common::ids::{EntityId, MassId, UnionId};
 use common::lattice::{CORNER_OFFSETS, CORNERS};
@@ -13,7 +13,7 @@ use std::sync::Mutex;
 
 /// Parts of the step per thread when it runs on several (see [`World::set_threads`]). Each part
 /// computes the entity slab before its first node slab again, so more parts cost a little more
-/// work (crack-a: 3 slabs of 70 with 4 parts) and balance better when a core is taken.
+/// work (the 70 × 70 × 10 block: 3 slabs of 70 with 4 parts) and balance better when a core is taken.
 pub const PARTS_PER_THREAD: usize = 2;
 
 /// Why a [`World`] cannot be built from some parameters.
@@ -357,6 +357,7 @@ impl World {
         for (i, v) in p.initial_velocities.iter().enumerate() {
             finite3(&format!("impact[{i}].centre"), v.centre)?;
             finite3(&format!("impact[{i}].velocity"), v.velocity)?;
+            finite3(&format!("impact[{i}].spin"), v.spin)?;
             if v.radius.is_nan() || v.radius <= 0.0 {
                 return Err(invalid(
                     &format!("impact[{i}].radius"),
@@ -585,15 +586,8 @@ impl World {
             let r = w.node_rest[n];
             let mut vel = [0.0; 3];
             for iv in &p.initial_velocities {
-                let d = sub(r, iv.centre);
-                let dist = dot(d, d).sqrt();
-                if dist <= iv.radius {
-                    let scale = if iv.smooth && iv.radius.is_finite() {
-                        0.5 * (1.0 + (std::f64::consts::PI * dist / iv.radius).cos())
-                    } else {
-                        1.0
-                    };
-                    vel = iv.velocity.map(|c| c * scale);
+                if let Some(v) = iv.at(r) {
+                    vel = v;
                 }
             }
             let key = w.node_key[n] as usize;

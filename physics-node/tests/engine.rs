@@ -81,6 +81,7 @@ fn a_mass_on_an_entity_spring_oscillates_at_its_analytic_frequency() {
         radius: 1e-6,
         velocity: [0.0, 0.0, 0.01],
         smooth: false,
+        spin: [0.0; 3],
     }];
     let mut w = World::new(&p).unwrap();
     let mut z = Vec::new();
@@ -107,6 +108,7 @@ fn an_intact_union_of_8_moves_exactly_as_one_mass_of_the_summed_inertia() {
         radius: 0.001,
         velocity: [0.5, 0.25, -0.125],
         smooth: false,
+        spin: [0.0; 3],
     }];
     let mut w = World::new(&p).unwrap();
     let centre = (0..w.mass_count())
@@ -196,6 +198,7 @@ fn momentum_is_conserved_exactly_across_a_split() {
         radius: 0.015,
         velocity: [0.7, -0.3, 0.2],
         smooth: false,
+        spin: [0.0; 3],
     }];
     let mut w = World::new(&p).unwrap();
     for _ in 0..10 {
@@ -537,6 +540,7 @@ fn step_publishing_writes_every_mass_position_of_the_step() {
         radius: 0.03,
         velocity: [0.0, 0.0, 2.0],
         smooth: false,
+        spin: [0.0; 3],
     }];
     for threads in [1, 2] {
         let mut w = World::new(&p).unwrap();
@@ -566,6 +570,7 @@ fn struck_block(size: [u32; 3]) -> PhysicsParameters {
         radius: 0.04,
         velocity: [1.5, 0.0, -0.5],
         smooth: false,
+        spin: [0.0; 3],
     }];
     p
 }

@@ -103,7 +103,13 @@ fn missing_files_are_named() {
 
 #[test]
 fn shipped_scenarios_parse_and_pass_the_stability_bound_with_margin() {
-    for name in ["small.toml", "crack-a.toml", "crack-b.toml", "tear.toml"] {
+    for name in [
+        "small.toml",
+        "crack-a.toml",
+        "crack-b.toml",
+        "line-load.toml",
+        "tear.toml",
+    ] {
         let s = Scenario::load(&scenario_path(name)).unwrap();
         let report = stability(&s.parameters);
         // The per-mass bound is necessary, not sufficient, for coupled masses: the shipped
@@ -208,50 +214,138 @@ const GOLDEN_STATE: &str = "1bc342f8f41df7d0fb6c2ff016eb697c8182b38e0189a340ff7c
 const GOLDEN_POSITIONS: &str = "9ad8f271da576e0a99b658b18e9901078778eed782a3562e1fbc72ce24a6efc0";
 const GOLDEN_SPLITS: &str = "dfc41dd4f9b054c40919fa146ab9333404f77a32e361fd2ff214d76078998cb6";
 
-/// Statistics of a crack run: inactive duplets per axis, and the centroid of the inactive duplets.
-fn crack_stats(name: &str, size: [u32; 3], seconds: f64) -> (u64, [f64; 3], usize) {
+/// Inactive duplets of a run of `name` (full size, 2 threads) to `seconds`, away from the two
+/// supported edges (which let go in both): their count, the centroid of their rest positions, and
+/// how many lie in each tenth of the span along x.
+fn crack_stats(name: &str, seconds: f64) -> (u64, [f64; 3], [u64; 10]) {
     let s = Scenario::load(&scenario_path(name)).unwrap();
-    let p = s.parameters.scaled_to(size);
-    let mut w = World::new(&p).unwrap();
+    let mut w = s.build().unwrap();
+    w.set_threads(2);
     let steps = (seconds / w.time_step()).round() as usize;
     for _ in 0..steps {
         w.step();
     }
-    let mut c = [0.0; 3];
-    let mut n = 0u64;
-    let width = f64::from(size[0]) * p.edge_length;
+    let span = f64::from(s.parameters.mask.size()[0]) * s.parameters.edge_length;
+    let (mut c, mut n, mut bands) = ([0.0; 3], 0u64, [0u64; 10]);
     for d in (0..w.duplet_count()).filter(|&d| !w.duplet_active(d)) {
         let p = w.duplet_position(d);
-        // Away from the two supported edges (which crack in both): where the load cracked it.
-        if p[0] < 0.03 || p[0] > width - 0.03 {
+        if p[0] < 0.05 || p[0] > span - 0.05 {
             continue;
         }
         for a in 0..3 {
             c[a] += p[a];
         }
         n += 1;
+        bands[((p[0] / span * 10.0) as usize).min(9)] += 1;
     }
-    let frags = {
-        let mut f = w.fragments();
-        f.sort_unstable();
-        f.dedup();
-        f.len()
-    };
-    (n, c.map(|v| v / n.max(1) as f64), frags)
+    (n, c.map(|v| v / n.max(1) as f64), bands)
+}
+
+/// The sections of a scenario file other than its initial state (`[initial]`, `[[impact]]`).
+fn all_but_the_initial_state(name: &str) -> (toml::Table, toml::Table) {
+    let text = std::fs::read_to_string(scenario_path(name)).unwrap();
+    let mut table: toml::Table = text.parse().unwrap();
+    let mut initial = toml::Table::new();
+    for key in ["initial", "impact"] {
+        if let Some(v) = table.remove(key) {
+            initial.insert(key.into(), v);
+        }
+    }
+    (table, initial)
 }
 
 #[test]
-fn crack_a_and_crack_b_crack_differently() {
-    let (na, ca, fa) = crack_stats("crack-a.toml", [24, 24, 4], 0.4);
-    let (nb, cb, fb) = crack_stats("crack-b.toml", [24, 24, 4], 0.4);
-    eprintln!("crack-a: {na} inactive, centroid {ca:?}, {fa} fragments");
-    eprintln!("crack-b: {nb} inactive, centroid {cb:?}, {fb} fragments");
-    assert!(na > 50 && nb > 50, "both crack: {na} {nb}");
-    let shift = ((ca[0] - cb[0]).powi(2) + (ca[1] - cb[1]).powi(2)).sqrt();
-    assert!(
-        shift > 0.025,
-        "cracks at different places: centroids {ca:?} vs {cb:?}, counts {na} vs {nb}, fragments {fa} vs {fb}"
+fn crack_a_and_crack_b_differ_only_in_their_initial_state() {
+    // The paper's Fig. 6: "the same exact physical, topological and geometrical models"; only the
+    // initial state differs.
+    let (a, initial_a) = all_but_the_initial_state("crack-a.toml");
+    let (b, initial_b) = all_but_the_initial_state("crack-b.toml");
+    assert_eq!(
+        a, b,
+        "crack-a and crack-b differ beyond their initial state"
     );
+    for key in ["model", "material", "thresholds", "simulation", "clamp"] {
+        assert!(a.contains_key(key), "both have [{key}]");
+    }
+    assert!(
+        !initial_a.is_empty() && !initial_b.is_empty(),
+        "both set an initial state"
+    );
+    assert_ne!(initial_a, initial_b, "their initial states differ");
+    // No load: nothing in the model moves the clamps.
+    for c in a["clamp"].as_array().unwrap() {
+        assert!(
+            c.get("velocity").is_none(),
+            "a fixed support, not a load: {c}"
+        );
+    }
+}
+
+#[test]
+fn crack_a_and_crack_b_crack_at_different_places() {
+    // 0.6 s: both have started cracking (about 0.5 s in), at their own places.
+    let (na, ca, ba) = crack_stats("crack-a.toml", 0.6);
+    let (nb, cb, bb) = crack_stats("crack-b.toml", 0.6);
+    eprintln!("crack-a: {na} inactive, centroid {ca:?}, along x {ba:?}");
+    eprintln!("crack-b: {nb} inactive, centroid {cb:?}, along x {bb:?}");
+    assert!(na > 100 && nb > 100, "both crack: {na} {nb}");
+    let middle = |b: &[u64; 10], n: u64| (b[4] + b[5]) as f64 / n as f64;
+    let densest = |b: &[u64; 10]| (0..10).max_by_key(|&i| b[i]).unwrap();
+    // a: the falling block cracks across the middle of the span, symmetric about it.
+    assert!(
+        (ca[0] - 0.35).abs() < 0.03,
+        "crack-a about the middle: {ca:?}"
+    );
+    assert!(
+        middle(&ba, na) > 0.6,
+        "crack-a mostly in the middle fifth: {ba:?}"
+    );
+    // b: the seesaw cracks off the middle: its densest tenth is not a middle one, and little of it
+    // lies in the middle fifth.
+    assert!(middle(&bb, nb) < 0.3, "crack-b not in the middle: {bb:?}");
+    assert!(
+        !(4..=5).contains(&densest(&bb)),
+        "crack-b densest off the middle: {bb:?}"
+    );
+}
+
+#[test]
+fn the_initial_state_is_a_rigid_motion() {
+    // [initial]: every mass starts at velocity + spin × (p − centre); [[impact]] then replaces it
+    // within its radius. No gravity, no damping and no spring force at rest, so the first step
+    // moves every mass by exactly its initial velocity · Δt (to f32).
+    let s = parse(
+        "[model]\nsize = [4, 2, 2]\n[material]\nedge_damping = 0.0\ndiagonal_damping = 0.0\n[simulation]\ngravity = [0.0, 0.0, 0.0]\n[initial]\nvelocity = [0.0, 0.0, -0.1]\nspin = [0.0, 2.0, 0.0]\n[[impact]]\ncentre = [0.04, 0.02, 0.02]\nradius = 0.001\nvelocity = [0.3, 0.0, 0.0]\n",
+    )
+    .unwrap();
+    let mut w = s.build().unwrap();
+    let dt = w.time_step();
+    w.step();
+    // The default centre is the model's: (0.02, 0.01, 0.01).
+    let centre = [0.02, 0.01, 0.01];
+    for m in 0..w.mass_count() {
+        let r = w.rest_position(m);
+        let d = [r[0] - centre[0], r[1] - centre[1], r[2] - centre[2]];
+        let mut v = [2.0 * d[2], 0.0, -0.1 - 2.0 * d[0]];
+        if r == [0.04, 0.02, 0.02] {
+            v = [0.3, 0.0, 0.0];
+        }
+        let x = w.position(m);
+        for a in 0..3 {
+            assert!(
+                (x[a] - r[a] - v[a] * dt).abs() < 1e-8,
+                "mass {m} at {r:?}, axis {a}: moved {} for {}",
+                x[a] - r[a],
+                v[a] * dt
+            );
+        }
+    }
+    let e = parse("[model]\nsize = [2, 2, 2]\n[initial]\nspin = [0.0, 1.0]\n").unwrap_err();
+    assert_eq!(e.line(), Some(4), "{e}");
+    let e = parse("[model]\nsize = [2, 2, 2]\n[initial]\nturn = [0.0, 1.0, 0.0]\n").unwrap_err();
+    assert!(e.to_string().contains("unknown field `turn`"), "{e}");
+    let e = parse("[model]\nsize = [2, 2, 2]\n[initial]\nspin = [0.0, nan, 0.0]\n").unwrap_err();
+    assert!(e.to_string().contains("spin"), "{e}");
 }
 
 #[test]
