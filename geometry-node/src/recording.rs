@@ -32,8 +32,11 @@ pub const FRAME_TOPIC: &str = "/fracture/frame";
 /// Name of the metadata record that says whether the scene is complete (a run that was stopped
 /// or failed upstream still finalizes its scene, marked `complete = false`).
 pub const SCENE_METADATA: &str = "fracture-scene";
-/// zstd level of the chunks.
-pub const ZSTD_LEVEL: u32 = 3;
+/// zstd level of the chunks: 1, as the recording's. Against level 3, on crack-a live (150 frames of
+/// the geometry view, 8 runs): the node's CPU 3.9–4.4 s instead of 5.6–6.1 s, for 85 MB of scene
+/// instead of 77 (the bench: 295 KB a frame instead of 195 for the block split in two, 4.9 MB
+/// instead of 5.3 fully split).
+pub const ZSTD_LEVEL: u32 = 1;
 /// Uncompressed chunk size target, bytes.
 pub const CHUNK_SIZE: u64 = 4 << 20;
 
