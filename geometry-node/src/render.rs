@@ -110,11 +110,22 @@ fn linear_to_srgb(c: f32) -> u8 {
     (s * 255.0 + 0.5) as u8
 }
 
-/// `steps[k]`: the smallest linear value that [`linear_to_srgb`] maps to `k` or more (found by
-/// bisection over the f32 bit patterns, which order as the non-negative values do).
-fn srgb_steps() -> &'static [f32; 256] {
-    static STEPS: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
-    STEPS.get_or_init(|| {
+/// Buckets of [`SrgbTable::guess`] over [0, 1].
+const SRGB_BUCKETS: usize = 4096;
+
+/// What [`linear_to_srgb_fast`] reads: the curve's steps, and where to start looking for a value.
+struct SrgbTable {
+    /// `steps[k]`: the smallest linear value that [`linear_to_srgb`] maps to `k` or more (found by
+    /// bisection over the f32 bit patterns, which order as the non-negative values do).
+    steps: [f32; 256],
+    /// `guess[b]`: the byte of the lower bound of bucket `b` (`b / SRGB_BUCKETS`), where a value
+    /// in the bucket starts its walk (a few steps at most).
+    guess: [u8; SRGB_BUCKETS],
+}
+
+fn srgb_table() -> &'static SrgbTable {
+    static TABLE: std::sync::OnceLock<SrgbTable> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
         let mut steps = [0.0f32; 256];
         for (k, step) in steps.iter_mut().enumerate().skip(1) {
             let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
@@ -128,18 +139,36 @@ fn srgb_steps() -> &'static [f32; 256] {
             }
             *step = f32::from_bits(lo);
         }
-        steps
+        let guess = core::array::from_fn(|b| {
+            let low = b as f32 / SRGB_BUCKETS as f32;
+            (steps.partition_point(|&t| t <= low).max(1) - 1) as u8
+        });
+        SrgbTable { steps, guess }
     })
 }
 
 /// [`linear_to_srgb`] without a `powf` per call: the last step at or below `c` (the same byte,
-/// since the curve only rises; a test compares the two).
-fn linear_to_srgb_fast(c: f32, steps: &[f32; 256]) -> u8 {
+/// since the curve only rises; a test compares the two). It starts from the byte of `c`'s bucket
+/// and walks to that step, so the result does not depend on the guess being right.
+fn linear_to_srgb_fast(c: f32, table: &SrgbTable) -> u8 {
+    let steps = &table.steps;
     // Zero, negative and NaN give 0, as the curve's clamp does.
     if c.is_nan() || c <= 0.0 {
         return 0;
     }
-    (steps.partition_point(|&t| t <= c) - 1) as u8
+    if c >= steps[255] {
+        return 255;
+    }
+    let bucket = ((c * SRGB_BUCKETS as f32) as usize).min(SRGB_BUCKETS - 1);
+    let mut k = usize::from(table.guess[bucket]);
+    // steps[0] = 0 < c and steps[255] > c bound both walks.
+    while steps[k + 1] <= c {
+        k += 1;
+    }
+    while steps[k] > c {
+        k -= 1;
+    }
+    k as u8
 }
 
 /// Camera looking at a mesh's bounding box.
@@ -260,7 +289,7 @@ impl Renderer {
             self.draw(mesh, &cam, w, h);
         }
         // Box-filter the samples down to pixels, in linear light.
-        let steps = srgb_steps();
+        let srgb = srgb_table();
         let mut rgb = Vec::with_capacity((o.width * o.height * 3) as usize);
         let inv = 1.0 / (ss * ss) as f32;
         let ss = ss as usize;
@@ -276,7 +305,7 @@ impl Renderer {
                         }
                     }
                 }
-                rgb.extend(acc.map(|c| linear_to_srgb_fast(c * inv, steps)));
+                rgb.extend(acc.map(|c| linear_to_srgb_fast(c * inv, srgb)));
             }
         }
         Image {
@@ -483,7 +512,8 @@ mod tests {
 
     #[test]
     fn the_srgb_steps_give_the_bytes_of_the_curve() {
-        let steps = srgb_steps();
+        let table = srgb_table();
+        let steps = &table.steps;
         let mut c = 0.0f32;
         // Every value near every step, and a dense sweep of [0, 1].
         for &t in steps.iter() {
@@ -492,15 +522,15 @@ mod tests {
                 f32::from_bits(t.to_bits().saturating_sub(1)),
                 f32::from_bits(t.to_bits() + 1),
             ] {
-                assert_eq!(linear_to_srgb_fast(x, steps), linear_to_srgb(x), "{x}");
+                assert_eq!(linear_to_srgb_fast(x, table), linear_to_srgb(x), "{x}");
             }
         }
         while c <= 1.0 {
-            assert_eq!(linear_to_srgb_fast(c, steps), linear_to_srgb(c), "{c}");
+            assert_eq!(linear_to_srgb_fast(c, table), linear_to_srgb(c), "{c}");
             c += 1.0 / 3_000_017.0;
         }
         for x in [-1.0, 2.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
-            assert_eq!(linear_to_srgb_fast(x, steps), linear_to_srgb(x), "{x}");
+            assert_eq!(linear_to_srgb_fast(x, table), linear_to_srgb(x), "{x}");
         }
     }
 
