@@ -6,7 +6,8 @@
 //! square tiles (how many crack faces each tile's column of the block holds). It reads only the
 //! faces unsewn since its last update ([`Topology::unsewn_pairs`]), so following a run costs
 //! O(new faces) a frame. The topology node's summary gives the map at the end, and the figures of
-//! every frame it published (`timeline`): what the paper's Fig. 6 shows in pictures, in numbers.
+//! the frames it published (`timeline`, every frame up to [`Timeline::MAX`], then at a coarser
+//! grain): what the paper's Fig. 6 shows in pictures, in numbers.
 
 use crate::topology::Topology;
 use common::lattice::CORNERS;
@@ -48,6 +49,50 @@ pub struct FrameFigures {
     pub crack_faces: usize,
     /// Extent of the crack faces at rest, metres (`None` before the first).
     pub extent: Option<[[f64; 2]; 3]>,
+}
+
+/// The figures of the frames of a run, bounded: the frames offered at multiples of a stride (1 at
+/// first), and the newest one. When more than [`Timeline::MAX`] are kept, the stride doubles and
+/// the kept frames off it go, so a long run's timeline spans the whole run at a coarser grain.
+#[derive(Debug, Clone, Default)]
+pub struct Timeline {
+    /// (index of the frame among those offered, its figures), on the stride.
+    kept: Vec<(u64, FrameFigures)>,
+    /// The newest frame, when it is off the stride.
+    newest: Option<FrameFigures>,
+    /// Frames offered so far.
+    offered: u64,
+    /// 0 before the first frame; then a power of two.
+    stride: u64,
+}
+
+impl Timeline {
+    /// Most frames kept on the stride.
+    pub const MAX: usize = 4096;
+
+    /// Offers one frame's figures.
+    pub fn push(&mut self, figures: FrameFigures) {
+        let i = self.offered;
+        self.offered += 1;
+        self.stride = self.stride.max(1);
+        self.newest = Some(figures);
+        if i.is_multiple_of(self.stride) {
+            self.kept.push((i, figures));
+            if self.kept.len() > Self::MAX {
+                self.stride *= 2;
+                let stride = self.stride;
+                self.kept.retain(|(j, _)| j.is_multiple_of(stride));
+            }
+        }
+        if self.kept.last().is_some_and(|&(j, _)| j == i) {
+            self.newest = None;
+        }
+    }
+
+    /// The frames kept, oldest first (at most [`Timeline::MAX`] + 1; the newest is the last).
+    pub fn entries(&self) -> impl Iterator<Item = &FrameFigures> {
+        self.kept.iter().map(|(_, f)| f).chain(self.newest.as_ref())
+    }
 }
 
 impl CrackMap {
@@ -187,6 +232,34 @@ fn extent_json(e: Option<[[f64; 2]; 3]>) -> serde_json::Value {
 mod tests {
     use super::*;
     use crate::fixtures;
+
+    #[test]
+    fn the_timeline_stays_bounded_and_keeps_the_newest_frame() {
+        let frame = |step| FrameFigures {
+            step,
+            fragments: 1,
+            crack_faces: 0,
+            extent: None,
+        };
+        let mut t = Timeline::default();
+        for s in 0..10 {
+            t.push(frame(s));
+        }
+        let steps = |t: &Timeline| t.entries().map(|f| f.step).collect::<Vec<_>>();
+        assert_eq!(steps(&t), (0..10).collect::<Vec<_>>());
+        let n = 3 * Timeline::MAX as u64 + 5;
+        for s in 10..n {
+            t.push(frame(s));
+        }
+        let kept = steps(&t);
+        assert!(kept.len() <= Timeline::MAX + 1, "{}", kept.len());
+        assert!(kept.len() > Timeline::MAX / 2, "{}", kept.len());
+        assert_eq!(kept.first(), Some(&0));
+        assert_eq!(kept.last(), Some(&(n - 1)), "the newest frame is kept");
+        // Evenly spaced but for the newest.
+        let stride = kept[1] - kept[0];
+        assert!(kept.windows(2).rev().skip(1).all(|w| w[1] - w[0] == stride));
+    }
 
     #[test]
     fn a_cut_across_x_is_placed_where_it_is() {

@@ -25,7 +25,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use topology_node::Topology;
-use topology_node::cracks::{CrackMap, FrameFigures};
+use topology_node::cracks::{CrackMap, Timeline};
 use topology_node::topology::ApplyError;
 use tracing::{debug, info, warn};
 
@@ -79,8 +79,8 @@ pub struct Summary {
     pub events_dropped: u64,
     /// Where the crack faces are (updated at every frame published).
     pub cracks: CrackMap,
-    /// The figures of every frame published, in order.
-    pub timeline: Vec<FrameFigures>,
+    /// The figures of the frames published, in order (bounded: see [`Timeline`]).
+    pub timeline: Timeline,
 }
 
 impl Summary {
@@ -106,7 +106,7 @@ impl Summary {
             "max_publish_micros": self.max_publish_micros,
             "events_dropped": self.events_dropped,
             "cracks": self.cracks.to_json(),
-            "timeline": self.timeline.iter().map(|f| self.cracks.figures_json(f)).collect::<Vec<_>>(),
+            "timeline": self.timeline.entries().map(|f| self.cracks.figures_json(f)).collect::<Vec<_>>(),
             "cpu_seconds": cpu,
             "cpu_ms_per_frame": cpu.map(|c| c * 1e3 / self.frames.max(1) as f64),
         })
