@@ -10,7 +10,7 @@
 //! grain): what the paper's Fig. 6 shows in pictures, in numbers.
 
 use crate::topology::Topology;
-use common::lattice::CORNERS;
+use common::lattice::{CORNERS, FACES};
 use common::payload::{ModelHeader, ModelMass};
 
 /// Tiles along the longer side of the map (fewer for a model narrower than that many cells).
@@ -144,8 +144,9 @@ impl CrackMap {
     pub fn update(&mut self, topo: &Topology) {
         let pairs = topo.unsewn_pairs();
         for &[a, b] in pairs.get(self.seen..).unwrap_or_default() {
-            let (Some(ca), Some(cb)) = (self.centre.get(a as usize), self.centre.get(b as usize))
-            else {
+            // Each side is 6·entity + face.
+            let (a, b) = (a as usize / FACES, b as usize / FACES);
+            let (Some(ca), Some(cb)) = (self.centre.get(a), self.centre.get(b)) else {
                 continue;
             };
             let p: [f64; 3] = [0, 1, 2].map(|k| 0.5 * (ca[k] + cb[k]));

@@ -258,13 +258,15 @@ pub struct Topology {
     next_sequence: u64,
     last_step: u64,
     faces_unsewn: u64,
-    /// The two entities of every face unsewn, in the order unsewn (what [`crate::cracks`] maps).
+    /// Every face unsewn, in the order unsewn: its two sides (`6·e + f` each). The vertex refresh
+    /// reads the entries since its last run, and [`crate::cracks`] places them all.
     unsewn: Vec<[u32; 2]>,
     /// Topological vertex of every volume corner (`8·e + c`) on an α3-free face, valid unless
     /// dirty.
     vertex: Vec<VertexId>,
-    /// Faces (`6·e + f`) unsewn since the last vertex refresh; their corners' orbits changed.
-    dirty_faces: Vec<u32>,
+    /// Entries of `unsewn` the vertices reflect: the faces after them are dirty, their corners'
+    /// orbits changed.
+    refreshed: usize,
     all_dirty: bool,
     /// Per entity, its fragment (valid unless `fragments_dirty`).
     fragment: Vec<u32>,
@@ -395,7 +397,7 @@ impl Topology {
             faces_unsewn: 0,
             unsewn: Vec::new(),
             vertex: vec![VertexId(0); n],
-            dirty_faces: Vec::with_capacity(dirty_capacity(n)),
+            refreshed: 0,
             all_dirty: true,
             fragment: vec![0; entity_count],
             fragment_count: 0,
@@ -495,8 +497,8 @@ impl Topology {
         self.faces_unsewn
     }
 
-    /// The two entities of every face unsewn so far, in the order unsewn (one entry per face, so
-    /// its length is [`Topology::faces_unsewn`]).
+    /// Every face unsewn so far, in the order unsewn: its two sides, each `6·e + f` (entity `e`,
+    /// face `f`). One entry per face, so its length is [`Topology::faces_unsewn`].
     pub fn unsewn_pairs(&self) -> &[[u32; 2]] {
         &self.unsewn
     }
@@ -527,7 +529,6 @@ impl Topology {
             + self.free_faces.capacity()
             + self.original.capacity()
             + self.vertex.capacity() * 4
-            + self.dirty_faces.capacity() * 4
             + self.fragment.capacity() * 4
             + self.unsewn.capacity() * 8
     }
@@ -561,17 +562,9 @@ impl Topology {
         self.free_faces[b] |= 1 << g;
         self.boundary_count += 2;
         self.faces_unsewn += 1;
-        self.unsewn.push([e as u32, b as u32]);
+        self.unsewn
+            .push([(e * FACES + face) as u32, (b * FACES + g) as u32]);
         self.fragments_dirty = true;
-        if !self.all_dirty {
-            if self.dirty_faces.len() + 2 > self.dirty_faces.capacity() {
-                self.all_dirty = true;
-                self.dirty_faces.clear();
-            } else {
-                self.dirty_faces.push((e * FACES + face) as u32);
-                self.dirty_faces.push((b * FACES + g) as u32);
-            }
-        }
         true
     }
 
@@ -723,7 +716,6 @@ impl Topology {
         self.next_sequence = split_events;
         self.last_step = step;
         self.all_dirty = true;
-        self.dirty_faces.clear();
         self.fragments_dirty = true;
         Ok(self.faces_unsewn - before)
     }
@@ -795,6 +787,10 @@ impl Topology {
     /// unsewn since the last refresh), or O(boundary faces) after a resync or a long drain.
     pub fn refresh_vertices(&mut self) {
         const NONE: VertexId = VertexId(u32::MAX);
+        // Beyond this many dirty faces, recomputing every free corner costs less.
+        if (self.unsewn.len() - self.refreshed) * 2 > dirty_capacity(self.vertex.len()) {
+            self.all_dirty = true;
+        }
         if self.all_dirty {
             // Only the corners of α3-free faces are published: compute those (and their orbits).
             self.vertex.fill(NONE);
@@ -812,27 +808,26 @@ impl Topology {
                 }
             }
             self.all_dirty = false;
-            self.dirty_faces.clear();
         } else {
             // Every corner whose orbit changed is in the new orbit of a corner of a dirty face:
             // clear those corners, then recompute each orbit once.
-            let dirty = core::mem::take(&mut self.dirty_faces);
+            let unsewn = core::mem::take(&mut self.unsewn);
             let corners = |i: &u32| {
                 let (e, f) = (*i as usize / FACES, *i as usize % FACES);
                 FACE_CORNERS[f].map(move |c| e * CORNERS + c as usize)
             };
-            for vc in dirty.iter().flat_map(corners) {
+            let dirty = || unsewn[self.refreshed..].iter().flatten().flat_map(corners);
+            for vc in dirty() {
                 self.vertex[vc] = NONE;
             }
-            for vc in dirty.iter().flat_map(corners) {
+            for vc in dirty() {
                 if self.vertex[vc] == NONE {
                     self.refresh_vertex_of(vc);
                 }
             }
-            let mut dirty = dirty;
-            dirty.clear();
-            self.dirty_faces = dirty;
+            self.unsewn = unsewn;
         }
+        self.refreshed = self.unsewn.len();
     }
 
     /// Recomputes the fragments: connected components of volumes through sewn faces, by union-find
