@@ -45,3 +45,9 @@ pub mod telemetry;
 pub use ids::{EntityId, FragmentId, MassId, UnionId, VertexId};
 pub use payload::CONTRACT_VERSION;
 pub use run::RunId;
+
+/// The first schema and channel id of a frame consumer's MCAP file (the geometry node's scene).
+/// A recording numbers its own from 0 and 1, so the launcher can join the two files record by
+/// record, without decoding a message (`launch::splice`). A file numbered otherwise is still
+/// joined, by re-encoding its messages.
+pub const SCENE_MCAP_ID_BASE: u16 = 256;

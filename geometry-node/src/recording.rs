@@ -18,6 +18,7 @@
 //! library string: identical runs give identical bytes.
 
 use crate::mesh::{FaceClass, Mesh};
+use common::SCENE_MCAP_ID_BASE;
 use common::ids::FragmentId;
 pub use common::protocol::Pace;
 use foxglove::Encode as _;
@@ -150,11 +151,30 @@ impl<W: Write + Seek> SceneRecorder<W> {
             .library(library)
             .create(w)?;
         let schema = scene_schema()?;
-        let scene_schema = writer.add_schema(&schema.name, &schema.encoding, &schema.data)?;
-        let scene = writer.add_channel(scene_schema, SCENE_TOPIC, "protobuf", &BTreeMap::new())?;
-        let frame_schema =
-            writer.add_schema(FRAME_SCHEMA_NAME, "jsonschema", FRAME_SCHEMA.as_bytes())?;
-        let frame = writer.add_channel(frame_schema, FRAME_TOPIC, "json", &BTreeMap::new())?;
+        // Ids apart from a recording's, so `launch` joins this file to run.mcap as it is.
+        let (first, second) = (SCENE_MCAP_ID_BASE, SCENE_MCAP_ID_BASE + 1);
+        let scene_schema =
+            writer.add_schema_with_id(first, &schema.name, &schema.encoding, &schema.data)?;
+        let scene = writer.add_channel_with_id(
+            first,
+            scene_schema,
+            SCENE_TOPIC,
+            "protobuf",
+            &BTreeMap::new(),
+        )?;
+        let frame_schema = writer.add_schema_with_id(
+            second,
+            FRAME_SCHEMA_NAME,
+            "jsonschema",
+            FRAME_SCHEMA.as_bytes(),
+        )?;
+        let frame = writer.add_channel_with_id(
+            second,
+            frame_schema,
+            FRAME_TOPIC,
+            "json",
+            &BTreeMap::new(),
+        )?;
         Ok(Self {
             writer,
             scene,

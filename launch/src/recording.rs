@@ -29,8 +29,9 @@
 //! its last evolution sample, is the file's last message.
 //!
 //! Other channels (*foreign* ones) may follow: [`add_scene`] copies the geometry node's Foxglove
-//! scene (`/fracture/scene`, `foxglove.SceneUpdate`) into a finished recording. Readers list and count
-//! them, and replay ignores them.
+//! scene (`/fracture/scene`, `foxglove.SceneUpdate`, and `/fracture/frame`) into a finished
+//! recording, after the recording's own messages. Readers list and count them, and replay ignores
+//! them.
 //!
 //! # Manifest
 //!
@@ -52,8 +53,10 @@
 //! 10 MB for a 30 × 30 × 10 box, 80 MB for the 70 × 70 × 10 block). A replay keeps the decoded samples
 //! in memory when they fit [`PRELOAD_BUDGET`], so it publishes each with a single copy.
 //!
-//! The scene (`foxglove.SceneUpdate`) is not in the recording: the geometry node writes it to its
-//! own MCAP (`geometry-node --mcap`), and a replay regenerates it bit for bit.
+//! The recorder itself does not write the scene: the geometry node writes it to its own MCAP
+//! (`geometry-node --mcap`, ids from [`common::SCENE_MCAP_ID_BASE`]), the launcher joins it to the
+//! recording when the run ends well ([`add_scene`], record by record: [`crate::splice`]), and a
+//! replay regenerates it bit for bit.
 
 use common::payload::{
     CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader, ModelMass,
@@ -596,7 +599,7 @@ pub struct RecordingError {
 }
 
 impl RecordingError {
-    fn new(path: &Path, problem: impl Into<String>) -> Self {
+    pub(crate) fn new(path: &Path, problem: impl Into<String>) -> Self {
         Self {
             path: path.display().to_string(),
             problem: problem.into(),
@@ -608,7 +611,7 @@ impl RecordingError {
 /// Dropped unfinished, it removes the temporary file.
 pub struct RecordingWriter {
     path: PathBuf,
-    tmp: PathBuf,
+    tmp: Temporary,
     writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
     /// Channel ids ([`Kind::Unions`]: 0 until the first snapshot declares it).
     channels: [u16; KINDS],
@@ -629,20 +632,9 @@ impl core::fmt::Debug for RecordingWriter {
 impl RecordingWriter {
     /// Starts a recording that will be `path` once finished.
     pub fn create(path: &Path) -> Result<Self, RecordingError> {
-        let dir = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(dir).map_err(|e| {
-            RecordingError::new(path, format!("cannot create {}: {e}", dir.display()))
-        })?;
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "run.mcap".to_owned());
-        let tmp = dir.join(format!(".{name}.{}.partial", std::process::id()));
-        let file = std::fs::File::create(&tmp).map_err(|e| {
-            RecordingError::new(path, format!("cannot create {}: {e}", tmp.display()))
+        let tmp = Temporary::beside(path, "partial")?;
+        let file = std::fs::File::create(tmp.path()).map_err(|e| {
+            RecordingError::new(path, format!("cannot create {}: {e}", tmp.path().display()))
         })?;
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
@@ -873,22 +865,69 @@ impl RecordingWriter {
             .map_err(|e| self.err("cannot stat", e))?
             .len();
         drop(file);
-        std::fs::rename(&self.tmp, &self.path).map_err(|e| {
-            self.err(
-                &format!("cannot rename {} into place", self.tmp.display()),
-                e,
-            )
-        })?;
+        self.tmp.place(&self.path)?;
         Ok(size)
     }
 }
 
 impl Drop for RecordingWriter {
     fn drop(&mut self) {
-        if self.writer.is_some() || self.tmp.exists() {
-            // Unfinished: never leave a file that could pass for a recording.
-            drop(self.writer.take());
-            let _ = std::fs::remove_file(&self.tmp);
+        // Unfinished: never leave a file that could pass for a recording (the temporary file
+        // goes once the writer has closed it).
+        drop(self.writer.take());
+    }
+}
+
+/// A file being written beside its final path under a temporary name, `.{name}.{pid}.{what}`,
+/// and removed when dropped unless [`Temporary::place`] renamed it into place.
+#[derive(Debug)]
+pub(crate) struct Temporary {
+    path: PathBuf,
+    placed: bool,
+}
+
+impl Temporary {
+    /// The temporary name for `path` (its folder created if need be).
+    pub(crate) fn beside(path: &Path, what: &str) -> Result<Self, RecordingError> {
+        let dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        std::fs::create_dir_all(dir).map_err(|e| {
+            RecordingError::new(path, format!("cannot create {}: {e}", dir.display()))
+        })?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "run.mcap".to_owned());
+        Ok(Self {
+            path: dir.join(format!(".{name}.{}.{what}", std::process::id())),
+            placed: false,
+        })
+    }
+
+    /// The temporary file's path.
+    pub(crate) fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Renames the (finished) file to `to`.
+    pub(crate) fn place(&mut self, to: &Path) -> Result<(), RecordingError> {
+        std::fs::rename(&self.path, to).map_err(|e| {
+            RecordingError::new(
+                to,
+                format!("cannot rename {} into place: {e}", self.path.display()),
+            )
+        })?;
+        self.placed = true;
+        Ok(())
+    }
+}
+
+impl Drop for Temporary {
+    fn drop(&mut self) {
+        if !self.placed {
+            let _ = std::fs::remove_file(&self.path);
         }
     }
 }
@@ -1003,7 +1042,7 @@ impl RawItem<'_> {
     }
 }
 
-const MAGIC: &[u8] = &[0x89, b'M', b'C', b'A', b'P', 0x30, b'\r', b'\n'];
+pub(crate) const MAGIC: &[u8] = &[0x89, b'M', b'C', b'A', b'P', 0x30, b'\r', b'\n'];
 /// Footer record: opcode, length, summary start, summary offset start, summary CRC.
 const FOOTER_RECORD: usize = 1 + 8 + 8 + 8 + 4;
 /// Data end record: opcode, length, data section CRC.
@@ -1038,65 +1077,8 @@ impl Recording {
             .metadata()
             .map_err(|e| bad(format!("cannot read the file: {e}")))?
             .len();
-        let at = |file: &mut std::fs::File, offset: u64, n: u64| {
-            read_at(file, offset, n).map_err(|e| bad(format!("cannot read the file: {e}")))
-        };
-        let head = at(&mut file, 0, len.min(MAGIC.len() as u64))?;
-        if !head.starts_with(MAGIC) {
-            return Err(bad(if head.len() < MAGIC.len() {
-                format!("truncated: {len} bytes, not even the MCAP magic")
-            } else {
-                "not an MCAP file (no MCAP magic at the start)".to_owned()
-            }));
-        }
-        let tail_len = (MAGIC.len() + FOOTER_RECORD) as u64;
-        let tail_at = len.saturating_sub(tail_len);
-        let tail = if len >= (2 * MAGIC.len() + FOOTER_RECORD) as u64 {
-            at(&mut file, tail_at, tail_len)?
-        } else {
-            Vec::new()
-        };
-        if tail.is_empty() || !tail.ends_with(MAGIC) || tail[0] != OP_FOOTER {
-            return Err(bad(format!(
-                "truncated: {len} bytes and no MCAP footer and end magic at the end (the file was cut \
-                 short or its writer never finished)"
-            )));
-        }
-        let footer = &tail[9..tail.len() - MAGIC.len()];
-        let summary_start = u64_at(footer, 0);
-        let summary_crc = u32_at(footer, 16);
-        if summary_start < (MAGIC.len() + DATA_END_RECORD) as u64 || summary_start > tail_at {
-            return Err(bad(format!(
-                "corrupt: the footer's summary offset {summary_start} is outside the file (expected a recording with a summary section)"
-            )));
-        }
-        let data_end = summary_start - DATA_END_RECORD as u64;
-        let data_end_record = at(&mut file, data_end, DATA_END_RECORD as u64)?;
-        if data_end_record[0] != OP_DATA_END {
-            return Err(bad(format!(
-                "corrupt: no data-end record before the summary at byte {summary_start}"
-            )));
-        }
-        let data_crc = u32_at(&data_end_record, 9);
-        if data_crc != 0 {
-            let found = crc_of(&mut file, data_end)
-                .map_err(|e| bad(format!("cannot read the file: {e}")))?;
-            if found != data_crc {
-                return Err(bad(format!(
-                    "corrupt: data section CRC is {found:08x}, the file says {data_crc:08x} (damaged bytes in the first {data_end})"
-                )));
-            }
-        }
-        // The summary section and the footer: a few records per chunk, small beside the data.
-        let summary_bytes = at(&mut file, summary_start, len - summary_start)?;
-        if summary_crc != 0 {
-            let found = crc32fast::hash(&summary_bytes[..summary_bytes.len() - MAGIC.len() - 4]);
-            if found != summary_crc {
-                return Err(bad(format!(
-                    "corrupt: summary section CRC is {found:08x}, the file says {summary_crc:08x}"
-                )));
-            }
-        }
+        let sections = Sections::locate(&mut file, len, path)?;
+        sections.check_data_crc(&mut file, path)?;
         let summary = read_summary(&mut file, len)
             .map_err(|e| bad(format!("corrupt summary section: {e}")))?
             .ok_or_else(|| bad("no summary section: expected a finished recording".to_owned()))?;
@@ -1199,7 +1181,6 @@ impl Recording {
             .iter()
             .map(|c| c.uncompressed_size)
             .sum();
-        drop(summary_bytes);
         std::io::Seek::rewind(&mut file).map_err(|e| bad(format!("cannot read the file: {e}")))?;
         let messages = raw_messages(std::io::BufReader::with_capacity(1 << 20, file));
         this.check_messages(messages, uncompressed <= budget, each)?;
@@ -1589,11 +1570,18 @@ impl Recording {
     }
 }
 
-/// Re-writes the finished recording `recording` with every channel of `scene` (the geometry node's
-/// Foxglove MCAP) added, so one file holds the run and its scene. The recording's own messages and
-/// manifest are copied unchanged and the file is replaced only once the new one is complete.
-/// Returns the number of scene messages added.
+/// Adds every channel of `scene` (the geometry node's Foxglove MCAP) to the finished recording
+/// `recording`, so one file holds the run and its scene. The recording's own messages and manifest
+/// stay unchanged, and the file is replaced only once the new one is complete. Returns the number
+/// of scene messages added.
+///
+/// When the two files' schema and channel ids are apart (the geometry node's are), their records
+/// are joined as they are ([`crate::splice`]: a copy of the bytes, both files' CRCs checked).
+/// Otherwise every message is decoded, checked and encoded again.
 pub fn add_scene(recording: &Path, scene: &Path) -> Result<u64, RecordingError> {
+    if let Some(added) = crate::splice::splice(recording, scene)? {
+        return Ok(added);
+    }
     let mut writer = RecordingWriter::create(recording)?;
     // Verified in full and copied in the same pass (each chunk decompressed once), streamed, not
     // kept in memory. A check that fails drops the writer, which removes its file.
@@ -1607,7 +1595,7 @@ pub fn add_scene(recording: &Path, scene: &Path) -> Result<u64, RecordingError> 
 }
 
 /// `n` bytes of `file` from `offset`.
-fn read_at(file: &mut std::fs::File, offset: u64, n: u64) -> std::io::Result<Vec<u8>> {
+pub(crate) fn read_at(file: &mut std::fs::File, offset: u64, n: u64) -> std::io::Result<Vec<u8>> {
     use std::io::{Read as _, Seek as _};
     file.seek(std::io::SeekFrom::Start(offset))?;
     let mut out = Vec::new();
@@ -1619,6 +1607,104 @@ fn read_at(file: &mut std::fs::File, offset: u64, n: u64) -> std::io::Result<Vec
         ));
     }
     Ok(out)
+}
+
+/// Where the sections of a finished MCAP file are, read from its footer and data-end record.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Sections {
+    /// The data section's length: the offset of the data-end record.
+    pub(crate) data_end: u64,
+    /// The data section's CRC as the file states it (0: none).
+    pub(crate) data_crc: u32,
+}
+
+impl Sections {
+    /// Checks the magic at both ends, the footer, the data-end record and the summary section's
+    /// CRC (the summary is small beside the data), and says where the sections are.
+    pub(crate) fn locate(
+        file: &mut std::fs::File,
+        len: u64,
+        path: &Path,
+    ) -> Result<Self, RecordingError> {
+        let bad = |what: String| RecordingError::new(path, what);
+        let at = |file: &mut std::fs::File, offset: u64, n: u64| {
+            read_at(file, offset, n).map_err(|e| bad(format!("cannot read the file: {e}")))
+        };
+        let head = at(file, 0, len.min(MAGIC.len() as u64))?;
+        if !head.starts_with(MAGIC) {
+            return Err(bad(if head.len() < MAGIC.len() {
+                format!("truncated: {len} bytes, not even the MCAP magic")
+            } else {
+                "not an MCAP file (no MCAP magic at the start)".to_owned()
+            }));
+        }
+        let tail_len = (MAGIC.len() + FOOTER_RECORD) as u64;
+        let tail_at = len.saturating_sub(tail_len);
+        let tail = if len >= (2 * MAGIC.len() + FOOTER_RECORD) as u64 {
+            at(file, tail_at, tail_len)?
+        } else {
+            Vec::new()
+        };
+        if tail.is_empty() || !tail.ends_with(MAGIC) || tail[0] != OP_FOOTER {
+            return Err(bad(format!(
+                "truncated: {len} bytes and no MCAP footer and end magic at the end (the file was cut \
+                 short or its writer never finished)"
+            )));
+        }
+        let footer = &tail[9..tail.len() - MAGIC.len()];
+        let summary_start = u64_at(footer, 0);
+        let summary_crc = u32_at(footer, 16);
+        if summary_start < (MAGIC.len() + DATA_END_RECORD) as u64 || summary_start > tail_at {
+            return Err(bad(format!(
+                "corrupt: the footer's summary offset {summary_start} is outside the file (expected a recording with a summary section)"
+            )));
+        }
+        let data_end = summary_start - DATA_END_RECORD as u64;
+        let data_end_record = at(file, data_end, DATA_END_RECORD as u64)?;
+        if data_end_record[0] != OP_DATA_END {
+            return Err(bad(format!(
+                "corrupt: no data-end record before the summary at byte {summary_start}"
+            )));
+        }
+        if summary_crc != 0 {
+            // The summary section and the footer: a few records per chunk.
+            let summary_bytes = at(file, summary_start, len - summary_start)?;
+            let found = crc32fast::hash(&summary_bytes[..summary_bytes.len() - MAGIC.len() - 4]);
+            if found != summary_crc {
+                return Err(bad(format!(
+                    "corrupt: summary section CRC is {found:08x}, the file says {summary_crc:08x}"
+                )));
+            }
+        }
+        Ok(Self {
+            data_end,
+            data_crc: u32_at(&data_end_record, 9),
+        })
+    }
+
+    /// The error for a data section whose CRC is `found` where the file says another.
+    pub(crate) fn data_crc_error(&self, found: u32, path: &Path) -> RecordingError {
+        RecordingError::new(
+            path,
+            format!(
+                "corrupt: data section CRC is {found:08x}, the file says {:08x} (damaged bytes in the first {})",
+                self.data_crc, self.data_end
+            ),
+        )
+    }
+
+    /// Reads the whole data section and checks its CRC (when the file states one).
+    fn check_data_crc(&self, file: &mut std::fs::File, path: &Path) -> Result<(), RecordingError> {
+        if self.data_crc == 0 {
+            return Ok(());
+        }
+        let found = crc_of(file, self.data_end)
+            .map_err(|e| RecordingError::new(path, format!("cannot read the file: {e}")))?;
+        if found != self.data_crc {
+            return Err(self.data_crc_error(found, path));
+        }
+        Ok(())
+    }
 }
 
 /// The CRC-32 of the first `n` bytes of `file`, read a block at a time.
@@ -1639,7 +1725,10 @@ fn crc_of(file: &mut std::fs::File, n: u64) -> std::io::Result<u32> {
 }
 
 /// The summary section of an MCAP file of `len` bytes, read with seeks (not the whole file).
-fn read_summary(file: &mut std::fs::File, len: u64) -> mcap::McapResult<Option<mcap::Summary>> {
+pub(crate) fn read_summary(
+    file: &mut std::fs::File,
+    len: u64,
+) -> mcap::McapResult<Option<mcap::Summary>> {
     use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
     use std::io::{Read as _, Seek as _};
     let mut reader =

@@ -1,6 +1,7 @@
 //! Memory that does not grow with the recording: `launch info` and the scene merge of
-//! `launch record` ([`launch::recording::add_scene`]) stream the file, so their peak resident
-//! memory is the same for a recording ten times longer, and stays under 100 MB.
+//! `launch record` ([`launch::recording::add_scene`], record by record and re-encoded) stream the
+//! file, so their peak resident memory is the same for a recording ten times longer, and stays
+//! under 100 MB.
 //!
 //! A test binary without libtest's harness: each measurement runs in a child process (this binary
 //! again, `--helper`), which reports its own peak (`VmHWM`), so nothing else the tests do counts.
@@ -41,28 +42,39 @@ fn main() {
     let mut peaks = BTreeMap::new();
     for (name, frames) in [("short", SHORT), ("long", LONG)] {
         let recording = dir.join(format!("{name}.mcap"));
+        let copy = dir.join(format!("{name}-copy.mcap"));
         let scene = dir.join(format!("{name}-scene.mcap"));
+        let numbered = dir.join(format!("{name}-numbered.mcap"));
         write_recording(&recording, frames);
-        write_scene(&scene, frames);
+        std::fs::copy(&recording, &copy).unwrap();
+        // As the geometry writes it (ids apart: joined record by record), and numbered from 0
+        // as the recording is (joined by re-encoding every message).
+        write_scene(&scene, frames, Some(common::SCENE_MCAP_ID_BASE));
+        write_scene(&numbered, frames, None);
         let size = std::fs::metadata(&recording).unwrap().len() as f64 / 1e6;
         let info = measure(&["info", recording.to_str().unwrap()]);
-        let merge = measure(&[
+        let splice = measure(&[
             "merge",
             recording.to_str().unwrap(),
             scene.to_str().unwrap(),
         ]);
+        let reencode = measure(&["merge", copy.to_str().unwrap(), numbered.to_str().unwrap()]);
         let merged = std::fs::metadata(&recording).unwrap().len() as f64 / 1e6;
         println!(
-            "memory: {name}: {frames} frames, {size:.0} MB recording ({merged:.0} MB with its scene): info peak {info:.1} MB, merge peak {merge:.1} MB"
+            "memory: {name}: {frames} frames, {size:.0} MB recording ({merged:.0} MB with its scene): info peak {info:.1} MB, merge peak {splice:.1} MB record by record, {reencode:.1} MB re-encoded"
         );
-        peaks.insert(name, (info, merge, merged));
+        peaks.insert(name, ([info, splice, reencode], merged));
     }
     let (short, long) = (peaks["short"], peaks["long"]);
     assert!(
-        long.2 > 8.0 * short.2,
+        long.1 > 8.0 * short.1,
         "the long recording is not much longer: {long:?} {short:?}"
     );
-    for (what, s, l) in [("info", short.0, long.0), ("merge", short.1, long.1)] {
+    for (i, what) in ["info", "merge record by record", "merge re-encoded"]
+        .into_iter()
+        .enumerate()
+    {
+        let (s, l) = (short.0[i], long.0[i]);
         assert!(l < LIMIT_MB, "{what}: {l:.1} MB for the long recording");
         assert!(
             l < s + GROWTH_MB,
@@ -135,19 +147,29 @@ fn write_recording(path: &Path, frames: u64) {
     assert_eq!(written.frames, frames);
 }
 
-/// A foreign scene MCAP as the geometry writes one: `frames` messages of 0.5 MB.
-fn write_scene(path: &Path, frames: u64) {
+/// A foreign scene MCAP as the geometry writes one: `frames` messages of 0.5 MB; its schema and
+/// channel ids from `base`, or numbered by the `mcap` writer.
+fn write_scene(path: &Path, frames: u64, base: Option<u16>) {
     let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .create(file)
         .unwrap();
-    let schema = w
-        .add_schema("foxglove.SceneUpdate", "protobuf", b"synthetic")
-        .unwrap();
-    let channel = w
-        .add_channel(schema, "/fracture/scene", "protobuf", &BTreeMap::new())
-        .unwrap();
+    let (name, topic) = ("foxglove.SceneUpdate", "/fracture/scene");
+    let channel = match base {
+        Some(id) => {
+            let schema = w
+                .add_schema_with_id(id, name, "protobuf", b"synthetic")
+                .unwrap();
+            w.add_channel_with_id(id, schema, topic, "protobuf", &BTreeMap::new())
+                .unwrap()
+        }
+        None => {
+            let schema = w.add_schema(name, "protobuf", b"synthetic").unwrap();
+            w.add_channel(schema, topic, "protobuf", &BTreeMap::new())
+                .unwrap()
+        }
+    };
     let mut rng = 0x0fed_cba9_8765_4321u64;
     let mut data = vec![0u8; 1 << 19];
     for i in 0..frames {
