@@ -53,6 +53,23 @@ pub fn cpu_seconds() -> Option<f64> {
     }
 }
 
+/// CPU time the calling thread has used so far, seconds (`CLOCK_THREAD_CPUTIME_ID`, to the
+/// nanosecond); `None` where the platform does not say. Unlike a wall-clock interval it leaves out
+/// the time the thread waited for a core, so on a loaded machine it gives what a piece of work
+/// costs, not how long it was held up.
+pub fn thread_cpu_seconds() -> Option<f64> {
+    #[cfg(target_os = "linux")]
+    {
+        use nix::time::{ClockId, clock_gettime};
+        let t = clock_gettime(ClockId::CLOCK_THREAD_CPUTIME_ID).ok()?;
+        Some(t.tv_sec() as f64 + t.tv_nsec() as f64 * 1e-9)
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -68,6 +85,30 @@ mod tests {
         let after = cpu_seconds().unwrap();
         assert!(after > before, "{before} → {after}");
         assert!(after < 1e6, "{after}");
+    }
+
+    #[test]
+    fn thread_cpu_time_counts_work_not_sleep() {
+        let before = thread_cpu_seconds().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let slept = thread_cpu_seconds().unwrap() - before;
+        assert!(slept < 0.02, "{slept} s of CPU while asleep");
+        // Work until the clock says 10 ms (however loaded the machine: bounded by 10 s of wall).
+        let mut x = 1u64;
+        let t = std::time::Instant::now();
+        let start = thread_cpu_seconds().unwrap();
+        while thread_cpu_seconds().unwrap() - start < 0.01 {
+            assert!(
+                t.elapsed().as_secs() < 10,
+                "the thread's CPU clock does not advance"
+            );
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+        assert!(
+            t.elapsed().as_secs_f64() >= 0.0099,
+            "10 ms of CPU in {:?}",
+            t.elapsed()
+        );
     }
 
     #[test]

@@ -73,8 +73,17 @@ pub struct Summary {
     pub max_resync_micros: u64,
     /// Topology frames published.
     pub frames: u64,
-    /// Longest frame build and send, microseconds.
+    /// Longest frame build and send, microseconds (wall clock: on a loaded machine it includes
+    /// waits for a core).
     pub max_publish_micros: u64,
+    /// Longest frame build and send in the node's own CPU time, microseconds.
+    pub max_publish_cpu_micros: u64,
+    /// Longest update of a frame's derived state (the boundary's vertex ids from the faces unsewn
+    /// since the last frame, the fragments, the crack map) in CPU time, microseconds: what a frame
+    /// costs beyond writing its faces.
+    pub max_refresh_cpu_micros: u64,
+    /// Its sum over the frames, CPU seconds (for the mean).
+    refresh_cpu_seconds: f64,
     /// Events dropped from the pending queue while waiting for a snapshot.
     pub events_dropped: u64,
     /// Where the crack faces are (updated at every frame published).
@@ -104,6 +113,9 @@ impl Summary {
             "max_resync_micros": self.max_resync_micros,
             "frames": self.frames,
             "max_publish_micros": self.max_publish_micros,
+            "max_publish_cpu_micros": self.max_publish_cpu_micros,
+            "max_refresh_cpu_micros": self.max_refresh_cpu_micros,
+            "mean_refresh_cpu_micros": self.refresh_cpu_seconds * 1e6 / self.frames.max(1) as f64,
             "events_dropped": self.events_dropped,
             "cracks": self.cracks.to_json(),
             "timeline": self.timeline.entries().map(|f| self.cracks.figures_json(f)).collect::<Vec<_>>(),
@@ -425,8 +437,11 @@ fn publish(
     summary: &mut Summary,
 ) -> anyhow::Result<()> {
     let started = Instant::now();
+    let cpu = common::summary::thread_cpu_seconds;
+    let cpu_started = cpu();
     topo.refresh();
     summary.cracks.update(topo);
+    let cpu_refreshed = cpu();
     summary.timeline.push(summary.cracks.figures(topo));
     let header = TopologyHeader {
         contract_version: CONTRACT_VERSION,
@@ -444,6 +459,12 @@ fn publish(
     writer.notify()?;
     summary.frames += 1;
     summary.max_publish_micros = summary.max_publish_micros.max(micros(started));
+    if let (Some(a), Some(b), Some(c)) = (cpu_started, cpu_refreshed, cpu()) {
+        let us = |s: f64| (s * 1e6).round() as u64;
+        summary.max_refresh_cpu_micros = summary.max_refresh_cpu_micros.max(us(b - a));
+        summary.max_publish_cpu_micros = summary.max_publish_cpu_micros.max(us(c - a));
+        summary.refresh_cpu_seconds += b - a;
+    }
     summary.record(topo);
     debug!(
         split_events = header.split_events,
