@@ -129,11 +129,16 @@ pub struct RunSummary {
     pub splits_digest: String,
     /// Whether the run stopped early on a termination signal.
     pub interrupted: bool,
-    /// Simulated seconds per wall second (1 keeps the clock; below 1 the run is slower than
-    /// real time, whether or not it ran with `--realtime`).
+    /// Simulated seconds per wall second, from state 0 to the last state (1 keeps the clock;
+    /// below 1 the run is slower than real time, whether or not it ran with `--realtime`). With a
+    /// pace, a state that was ready before its time counts from its time: a run that was never
+    /// late gives exactly its rate (1 with `--realtime`).
     pub realtime_factor: f64,
-    /// With `--realtime`: the most the simulation fell behind the wall clock, seconds (0 when it
-    /// kept up, or without `--realtime`).
+    /// Wall seconds from state 0 to the last state, as [`RunSummary::realtime_factor`] counts
+    /// them (with a pace, from state 0 to the last state's time, or to when it was ready if late).
+    pub clock_seconds: f64,
+    /// With `--realtime`: the most a state was late, ready after the wall clock's time for it,
+    /// seconds (0 when it kept up, or without `--realtime`).
     pub max_lag_seconds: f64,
     /// CPU time of the stepping loop (every thread, user + system), seconds; 0 where unknown.
     pub cpu_seconds: f64,
@@ -160,6 +165,7 @@ impl RunSummary {
             "splits_digest": self.splits_digest,
             "interrupted": self.interrupted,
             "realtime_factor": self.realtime_factor,
+            "clock_seconds": self.clock_seconds,
             "max_lag_seconds": self.max_lag_seconds,
             "cpu_seconds": self.cpu_seconds,
             "cpu_ms_per_step": if self.steps > 0 { self.cpu_seconds * 1e3 / self.steps as f64 } else { 0.0 },
@@ -273,6 +279,13 @@ pub fn run(
     let mut interrupted = false;
     let mut final_positions = String::new();
     let (mut max_lag, mut warned_behind) = (0.0f64, false);
+    // The run's clock starts when state 0 is ready. With a pace, state `s` goes out at the clock's
+    // s·Δt / rate and never before: the step computes it ahead, then waits, so a live consumer
+    // sees at wall time t the state of simulated time t · rate (sent as soon as it is ready when
+    // it is late). `span`: from the clock's start to the last state's going out (when it was
+    // ready, or when it was due if it was ready earlier).
+    let mut origin: Option<Instant> = None;
+    let mut span: f64;
     loop {
         let stopping = stop.load(Ordering::Relaxed);
         interrupted |= stopping && s < opts.steps;
@@ -304,6 +317,31 @@ pub fn run(
             }
             if last {
                 final_positions = digest_of_positions(written);
+            }
+        }
+        let ready = Instant::now();
+        let at = (ready - *origin.get_or_insert(ready)).as_secs_f64();
+        span = at;
+        if let Some(rate) = opts.pace {
+            let due = s as f64 * dt / rate;
+            if due > at {
+                std::thread::sleep(Duration::from_secs_f64(due - at));
+                span = due;
+            } else {
+                let lag = at - due;
+                max_lag = max_lag.max(lag);
+                // Behind by more than a tenth of a second (five frames: more than start-up and
+                // scheduling jitter): say so once, with the rate it keeps.
+                if !warned_behind && lag > BEHIND_CLOCK {
+                    warned_behind = true;
+                    let factor = s as f64 * dt / at;
+                    tracing::warn!(
+                        step = s,
+                        lag_seconds = lag,
+                        realtime_factor = factor,
+                        "the physics falls behind the wall clock: it simulates {factor:.2} s per second; the summary gives the run's real-time factor"
+                    );
+                }
             }
         }
         digest.update(events);
@@ -347,28 +385,6 @@ pub fn run(
             split_sender.send(s, &[], FLAG_END_OF_RUN)?;
             break;
         }
-        if let Some(rate) = opts.pace {
-            let due = Duration::from_secs_f64((s + 1) as f64 * dt / rate);
-            let now = started.elapsed();
-            if due > now {
-                std::thread::sleep(due - now);
-            } else {
-                let lag = (now - due).as_secs_f64();
-                max_lag = max_lag.max(lag);
-                // Behind by more than a tenth of a second (five frames: more than start-up and
-                // scheduling jitter): say so once, with the rate it keeps.
-                if !warned_behind && lag > BEHIND_CLOCK {
-                    warned_behind = true;
-                    let factor = (s + 1) as f64 * dt / now.as_secs_f64();
-                    tracing::warn!(
-                        step = s,
-                        lag_seconds = lag,
-                        realtime_factor = factor,
-                        "the physics falls behind the wall clock: it simulates {factor:.2} s per second; the summary gives the run's real-time factor"
-                    );
-                }
-            }
-        }
         s += 1;
     }
     let wall_seconds = started.elapsed().as_secs_f64();
@@ -384,11 +400,12 @@ pub fn run(
         positions_digest: final_positions,
         splits_digest: digest.hex(),
         interrupted,
-        realtime_factor: if wall_seconds > 0.0 {
-            s as f64 * dt / wall_seconds
+        realtime_factor: if span > 0.0 {
+            s as f64 * dt / span
         } else {
             0.0
         },
+        clock_seconds: span,
         max_lag_seconds: max_lag,
         cpu_seconds: cpu_started
             .zip(common::summary::cpu_seconds())

@@ -117,6 +117,7 @@ fn a_run_writes_its_summary() {
         "positions_digest",
         "splits_digest",
         "realtime_factor",
+        "clock_seconds",
         "max_lag_seconds",
     ] {
         assert!(v.get(key).is_some(), "{key} in {v}");
@@ -129,10 +130,15 @@ fn a_run_writes_its_summary() {
     );
     let sim = 50.0 / 1050.0;
     let factor = v["realtime_factor"].as_f64().unwrap();
-    let wall = v["wall_seconds"].as_f64().unwrap();
+    let clock = v["clock_seconds"].as_f64().unwrap();
     assert!(
-        (factor * wall - sim).abs() < 1e-9,
+        (factor * clock - sim).abs() < 1e-9,
         "simulated s per wall s: {v}"
+    );
+    // From state 0 to the last: within the run's wall time.
+    assert!(
+        clock > 0.0 && clock <= v["wall_seconds"].as_f64().unwrap(),
+        "{v}"
     );
     assert_eq!(v["positions_digest"].as_str().unwrap().len(), 64);
     assert!(
@@ -144,7 +150,8 @@ fn a_run_writes_its_summary() {
 #[test]
 fn a_realtime_run_keeps_to_the_clock_and_says_how_well() {
     // With --realtime the node never runs ahead of the wall clock: its real-time factor is at
-    // most 1, and it reports how far it fell behind (0 when it kept up).
+    // most 1, exactly 1 when no state was late, and it reports how far it fell behind (0 when it
+    // kept up).
     let summary = tmp("realtime.json");
     let run_id = common::RunId::unique("pn-rt");
     let out = bin()
@@ -166,6 +173,11 @@ fn a_realtime_run_keeps_to_the_clock_and_says_how_well() {
     );
     let lag = v["max_lag_seconds"].as_f64().unwrap();
     assert!(lag >= 0.0, "{v}");
+    if lag == 0.0 {
+        assert_eq!(factor, 1.0, "never late, so on the clock: {v}");
+    }
+    // The clock is kept by waiting, not by running fast: 105 steps at 1050 Hz take 0.1 s.
+    assert!(v["wall_seconds"].as_f64().unwrap() >= 0.099, "{v}");
     // Behind by more than 0.1 s means one warning, never more.
     let warnings = err.matches("falls behind the wall clock").count();
     assert!(warnings <= 1, "{err}");
