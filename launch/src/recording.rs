@@ -1071,13 +1071,7 @@ impl Recording {
         each: &mut dyn FnMut(&RawItem<'_>) -> Result<(), RecordingError>,
     ) -> Result<Self, RecordingError> {
         let bad = |what: String| RecordingError::new(path, what);
-        let mut file =
-            std::fs::File::open(path).map_err(|e| bad(format!("cannot read the file: {e}")))?;
-        let len = file
-            .metadata()
-            .map_err(|e| bad(format!("cannot read the file: {e}")))?
-            .len();
-        let sections = Sections::locate(&mut file, len, path)?;
+        let (mut file, len, sections) = Sections::open(path)?;
         sections.check_data_crc(&mut file, path)?;
         let summary = read_summary(&mut file, len)
             .map_err(|e| bad(format!("corrupt summary section: {e}")))?
@@ -1619,6 +1613,17 @@ pub(crate) struct Sections {
 }
 
 impl Sections {
+    /// Opens a finished MCAP file and [`Sections::locate`]s its sections: the file, its length
+    /// and where they are.
+    pub(crate) fn open(path: &Path) -> Result<(std::fs::File, u64, Self), RecordingError> {
+        let bad =
+            |e: std::io::Error| RecordingError::new(path, format!("cannot read the file: {e}"));
+        let mut file = std::fs::File::open(path).map_err(bad)?;
+        let len = file.metadata().map_err(bad)?.len();
+        let sections = Self::locate(&mut file, len, path)?;
+        Ok((file, len, sections))
+    }
+
     /// Checks the magic at both ends, the footer, the data-end record and the summary section's
     /// CRC (the summary is small beside the data), and says where the sections are.
     pub(crate) fn locate(

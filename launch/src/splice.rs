@@ -35,13 +35,7 @@ struct Source<'a> {
 impl<'a> Source<'a> {
     fn open(path: &'a Path) -> Result<Self, RecordingError> {
         let bad = |what: String| RecordingError::new(path, what);
-        let mut file =
-            std::fs::File::open(path).map_err(|e| bad(format!("cannot read the file: {e}")))?;
-        let len = file
-            .metadata()
-            .map_err(|e| bad(format!("cannot read the file: {e}")))?
-            .len();
-        let sections = Sections::locate(&mut file, len, path)?;
+        let (mut file, len, sections) = Sections::open(path)?;
         let magic = crate::recording::MAGIC.len() as u64;
         let head =
             read_at(&mut file, magic, 9).map_err(|e| bad(format!("cannot read the file: {e}")))?;
@@ -271,41 +265,48 @@ pub fn splice(recording: &Path, other: &Path) -> Result<Option<u64>, RecordingEr
     )?;
     group(&mut out, op::STATISTICS, start);
     let start = out.at;
-    for c in &a.summary.chunk_indexes {
-        out.typed(op::CHUNK_INDEX, c)?;
-    }
-    for c in &b.summary.chunk_indexes {
-        let mut c = c.clone();
-        c.chunk_start_offset = moved(c.chunk_start_offset)?;
-        for offset in c.message_index_offsets.values_mut() {
-            *offset = moved(*offset)?;
-        }
-        out.typed(op::CHUNK_INDEX, &c)?;
-    }
+    indexes(
+        &mut out,
+        op::CHUNK_INDEX,
+        &a.summary.chunk_indexes,
+        &b.summary.chunk_indexes,
+        |c| {
+            let mut c = c.clone();
+            c.chunk_start_offset = moved(c.chunk_start_offset)?;
+            for offset in c.message_index_offsets.values_mut() {
+                *offset = moved(*offset)?;
+            }
+            Ok(c)
+        },
+    )?;
     group(&mut out, op::CHUNK_INDEX, start);
     let start = out.at;
-    for i in &a.summary.attachment_indexes {
-        out.typed(op::ATTACHMENT_INDEX, i)?;
-    }
-    for i in &b.summary.attachment_indexes {
-        let i = records::AttachmentIndex {
-            offset: moved(i.offset)?,
-            ..i.clone()
-        };
-        out.typed(op::ATTACHMENT_INDEX, &i)?;
-    }
+    indexes(
+        &mut out,
+        op::ATTACHMENT_INDEX,
+        &a.summary.attachment_indexes,
+        &b.summary.attachment_indexes,
+        |i| {
+            Ok(records::AttachmentIndex {
+                offset: moved(i.offset)?,
+                ..i.clone()
+            })
+        },
+    )?;
     group(&mut out, op::ATTACHMENT_INDEX, start);
     let start = out.at;
-    for i in &a.summary.metadata_indexes {
-        out.typed(op::METADATA_INDEX, i)?;
-    }
-    for i in &b.summary.metadata_indexes {
-        let i = records::MetadataIndex {
-            offset: moved(i.offset)?,
-            ..i.clone()
-        };
-        out.typed(op::METADATA_INDEX, &i)?;
-    }
+    indexes(
+        &mut out,
+        op::METADATA_INDEX,
+        &a.summary.metadata_indexes,
+        &b.summary.metadata_indexes,
+        |i| {
+            Ok(records::MetadataIndex {
+                offset: moved(i.offset)?,
+                ..i.clone()
+            })
+        },
+    )?;
     group(&mut out, op::METADATA_INDEX, start);
     let summary_offset_start = out.at;
     for g in &groups {
@@ -328,6 +329,27 @@ pub fn splice(recording: &Path, other: &Path) -> Result<Option<u64>, RecordingEr
     drop(file);
     tmp.place(recording)?;
     Ok(Some(stats_b.message_count))
+}
+
+/// One kind of index record: the recording's as they are, then the other file's `moved` to where
+/// its records now are.
+fn indexes<T>(
+    out: &mut Out,
+    opcode: u8,
+    first: &[T],
+    second: &[T],
+    moved: impl Fn(&T) -> Result<T, RecordingError>,
+) -> Result<(), RecordingError>
+where
+    T: for<'b> binrw::BinWrite<Args<'b> = ()>,
+{
+    for i in first {
+        out.typed(opcode, i)?;
+    }
+    for i in second {
+        out.typed(opcode, &moved(i)?)?;
+    }
+    Ok(())
 }
 
 /// The statistics of two joined files (their schemas and channels distinct).

@@ -49,8 +49,8 @@ fn main() {
         std::fs::copy(&recording, &copy).unwrap();
         // As the geometry writes it (ids apart: joined record by record), and numbered from 0
         // as the recording is (joined by re-encoding every message).
-        write_scene(&scene, frames, Some(common::SCENE_MCAP_ID_BASE));
-        write_scene(&numbered, frames, None);
+        support::scene::write(&scene, frames, Some(common::SCENE_MCAP_ID_BASE), 1 << 19);
+        support::scene::write(&numbered, frames, None, 1 << 19);
         let size = std::fs::metadata(&recording).unwrap().len() as f64 / 1e6;
         let info = measure(&["info", recording.to_str().unwrap()]);
         let splice = measure(&[
@@ -132,57 +132,9 @@ fn helper(args: &[String]) {
     println!("peak_kb {hwm}");
 }
 
-/// xorshift64.
-fn next(rng: &mut u64) -> u64 {
-    *rng ^= *rng << 13;
-    *rng ^= *rng >> 7;
-    *rng ^= *rng << 17;
-    *rng
-}
-
 /// A recording of a 30 × 30 × 10 box (72,000 masses, 0.86 MB a frame), `frames` frames.
 fn write_recording(path: &Path, frames: u64) {
     let spf = 21;
     let written = support::synthetic::write(path, (30, 30, 10), (frames - 1) * spf);
     assert_eq!(written.frames, frames);
-}
-
-/// A foreign scene MCAP as the geometry writes one: `frames` messages of 0.5 MB; its schema and
-/// channel ids from `base`, or numbered by the `mcap` writer.
-fn write_scene(path: &Path, frames: u64, base: Option<u16>) {
-    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
-    let mut w = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .create(file)
-        .unwrap();
-    let (name, topic) = ("foxglove.SceneUpdate", "/fracture/scene");
-    let channel = match base {
-        Some(id) => {
-            let schema = w
-                .add_schema_with_id(id, name, "protobuf", b"synthetic")
-                .unwrap();
-            w.add_channel_with_id(id, schema, topic, "protobuf", &BTreeMap::new())
-                .unwrap()
-        }
-        None => {
-            let schema = w.add_schema(name, "protobuf", b"synthetic").unwrap();
-            w.add_channel(schema, topic, "protobuf", &BTreeMap::new())
-                .unwrap()
-        }
-    };
-    let mut rng = 0x0fed_cba9_8765_4321u64;
-    let mut data = vec![0u8; 1 << 19];
-    for i in 0..frames {
-        for b in data.chunks_mut(8) {
-            b.copy_from_slice(&next(&mut rng).to_le_bytes()[..b.len()]);
-        }
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: i as u32,
-            log_time: i * 20_000_000,
-            publish_time: i * 20_000_000,
-        };
-        w.write_to_known_channel(&header, &data).unwrap();
-    }
-    w.finish().unwrap();
 }

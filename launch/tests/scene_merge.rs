@@ -12,62 +12,6 @@ use launch::recording::{Recording, add_scene};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// A scene MCAP as a frame consumer writes one: `frames` scene and frame messages, its schema and
-/// channel ids from `base` (the geometry node's [`common::SCENE_MCAP_ID_BASE`]), or numbered by
-/// the `mcap` writer (from 1 and 0, as a recording's are) when `base` is `None`.
-fn write_scene(path: &Path, frames: u64, base: Option<u16>) {
-    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
-    let mut w = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .chunk_size(Some(64 << 10))
-        .create(file)
-        .unwrap();
-    let mut channels = Vec::new();
-    for (i, (topic, schema)) in [
-        ("/fracture/scene", "foxglove.SceneUpdate"),
-        ("/fracture/frame", "fracture.Frame"),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let channel = match base {
-            Some(base) => {
-                let id = base + i as u16;
-                let s = w
-                    .add_schema_with_id(id, schema, "protobuf", b"synthetic")
-                    .unwrap();
-                w.add_channel_with_id(id, s, topic, "protobuf", &BTreeMap::new())
-                    .unwrap()
-            }
-            None => {
-                let s = w.add_schema(schema, "protobuf", b"synthetic").unwrap();
-                w.add_channel(s, topic, "protobuf", &BTreeMap::new())
-                    .unwrap()
-            }
-        };
-        channels.push(channel);
-    }
-    let mut rng = support::Rng::new(7);
-    for f in 0..frames {
-        for (i, &channel) in channels.iter().enumerate() {
-            let data: Vec<u8> = (0..(20_000 >> (4 * i))).map(|_| rng.next() as u8).collect();
-            let header = mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: f as u32,
-                log_time: f * 20_000_000,
-                publish_time: f * 20_000_000,
-            };
-            w.write_to_known_channel(&header, &data).unwrap();
-        }
-    }
-    w.write_metadata(&mcap::records::Metadata {
-        name: "fracture-scene".to_owned(),
-        metadata: BTreeMap::from([("complete".to_owned(), "true".to_owned())]),
-    })
-    .unwrap();
-    w.finish().unwrap();
-}
-
 /// Every message of an MCAP file in file order: topic, sequence, log time, data (the linear
 /// reader, chunk CRCs checked).
 fn messages(path: &Path) -> Vec<(String, u32, u64, Vec<u8>)> {
@@ -162,8 +106,8 @@ fn the_scene_joins_the_recording_with_every_message_where_the_indexes_say() {
         support::synthetic::write(rec, (6, 6, 2), (FRAMES - 1) * 21);
     }
     let (scene, numbered) = (dir.join("scene.mcap"), dir.join("numbered.mcap"));
-    write_scene(&scene, FRAMES, Some(common::SCENE_MCAP_ID_BASE));
-    write_scene(&numbered, FRAMES, None);
+    support::scene::write(&scene, FRAMES, Some(common::SCENE_MCAP_ID_BASE), 20_000);
+    support::scene::write(&numbered, FRAMES, None, 20_000);
     let recorded = messages(&spliced);
     let scene_messages = messages(&scene);
     assert_eq!(scene_messages, messages(&numbered));
@@ -213,7 +157,7 @@ fn a_damaged_scene_is_refused_and_the_recording_kept() {
     support::synthetic::write(&rec, (4, 4, 2), 10 * 21);
     let before = std::fs::read(&rec).unwrap();
     let scene = dir.join("scene.mcap");
-    write_scene(&scene, 10, Some(common::SCENE_MCAP_ID_BASE));
+    support::scene::write(&scene, 10, Some(common::SCENE_MCAP_ID_BASE), 20_000);
     let mut bytes = std::fs::read(&scene).unwrap();
     let middle = bytes.len() / 3;
     bytes[middle] ^= 0x10;

@@ -11,6 +11,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 use topology_node::fixtures::{Model, UnionTracker, box_model};
 
+pub mod scene;
 pub mod synthetic;
 pub mod viewer;
 
