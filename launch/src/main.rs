@@ -187,9 +187,10 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
             ws,
         } => {
             pace(rate, max_speed)?;
-            // Refuse a damaged recording before anything starts (the replay node verifies it again
-            // and loads it; here it is only checked).
-            let verified = launch::recording::Recording::open_with_budget(&recording, 0)?;
+            // Refuse a damaged recording before anything starts: every byte's CRC and the
+            // manifest, without decoding (the replay node verifies the messages in full as it
+            // loads them, before it publishes any, so the chunks are decompressed once).
+            let verified = launch::recording::Checked::open(&recording)?;
             let out = match out {
                 Some(o) => o,
                 None => recording.parent().unwrap_or(Path::new(".")).join("replay"),
@@ -207,7 +208,7 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
             }
             let file = match with {
                 Some(f) => f,
-                None => launch::replay::stored_launch_file(&verified, &out)?,
+                None => launch::replay::stored_launch_file(&recording, &verified.manifest, &out)?,
             };
             let seconds = verified.duration_seconds();
             drop(verified);

@@ -33,7 +33,7 @@
 //! every frame (the topology they wait for, tagged with all events, is there), so `--loop` works
 //! with `--sync-frames` too.
 
-use crate::recording::{Recording, RecordingError, Sample};
+use crate::recording::{Manifest, Recording, RecordingError, Sample};
 use common::UnionId;
 use common::payload::{
     CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelMass, SplitBatchHeader,
@@ -452,14 +452,14 @@ pub struct StoredLaunchFileError {
 /// original launch file's folder (names are looked up as usual). Returns the launch file's path.
 /// Both files stay in `dir` as a record of what was replayed.
 pub fn stored_launch_file(
-    recording: &Recording,
+    recording: &std::path::Path,
+    m: &Manifest,
     dir: &std::path::Path,
 ) -> Result<std::path::PathBuf, StoredLaunchFileError> {
     let err = |problem: String| StoredLaunchFileError {
-        recording: recording.path.display().to_string(),
+        recording: recording.display().to_string(),
         problem,
     };
-    let m = &recording.manifest;
     if m.launch_file_text.is_empty() {
         return Err(err(
             "the recording stores no launch file: pass one with --with LAUNCH_FILE".into(),
@@ -513,7 +513,7 @@ pub fn stored_launch_file(
     }
     let text = format!(
         "# The launch file stored in {} (from {}), made usable from here by `launch replay`.\n{}",
-        recording.path.display(),
+        recording.display(),
         m.launch_file_path,
         toml::to_string(&table).map_err(|e| err(format!("cannot write the launch file: {e}")))?
     );

@@ -129,6 +129,62 @@ fn a_missing_file_is_named() {
     );
 }
 
+#[test]
+fn a_replay_of_intact_bytes_that_break_the_format_stops_before_publishing() {
+    // Every CRC of this file holds, so `launch replay`'s check before it starts the nodes (every
+    // byte's CRC and the manifest, no decoding) passes it; the replay node's full verification
+    // refuses it before it publishes anything, and the launcher fails with that error.
+    stage_bins();
+    let dir = temp_dir("replay-bad");
+    let _cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let p = dir.join("order.mcap");
+    write_bad(&p, |w, s| {
+        let n = s.model.masses.len();
+        for step in [4, 0] {
+            let (h, x) = evo(step, 0, n);
+            w.evolution(&h, &x, 1.0 / 1050.0).unwrap();
+        }
+    });
+    launch::recording::Checked::open(&p).unwrap();
+    let file = dir.join("l.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "[run]\nscenario = {:?}\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n\n[geometry]\nbin = \"geometry-node\"\nargs = [\"--glb\"]\n",
+            scenarios().join("small.toml").canonicalize().unwrap()
+        ),
+    )
+    .unwrap();
+    let replayed = dir.join("replayed");
+    let out = Command::new(launch_bin())
+        .arg("replay")
+        .arg(&p)
+        .args(["--max-speed", "--with"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&replayed)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("out of order") && err.contains("order.mcap"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    // Nothing was published: no frame was made.
+    let meshes = std::fs::read_dir(&replayed)
+        .map(|d| {
+            d.filter(|e| {
+                e.as_ref()
+                    .is_ok_and(|e| e.path().extension().is_some_and(|x| x == "glb"))
+            })
+            .count()
+        })
+        .unwrap_or(0);
+    assert_eq!(meshes, 0, "{err}");
+}
+
 /// A well-formed MCAP whose streams break the protocol is refused by name.
 fn write_bad(path: &Path, mut f: impl FnMut(&mut RecordingWriter, &Script)) {
     let script = Script::new(2, 1, 1, 8, 4, 1);

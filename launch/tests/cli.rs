@@ -164,7 +164,7 @@ fn the_stored_launch_file_is_made_usable_from_the_output_folder() {
     );
     let r = launch::recording::Recording::open(&rec).unwrap();
     let out = dir.join("replay");
-    let path = launch::replay::stored_launch_file(&r, &out).unwrap();
+    let path = launch::replay::stored_launch_file(&rec, &r.manifest, &out).unwrap();
     let written: toml::Table = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let run = written["run"].as_table().unwrap();
     let scenario = std::path::PathBuf::from(run["scenario"].as_str().unwrap());
