@@ -525,21 +525,30 @@ fn print_main_figures(s: &serde_json::Value) {
     let realtime = producer["realtime_factor"]
         .as_f64()
         .map_or("?".into(), |v| format!("{v:.2}"));
-    common::say!(
-        "launch: {} in {:.1} s — steps {} ({} steps/s, real-time factor {}), split events {}; boundary faces {}, fragments {}; frames {}, mesh digest {}",
-        s["status"].as_str().unwrap_or("?"),
-        s["wall_seconds"].as_f64().unwrap_or(0.0),
-        producer["steps"],
-        producer["steps_per_second"]
-            .as_f64()
-            .map_or("?".into(), |v| format!("{v:.0}")),
-        realtime,
-        producer["split_events"],
-        topo["boundary_faces"],
-        topo["fragments"],
-        geo["frames"],
-        geo["mesh_digest_last"],
-    );
+    if producer.is_object() {
+        common::say!(
+            "launch: {} in {:.1} s — steps {} ({} steps/s, real-time factor {}), split events {}; boundary faces {}, fragments {}; frames {}, mesh digest {}",
+            s["status"].as_str().unwrap_or("?"),
+            s["wall_seconds"].as_f64().unwrap_or(0.0),
+            producer["steps"],
+            producer["steps_per_second"]
+                .as_f64()
+                .map_or("?".into(), |v| format!("{v:.0}")),
+            realtime,
+            producer["split_events"],
+            topo["boundary_faces"],
+            topo["fragments"],
+            geo["frames"],
+            geo["mesh_digest_last"],
+        );
+    } else {
+        // The producer wrote no summary (it failed before it ran): there are no figures to give.
+        common::say!(
+            "launch: {} in {:.1} s, before the run produced anything",
+            s["status"].as_str().unwrap_or("?"),
+            s["wall_seconds"].as_f64().unwrap_or(0.0)
+        );
+    }
     if let Some(profiles) = crack_profiles(&topo["cracks"]) {
         common::say!("launch: {profiles}");
     }

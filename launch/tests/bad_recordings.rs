@@ -172,6 +172,11 @@ fn a_replay_of_intact_bytes_that_break_the_format_stops_before_publishing() {
         "{err}"
     );
     assert!(!err.contains("panicked"), "{err}");
+    // No figures of a run that never ran.
+    assert!(
+        err.contains("before the run produced anything") && !err.contains("null"),
+        "{err}"
+    );
     // Nothing was published: no frame was made.
     let meshes = std::fs::read_dir(&replayed)
         .map(|d| {
