@@ -410,12 +410,15 @@ fn remove_stale_outputs(plan: &Plan) -> usize {
     removed
 }
 
-/// Whether `name` is a writer's temporary sibling (`.NAME.PID.tmp`, renamed into place when done).
+/// Whether `name` is a writer's temporary sibling, renamed into place when done: `.NAME.PID.tmp`
+/// (the geometry's files), `.NAME.PID.partial` (the recording) or `.NAME.PID.splice.partial` (the
+/// recording joined to its scene).
 fn is_temporary(name: &str) -> bool {
-    name.starts_with('.') && name.ends_with(".tmp")
+    name.starts_with('.') && (name.ends_with(".tmp") || name.ends_with(".partial"))
 }
 
-/// Removes the temporary siblings (`.NAME.PID.tmp`) writers leave when killed mid-write.
+/// Removes the temporary siblings writers leave when killed mid-write ([`is_temporary`]), e.g. a
+/// recorder killed and restarted.
 fn remove_temporaries(dir: &Path) {
     if let Ok(entries) = std::fs::read_dir(dir) {
         for e in entries.flatten() {

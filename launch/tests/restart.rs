@@ -209,6 +209,14 @@ fn a_killed_recorder_is_restarted_and_its_resumed_recording_replays_to_the_same_
     assert!(first >= 630 && first.is_multiple_of(21), "{first}");
     // The recording says where it starts, and holds the snapshot it starts from.
     let recording = out.join("run.mcap");
+    // The killed recorder's unfinished file is gone.
+    let left: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
     let r = launch::recording::Recording::open(&recording).unwrap();
     assert_eq!(r.manifest.first_step, first);
     assert!(r.manifest.complete);
