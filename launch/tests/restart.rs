@@ -147,12 +147,7 @@ fn a_killed_geometry_is_restarted_and_the_run_ends_with_the_undisturbed_mesh() {
         hit.lines
     );
     // The killed process's half-written scene is gone.
-    let left: Vec<_> = std::fs::read_dir(&out)
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.ends_with(".tmp"))
-        .collect();
+    let left = temporaries(&out);
     assert!(left.is_empty(), "{left:?}");
 }
 
@@ -210,12 +205,7 @@ fn a_killed_recorder_is_restarted_and_its_resumed_recording_replays_to_the_same_
     // The recording says where it starts, and holds the snapshot it starts from.
     let recording = out.join("run.mcap");
     // The killed recorder's unfinished file is gone.
-    let left: Vec<_> = std::fs::read_dir(&out)
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with('.'))
-        .collect();
+    let left = temporaries(&out);
     assert!(left.is_empty(), "{left:?}");
     let r = launch::recording::Recording::open(&recording).unwrap();
     assert_eq!(r.manifest.first_step, first);
@@ -292,4 +282,14 @@ fn without_a_policy_or_past_max_restarts_a_killed_stage_fails_the_run() {
         "{geometry}"
     );
     assert_eq!(geometry["exit"], "killed by signal 9");
+}
+
+/// The temporary files (`.NAME.PID.*`, what a killed writer leaves) in `dir`.
+fn temporaries(dir: &std::path::Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect()
 }
