@@ -132,7 +132,8 @@ impl Out<'_> {
 
 /// Writes `recording` followed by `other` to a new file and renames it over `recording`. Returns
 /// the number of messages `other` added, or `None` (nothing written) when the two files cannot be
-/// joined record by record: their schema or channel ids overlap, or `other` has no statistics.
+/// joined record by record: their schema or channel ids overlap, one has no statistics, or one
+/// holds messages outside chunks.
 pub fn splice(recording: &Path, other: &Path) -> Result<Option<u64>, RecordingError> {
     let mut a = Source::open(recording)?;
     let mut b = Source::open(other)?;
@@ -170,7 +171,12 @@ pub fn splice(recording: &Path, other: &Path) -> Result<Option<u64>, RecordingEr
     let (Some(stats_a), Some(stats_b)) = (a.summary.stats.clone(), b.summary.stats.clone()) else {
         return Ok(None);
     };
-    if overlap {
+    // Messages outside chunks would be invisible to an indexed reader of the joined file: such a
+    // file is re-encoded (into chunks) instead.
+    let unindexed = |stats: &records::Statistics, summary: &mcap::Summary| {
+        stats.message_count > 0 && summary.chunk_indexes.is_empty()
+    };
+    if overlap || unindexed(&stats_a, &a.summary) || unindexed(&stats_b, &b.summary) {
         return Ok(None);
     }
     // Every offset of `b` moves by where its records land.

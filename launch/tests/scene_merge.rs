@@ -186,3 +186,40 @@ fn a_damaged_scene_is_refused_and_the_recording_kept() {
         "the recording changed"
     );
 }
+
+#[test]
+fn a_scene_with_messages_outside_chunks_is_joined_into_chunks() {
+    // Copied as they are, such messages would be invisible to an indexed reader of the joined
+    // file (it finds messages through the chunk indexes): they are re-encoded instead.
+    let dir = support::temp_dir("scene-merge-unchunked");
+    let _cleanup = support::Cleanup(None, dir.clone(), Vec::new());
+    let rec = dir.join("run.mcap");
+    support::synthetic::write(&rec, (4, 4, 2), 4 * 21);
+    let scene = dir.join("scene.mcap");
+    let file = std::io::BufWriter::new(std::fs::File::create(&scene).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .use_chunks(false)
+        .create(file)
+        .unwrap();
+    let id = common::SCENE_MCAP_ID_BASE;
+    let schema = w
+        .add_schema_with_id(id, "foxglove.SceneUpdate", "protobuf", b"synthetic")
+        .unwrap();
+    let channel = w
+        .add_channel_with_id(id, schema, "/fracture/scene", "protobuf", &BTreeMap::new())
+        .unwrap();
+    for f in 0..3u64 {
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: f as u32,
+            log_time: f * 20_000_000,
+            publish_time: f * 20_000_000,
+        };
+        w.write_to_known_channel(&header, &[f as u8; 100]).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    assert_eq!(add_scene(&rec, &scene).unwrap(), 3);
+    assert_eq!(read_indexed(&rec)["/fracture/scene"], 3);
+    Recording::open(&rec).unwrap();
+}
