@@ -8,10 +8,12 @@
 //! message was decoded and encoded again.
 //!
 //! The records keep their bytes, so the two files' schema and channel ids must not overlap. The
-//! geometry node numbers its own from [`common::SCENE_MCAP_ID_BASE`] for that reason; when they do overlap
-//! (another geometry stage), [`splice`] says so and the caller re-encodes the messages instead.
-//! Both files' data-section and summary CRCs are checked on the way, over the bytes being
-//! copied; the chunks' own CRCs travel inside the copied chunks for any reader to check.
+//! geometry node numbers its own from [`common::SCENE_MCAP_ID_BASE`] for that reason. When they
+//! do overlap (another geometry stage), or a file holds messages outside chunks (which an indexed
+//! reader of the joined file would not find), [`splice`] says so and the caller re-encodes the
+//! messages instead. Both files' data-section and summary CRCs are checked on the way, over the
+//! bytes being copied; the chunks' own CRCs travel inside the copied chunks for any reader to
+//! check.
 
 use crate::recording::{
     Kind, MANIFEST, RecordingError, Sections, Temporary, read_at, read_summary,
