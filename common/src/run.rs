@@ -209,6 +209,19 @@ pub fn remove_leftovers(run: &RunId) -> Vec<PathBuf> {
             std::fs::remove_file(path)
         };
     }
+    // A node's own folder (`nodes/<node id>/` under the root) held only this run's files, those of
+    // a node that was killed: once they are gone, it goes too (`remove_dir` leaves a folder that
+    // is not empty). The root's own folders stay.
+    let root = iceoryx2_root();
+    for path in &found {
+        if let Some(folder) = path.parent()
+            && folder
+                .parent()
+                .is_some_and(|p| p != root && p.starts_with(&root))
+        {
+            let _ = std::fs::remove_dir(folder);
+        }
+    }
     found
 }
 
@@ -223,6 +236,21 @@ mod tests {
             let e = RunId::new(bad).unwrap_err();
             assert!(e.to_string().contains("expected"), "{e}");
         }
+    }
+
+    #[test]
+    fn a_killed_nodes_folder_goes_with_its_files() {
+        // What a node killed with SIGKILL leaves: its folder under `nodes/`, with the run's files.
+        let run = RunId::unique("t-node-folder");
+        let nodes = iceoryx2_root().join("nodes");
+        let folder = nodes.join(format!("{}-folder", run.as_str()).replace("t-node", "9"));
+        std::fs::create_dir_all(&folder).unwrap();
+        let file = folder.join(format!("{}x.node_monitor", run.prefix()));
+        std::fs::write(&file, b"").unwrap();
+        let removed = remove_leftovers(&run);
+        assert_eq!(removed, vec![file]);
+        assert!(!folder.exists(), "{} is left", folder.display());
+        assert!(nodes.is_dir(), "the root's own folder stays");
     }
 
     #[test]
