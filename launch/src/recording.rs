@@ -1754,46 +1754,63 @@ impl Sections {
         })
     }
 
-    /// The error for a data section whose CRC is `found` where the file says another.
-    pub(crate) fn data_crc_error(&self, found: u32, path: &Path) -> RecordingError {
-        RecordingError::new(
-            path,
-            format!(
-                "corrupt: data section CRC is {found:08x}, the file says {:08x} (damaged bytes in the first {})",
-                self.data_crc, self.data_end
-            ),
-        )
+    /// Reads the whole data section, checks its CRC (when the file states one), and hands every
+    /// block read to `each` with its offset on the way (the splice copies them).
+    pub(crate) fn read_data<F>(
+        &self,
+        file: &mut std::fs::File,
+        path: &Path,
+        mut each: F,
+    ) -> Result<(), RecordingError>
+    where
+        F: FnMut(u64, &[u8]) -> Result<(), RecordingError>,
+    {
+        use std::io::{Read as _, Seek as _};
+        let bad =
+            |e: std::io::Error| RecordingError::new(path, format!("cannot read the file: {e}"));
+        file.rewind().map_err(bad)?;
+        let mut crc = crc32fast::Hasher::new();
+        let mut left = file.take(self.data_end);
+        let mut block = vec![0u8; 1 << 20];
+        let mut at = 0u64;
+        loop {
+            let got = left.read(&mut block).map_err(bad)?;
+            if got == 0 {
+                break;
+            }
+            crc.update(&block[..got]);
+            each(at, &block[..got])?;
+            at += got as u64;
+        }
+        if at != self.data_end {
+            return Err(RecordingError::new(
+                path,
+                format!(
+                    "cannot read the file: {at} bytes of a data section of {}",
+                    self.data_end
+                ),
+            ));
+        }
+        let found = crc.finalize();
+        if self.data_crc != 0 && found != self.data_crc {
+            return Err(RecordingError::new(
+                path,
+                format!(
+                    "corrupt: data section CRC is {found:08x}, the file says {:08x} (damaged bytes in the first {})",
+                    self.data_crc, self.data_end
+                ),
+            ));
+        }
+        Ok(())
     }
 
-    /// Reads the whole data section and checks its CRC (when the file states one).
+    /// Checks the data section's CRC, when the file states one ([`Sections::read_data`]).
     fn check_data_crc(&self, file: &mut std::fs::File, path: &Path) -> Result<(), RecordingError> {
         if self.data_crc == 0 {
             return Ok(());
         }
-        let found = crc_of(file, self.data_end)
-            .map_err(|e| RecordingError::new(path, format!("cannot read the file: {e}")))?;
-        if found != self.data_crc {
-            return Err(self.data_crc_error(found, path));
-        }
-        Ok(())
+        self.read_data(file, path, |_, _| Ok(()))
     }
-}
-
-/// The CRC-32 of the first `n` bytes of `file`, read a block at a time.
-fn crc_of(file: &mut std::fs::File, n: u64) -> std::io::Result<u32> {
-    use std::io::{Read as _, Seek as _};
-    file.seek(std::io::SeekFrom::Start(0))?;
-    let mut hasher = crc32fast::Hasher::new();
-    let mut left = file.take(n);
-    let mut block = vec![0u8; 1 << 20];
-    loop {
-        let got = left.read(&mut block)?;
-        if got == 0 {
-            break;
-        }
-        hasher.update(&block[..got]);
-    }
-    Ok(hasher.finalize())
 }
 
 /// The summary section of an MCAP file of `len` bytes, read with seeks (not the whole file).

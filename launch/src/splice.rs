@@ -21,7 +21,7 @@ use crate::recording::{
 use binrw::BinWrite as _;
 use mcap::records::{self, op};
 use std::collections::BTreeMap;
-use std::io::{BufWriter, Read as _, Seek as _, Write as _};
+use std::io::{BufWriter, Write as _};
 use std::path::Path;
 
 /// One input: its file, its sections and its summary.
@@ -60,37 +60,11 @@ impl<'a> Source<'a> {
     /// Copies bytes `from..data_end` of the data section to `out`, checking the data section's
     /// CRC over the whole of it on the way.
     fn copy_data(&mut self, from: u64, out: &mut Out) -> Result<(), RecordingError> {
-        let bad = |what: String| RecordingError::new(self.path, what);
-        self.file
-            .rewind()
-            .map_err(|e| bad(format!("cannot read the file: {e}")))?;
-        let mut crc = crc32fast::Hasher::new();
-        let mut left = (&mut self.file).take(self.sections.data_end);
-        let mut block = vec![0u8; 1 << 20];
-        let mut at = 0u64;
-        loop {
-            let got = left
-                .read(&mut block)
-                .map_err(|e| bad(format!("cannot read the file: {e}")))?;
-            if got == 0 {
-                break;
-            }
-            crc.update(&block[..got]);
-            let skip = from.saturating_sub(at).min(got as u64) as usize;
-            out.put(&block[skip..got])?;
-            at += got as u64;
-        }
-        if at != self.sections.data_end {
-            return Err(bad(format!(
-                "cannot read the file: {at} bytes of a data section of {}",
-                self.sections.data_end
-            )));
-        }
-        let found = crc.finalize();
-        if self.sections.data_crc != 0 && found != self.sections.data_crc {
-            return Err(self.sections.data_crc_error(found, self.path));
-        }
-        Ok(())
+        self.sections
+            .read_data(&mut self.file, self.path, |at, block| {
+                let skip = from.saturating_sub(at).min(block.len() as u64) as usize;
+                out.put(&block[skip..])
+            })
     }
 }
 
