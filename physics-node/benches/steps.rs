@@ -14,7 +14,9 @@
 //! `steps_per_second`, process `cpu_ms_per_step`, `bytes_per_step` (the engine's arrays each
 //! counted once, `World::bytes_per_step`) and the GB/s that makes, as a fraction of a memory triad
 //! measured first in the same run on the same threads (`triad_gb_per_s`: `a[i] = b[i] + s·c[i]`
-//! over 3 × 64 MB, 24 bytes per element, the best of 5), and the step-cost ratios to intact.
+//! over 3 × 64 MB, 24 bytes per element, the best of 5), how split the layout is at the end
+//! (`pencils_split`, `groups_split`: the fractions of node pencils and node groups using more than
+//! one plane; `planes_per_group`), and the step-cost ratios to intact.
 //!
 //! Then, per state, size and thread count, the yardstick: the engine and
 //! [`physics_node::plain::PlainLoop`] (a plain single-threaded loop over the same work, built
@@ -178,9 +180,10 @@ fn main() {
                 per_state[i] = secs / steps as f64;
                 let bytes = w.bytes_per_step();
                 let [vector_rows, lane_rows] = w.read_paths();
+                let spread = w.layout_spread();
                 let gbs = bytes as f64 * steps as f64 / secs / 1e9;
                 println!(
-                    "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"{}\",\"masses\":{},\"steps\":{},\"steps_per_second\":{:.1},\"cpu_ms_per_step\":{:.2},\"bytes_per_step\":{},\"gb_per_s\":{:.2},\"of_triad\":{:.3},\"rows_lane_by_lane\":{:.4}}}",
+                    "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"{}\",\"masses\":{},\"steps\":{},\"steps_per_second\":{:.1},\"cpu_ms_per_step\":{:.2},\"bytes_per_step\":{},\"gb_per_s\":{:.2},\"of_triad\":{:.3},\"rows_lane_by_lane\":{:.4},\"pencils_split\":{:.3},\"groups_split\":{:.3},\"planes_per_group\":{:.3}}}",
                     size[0],
                     size[1],
                     size[2],
@@ -193,7 +196,10 @@ fn main() {
                     bytes,
                     gbs,
                     gbs / triad_gbs,
-                    lane_rows as f64 / (vector_rows + lane_rows).max(1) as f64
+                    lane_rows as f64 / (vector_rows + lane_rows).max(1) as f64,
+                    spread[0],
+                    spread[1],
+                    spread[2],
                 );
                 if !std::env::args().any(|a| a == "--no-plain") {
                     yardstick(state, &mut w, size, t, quick);

@@ -166,6 +166,8 @@ pub struct World {
     thr_min: Vec<f32>,
     /// Per cell: `8·entity`, or NONE for a ghost cell.
     cell_mass: Vec<u32>,
+    /// Per block of 8 cells: bit `l` set where cell `l` is an entity.
+    block_real: Vec<u8>,
     rest_x: Vec<f32>,
     rest_pencil: Vec<[f32; 3]>,
     ground_gap: Vec<f32>,
@@ -452,6 +454,14 @@ impl World {
             let cell = cell.map(|c| c as usize);
             cell_mass[g.cell_row(cell[g.slow], cell[g.mid]) + cell[0]] = (ent * CORNERS) as u32;
         }
+        let block_real = cell_mass
+            .chunks(LANES)
+            .map(|b| {
+                b.iter()
+                    .enumerate()
+                    .fold(0u8, |m, (l, &c)| m | u8::from(c != NONE) << l)
+            })
+            .collect();
 
         // Duplet thresholds, at the duplet slot of their node: (axis, k) with A's corner
         // `FACE_PLUS[axis][k]` at the node. The kernel compares `d² − (2e)²`, without
@@ -543,6 +553,7 @@ impl World {
             thr_min: vec![f32::INFINITY; g.pencils() * g.groups * DUP_SLOTS],
             thr,
             cell_mass,
+            block_real,
             rest_x,
             rest_pencil,
             ground_gap,
@@ -628,6 +639,24 @@ impl World {
     #[doc(hidden)]
     pub fn set_union_shortcuts(&mut self, on: bool) {
         self.lane_by_lane = !on;
+    }
+
+    /// How split the layout is, for profiling: the fractions of node pencils and of node groups
+    /// that use more than plane 0, and the planes in use per node group (1 intact, 8 shattered).
+    #[doc(hidden)]
+    pub fn layout_spread(&self) -> [f64; 3] {
+        let many = |m: &[u8]| m.iter().filter(|&&p| p > 1).count() as f64 / m.len().max(1) as f64;
+        let used: u64 = self
+            .group_planes
+            .iter()
+            .map(|p| u64::from(p.count_ones()))
+            .sum();
+        let groups = self.group_planes.iter().filter(|&&p| p != 0).count().max(1);
+        [
+            many(&self.pencil_planes),
+            many(&self.group_planes),
+            used as f64 / groups as f64,
+        ]
     }
 
     /// Rows of 8 lanes read, since the last [`World::set_threads`], as one vector and lane by
@@ -793,6 +822,7 @@ impl World {
                 thr: &self.thr,
                 thr_min: &self.thr_min,
                 cell_mass: &self.cell_mass,
+                block_real: &self.block_real,
                 rest_x: &self.rest_x,
                 rest_pencil: &self.rest_pencil,
                 ground_gap: &self.ground_gap,

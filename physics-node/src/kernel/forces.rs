@@ -52,6 +52,9 @@ pub(crate) struct Forces<'a> {
     pub thr_min: &'a [f32],
     /// Per cell: the mass id of its corner 0 (`8·entity`), or NONE for a ghost.
     pub cell_mass: &'a [u32],
+    /// Per entity block (per-cell index / 8): bit `l` set where lane `l` is an entity, not a
+    /// ghost.
+    pub block_real: &'a [u8],
     /// Rest x of node `i` at `GUARD + i`.
     pub rest_x: &'a [f32],
     /// Per pencil: rest coordinates (its y and z; x unused).
@@ -391,11 +394,25 @@ fn entity_slab(
                 }
             }
         }
+        // Per corner, what does not change along the pencil: whether it adds into the `lo` or
+        // the `hi` ring, and its force row in plane 0 there (node 0); a plane is `ring_plane`
+        // further.
+        let ring_plane = g.nmid * 3 * g.row;
+        let mut upper = [false; CORNERS];
+        let mut ring0 = [0usize; CORNERS];
+        for c in 0..CORNERS {
+            upper[c] = CORNER_OFFSETS[c][g.slow] != 0;
+            let r = if upper[c] { (js + 1) % 2 } else { js % 2 };
+            ring0[c] = g.ring(r, 0, cp[c] % g.nmid, 0) + usize::from(CORNER_OFFSETS[c][0]);
+        }
         // Where the 4 node pencils around are intact, every corner is in plane 0 (or a ghost's).
         let mut intact = !f.lane_by_lane;
         for c in 0..CORNERS {
             intact &= f.pencil_planes[cp[c]] <= 1;
         }
+        // A block's rows, overwritten for every block.
+        let mut u = [F8::default(); CORNERS * 3];
+        let mut v = [F8::default(); CORNERS * 3];
         for b in 0..g.blocks {
             let i0 = b * LANES;
             // Per corner: the index of its x row where its 8 lanes are in one plane; else (bit c
@@ -413,63 +430,48 @@ fn entity_slab(
                     f.lanes(g.slot_row(cp[c], 7 - c) + x, paths)
                 };
                 match lanes {
-                    Lanes::One(p) => {
-                        plane[c] = p;
-                        base[c] = g.state(p, cp[c], 0) + x;
-                    }
+                    Lanes::One(p) => plane[c] = p,
                     Lanes::Each(bytes) => {
                         each[c] = bytes;
                         mixed |= 1 << c;
                     }
                 }
+                // A mixed corner is read from plane 0 here and again lane by lane below.
+                base[c] = g.state(plane[c], cp[c], 0) + x;
             }
-            let mut u = [F8::default(); CORNERS * 3];
-            let mut v = [F8::default(); CORNERS * 3];
-            for c in 0..CORNERS {
-                if mixed & (1 << c) == 0 {
-                    let r = F8::load3(f.u, base[c], g.row);
-                    let w = F8::load3(f.v, base[c], g.row);
-                    for a in 0..3 {
-                        u[c * 3 + a] = r[a];
-                        v[c * 3 + a] = w[a];
-                    }
-                }
-            }
+            // Every corner as one vector per row (`u` and `v` are written whole).
+            F8::load3x8(&mut u, f.u, &base, g.row);
+            F8::load3x8(&mut v, f.v, &base, g.row);
             if mixed != 0 {
                 gather(f, &mut u, &mut v, &each, mixed, &cp, i0);
             }
             let mut force = block_forces(&u, &v, &f.material, gr, &gap);
             // Ghost lanes were read from the plane of their real neighbours: drop their forces.
-            let mut real = F8::splat(1.0);
-            let mut ghosts = false;
-            for l in 0..LANES {
-                if f.cell_mass[cells + i0 + l] == NONE {
-                    real.0[l] = 0.0;
-                    ghosts = true;
+            let real = f.block_real[cells / LANES + b];
+            if real != 0xFF {
+                let mut keep = F8::default();
+                for l in 0..LANES {
+                    if real & (1 << l) != 0 {
+                        keep.0[l] = 1.0;
+                    }
                 }
-            }
-            if ghosts {
                 for r in &mut force {
-                    *r = F8::select_pos(real, *r, F8::default());
+                    *r = F8::select_pos(keep, *r, F8::default());
                 }
             }
             // In corner order, whichever way each is added: the same sums either way.
             for c in 0..CORNERS {
-                let (ring, r) = if CORNER_OFFSETS[c][g.slow] == 0 {
-                    (&mut *lo, js % 2)
-                } else {
-                    (&mut *hi, (js + 1) % 2)
-                };
-                let x = i0 + usize::from(CORNER_OFFSETS[c][0]);
-                let km_node = cp[c] % g.nmid;
+                let ring = if upper[c] { &mut *hi } else { &mut *lo };
                 if mixed & (1 << c) == 0 {
-                    let at = g.ring(r, plane[c], km_node, 0) + x;
+                    let at = ring0[c] + plane[c] * ring_plane + i0;
+                    let rows = &mut ring[at..at + 2 * g.row + LANES];
                     for a in 0..3 {
-                        let s = at + a * g.row;
-                        (F8::load(ring, s) + force[c * 3 + a]).store(ring, s);
+                        force[c * 3 + a].add_to(rows, a * g.row);
                     }
                 } else {
-                    scatter(ring, g, r, km_node, &force, &each[c], c, x);
+                    let x = i0 + usize::from(CORNER_OFFSETS[c][0]);
+                    let r = if upper[c] { (js + 1) % 2 } else { js % 2 };
+                    scatter(ring, g, r, cp[c] % g.nmid, &force, &each[c], c, x);
                 }
             }
             if let (true, Some(out)) = (publish_slab, f.out.as_ref()) {
@@ -702,6 +704,10 @@ fn sensors(f: &Forces<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [
                             excess_of(ua, ub, axis, four_e)
                         }
                     };
+                    // As above: below the group's smallest threshold, the row stays unread.
+                    if !q.any_gt(F8::splat(tmin[k])) {
+                        continue;
+                    }
                     let t = F8::load(f.thr, g.thr_row(pencil, axis * 4 + k) + i0);
                     if q.any_gt(t) {
                         tripped_lanes(&mut tripped, q.gt_mask(t), axis * 4 + k);
@@ -761,7 +767,11 @@ fn excess(u: &[f32], at_a: usize, at_b: usize, stride: usize, axis: usize, four_
 /// [`excess`] of loaded displacements, without cancellation.
 #[inline(always)]
 fn excess_of(ua: [F8; 3], ub: [F8; 3], axis: usize, four_e: F8) -> F8 {
-    let (o1, o2) = ((axis + 1) % 3, (axis + 2) % 3);
+    let (o1, o2) = match axis {
+        0 => (1, 2),
+        1 => (2, 0),
+        _ => (0, 1),
+    };
     let d = [ub[0] - ua[0], ub[1] - ua[1], ub[2] - ua[2]];
     let lead = (four_e + d[axis]) * d[axis];
     d[o2].mul_add(d[o2], d[o1].mul_add(d[o1], lead))
