@@ -93,6 +93,13 @@ impl F8 {
         }
     }
 
+    /// The lanes moved up by one (lane `l` to `l + 1`, +0 into lane 0), and the last lane.
+    #[inline(always)]
+    pub(crate) fn shift_up(self) -> (Self, f32) {
+        let a = self.0;
+        (F8([0.0, a[0], a[1], a[2], a[3], a[4], a[5], a[6]]), a[7])
+    }
+
     /// `self·b + c`, one rounding.
     #[inline(always)]
     pub(crate) fn mul_add(self, b: Self, c: Self) -> Self {

@@ -1,7 +1,9 @@
 //! The simulation state and the step: forces, union integration, sensors, splits.
 
 use crate::kernel::forces::{self, Forces, Part};
-use crate::kernel::{DUP_SLOTS, EMPTY, GUARD, Grid, Ground, LANES, Material, PLANES, Shared};
+use crate::kernel::{
+    DUP_SLOTS, EMPTY, GUARD, Grid, Ground, LANES, Material, PLANES, Shared, one_plane,
+};
 use crate::model::{FACE_PLUS, NONE, Structure, node_components};
 use crate::params::{PhysicsParameters, dot};
 use crate::pool::Pool;
@@ -152,6 +154,9 @@ pub struct World {
     inv_mass: Vec<f32>,
     /// Per node and slot: the plane of the slot's union, or EMPTY.
     planes: Vec<u8>,
+    /// Per row of 8 slots the pass reads, the one plane of its unions, or MIXED
+    /// (`Grid::row_plane`); rows of empty slots alone say plane 0.
+    row_planes: Vec<u8>,
     /// Per pencil: planes in use at some node of it.
     pencil_planes: Vec<u8>,
     /// Per node key: planes in use there.
@@ -547,6 +552,7 @@ impl World {
             v_next: huge_vec(len, 0.0),
             inv_mass: huge_vec(g.inv_len(), 0.0),
             planes: vec![EMPTY; g.slot_len()],
+            row_planes: vec![0; g.row_plane_len()],
             pencil_planes: vec![0; g.pencils()],
             node_planes: vec![0; g.node_len()],
             group_planes: vec![0; g.pencils() * g.groups],
@@ -775,6 +781,19 @@ impl World {
             self.node_planes[key] |= 1 << plane[l];
             self.group_planes[pencil * self.g.groups + x / LANES] |= 1 << plane[l];
         }
+        // The summaries of the rows through node x.
+        let grp = x / LANES;
+        for slot in 0..PLANES {
+            for gr in grp.saturating_sub(1)..(grp + 2).min(self.g.groups) {
+                for shift in -1..=1isize {
+                    let at =
+                        (self.g.slot_row(pencil, slot) + gr * LANES).wrapping_add_signed(shift);
+                    let mut b = [0u8; LANES];
+                    b.copy_from_slice(&self.planes[at..at + LANES]);
+                    self.row_planes[self.g.row_plane(pencil, slot, gr, shift)] = one_plane(b);
+                }
+            }
+        }
         count
     }
 
@@ -816,6 +835,7 @@ impl World {
                 gravity: self.gravity.map(|g| g as f32),
                 dt2: self.dt2,
                 planes: &self.planes,
+                row_planes: &self.row_planes,
                 pencil_planes: &self.pencil_planes,
                 node_planes: &self.node_planes,
                 group_planes: &self.group_planes,

@@ -2,7 +2,7 @@
 //! published positions, the sensors, and the integration (see the [module docs](super)).
 
 use super::{
-    DUP_SLOTS, EMPTY, GUARD, Grid, Ground, Isa, LANES, Material, PLANES, Shared, dispatch,
+    DUP_SLOTS, EMPTY, GUARD, Grid, Ground, Isa, LANES, MIXED, Material, PLANES, Shared, dispatch,
 };
 use crate::lanes::{F8, pair_force};
 use crate::model::{FACE_PLUS, NONE};
@@ -10,6 +10,9 @@ use common::lattice::{BODY_DIAGONALS, CORNER_OFFSETS, CORNERS, EDGES};
 use common::payload::Position;
 use std::mem::MaybeUninit;
 use std::ops::Range;
+
+/// No plane (a carry that is not there).
+const NO_PLANE: usize = usize::MAX;
 
 /// Corner × coordinate rows of one entity block.
 pub(crate) type Rows = [F8; CORNERS * 3];
@@ -37,6 +40,9 @@ pub(crate) struct Forces<'a> {
     pub dt2: f32,
     /// Plane of every slot's union, or [`EMPTY`] ([`Grid::slot_row`]).
     pub planes: &'a [u8],
+    /// Per row of 8 slots the pass reads, the one plane of its unions, or [`MIXED`]
+    /// ([`Grid::row_plane`]).
+    pub row_planes: &'a [u8],
     /// Per pencil: the planes in use at some node of it (bit mask).
     pub pencil_planes: &'a [u8],
     /// Per node ([`Grid::node_row`]): the planes in use there (bit mask; 1 for an intact node, 0
@@ -99,31 +105,28 @@ enum Lanes {
 }
 
 impl Forces<'_> {
-    /// The lanes' planes for the slot row starting at `at`. Empty slots (ghost cells, guards) do not
-    /// count: their lanes are read from any plane and their results dropped by the caller.
+    /// The lanes' planes for the slot row of `slot` along `pencil` from node `LANES · grp +
+    /// shift`, by its summary ([`super::one_plane`]). Empty slots (ghost cells, guards) do not count:
+    /// their lanes are read from any plane and their results dropped by the caller.
     #[inline(always)]
-    fn lanes(&self, at: usize, paths: &mut [u64; 2]) -> Lanes {
+    fn lanes(
+        &self,
+        pencil: usize,
+        slot: usize,
+        grp: usize,
+        shift: isize,
+        paths: &mut [u64; 2],
+    ) -> Lanes {
+        let g = self.g;
+        let one = self.row_planes[g.row_plane(pencil, slot, grp, shift)];
+        if one != MIXED && !self.lane_by_lane {
+            paths[0] += 1;
+            return Lanes::One(usize::from(one));
+        }
+        let at = g.slot_row(pencil, slot) + grp * LANES;
+        let at = at.wrapping_add_signed(shift);
         let mut b = [0u8; LANES];
         b.copy_from_slice(&self.planes[at..at + LANES]);
-        // Plane bytes are 0..8, or EMPTY (0xFF): a byte's high bit says whether it is empty.
-        const HIGH: u64 = 0x8080_8080_8080_8080;
-        let w = u64::from_le_bytes(b);
-        let real = !w & HIGH;
-        if !self.lane_by_lane {
-            if real == 0 {
-                // All empty: any plane.
-                paths[0] += 1;
-                return Lanes::One(0);
-            }
-            // The first real lane's plane, compared with every real lane.
-            let p = (w >> (real.trailing_zeros() - 7)) as u8 & 7;
-            let empty = (w & HIGH) >> 7;
-            let keep = !(empty * 0xFF);
-            if w & keep == (u64::from(p) * 0x0101_0101_0101_0101) & keep {
-                paths[0] += 1;
-                return Lanes::One(usize::from(p));
-            }
-        }
         paths[1] += 1;
         Lanes::Each(b)
     }
@@ -413,6 +416,10 @@ fn entity_slab(
         // A block's rows, overwritten for every block.
         let mut u = [F8::default(); CORNERS * 3];
         let mut v = [F8::default(); CORNERS * 3];
+        // Per corner pair: the last lane of its `c + 1` rows' forces, still to be added to the
+        // next block's first node, in the rows of plane `carried` (or none).
+        let mut carry = [[0.0f32; 3]; CORNERS / 2];
+        let mut carried = [NO_PLANE; CORNERS / 2];
         for b in 0..g.blocks {
             let i0 = b * LANES;
             // Per corner: the index of its x row where its 8 lanes are in one plane; else (bit c
@@ -427,7 +434,7 @@ fn entity_slab(
                     paths[0] += 1;
                     Lanes::One(0)
                 } else {
-                    f.lanes(g.slot_row(cp[c], 7 - c) + x, paths)
+                    f.lanes(cp[c], 7 - c, b, CORNER_OFFSETS[c][0] as isize, paths)
                 };
                 match lanes {
                     Lanes::One(p) => plane[c] = p,
@@ -459,23 +466,65 @@ fn entity_slab(
                     *r = F8::select_pos(keep, *r, F8::default());
                 }
             }
-            // In corner order, whichever way each is added: the same sums either way.
-            for c in 0..CORNERS {
-                let ring = if upper[c] { &mut *hi } else { &mut *lo };
-                if mixed & (1 << c) == 0 {
-                    let at = ring0[c] + plane[c] * ring_plane + i0;
+            // In corner order, whichever way each is added: the same sums, in the same order,
+            // either way. Corners `c` (x offset 0) and `c + 1` (offset 1) add into the same rows,
+            // one node apart: where both are in one plane, their rows are added in one pass
+            // (`c`'s, then `c + 1`'s moved up one lane, its last lane carried to the next block's
+            // first node), so that no row is read back while a store to it is in flight.
+            for pair in 0..CORNERS / 2 {
+                let (c0, c1) = (2 * pair, 2 * pair + 1);
+                let ring = if upper[c0] { &mut *hi } else { &mut *lo };
+                let joint = mixed & (3 << c0) == 0 && plane[c0] == plane[c1];
+                if carried[pair] != NO_PLANE && !(joint && plane[c0] == carried[pair]) {
+                    let at = ring0[c0] + carried[pair] * ring_plane + i0;
+                    for a in 0..3 {
+                        ring[at + a * g.row] += carry[pair][a];
+                    }
+                    carried[pair] = NO_PLANE;
+                }
+                if joint {
+                    let at = ring0[c0] + plane[c0] * ring_plane + i0;
                     let rows = &mut ring[at..at + 2 * g.row + LANES];
                     for a in 0..3 {
-                        force[c * 3 + a].add_to(rows, a * g.row);
+                        let mut r = F8::load(rows, a * g.row);
+                        if carried[pair] != NO_PLANE {
+                            let mut first = F8::default();
+                            first.0[0] = carry[pair][a];
+                            r = r + first;
+                        }
+                        let (up, last) = force[c1 * 3 + a].shift_up();
+                        ((r + force[c0 * 3 + a]) + up).store(rows, a * g.row);
+                        carry[pair][a] = last;
                     }
-                } else {
-                    let x = i0 + usize::from(CORNER_OFFSETS[c][0]);
-                    let r = if upper[c] { (js + 1) % 2 } else { js % 2 };
-                    scatter(ring, g, r, cp[c] % g.nmid, &force, &each[c], c, x);
+                    carried[pair] = plane[c0];
+                    continue;
+                }
+                for c in [c0, c1] {
+                    if mixed & (1 << c) == 0 {
+                        let at = ring0[c] + plane[c] * ring_plane + i0;
+                        let rows = &mut ring[at..at + 2 * g.row + LANES];
+                        for a in 0..3 {
+                            force[c * 3 + a].add_to(rows, a * g.row);
+                        }
+                    } else {
+                        let x = i0 + usize::from(CORNER_OFFSETS[c][0]);
+                        let r = if upper[c] { (js + 1) % 2 } else { js % 2 };
+                        scatter(ring, g, r, cp[c] % g.nmid, &force, &each[c], c, x);
+                    }
                 }
             }
             if let (true, Some(out)) = (publish_slab, f.out.as_ref()) {
                 publish(isa, f, out, &u, &cp, cells + i0, i0);
+            }
+        }
+        // The last block's carries, into the node after it.
+        for pair in 0..CORNERS / 2 {
+            if carried[pair] != NO_PLANE {
+                let ring = if upper[2 * pair] { &mut *hi } else { &mut *lo };
+                let at = ring0[2 * pair] + carried[pair] * ring_plane + g.blocks * LANES;
+                for a in 0..3 {
+                    ring[at + a * g.row] += carry[pair][a];
+                }
             }
         }
     }
@@ -687,8 +736,8 @@ fn sensors(f: &Forces<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [
                     // A (slot s, on the negative side) has its far mass at N − e_axis in slot
                     // s | bit; B's is at N + e_axis in slot s.
                     let s = 7 - c;
-                    let la = f.lanes(g.slot_row(pa, s | bit).wrapping_add_signed(ia), paths);
-                    let lb = f.lanes(g.slot_row(pb, s).wrapping_add_signed(ib), paths);
+                    let la = f.lanes(pa, s | bit, grp, ia - i, paths);
+                    let lb = f.lanes(pb, s, grp, ib - i, paths);
                     let q = match (la, lb) {
                         (Lanes::One(a), Lanes::One(b)) => excess(
                             f.u,

@@ -157,6 +157,18 @@ impl Grid {
         self.pencils() * PLANES * self.row
     }
 
+    /// Index of the plane summary ([`one_plane`]) of the 8 plane bytes of `slot` along `pencil`
+    /// from node `LANES · grp + shift` (`shift` −1, 0 or +1: the rows the pass reads).
+    #[inline(always)]
+    pub(crate) fn row_plane(&self, pencil: usize, slot: usize, grp: usize, shift: isize) -> usize {
+        ((pencil * PLANES + slot) * self.groups + grp) * 3 + shift.wrapping_add(1) as usize
+    }
+
+    /// Length of the plane-summary array.
+    pub(crate) fn row_plane_len(&self) -> usize {
+        self.pencils() * PLANES * self.groups * 3
+    }
+
     /// Index of node 0 of `pencil` in per-node arrays (the node key of node `i` is this `+ i`).
     #[inline(always)]
     pub(crate) fn node_row(&self, pencil: usize) -> usize {
@@ -212,6 +224,31 @@ impl Grid {
     #[inline]
     pub(crate) fn key_node(&self, key: usize) -> (usize, usize) {
         (key / self.row, key % self.row - GUARD)
+    }
+}
+
+/// A row summary ([`Grid::row_plane`]) whose lanes' unions are not all in one plane.
+pub(crate) const MIXED: u8 = 0xFE;
+
+/// The one plane of 8 lanes' plane bytes, ignoring empty slots (ghost cells, guards: their lanes
+/// are read from any plane and their results dropped), 0 if all are empty, or [`MIXED`].
+#[inline(always)]
+pub(crate) fn one_plane(b: [u8; LANES]) -> u8 {
+    // Plane bytes are 0..8, or EMPTY (0xFF): a byte's high bit says whether it is empty.
+    const HIGH: u64 = 0x8080_8080_8080_8080;
+    let w = u64::from_le_bytes(b);
+    let real = !w & HIGH;
+    if real == 0 {
+        return 0;
+    }
+    // The first real lane's plane, compared with every real lane.
+    let p = (w >> (real.trailing_zeros() - 7)) as u8 & 7;
+    let empty = (w & HIGH) >> 7;
+    let keep = !(empty * 0xFF);
+    if w & keep == (u64::from(p) * 0x0101_0101_0101_0101) & keep {
+        p
+    } else {
+        MIXED
     }
 }
 
