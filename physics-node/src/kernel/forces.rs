@@ -118,13 +118,19 @@ impl Forces<'_> {
         paths: &mut [u64; 2],
     ) -> Lanes {
         let g = self.g;
-        let one = self.row_planes[g.row_plane(pencil, slot, grp, shift)];
+        let at = (g.slot_row(pencil, slot) + grp * LANES).wrapping_add_signed(shift);
+        self.lanes_at(g.row_plane(pencil, slot, grp, shift), at, paths)
+    }
+
+    /// [`Forces::lanes`] of the row whose summary is at `summary` and whose plane bytes start at
+    /// `at`.
+    #[inline(always)]
+    fn lanes_at(&self, summary: usize, at: usize, paths: &mut [u64; 2]) -> Lanes {
+        let one = self.row_planes[summary];
         if one != MIXED && !self.lane_by_lane {
             paths[0] += 1;
             return Lanes::One(usize::from(one));
         }
-        let at = g.slot_row(pencil, slot) + grp * LANES;
-        let at = at.wrapping_add_signed(shift);
         let mut b = [0u8; LANES];
         b.copy_from_slice(&self.planes[at..at + LANES]);
         paths[1] += 1;
@@ -271,28 +277,25 @@ fn run_body(isa: impl Isa, f: &Forces<'_>, part: &mut Part) {
     }
 }
 
-/// Zeroes ring slot `r` of `ring` for the planes node slab `slab` uses.
+/// Zeroes ring slot `r` of `ring` for the planes node slab `slab` uses: each pencil's 3 rows of
+/// each plane in use somewhere along it, guards included.
 #[inline(always)]
 fn zero_ring(f: &Forces<'_>, ring: &mut [f32], r: usize, slab: usize) {
     let g = f.g;
     for km in 0..g.nmid {
-        let pencil = slab * g.nmid + km;
-        for grp in 0..g.groups {
-            let mut planes = f.group_planes[pencil * g.groups + grp];
-            while planes != 0 {
-                let p = planes.trailing_zeros() as usize;
-                planes &= planes - 1;
-                let s = g.ring(r, p, km, 0) + grp * LANES;
-                for a in 0..3 {
-                    F8::default().store(ring, s + a * g.row);
-                }
-            }
+        let mut planes = f.pencil_planes[slab * g.nmid + km];
+        while planes != 0 {
+            let p = planes.trailing_zeros() as usize;
+            planes &= planes - 1;
+            let s = g.ring(r, p, km, 0) - GUARD;
+            ring[s..s + 3 * g.row].fill(0.0);
         }
     }
 }
 
 /// Moves every union of node slab `ns` in use: `a = F/M + g`, `v += a·Δt²`, `u += v`, from step n
-/// into the step n + 1 arrays; clamped nodes go to the clamp's position.
+/// into the step n + 1 arrays; clamped nodes go to the clamp's position. By pencil, then plane in
+/// use along it, then node group using it.
 #[inline(always)]
 fn integrate(f: &Forces<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
     let g = f.g;
@@ -304,27 +307,34 @@ fn integrate(f: &Forces<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
         F8::splat(f.gravity[2]),
     ];
     let r = ns % 2;
+    // A plane's 3 rows along a pencil, from node 0 of the first to the last group of the third.
+    let len = 2 * g.row + g.groups * LANES;
     for km in 0..g.nmid {
         let pencil = ns * g.nmid + km;
         let clamped = f.pencil_clamped[pencil];
-        for grp in 0..g.groups {
-            let i0 = grp * LANES;
-            let mut planes = f.group_planes[pencil * g.groups + grp];
-            while planes != 0 {
-                let pl = planes.trailing_zeros() as usize;
-                planes &= planes - 1;
-                let s0 = g.state(pl, pencil, 0) + i0;
-                let len = 2 * g.row + LANES;
-                // SAFETY: rows of node slab `ns`, which only this part integrates, and which
-                // nobody reads during the pass (the step n arrays are separate).
-                let (un_rows, vn_rows) =
-                    unsafe { (f.u_next.slice(s0..s0 + len), f.v_next.slice(s0..s0 + len)) };
+        let groups = &f.group_planes[pencil * g.groups..(pencil + 1) * g.groups];
+        let mut planes = f.pencil_planes[pencil];
+        while planes != 0 {
+            let pl = planes.trailing_zeros() as usize;
+            planes &= planes - 1;
+            let s0 = g.state(pl, pencil, 0);
+            let fr = g.ring(r, pl, km, 0);
+            let (u_rows, v_rows) = (&f.u[s0..s0 + len], &f.v[s0..s0 + len]);
+            let (lo_rows, hi_rows) = (&lo[fr..fr + len], &hi[fr..fr + len]);
+            // SAFETY: rows of node slab `ns`, which only this part integrates, and which nobody
+            // reads during the pass (the step n arrays are separate).
+            let (un_rows, vn_rows) =
+                unsafe { (f.u_next.slice(s0..s0 + len), f.v_next.slice(s0..s0 + len)) };
+            for (grp, &used) in groups.iter().enumerate() {
+                if used & (1 << pl) == 0 {
+                    continue;
+                }
+                let i0 = grp * LANES;
                 let inv = F8::load(f.inv_mass, g.inv_at(pl, pencil, i0));
-                let u = F8::load3(f.u, s0, g.row);
-                let v = F8::load3(f.v, s0, g.row);
-                let fr = g.ring(r, pl, km, 0) + i0;
-                let flo = F8::load3(lo, fr, g.row);
-                let fhi = F8::load3(hi, fr, g.row);
+                let u = F8::load3(u_rows, i0, g.row);
+                let v = F8::load3(v_rows, i0, g.row);
+                let flo = F8::load3(lo_rows, i0, g.row);
+                let fhi = F8::load3(hi_rows, i0, g.row);
                 let mut un = [F8::default(); 3];
                 let mut vn = [F8::default(); 3];
                 for a in 0..3 {
@@ -348,8 +358,8 @@ fn integrate(f: &Forces<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
                     }
                 }
                 for a in 0..3 {
-                    un[a].store(un_rows, a * g.row);
-                    vn[a].store(vn_rows, a * g.row);
+                    un[a].store(un_rows, i0 + a * g.row);
+                    vn[a].store(vn_rows, i0 + a * g.row);
                 }
             }
         }
@@ -403,7 +413,12 @@ fn entity_slab(
         let ring_plane = g.nmid * 3 * g.row;
         let mut upper = [false; CORNERS];
         let mut ring0 = [0usize; CORNERS];
+        // And where its row summaries (block 0's; a block is 3 further) and plane bytes are.
+        let mut summary = [0usize; CORNERS];
+        let mut slots = [0usize; CORNERS];
         for c in 0..CORNERS {
+            summary[c] = g.row_plane(cp[c], 7 - c, 0, isize::from(CORNER_OFFSETS[c][0] != 0));
+            slots[c] = g.slot_row(cp[c], 7 - c);
             upper[c] = CORNER_OFFSETS[c][g.slow] != 0;
             let r = if upper[c] { (js + 1) % 2 } else { js % 2 };
             ring0[c] = g.ring(r, 0, cp[c] % g.nmid, 0) + usize::from(CORNER_OFFSETS[c][0]);
@@ -430,11 +445,11 @@ fn entity_slab(
             let mut mixed = 0u8;
             for c in 0..CORNERS {
                 let x = i0 + usize::from(CORNER_OFFSETS[c][0]);
-                let lanes = if intact || f.intact(g.node_row(cp[c]) + x) {
+                let lanes = if intact {
                     paths[0] += 1;
                     Lanes::One(0)
                 } else {
-                    f.lanes(cp[c], 7 - c, b, CORNER_OFFSETS[c][0] as isize, paths)
+                    f.lanes_at(summary[c] + 3 * b, slots[c] + x, paths)
                 };
                 match lanes {
                     Lanes::One(p) => plane[c] = p,
