@@ -157,29 +157,49 @@ impl Forces<'_> {
                 (F8::load3(self.u, s, g.row), F8::load3(self.v, s, g.row))
             }
             Lanes::Each(b) => {
-                // One vector from the plane of the first real lane, then the lanes of other planes
-                // alone (a crack through the block usually leaves most lanes in one plane).
-                let base = first_real(&b);
-                let s = g
-                    .state(usize::from(base & 7), pencil, 0)
-                    .wrapping_add_signed(i0);
-                let mut u = F8::load3(self.u, s, g.row);
-                let mut v = F8::load3(self.v, s, g.row);
-                for (l, &p) in b.iter().enumerate() {
-                    if p == EMPTY {
-                        for a in 0..3 {
-                            u[a].0[l] = 0.0;
-                            v[a].0[l] = 0.0;
-                        }
-                    } else if p != base {
-                        for a in 0..3 {
-                            let s = g.state(usize::from(p), pencil, a).wrapping_add_signed(i0) + l;
-                            u[a].0[l] = self.u[s];
-                            v[a].0[l] = self.v[s];
-                        }
+                // A crack through the row: one vector from each plane its lanes use (rarely more
+                // than two), each kept in its own lanes; +0 in empty lanes.
+                let mut u = [F8::default(); 3];
+                let mut v = [F8::default(); 3];
+                let mut todo = real_lanes(&b);
+                while todo != 0 {
+                    let p = b[todo.trailing_zeros() as usize];
+                    let (mine, lanes) = lanes_in(&b, p);
+                    todo &= !lanes;
+                    let s = g.state(usize::from(p), pencil, 0).wrapping_add_signed(i0);
+                    let (ur, vr) = (F8::load3(self.u, s, g.row), F8::load3(self.v, s, g.row));
+                    for a in 0..3 {
+                        u[a] = F8::select_pos(mine, ur[a], u[a]);
+                        v[a] = F8::select_pos(mine, vr[a], v[a]);
                     }
                 }
                 (u, v)
+            }
+        }
+    }
+
+    /// The `u` of [`Forces::load`] alone.
+    #[inline(always)]
+    fn load_u(&self, lanes: Lanes, pencil: usize, i0: isize) -> [F8; 3] {
+        let g = self.g;
+        match lanes {
+            Lanes::One(p) => {
+                F8::load3(self.u, g.state(p, pencil, 0).wrapping_add_signed(i0), g.row)
+            }
+            Lanes::Each(b) => {
+                let mut u = [F8::default(); 3];
+                let mut todo = real_lanes(&b);
+                while todo != 0 {
+                    let p = b[todo.trailing_zeros() as usize];
+                    let (mine, lanes) = lanes_in(&b, p);
+                    todo &= !lanes;
+                    let s = g.state(usize::from(p), pencil, 0).wrapping_add_signed(i0);
+                    let ur = F8::load3(self.u, s, g.row);
+                    for a in 0..3 {
+                        u[a] = F8::select_pos(mine, ur[a], u[a]);
+                    }
+                }
+                u
             }
         }
     }
@@ -566,6 +586,30 @@ fn gather(
     }
 }
 
+/// Bit `l` set where lane `l` has a union (its plane byte is not [`EMPTY`]).
+#[inline(always)]
+fn real_lanes(planes: &[u8; LANES]) -> u8 {
+    let mut m = 0u8;
+    for (l, &p) in planes.iter().enumerate() {
+        m |= u8::from(p != EMPTY) << l;
+    }
+    m
+}
+
+/// The lanes whose union is in plane `p`: as a selector (1 there, 0 elsewhere) and as bits.
+#[inline(always)]
+fn lanes_in(planes: &[u8; LANES], p: u8) -> (F8, u8) {
+    let mut mine = F8::default();
+    let mut m = 0u8;
+    for (l, &q) in planes.iter().enumerate() {
+        if q == p {
+            mine.0[l] = 1.0;
+            m |= 1 << l;
+        }
+    }
+    (mine, m)
+}
+
 /// The plane of the first lane that is not empty, or [`EMPTY`]: the plane a mixed row is read
 /// and written in as one vector before its other lanes go alone.
 #[inline(always)]
@@ -763,8 +807,8 @@ fn sensors(f: &Forces<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [
                             four_e,
                         ),
                         _ => {
-                            let (ua, _) = f.load(la, pa, ia);
-                            let (ub, _) = f.load(lb, pb, ib);
+                            let ua = f.load_u(la, pa, ia);
+                            let ub = f.load_u(lb, pb, ib);
                             excess_of(ua, ub, axis, four_e)
                         }
                     };
