@@ -610,23 +610,10 @@ fn lanes_in(planes: &[u8; LANES], p: u8) -> (F8, u8) {
     (mine, m)
 }
 
-/// The plane of the first lane that is not empty, or [`EMPTY`]: the plane a mixed row is read
-/// and written in as one vector before its other lanes go alone.
-#[inline(always)]
-fn first_real(planes: &[u8; LANES]) -> u8 {
-    let mut base = EMPTY;
-    for &p in planes {
-        if base == EMPTY {
-            base = p;
-        }
-    }
-    base
-}
-
 /// Adds the forces of corner `c` of a block into its lanes' unions' rows (planes `each`) of ring
-/// slot `r`, mid coordinate `km`, from node `x`: one vector into the plane of the first real lane,
-/// with the other lanes' forces masked to +0 (an accumulator that starts at +0 is never −0, so
-/// adding +0 changes no bit), then the lanes of other planes alone.
+/// slot `r`, mid coordinate `km`, from node `x`: one vector into each plane the lanes use, with
+/// the other lanes' forces masked to +0 (an accumulator that starts at +0 is never −0, so adding
+/// +0 changes no bit).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn scatter(
@@ -639,28 +626,14 @@ fn scatter(
     c: usize,
     x: usize,
 ) {
-    let base = first_real(each);
-    if base == EMPTY {
-        return;
-    }
-    let mut mine = F8::default();
-    for l in 0..LANES {
-        if each[l] == base {
-            mine.0[l] = 1.0;
-        }
-    }
-    let at = g.ring(r, usize::from(base), km, 0) + x;
-    for a in 0..3 {
-        let add = F8::select_pos(mine, force[c * 3 + a], F8::default());
-        let s = at + a * g.row;
-        (F8::load(ring, s) + add).store(ring, s);
-    }
-    for (l, &p) in each.iter().enumerate() {
-        if p == EMPTY || p == base {
-            continue;
-        }
+    let mut todo = real_lanes(each);
+    while todo != 0 {
+        let p = each[todo.trailing_zeros() as usize];
+        let (mine, lanes) = lanes_in(each, p);
+        todo &= !lanes;
+        let at = g.ring(r, usize::from(p), km, 0) + x;
         for a in 0..3 {
-            ring[g.ring(r, usize::from(p), km, a) + x + l] += force[c * 3 + a].0[l];
+            F8::select_pos(mine, force[c * 3 + a], F8::default()).add_to(ring, at + a * g.row);
         }
     }
 }
