@@ -10,7 +10,7 @@
 //! `cargo bench -p physics-node --bench steps` prints one JSON line per case. Options after `--`:
 //! `--quick` (a short run), `--steps=N` (exactly N timed steps per case), `--sizes=70x70x10,…`
 //! (any boxes), `--states=intact,fully-split,mixed,realistic`, `--threads=1,2`, and
-//! `--no-shortcuts` (every row read lane by lane: the same bits). Figures: wall-clock
+//! `--no-shortcuts` (every row read by the general path: the same bits). Figures: wall-clock
 //! `steps_per_second`, process `cpu_ms_per_step`, `bytes_per_step` (the engine's arrays each
 //! counted once, `World::bytes_per_step`) and the GB/s that makes, as a fraction of a memory triad
 //! measured first in the same run on the same threads (`triad_gb_per_s`: `a[i] = b[i] + s·c[i]`
@@ -52,7 +52,7 @@ fn boxed(size: [u32; 3], cut: impl FnMut(usize) -> bool, threads: usize) -> Worl
     p.thresholds.strain = 1e6;
     let mut w = World::new(&p).expect("benchmark parameters are valid");
     w.inactivate_duplets(cut);
-    // `--no-shortcuts`: every row read lane by lane (same bits).
+    // `--no-shortcuts`: every row read by the general path (same bits).
     w.set_union_shortcuts(!std::env::args().any(|a| a == "--no-shortcuts"));
     w.set_threads(threads);
     w

@@ -639,9 +639,9 @@ impl World {
     }
 
     /// Whether the kernel reads a block's corner (or a node group's sensor slot) as one vector
-    /// where its 8 lanes' unions sit in one plane (default: yes). Off, every lane is read alone,
-    /// as where a crack runs through the block: the same bits, for tests and for benchmarking that
-    /// worst case.
+    /// where its 8 lanes' unions sit in one plane (default: yes). Off, every row takes the general
+    /// path (by its lanes' planes), as where a crack runs through the block: the same bits, for
+    /// tests and for benchmarking that worst case.
     #[doc(hidden)]
     pub fn set_union_shortcuts(&mut self, on: bool) {
         self.lane_by_lane = !on;
@@ -665,8 +665,8 @@ impl World {
         ]
     }
 
-    /// Rows of 8 lanes read, since the last [`World::set_threads`], as one vector and lane by
-    /// lane. For tests and profiling.
+    /// Rows of 8 lanes read, since the last [`World::set_threads`], as one vector and by the
+    /// general path (by their lanes' planes). For tests and profiling.
     #[doc(hidden)]
     pub fn read_paths(&self) -> [u64; 2] {
         let mut total = [0u64; 2];

@@ -71,7 +71,7 @@ pub(crate) struct Forces<'a> {
     pub ground: Option<Ground>,
     /// Where the positions of step n go (every mass's), if anywhere.
     pub out: Option<Shared<MaybeUninit<Position>>>,
-    /// Read every lane alone (the general path), for tests: the same bits.
+    /// Read every row by the general path (by its lanes' planes), for tests: the same bits.
     pub lane_by_lane: bool,
 }
 
@@ -92,7 +92,7 @@ pub(crate) struct Part {
     pub hi: Vec<f32>,
     /// Node keys whose sensors tripped, with the tripped duplet slots, in node-key order.
     pub trips: Vec<(u32, u16)>,
-    /// Corner rows read as one vector, and lane by lane (for tests and profiling).
+    /// Rows read as one vector, and by the general path (for tests and profiling).
     pub paths: [u64; 2],
 }
 
@@ -458,7 +458,7 @@ fn entity_slab(
         for b in 0..g.blocks {
             let i0 = b * LANES;
             // Per corner: the index of its x row where its 8 lanes are in one plane; else (bit c
-            // of `mixed`) its lanes' plane bytes, read lane by lane.
+            // of `mixed`) its lanes' plane bytes, read one vector per plane they use.
             let mut base = [0usize; CORNERS];
             let mut plane = [0usize; CORNERS];
             let mut each = [[EMPTY; LANES]; CORNERS];
@@ -478,7 +478,7 @@ fn entity_slab(
                         mixed |= 1 << c;
                     }
                 }
-                // A mixed corner is read from plane 0 here and again lane by lane below.
+                // A mixed corner is read from plane 0 here, and again by its lanes' planes below.
                 base[c] = g.state(plane[c], cp[c], 0) + x;
             }
             // Every corner as one vector per row (`u` and `v` are written whole).

@@ -15,9 +15,12 @@
 //! that costs in accuracy. Per plane, pencil (a line of nodes along x at one (slow, mid)
 //! coordinate; slow and mid are y and z, the longer one slow) and coordinate, a row over x:
 //! [`Grid::state`]. Per node and slot, the plane of the slot's union is a byte ([`Grid::slot_row`]),
-//! so that a block of 8 entities reads the planes of its 8 lanes' corner `c` as 8 contiguous bytes:
-//! where they agree (almost everywhere, since cracks are thin) the block loads each coordinate as one
-//! vector, elsewhere one vector and the other lanes alone.
+//! so that the planes of a block's 8 lanes' corner `c` are 8 contiguous bytes; and per such row of
+//! 8 slots that the pass reads (from a node group's first node, shifted by −1, 0 or +1), one byte
+//! says the plane they all use, or that they use several ([`Grid::row_plane`], refreshed where a
+//! node's unions split). Where the lanes agree (almost everywhere, since cracks are thin) the block
+//! loads each coordinate as one vector; elsewhere one vector from each plane the lanes use, each
+//! lane keeping its own plane's value.
 //!
 //! # The step
 //!
@@ -26,7 +29,9 @@
 //! of 8 entities along x, the 16 interactions and ground contacts, added into the force rows of
 //! the corners' unions in a small per-part ring (entity slab `j` adds into the `lo` rows of node
 //! slab `j` and the `hi` rows of node slab `j + 1`, so a union's force `lo + hi` is summed in one
-//! order whatever the thread count), and the positions of step `n` written on the way into the
+//! order whatever the thread count; corners `c` and `c + 1`, which add into the same rows one node
+//! apart, are added in one pass where they share a plane, the last lane carried to the next
+//! block, in the same order), and the positions of step `n` written on the way into the
 //! published sample (three 8 × 8 transposes per block). Then for node slab `j`: its sensors, read
 //! from the step `n` state, and its integration, `a = F/M + g`, `v += a·Δt²`, `u += v`, into the
 //! step `n + 1` arrays (the state is double-buffered, so the sensors of the next slab still see step
@@ -43,8 +48,8 @@
 //! are read from their neighbours' plane and their forces dropped. The cost of a step follows the
 //! state: node groups (8 nodes along x) record the planes in use, so one plane is read, written
 //! and integrated where the model is intact, up to eight where it has shattered (the paper's
-//! "fully stable" bound); where a crack runs through a block, its corners read the lanes of other
-//! planes one by one; the sensors of a node group whose neighbours are intact compute one distance
+//! "fully stable" bound); where a crack runs through a block, its corners read one vector per
+//! plane their lanes use; the sensors of a node group whose neighbours are intact compute one distance
 //! per axis for its four duplets, and groups of inactive duplets (threshold +∞) are skipped.
 
 pub(crate) mod forces;
