@@ -150,58 +150,48 @@ impl Forces<'_> {
     /// the guards), found by `lanes` (zero for an empty slot).
     #[inline(always)]
     fn load(&self, lanes: Lanes, pencil: usize, i0: isize) -> ([F8; 3], [F8; 3]) {
+        let [u, v] = self.rows([self.u, self.v], lanes, pencil, i0);
+        (u, v)
+    }
+
+    /// The 3 rows of each of the state arrays `s` ([`Forces::u`], [`Forces::v`]) that
+    /// [`Forces::load`] reads.
+    #[inline(always)]
+    fn rows<const N: usize>(
+        &self,
+        s: [&[f32]; N],
+        lanes: Lanes,
+        pencil: usize,
+        i0: isize,
+    ) -> [[F8; 3]; N] {
         let g = self.g;
+        let mut out = [[F8::default(); 3]; N];
         match lanes {
             Lanes::One(p) => {
-                let s = g.state(p, pencil, 0).wrapping_add_signed(i0);
-                (F8::load3(self.u, s, g.row), F8::load3(self.v, s, g.row))
+                let at = g.state(p, pencil, 0).wrapping_add_signed(i0);
+                for n in 0..N {
+                    out[n] = F8::load3(s[n], at, g.row);
+                }
             }
             Lanes::Each(b) => {
                 // A crack through the row: one vector from each plane its lanes use (rarely more
                 // than two), each kept in its own lanes; +0 in empty lanes.
-                let mut u = [F8::default(); 3];
-                let mut v = [F8::default(); 3];
                 let mut todo = real_lanes(&b);
                 while todo != 0 {
                     let p = b[todo.trailing_zeros() as usize];
                     let (mine, lanes) = lanes_in(&b, p);
                     todo &= !lanes;
-                    let s = g.state(usize::from(p), pencil, 0).wrapping_add_signed(i0);
-                    let (ur, vr) = (F8::load3(self.u, s, g.row), F8::load3(self.v, s, g.row));
-                    for a in 0..3 {
-                        u[a] = F8::select_pos(mine, ur[a], u[a]);
-                        v[a] = F8::select_pos(mine, vr[a], v[a]);
+                    let at = g.state(usize::from(p), pencil, 0).wrapping_add_signed(i0);
+                    for n in 0..N {
+                        let r = F8::load3(s[n], at, g.row);
+                        for a in 0..3 {
+                            out[n][a] = F8::select_pos(mine, r[a], out[n][a]);
+                        }
                     }
                 }
-                (u, v)
             }
         }
-    }
-
-    /// The `u` of [`Forces::load`] alone.
-    #[inline(always)]
-    fn load_u(&self, lanes: Lanes, pencil: usize, i0: isize) -> [F8; 3] {
-        let g = self.g;
-        match lanes {
-            Lanes::One(p) => {
-                F8::load3(self.u, g.state(p, pencil, 0).wrapping_add_signed(i0), g.row)
-            }
-            Lanes::Each(b) => {
-                let mut u = [F8::default(); 3];
-                let mut todo = real_lanes(&b);
-                while todo != 0 {
-                    let p = b[todo.trailing_zeros() as usize];
-                    let (mine, lanes) = lanes_in(&b, p);
-                    todo &= !lanes;
-                    let s = g.state(usize::from(p), pencil, 0).wrapping_add_signed(i0);
-                    let ur = F8::load3(self.u, s, g.row);
-                    for a in 0..3 {
-                        u[a] = F8::select_pos(mine, ur[a], u[a]);
-                    }
-                }
-                u
-            }
-        }
+        out
     }
 }
 
@@ -780,8 +770,8 @@ fn sensors(f: &Forces<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [
                             four_e,
                         ),
                         _ => {
-                            let ua = f.load_u(la, pa, ia);
-                            let ub = f.load_u(lb, pb, ib);
+                            let [ua] = f.rows([f.u], la, pa, ia);
+                            let [ub] = f.rows([f.u], lb, pb, ib);
                             excess_of(ua, ub, axis, four_e)
                         }
                     };
