@@ -321,6 +321,17 @@ fn integrate(f: &Forces<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
     let len = 2 * g.row + g.groups * LANES;
     for km in 0..g.nmid {
         let pencil = ns * g.nmid + km;
+        // The next pencil's step n + 1 rows, to be written: fetched while this one is moved.
+        if km + 1 < g.nmid {
+            let mut planes = f.pencil_planes[pencil + 1];
+            while planes != 0 {
+                let pl = planes.trailing_zeros() as usize;
+                planes &= planes - 1;
+                let s0 = g.state(pl, pencil + 1, 0);
+                f.u_next.prefetch_write(s0..s0 + len);
+                f.v_next.prefetch_write(s0..s0 + len);
+            }
+        }
         let clamped = f.pencil_clamped[pencil];
         let groups = &f.group_planes[pencil * g.groups..(pencil + 1) * g.groups];
         let mut planes = f.pencil_planes[pencil];
