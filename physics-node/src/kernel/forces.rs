@@ -427,6 +427,21 @@ fn entity_slab(
                     prefetch(f.v, s, 3 * g.row);
                 }
             }
+            // And the published positions of the next entity pencil, to be written (its masses
+            // are numbered along x, one entity after the other).
+            if let (true, Some(out)) = (publish_slab, f.out.as_ref()) {
+                let next = &f.cell_mass[cells + g.blocks * LANES..cells + 2 * g.blocks * LANES];
+                let (mut first, mut last) = (NONE, NONE);
+                for &m in next {
+                    if m != NONE {
+                        first = first.min(m);
+                        last = if last == NONE { m } else { last.max(m) };
+                    }
+                }
+                if first != NONE {
+                    out.prefetch_write(first as usize..last as usize + CORNERS);
+                }
+            }
         }
         // Per corner, what does not change along the pencil: whether it adds into the `lo` or
         // the `hi` ring, and its force row in plane 0 there (node 0); a plane is `ring_plane`
