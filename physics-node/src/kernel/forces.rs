@@ -427,8 +427,8 @@ fn entity_slab(
                     prefetch(f.v, s, 3 * g.row);
                 }
             }
-            // And the published positions of the next entity pencil, to be written (its masses
-            // are numbered along x, one entity after the other).
+            // And the published positions of the next entity pencil, to be written (the model
+            // numbers entities x-fastest, so a pencil's masses are one range).
             if let (true, Some(out)) = (publish_slab, f.out.as_ref()) {
                 let next = &f.cell_mass[cells + g.blocks * LANES..cells + 2 * g.blocks * LANES];
                 let (mut first, mut last) = (NONE, NONE);
