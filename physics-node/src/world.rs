@@ -781,17 +781,21 @@ impl World {
             self.node_planes[key] |= 1 << plane[l];
             self.group_planes[pencil * self.g.groups + x / LANES] |= 1 << plane[l];
         }
-        // The summaries of the rows through node x.
-        let grp = x / LANES;
-        for slot in 0..PLANES {
-            for gr in grp.saturating_sub(1)..(grp + 2).min(self.g.groups) {
-                for shift in -1..=1isize {
-                    let at =
-                        (self.g.slot_row(pencil, slot) + gr * LANES).wrapping_add_signed(shift);
-                    let mut b = [0u8; LANES];
-                    b.copy_from_slice(&self.planes[at..at + LANES]);
-                    self.row_planes[self.g.row_plane(pencil, slot, gr, shift)] = one_plane(b);
-                }
+        // The summaries of the rows through node x: per shift, the row from node
+        // `LANES · gr + shift` holds x for one group `gr` at most.
+        for shift in -1..=1isize {
+            let Some(from) = x.checked_add_signed(-shift) else {
+                continue;
+            };
+            let gr = from / LANES;
+            if gr >= self.g.groups {
+                continue;
+            }
+            for slot in 0..PLANES {
+                let at = (self.g.slot_row(pencil, slot) + gr * LANES).wrapping_add_signed(shift);
+                let mut b = [0u8; LANES];
+                b.copy_from_slice(&self.planes[at..at + LANES]);
+                self.row_planes[self.g.row_plane(pencil, slot, gr, shift)] = one_plane(b);
             }
         }
         count
