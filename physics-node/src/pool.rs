@@ -6,7 +6,11 @@
 //! than threads, a thread that loses its core to another process (the pipeline's other nodes share
 //! the cores) holds up only the part it is in, and the others take the rest. Workers spin briefly
 //! between jobs (the phases of one step follow each other closely) and then park, so an idle pool
-//! costs no CPU. Nothing is allocated per job.
+//! costs no CPU. The caller, waiting for a part that another thread holds, spins as briefly and
+//! then parks until that part is done: a part held up because its thread lost its core leaves the
+//! caller's core to the process that took it (yielding in a loop instead kept the core busy: in the
+//! crack-a trio, about 7 % of the physics' CPU went to `sched_yield` and the clock). Nothing is
+//! allocated per job.
 //!
 //! Determinism does not depend on the pool: callers split work into fixed parts whose results do
 //! not depend on which thread computes them.
@@ -41,6 +45,10 @@ struct Shared {
     active: AtomicUsize,
     quit: AtomicBool,
     job: std::sync::Mutex<Option<JobPtr>>,
+    /// The caller of the running job is parked (or about to park) in [`wait_until`].
+    waiting: AtomicBool,
+    /// The thread of the running job's caller, woken by whoever makes its wait end.
+    caller: std::sync::Mutex<Option<Thread>>,
 }
 
 /// The pool: `threads() − 1` worker threads plus the caller.
@@ -72,6 +80,8 @@ impl Pool {
             active: AtomicUsize::new(0),
             quit: AtomicBool::new(false),
             job: std::sync::Mutex::new(None),
+            waiting: AtomicBool::new(false),
+            caller: std::sync::Mutex::new(None),
         });
         let mut spawned_threads = Vec::new();
         for thread in 1..threads.max(1) {
@@ -118,16 +128,20 @@ impl Pool {
             sh.next.store(0, Ordering::Relaxed);
             sh.done.store(0, Ordering::Relaxed);
             *slot = Some(JobPtr(ptr, parts));
+            let mut caller = sh.caller.lock().unwrap_or_else(|p| p.into_inner());
+            if caller.as_ref().map(Thread::id) != Some(std::thread::current().id()) {
+                *caller = Some(std::thread::current());
+            }
         }
         sh.epoch.fetch_add(1, Ordering::AcqRel);
         for (_, t) in &self.threads {
             t.unpark();
         }
         claim(sh, job, parts);
-        wait_until(|| sh.done.load(Ordering::Acquire) >= parts);
+        wait_until(sh, || sh.done.load(Ordering::SeqCst) >= parts);
         // Late workers find no job; those that hold it are waited for.
         *sh.job.lock().unwrap_or_else(|p| p.into_inner()) = None;
-        wait_until(|| sh.active.load(Ordering::Acquire) == 0);
+        wait_until(sh, || sh.active.load(Ordering::SeqCst) == 0);
         assert!(
             !sh.panicked.swap(false, Ordering::AcqRel),
             "a part of the physics step panicked"
@@ -135,15 +149,32 @@ impl Pool {
     }
 }
 
-/// Spins for [`SPIN`], then yields the core, until `ready()`.
-fn wait_until(ready: impl Fn() -> bool) {
+/// The caller's wait: spins for [`SPIN`], then parks until `ready()`. Whoever makes `ready()`
+/// true calls [`wake`] after it: either it sees `waiting` and unparks the caller, or the caller's
+/// check after setting `waiting` sees it ready (both sides are `SeqCst`). The timeout only bounds
+/// the cost of a wake-up that would be missed by a mistake in that argument.
+fn wait_until(sh: &Shared, ready: impl Fn() -> bool) {
     let started = Instant::now();
     while !ready() {
         if started.elapsed() < SPIN {
             std::hint::spin_loop();
-        } else {
-            std::thread::yield_now();
+            continue;
         }
+        sh.waiting.store(true, Ordering::SeqCst);
+        if ready() {
+            break;
+        }
+        std::thread::park_timeout(Duration::from_millis(1));
+    }
+    sh.waiting.store(false, Ordering::SeqCst);
+}
+
+/// Unparks the caller if it waits (after a worker finished the last part, or left the job).
+fn wake(sh: &Shared) {
+    if sh.waiting.load(Ordering::SeqCst)
+        && let Some(t) = &*sh.caller.lock().unwrap_or_else(|p| p.into_inner())
+    {
+        t.unpark();
     }
 }
 
@@ -158,7 +189,9 @@ fn claim(sh: &Shared, job: &(dyn Fn(usize) + Sync), parts: usize) {
         if std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(part))).is_err() {
             sh.panicked.store(true, Ordering::Release);
         }
-        sh.done.fetch_add(1, Ordering::AcqRel);
+        if sh.done.fetch_add(1, Ordering::SeqCst) + 1 == parts {
+            wake(sh);
+        }
     }
 }
 
@@ -187,7 +220,9 @@ fn worker(sh: &Shared) {
             // alive until we leave (see there).
             claim(sh, unsafe { &*ptr }, parts);
         }
-        sh.active.fetch_sub(1, Ordering::AcqRel);
+        if sh.active.fetch_sub(1, Ordering::SeqCst) == 1 {
+            wake(sh);
+        }
     }
 }
 
@@ -221,6 +256,25 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_caller_that_parks_for_a_slow_part_is_woken() {
+        // Parts far longer than the spin: the caller parks while a worker holds one.
+        let pool = Pool::new(2);
+        for round in 0..20 {
+            let hits: Vec<AtomicUsize> = (0..3).map(|_| AtomicUsize::new(0)).collect();
+            pool.run(3, &|p| {
+                if p != 0 {
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+                hits[p].fetch_add(1, Ordering::Relaxed);
+            });
+            assert!(
+                hits.iter().all(|h| h.load(Ordering::Relaxed) == 1),
+                "round {round}"
+            );
         }
     }
 
