@@ -382,13 +382,27 @@ impl Renderer {
             let near = z[0].max(z[1]).max(z[2]);
             self.order.push((!near.to_bits(), t as u32));
         }
-        self.order.sort_unstable();
+        // Pushed in triangle order, so a stable sort by depth alone gives the order of
+        // `(depth, triangle)`.
+        radsort::sort_by_key(&mut self.order, |&(near, _)| near);
         let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
         self.tile_far.clear();
         self.tile_far.resize(tiles_x * tiles_y, 0.0);
         self.tile_stale.clear();
         self.tile_stale.resize(tiles_x * tiles_y, false);
         for k in 0..self.order.len() {
+            // The triangles come in depth order, so their corners are scattered over memory:
+            // fetch a later triangle's corners, and the one after its corner indices, ahead.
+            if let Some(&(_, ahead)) = self.order.get(k + 2 * PREFETCH) {
+                prefetch(mesh.triangles.get(ahead as usize));
+            }
+            if let Some(&(_, ahead)) = self.order.get(k + PREFETCH)
+                && let Some(tri) = mesh.triangles.get(ahead as usize)
+            {
+                for &v in tri {
+                    prefetch(self.projected.get(v as usize));
+                }
+            }
             let (near, t) = self.order[k];
             let near = f32::from_bits(!near);
             let t = t as usize;
@@ -398,10 +412,10 @@ impl Renderer {
             if area.abs() < 1e-12 {
                 continue;
             }
-            let x0 = p0[0].min(p1[0]).min(p2[0]).floor().max(0.0) as usize;
-            let x1 = (p0[0].max(p1[0]).max(p2[0]).ceil() as isize).min(w as isize - 1);
-            let y0 = p0[1].min(p1[1]).min(p2[1]).floor().max(0.0) as usize;
-            let y1 = (p0[1].max(p1[1]).max(p2[1]).ceil() as isize).min(h as isize - 1);
+            let x0 = floor_non_negative(p0[0].min(p1[0]).min(p2[0]));
+            let x1 = ceil_isize(p0[0].max(p1[0]).max(p2[0])).min(w as isize - 1);
+            let y0 = floor_non_negative(p0[1].min(p1[1]).min(p2[1]));
+            let y1 = ceil_isize(p0[1].max(p1[1]).max(p2[1])).min(h as isize - 1);
             if x1 < 0 || y1 < 0 || x0 > x1 as usize || y0 > y1 as usize {
                 continue;
             }
@@ -476,6 +490,42 @@ impl Renderer {
     }
 }
 
+/// `v.floor().max(0.0) as usize`, without a call to `floorf` (x86_64's baseline has no rounding
+/// instruction): for `v ≥ 0` the conversion truncates, which is the floor; below, both are 0.
+#[inline(always)]
+fn floor_non_negative(v: f32) -> usize {
+    v.max(0.0) as usize
+}
+
+/// `v.ceil() as isize`, without a call to `ceilf`: the truncation, plus one where it is below `v`
+/// (exact: an `f32` of magnitude 2²³ or more is an integer, and converts back unchanged; beyond
+/// `isize`, both saturate).
+#[inline(always)]
+fn ceil_isize(v: f32) -> isize {
+    let t = v as isize;
+    if (t as f32) < v { t.saturating_add(1) } else { t }
+}
+
+/// How many triangles ahead [`Renderer::draw`] fetches corners.
+const PREFETCH: usize = 16;
+
+/// Hints the cache to load `*x` (nothing for `None`, or off x86_64).
+#[inline(always)]
+fn prefetch<T>(x: Option<&T>) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(x) = x {
+        // SAFETY: a prefetch is only a hint, of the address of a live value; SSE is part of
+        // x86_64.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                (x as *const T).cast::<i8>(),
+            )
+        };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}
+
 /// The farthest 1/depth of tile `(tx, ty)` (0 while a sample of it is empty).
 fn tile_far(depth: &[f32], w: usize, h: usize, tx: usize, ty: usize) -> f32 {
     let mut far = f32::INFINITY;
@@ -531,6 +581,39 @@ mod tests {
         }
         for x in [-1.0, 2.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
             assert_eq!(linear_to_srgb_fast(x, table), linear_to_srgb(x), "{x}");
+        }
+    }
+
+    #[test]
+    fn the_bounds_round_as_floor_and_ceil() {
+        let mut values = vec![
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            1.5,
+            -1.5,
+            799.999,
+            8_388_607.5,
+            8_388_608.0,
+            1e12,
+            -1e12,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ];
+        let mut x = -3000.0f32;
+        while x < 3000.0 {
+            values.push(x);
+            x += 0.173;
+        }
+        for v in values {
+            assert_eq!(floor_non_negative(v), v.floor().max(0.0) as usize, "{v}");
+            assert_eq!(ceil_isize(v), v.ceil() as isize, "{v}");
         }
     }
 
