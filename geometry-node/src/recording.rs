@@ -118,6 +118,7 @@ pub struct SceneEncoder {
     next_live: Vec<u32>,
     buf: Vec<u8>,
     remap: Vec<u32>,
+    primitives: Vec<Primitive>,
 }
 
 /// The MCAP recording of a run.
@@ -276,41 +277,221 @@ pub fn scene_schema() -> Result<foxglove::Schema, RecordingError> {
         .ok_or_else(|| RecordingError::Encode("foxglove.SceneUpdate has no schema".into()))
 }
 
+/// One face class's primitive of the fragment being encoded: its vertices (global ids, in order
+/// of first use) and its triangles' corners as indices into them.
+#[derive(Debug, Default)]
+struct Primitive {
+    vertices: Vec<u32>,
+    indices: Vec<u32>,
+    /// Bytes of the `points` field (every `Point3` with its key and length).
+    points_len: usize,
+}
+
+/// Protobuf key bytes of the fields written by hand (`(tag << 3) | wire type`).
+mod key {
+    /// `Point3.x`, `.y`, `.z`: doubles (wire type 1), tags 1–3.
+    pub const POINT: [u8; 3] = [0x09, 0x11, 0x19];
+    /// `TriangleListPrimitive.points` (tag 2, length-delimited).
+    pub const POINTS: u8 = 0x12;
+    /// `TriangleListPrimitive.indices` (tag 5, packed fixed32).
+    pub const INDICES: u8 = 0x2a;
+}
+
+/// Field tags of the messages framed by hand.
+const ENTITY_TAG: u32 = 2;
+const ENTITY_FRAME_ID_TAG: u32 = 2;
+const ENTITY_ID_TAG: u32 = 3;
+const ENTITY_METADATA_TAG: u32 = 6;
+const ENTITY_TRIANGLES_TAG: u32 = 12;
+const DELETION_TAG: u32 = 1;
+const PRIMITIVE_POSE_TAG: u32 = 1;
+const PRIMITIVE_COLOR_TAG: u32 = 3;
+const ENTITY_TIMESTAMP_TAG: u32 = 1;
+
+/// Bytes of a length-delimited field of `len` bytes with tag `tag`.
+fn delimited_len(tag: u32, len: usize) -> usize {
+    prost::encoding::key_len(tag) + prost::encoding::encoded_len_varint(len as u64) + len
+}
+
+/// Writes the key and length of a length-delimited field.
+fn delimited_header(tag: u32, len: usize, buf: &mut Vec<u8>) {
+    prost::encoding::encode_key(tag, prost::encoding::WireType::LengthDelimited, buf);
+    prost::encoding::encode_varint(len as u64, buf);
+}
+
+/// A string field, as prost writes it (omitted when empty: proto3).
+fn string_len(tag: u32, s: &str) -> usize {
+    if s.is_empty() { 0 } else { delimited_len(tag, s.len()) }
+}
+
+fn put_string(tag: u32, s: &str, buf: &mut Vec<u8>) {
+    if !s.is_empty() {
+        delimited_header(tag, s.len(), buf);
+        buf.extend_from_slice(s.as_bytes());
+    }
+}
+
+/// Bytes of one `Point3` entry of `points` (key, length, the coordinates that are not zero:
+/// proto3 leaves a zero double out, as prost does).
+fn point_len(p: [f32; 3]) -> usize {
+    2 + 9 * p.iter().filter(|&&c| c != 0.0).count()
+}
+
+fn put_point(p: [f32; 3], buf: &mut Vec<u8>) {
+    buf.push(key::POINTS);
+    buf.push((point_len(p) - 2) as u8);
+    for (k, c) in key::POINT.iter().zip(p) {
+        if c != 0.0 {
+            buf.push(*k);
+            buf.extend_from_slice(&f64::from(c).to_le_bytes());
+        }
+    }
+}
+
+impl Primitive {
+    fn clear(&mut self) {
+        self.vertices.clear();
+        self.indices.clear();
+        self.points_len = 0;
+    }
+
+    /// Bytes of the indices field (omitted when empty, as prost leaves out an empty packed field).
+    fn indices_len(&self) -> usize {
+        if self.indices.is_empty() {
+            0
+        } else {
+            let n = 4 * self.indices.len();
+            1 + prost::encoding::encoded_len_varint(n as u64) + n
+        }
+    }
+}
+
 impl SceneEncoder {
     /// Encodes the scene update of `mesh` at log time `time_ns`; the bytes live until the next
     /// call.
+    ///
+    /// The bytes are those prost writes for the `foxglove.SceneUpdate` that
+    /// [`SceneEncoder::scene_update`] builds (a test compares the two), written straight into the
+    /// buffer: building the message first allocated every primitive's points and indices anew,
+    /// and prost measured each nested message again at every level it was framed in.
     pub fn encode(&mut self, mesh: &Mesh, time_ns: u64) -> Result<&[u8], RecordingError> {
-        let update = self.scene_update(mesh, time_ns);
-        self.buf.clear();
-        update
-            .encode(&mut self.buf)
-            .map_err(|e| RecordingError::Encode(e.to_string()))?;
-        Ok(&self.buf)
-    }
-
-    fn scene_update(&mut self, mesh: &Mesh, time_ns: u64) -> fg::SceneUpdate {
-        let timestamp = fg::Timestamp::new(
-            (time_ns / 1_000_000_000) as u32,
-            (time_ns % 1_000_000_000) as u32,
-        );
+        let timestamp = timestamp(time_ns);
+        let identity = identity_pose();
+        let colors = FaceClass::ALL.map(class_color);
         if self.remap.len() < mesh.positions.len() {
             self.remap.resize(mesh.positions.len(), u32::MAX);
         }
-        let identity = fg::Pose {
-            position: Some(fg::Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-            }),
-            orientation: Some(fg::Quaternion {
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-                w: 1.0,
-            }),
-        };
-        let mut entities = Vec::with_capacity(mesh.fragments.len());
+        self.buf.clear();
+        // Fields in tag order: the deletions, then the entities.
         self.next_live.clear();
+        self.next_live
+            .extend(mesh.fragments.iter().map(|f| f.fragment.0));
+        for_each_gone(&self.live, &self.next_live, |id| {
+            let deletion = fg::SceneEntityDeletion {
+                timestamp: Some(timestamp),
+                r#type: fg::scene_entity_deletion::Type::MatchingId as i32,
+                id: crate::mesh::group_name(FragmentId(id)),
+            };
+            prost::encoding::message::encode(DELETION_TAG, &deletion, &mut self.buf);
+        });
+        core::mem::swap(&mut self.live, &mut self.next_live);
+        let timestamp_len = prost::encoding::message::encoded_len(ENTITY_TIMESTAMP_TAG, &timestamp);
+        let pose_len = prost::encoding::message::encoded_len(PRIMITIVE_POSE_TAG, &identity);
+        if self.primitives.is_empty() {
+            self.primitives.resize_with(FaceClass::ALL.len(), Primitive::default);
+        }
+        let mut name = String::new();
+        let mut count = String::new();
+        for (g, f) in mesh.fragments.iter().enumerate() {
+            // Each class's vertices in order of first use, and its corners as local indices.
+            for (class, prim) in FaceClass::ALL.iter().zip(self.primitives.iter_mut()) {
+                prim.clear();
+                for t in f.triangles() {
+                    if mesh.classes[t] != class.as_u8() {
+                        continue;
+                    }
+                    for v in mesh.triangles[t] {
+                        let slot = &mut self.remap[v as usize];
+                        if *slot == u32::MAX {
+                            *slot = prim.vertices.len() as u32;
+                            prim.vertices.push(v);
+                            prim.points_len += point_len(mesh.positions[v as usize]);
+                        }
+                        prim.indices.push(*slot);
+                    }
+                }
+                for &v in &prim.vertices {
+                    self.remap[v as usize] = u32::MAX;
+                }
+            }
+            name.clear();
+            name.push_str(&mesh.group_name(g));
+            count.clear();
+            count.push_str(&f.triangle_count.to_string());
+            let metadata = [
+                fg::KeyValuePair {
+                    key: "fragment".to_owned(),
+                    value: f.fragment.0.to_string(),
+                },
+                fg::KeyValuePair {
+                    key: "triangles".to_owned(),
+                    value: count.clone(),
+                },
+            ];
+            let primitive_len = |prim: &Primitive, color: &fg::Color| {
+                pose_len
+                    + prim.points_len
+                    + prost::encoding::message::encoded_len(PRIMITIVE_COLOR_TAG, color)
+                    + prim.indices_len()
+            };
+            let mut entity_len = timestamp_len
+                + string_len(ENTITY_FRAME_ID_TAG, "world")
+                + string_len(ENTITY_ID_TAG, &name)
+                + metadata
+                    .iter()
+                    .map(|m| prost::encoding::message::encoded_len(ENTITY_METADATA_TAG, m))
+                    .sum::<usize>();
+            for (prim, color) in self.primitives.iter().zip(&colors) {
+                if !prim.indices.is_empty() {
+                    entity_len += delimited_len(ENTITY_TRIANGLES_TAG, primitive_len(prim, color));
+                }
+            }
+            let buf = &mut self.buf;
+            delimited_header(ENTITY_TAG, entity_len, buf);
+            prost::encoding::message::encode(ENTITY_TIMESTAMP_TAG, &timestamp, buf);
+            put_string(ENTITY_FRAME_ID_TAG, "world", buf);
+            put_string(ENTITY_ID_TAG, &name, buf);
+            for m in &metadata {
+                prost::encoding::message::encode(ENTITY_METADATA_TAG, m, buf);
+            }
+            for (prim, color) in self.primitives.iter().zip(&colors) {
+                if prim.indices.is_empty() {
+                    continue;
+                }
+                delimited_header(ENTITY_TRIANGLES_TAG, primitive_len(prim, color), buf);
+                prost::encoding::message::encode(PRIMITIVE_POSE_TAG, &identity, buf);
+                for &v in &prim.vertices {
+                    put_point(mesh.positions[v as usize], buf);
+                }
+                prost::encoding::message::encode(PRIMITIVE_COLOR_TAG, color, buf);
+                buf.push(key::INDICES);
+                prost::encoding::encode_varint(4 * prim.indices.len() as u64, buf);
+                for &i in &prim.indices {
+                    buf.extend_from_slice(&i.to_le_bytes());
+                }
+            }
+        }
+        Ok(&self.buf)
+    }
+
+    /// The `foxglove.SceneUpdate` of `mesh` as a message (what [`SceneEncoder::encode`] writes;
+    /// its deletions are against `previous`, the fragments of the frame before).
+    #[cfg(test)]
+    fn scene_update(mesh: &Mesh, time_ns: u64, previous: &[u32]) -> fg::SceneUpdate {
+        let timestamp = timestamp(time_ns);
+        let identity = identity_pose();
+        let mut remap = vec![u32::MAX; mesh.positions.len()];
+        let mut entities = Vec::with_capacity(mesh.fragments.len());
         for (g, f) in mesh.fragments.iter().enumerate() {
             let mut triangles = Vec::new();
             for class in FaceClass::ALL {
@@ -321,7 +502,7 @@ impl SceneEncoder {
                         continue;
                     }
                     for v in mesh.triangles[t] {
-                        let slot = &mut self.remap[v as usize];
+                        let slot = &mut remap[v as usize];
                         if *slot == u32::MAX {
                             *slot = points.len() as u32;
                             let p = mesh.positions[v as usize];
@@ -334,25 +515,22 @@ impl SceneEncoder {
                         indices.push(*slot);
                     }
                 }
+                for t in f.triangles() {
+                    for v in mesh.triangles[t] {
+                        remap[v as usize] = u32::MAX;
+                    }
+                }
                 if indices.is_empty() {
                     continue;
                 }
-                // Reset the remap slots this primitive used.
-                for t in f.triangles() {
-                    for v in mesh.triangles[t] {
-                        self.remap[v as usize] = u32::MAX;
-                    }
-                }
-                let [r, g, b] = class.srgb().map(|c| f64::from(c) / 255.0);
                 triangles.push(fg::TriangleListPrimitive {
                     pose: Some(identity),
                     points,
-                    color: Some(fg::Color { r, g, b, a: 1.0 }),
+                    color: Some(class_color(class)),
                     colors: Vec::new(),
                     indices,
                 });
             }
-            self.next_live.push(f.fragment.0);
             entities.push(fg::SceneEntity {
                 timestamp: Some(timestamp),
                 frame_id: "world".to_owned(),
@@ -373,25 +551,131 @@ impl SceneEncoder {
                 ..Default::default()
             });
         }
-        // Fragments gone since the previous frame (both lists are ascending).
+        let next: Vec<u32> = mesh.fragments.iter().map(|f| f.fragment.0).collect();
         let mut deletions = Vec::new();
-        let mut j = 0;
-        for &id in &self.live {
-            while j < self.next_live.len() && self.next_live[j] < id {
-                j += 1;
-            }
-            if j >= self.next_live.len() || self.next_live[j] != id {
-                deletions.push(fg::SceneEntityDeletion {
-                    timestamp: Some(timestamp),
-                    r#type: fg::scene_entity_deletion::Type::MatchingId as i32,
-                    id: crate::mesh::group_name(FragmentId(id)),
-                });
-            }
-        }
-        core::mem::swap(&mut self.live, &mut self.next_live);
+        for_each_gone(previous, &next, |id| {
+            deletions.push(fg::SceneEntityDeletion {
+                timestamp: Some(timestamp),
+                r#type: fg::scene_entity_deletion::Type::MatchingId as i32,
+                id: crate::mesh::group_name(FragmentId(id)),
+            });
+        });
         fg::SceneUpdate {
             deletions,
             entities,
         }
+    }
+}
+
+/// Calls `gone(id)` for every id of `live` that is not in `next` (both ascending).
+fn for_each_gone(live: &[u32], next: &[u32], mut gone: impl FnMut(u32)) {
+    let mut j = 0;
+    for &id in live {
+        while j < next.len() && next[j] < id {
+            j += 1;
+        }
+        if j >= next.len() || next[j] != id {
+            gone(id);
+        }
+    }
+}
+
+fn timestamp(time_ns: u64) -> fg::Timestamp {
+    fg::Timestamp::new(
+        (time_ns / 1_000_000_000) as u32,
+        (time_ns % 1_000_000_000) as u32,
+    )
+}
+
+fn identity_pose() -> fg::Pose {
+    fg::Pose {
+        position: Some(fg::Vector3 {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+        }),
+        orientation: Some(fg::Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }),
+    }
+}
+
+/// A face class's colour in the scene (opaque, its sRGB over 255).
+fn class_color(class: FaceClass) -> fg::Color {
+    let [r, g, b] = class.srgb().map(|c| f64::from(c) / 255.0);
+    fg::Color { r, g, b, a: 1.0 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::BoxModel;
+    use crate::views::{EntityTable, FrameBuilder, View};
+    use prost::Message as _;
+
+    /// Meshes of a small block: split in two and fully split, in the geometry and topology views.
+    fn meshes() -> Vec<Mesh> {
+        let block = BoxModel::new(6, 5, 4, 0.01);
+        let entities =
+            EntityTable::from_model(&block.model_masses(), block.entity_count()).unwrap();
+        let mut out = Vec::new();
+        for faces in [block.split_plane_faces(3), block.fully_split_faces()] {
+            for view in [View::Geometry, View::Topology] {
+                let mut b = FrameBuilder::new(view, block.edge);
+                out.push(
+                    b.build(&faces, &block.rest_positions(), &entities)
+                        .unwrap()
+                        .clone(),
+                );
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_scene_bytes_are_prosts_for_the_same_message() {
+        let mut encoder = SceneEncoder::default();
+        let mut previous: Vec<u32> = Vec::new();
+        let mut time_ns = 1_234_567_890;
+        for mut mesh in meshes() {
+            // Coordinates prost leaves out (zeros of both signs) and one it must keep (NaN).
+            for (i, p) in mesh.positions.iter_mut().enumerate() {
+                match i % 7 {
+                    0 => p[0] = 0.0,
+                    1 => p[1] = -0.0,
+                    2 => *p = [0.0; 3],
+                    _ => {}
+                }
+            }
+            mesh.positions[3][2] = f32::NAN;
+            // Every frame twice: with every fragment, then without every third one (deletions).
+            for keep_all in [true, false] {
+                let mut frame = mesh.clone();
+                if !keep_all {
+                    frame.fragments = frame.fragments.iter().step_by(3).copied().collect();
+                }
+                let expected = SceneEncoder::scene_update(&frame, time_ns, &previous);
+                let bytes = encoder.encode(&frame, time_ns).unwrap().to_vec();
+                assert!(
+                    bytes == expected.encode_to_vec(),
+                    "{} fragments: the bytes differ from prost's",
+                    frame.fragments.len()
+                );
+                assert!(!expected.entities.is_empty());
+                // And they decode to the message.
+                let decoded = fg::SceneUpdate::decode(bytes.as_slice()).unwrap();
+                assert_eq!(decoded.entities.len(), frame.fragments.len());
+                previous = frame.fragments.iter().map(|f| f.fragment.0).collect();
+                time_ns += 20_000_000;
+            }
+        }
+        // An empty mesh deletes every fragment of the frame before.
+        let empty = Mesh::default();
+        let expected = SceneEncoder::scene_update(&empty, time_ns, &previous);
+        assert_eq!(expected.deletions.len(), previous.len());
+        assert!(encoder.encode(&empty, time_ns).unwrap() == expected.encode_to_vec());
     }
 }
