@@ -102,7 +102,9 @@ pub trait Wire: Sized + Copy {
 }
 
 fn u32_at(b: &[u8], o: usize) -> u32 {
-    u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
+    let mut a = [0u8; 4];
+    a.copy_from_slice(&b[o..o + 4]);
+    u32::from_le_bytes(a)
 }
 
 fn u64_at(b: &[u8], o: usize) -> u64 {
@@ -332,7 +334,9 @@ impl<H: Wire, P: Wire> Decoded<'_, H, P> {
 
     /// Every element.
     pub fn to_vec(&self) -> Vec<P> {
-        (0..self.len()).map(|i| self.get(i)).collect()
+        // Whole elements, in fixed-size pieces: no bounds check per element (a replay decodes
+        // 710 MB of positions this way for crack-a).
+        self.payload.chunks_exact(P::SIZE).map(P::get).collect()
     }
 }
 
