@@ -268,6 +268,10 @@ pub struct Topology {
     /// orbits changed.
     refreshed: usize,
     all_dirty: bool,
+    /// Per face `6·e + f`, the entity it was sewn to at construction (`u32::MAX`: none). The
+    /// fragments' union-find reads it instead of α3: 4 bytes a face in one 1.2 MB array for
+    /// 70×70×10, where α3's darts of the face lie one cache line apart per face.
+    neighbour: Vec<u32>,
     /// Per entity, its fragment (valid unless `fragments_dirty`).
     fragment: Vec<u32>,
     fragment_count: usize,
@@ -382,6 +386,16 @@ impl Topology {
                 boundary_count -= 1;
             }
         }
+        let neighbour = partner
+            .iter()
+            .map(|&p| {
+                if p == NO_PARTNER {
+                    u32::MAX
+                } else {
+                    (p >> 3) / FACES as u32
+                }
+            })
+            .collect();
         drop(partner);
         let mut topo = Self {
             gmap: GMap3::from_arrays(alpha),
@@ -399,6 +413,7 @@ impl Topology {
             vertex: vec![VertexId(0); n],
             refreshed: 0,
             all_dirty: true,
+            neighbour,
             fragment: vec![0; entity_count],
             fragment_count: 0,
             fragments_dirty: true,
@@ -529,6 +544,7 @@ impl Topology {
             + self.free_faces.capacity()
             + self.original.capacity()
             + self.vertex.capacity() * 4
+            + self.neighbour.capacity() * 4
             + self.fragment.capacity() * 4
             + self.unsewn.capacity() * 8
     }
@@ -845,18 +861,18 @@ impl Topology {
         for (e, slot) in p.iter_mut().enumerate() {
             *slot = e as u32;
         }
-        let alpha3 = self.gmap.alpha_array(3);
-        for e in 0..self.entity_count {
-            let sewn = !self.free_faces[e] & 0b11_1111;
-            if sewn == 0 {
-                continue;
-            }
-            for f in 0..FACES {
-                if sewn & (1 << f) == 0 {
-                    continue;
-                }
-                let other =
-                    (alpha3[dart_of(e, local_dart(f, 0, 0))] as usize / DARTS_PER_VOLUME) as u32;
+        for (e, (&free, neighbour)) in self
+            .free_faces
+            .iter()
+            .zip(self.neighbour.chunks_exact(FACES))
+            .enumerate()
+        {
+            let mut sewn = !free & 0b11_1111;
+            while sewn != 0 {
+                let f = sewn.trailing_zeros() as usize;
+                sewn &= sewn - 1;
+                // A sewn face is sewn to its construction partner (faces are only unsewn).
+                let other = neighbour[f];
                 if other as usize <= e {
                     continue;
                 }
@@ -1070,6 +1086,15 @@ impl Topology {
                     )));
                 }
                 let other_face = alpha3[base] as usize / DARTS_PER_FACE;
+                if self.neighbour[e * FACES + f] as usize
+                    != alpha3[base] as usize / DARTS_PER_VOLUME
+                {
+                    return Err(InvalidTopology::Bookkeeping(format!(
+                        "entity {e} face {f}: sewn to entity {}, its neighbour is entity {}",
+                        alpha3[base] as usize / DARTS_PER_VOLUME,
+                        self.neighbour[e * FACES + f]
+                    )));
+                }
                 for k in 0..DARTS_PER_FACE {
                     let x = base + k;
                     let y = alpha3[x] as usize;
