@@ -321,7 +321,11 @@ fn delimited_header(tag: u32, len: usize, buf: &mut Vec<u8>) {
 
 /// A string field, as prost writes it (omitted when empty: proto3).
 fn string_len(tag: u32, s: &str) -> usize {
-    if s.is_empty() { 0 } else { delimited_len(tag, s.len()) }
+    if s.is_empty() {
+        0
+    } else {
+        delimited_len(tag, s.len())
+    }
 }
 
 fn put_string(tag: u32, s: &str, buf: &mut Vec<u8>) {
@@ -398,7 +402,8 @@ impl SceneEncoder {
         let timestamp_len = prost::encoding::message::encoded_len(ENTITY_TIMESTAMP_TAG, &timestamp);
         let pose_len = prost::encoding::message::encoded_len(PRIMITIVE_POSE_TAG, &identity);
         if self.primitives.is_empty() {
-            self.primitives.resize_with(FaceClass::ALL.len(), Primitive::default);
+            self.primitives
+                .resize_with(FaceClass::ALL.len(), Primitive::default);
         }
         let mut name = String::new();
         let mut count = String::new();

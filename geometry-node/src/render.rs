@@ -503,7 +503,11 @@ fn floor_non_negative(v: f32) -> usize {
 #[inline(always)]
 fn ceil_isize(v: f32) -> isize {
     let t = v as isize;
-    if (t as f32) < v { t.saturating_add(1) } else { t }
+    if (t as f32) < v {
+        t.saturating_add(1)
+    } else {
+        t
+    }
 }
 
 /// How many triangles ahead [`Renderer::draw`] fetches corners.
