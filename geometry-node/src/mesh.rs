@@ -103,7 +103,7 @@ impl FragmentRange {
 
 /// A triangle mesh grouped by fragment: vertices and triangles of a fragment are contiguous, and a
 /// fragment's triangles index only its own vertices.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Default, PartialEq)]
 pub struct Mesh {
     /// Vertex positions, metres.
     pub positions: Vec<[f32; 3]>,
@@ -128,6 +128,27 @@ pub fn group_name(fragment: FragmentId) -> String {
         "interior".to_owned()
     } else {
         format!("fragment-{}", fragment.0)
+    }
+}
+
+impl Clone for Mesh {
+    fn clone(&self) -> Self {
+        Self {
+            positions: self.positions.clone(),
+            triangles: self.triangles.clone(),
+            classes: self.classes.clone(),
+            fragments: self.fragments.clone(),
+            face_count: self.face_count,
+        }
+    }
+
+    /// Copies `source` into this mesh's buffers (no allocation once they are large enough).
+    fn clone_from(&mut self, source: &Self) {
+        self.positions.clone_from(&source.positions);
+        self.triangles.clone_from(&source.triangles);
+        self.classes.clone_from(&source.classes);
+        self.fragments.clone_from(&source.fragments);
+        self.face_count = source.face_count;
     }
 }
 

@@ -394,6 +394,9 @@ enum Job {
 pub struct OutputThread {
     queue: Option<std::sync::mpsc::SyncSender<Job>>,
     thread: Option<std::thread::JoinHandle<Result<OutputFigures, OutputError>>>,
+    /// Meshes the thread is done with, copied into again for later frames: a fresh copy of a
+    /// frame's mesh (2–25 MB) a frame would be fresh memory, paid for in page faults.
+    spare: std::sync::mpsc::Receiver<Box<Mesh>>,
 }
 
 /// Frames waiting for the output thread, at most (one more is being written).
@@ -415,6 +418,9 @@ impl OutputThread {
     ) -> Result<Self, OutputError> {
         let mut outputs = Outputs::open(options, generator, live)?;
         let (queue, jobs) = std::sync::mpsc::sync_channel::<Job>(OUTPUT_QUEUE);
+        // At most OUTPUT_QUEUE + 2 meshes are in use (queued, being written, the last one), so
+        // this channel holds a few at most.
+        let (give_back, spare) = std::sync::mpsc::channel::<Box<Mesh>>();
         let thread = std::thread::Builder::new()
             .name("geometry-outputs".into())
             .spawn(move || -> Result<OutputFigures, OutputError> {
@@ -423,7 +429,10 @@ impl OutputThread {
                     match job {
                         Job::Frame(mesh, info, pace, digest) => {
                             outputs.frame(&mesh, &info, pace.as_ref(), &digest)?;
-                            last = Some(mesh);
+                            if let Some(done) = last.replace(mesh) {
+                                // The node may have stopped taking them back: then it is freed.
+                                let _ = give_back.send(done);
+                            }
                         }
                         Job::Finish(complete) => return outputs.finish(last.as_deref(), complete),
                     }
@@ -435,10 +444,12 @@ impl OutputThread {
         Ok(Self {
             queue: Some(queue),
             thread: Some(thread),
+            spare,
         })
     }
 
-    /// Queues the outputs of one rendered frame (a copy of `mesh`).
+    /// Queues the outputs of one rendered frame (a copy of `mesh`, into a mesh the thread gave
+    /// back when there is one).
     pub fn frame(
         &mut self,
         mesh: &Mesh,
@@ -446,12 +457,14 @@ impl OutputThread {
         pace: Option<&Pace>,
         digest: &str,
     ) -> Result<(), OutputError> {
-        self.send(Job::Frame(
-            Box::new(mesh.clone()),
-            *info,
-            pace.copied(),
-            digest.to_owned(),
-        ))
+        let copy = match self.spare.try_recv() {
+            Ok(mut spare) => {
+                (*spare).clone_from(mesh);
+                spare
+            }
+            Err(_) => Box::new(mesh.clone()),
+        };
+        self.send(Job::Frame(copy, *info, pace.copied(), digest.to_owned()))
     }
 
     /// Writes what is queued, then finishes the outputs as [`Outputs::finish`] does with the last

@@ -405,8 +405,6 @@ impl SceneEncoder {
             self.primitives
                 .resize_with(FaceClass::ALL.len(), Primitive::default);
         }
-        let mut name = String::new();
-        let mut count = String::new();
         for (g, f) in mesh.fragments.iter().enumerate() {
             // Each class's vertices in order of first use, and its corners as local indices.
             for (class, prim) in FaceClass::ALL.iter().zip(self.primitives.iter_mut()) {
@@ -429,10 +427,7 @@ impl SceneEncoder {
                     self.remap[v as usize] = u32::MAX;
                 }
             }
-            name.clear();
-            name.push_str(&mesh.group_name(g));
-            count.clear();
-            count.push_str(&f.triangle_count.to_string());
+            let name = mesh.group_name(g);
             let metadata = [
                 fg::KeyValuePair {
                     key: "fragment".to_owned(),
@@ -440,7 +435,7 @@ impl SceneEncoder {
                 },
                 fg::KeyValuePair {
                     key: "triangles".to_owned(),
-                    value: count.clone(),
+                    value: f.triangle_count.to_string(),
                 },
             ];
             let primitive_len = |prim: &Primitive, color: &fg::Color| {
