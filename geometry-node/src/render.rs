@@ -110,17 +110,24 @@ fn linear_to_srgb(c: f32) -> u8 {
     (s * 255.0 + 0.5) as u8
 }
 
-/// Buckets of [`SrgbTable::guess`] over [0, 1].
-const SRGB_BUCKETS: usize = 4096;
+/// The smallest value with a bucket of its own in [`SrgbTable::guess`], as `f32` bits: 2⁻¹³, which
+/// the curve still maps to 0 (every value below shares bucket 0).
+const SRGB_LOW_BITS: u32 = 0x3900_0000;
+/// Mantissa bits dropped from a value's bits to give its bucket: 2¹¹ buckets an octave, each at
+/// most 0.05 % of its values wide, where the curve's steps are at least 0.88 % of theirs apart
+/// (near 1; wider below), so a walk takes one step at most.
+const SRGB_SHIFT: u32 = 12;
+/// Buckets of [`SrgbTable::guess`]: the 13 octaves from 2⁻¹³ to 1.
+const SRGB_BUCKETS: usize = ((0x3f80_0000 - SRGB_LOW_BITS) >> SRGB_SHIFT) as usize;
 
 /// What [`linear_to_srgb_fast`] reads: the curve's steps, and where to start looking for a value.
 struct SrgbTable {
     /// `steps[k]`: the smallest linear value that [`linear_to_srgb`] maps to `k` or more (found by
     /// bisection over the f32 bit patterns, which order as the non-negative values do).
     steps: [f32; 256],
-    /// `guess[b]`: the byte of the lower bound of bucket `b` (`b / SRGB_BUCKETS`), where a value
-    /// in the bucket starts its walk (a few steps at most).
-    guess: [u8; SRGB_BUCKETS],
+    /// `guess[b]`: the byte of the lower bound of bucket `b` (values of `f32` bits from
+    /// `SRGB_LOW_BITS + (b << SRGB_SHIFT)`), where a value in the bucket starts its walk.
+    guess: Vec<u8>,
 }
 
 fn srgb_table() -> &'static SrgbTable {
@@ -139,10 +146,19 @@ fn srgb_table() -> &'static SrgbTable {
             }
             *step = f32::from_bits(lo);
         }
-        let guess = core::array::from_fn(|b| {
-            let low = b as f32 / SRGB_BUCKETS as f32;
-            (steps.partition_point(|&t| t <= low).max(1) - 1) as u8
-        });
+        let guess = (0..SRGB_BUCKETS)
+            .map(|b| {
+                let low = f32::from_bits(SRGB_LOW_BITS + ((b as u32) << SRGB_SHIFT));
+                let high = f32::from_bits(SRGB_LOW_BITS + ((b as u32 + 1) << SRGB_SHIFT));
+                let k = steps.partition_point(|&t| t <= low).max(1) - 1;
+                // What `linear_to_srgb_fast` relies on: at most one step inside the bucket.
+                assert!(
+                    k + 2 > 255 || steps[k + 2] >= high,
+                    "bucket {b} holds two steps"
+                );
+                k as u8
+            })
+            .collect();
         SrgbTable { steps, guess }
     })
 }
@@ -150,6 +166,7 @@ fn srgb_table() -> &'static SrgbTable {
 /// [`linear_to_srgb`] without a `powf` per call: the last step at or below `c` (the same byte,
 /// since the curve only rises; a test compares the two). It starts from the byte of `c`'s bucket
 /// and walks to that step, so the result does not depend on the guess being right.
+#[inline(always)]
 fn linear_to_srgb_fast(c: f32, table: &SrgbTable) -> u8 {
     let steps = &table.steps;
     // Zero, negative and NaN give 0, as the curve's clamp does.
@@ -159,16 +176,12 @@ fn linear_to_srgb_fast(c: f32, table: &SrgbTable) -> u8 {
     if c >= steps[255] {
         return 255;
     }
-    let bucket = ((c * SRGB_BUCKETS as f32) as usize).min(SRGB_BUCKETS - 1);
-    let mut k = usize::from(table.guess[bucket]);
-    // steps[0] = 0 < c and steps[255] > c bound both walks.
-    while steps[k + 1] <= c {
-        k += 1;
-    }
-    while steps[k] > c {
-        k -= 1;
-    }
-    k as u8
+    // 0 < c < 1 here, so its bits order as its value does.
+    let bucket = (c.to_bits().saturating_sub(SRGB_LOW_BITS) >> SRGB_SHIFT) as usize;
+    let k = usize::from(table.guess[bucket.min(SRGB_BUCKETS - 1)]);
+    // The bucket's lower bound is at or below c, and no two steps share a bucket
+    // (`srgb_table` checks it): c is at most one step above the guess.
+    (k + usize::from(steps[k + 1] <= c)) as u8
 }
 
 /// Camera looking at a mesh's bounding box.
@@ -305,7 +318,10 @@ impl Renderer {
                         }
                     }
                 }
-                rgb.extend(acc.map(|c| linear_to_srgb_fast(c * inv, srgb)));
+                // Not `acc.map(..)`: that is a call per pixel that the compiler does not inline.
+                for c in acc {
+                    rgb.push(linear_to_srgb_fast(c * inv, srgb));
+                }
             }
         }
         Image {
