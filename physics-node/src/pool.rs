@@ -65,7 +65,7 @@ impl std::fmt::Debug for Pool {
     }
 }
 
-/// How long a thread spins (for the next job, or for the last parts) before it yields its core.
+/// How long a thread spins (for the next job, or for the last parts) before it parks.
 const SPIN: Duration = Duration::from_micros(100);
 
 impl Pool {
