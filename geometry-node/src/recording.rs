@@ -428,16 +428,7 @@ impl SceneEncoder {
                 }
             }
             let name = mesh.group_name(g);
-            let metadata = [
-                fg::KeyValuePair {
-                    key: "fragment".to_owned(),
-                    value: f.fragment.0.to_string(),
-                },
-                fg::KeyValuePair {
-                    key: "triangles".to_owned(),
-                    value: f.triangle_count.to_string(),
-                },
-            ];
+            let metadata = fragment_metadata(f);
             let primitive_len = |prim: &Primitive, color: &fg::Color| {
                 pose_len
                     + prim.points_len
@@ -537,16 +528,7 @@ impl SceneEncoder {
                 id: mesh.group_name(g),
                 lifetime: None,
                 frame_locked: false,
-                metadata: vec![
-                    fg::KeyValuePair {
-                        key: "fragment".to_owned(),
-                        value: f.fragment.0.to_string(),
-                    },
-                    fg::KeyValuePair {
-                        key: "triangles".to_owned(),
-                        value: f.triangle_count.to_string(),
-                    },
-                ],
+                metadata: fragment_metadata(f).to_vec(),
                 triangles,
                 ..Default::default()
             });
@@ -578,6 +560,20 @@ fn for_each_gone(live: &[u32], next: &[u32], mut gone: impl FnMut(u32)) {
             gone(id);
         }
     }
+}
+
+/// A fragment entity's metadata: its id and its triangle count.
+fn fragment_metadata(f: &crate::mesh::FragmentRange) -> [fg::KeyValuePair; 2] {
+    [
+        fg::KeyValuePair {
+            key: "fragment".to_owned(),
+            value: f.fragment.0.to_string(),
+        },
+        fg::KeyValuePair {
+            key: "triangles".to_owned(),
+            value: f.triangle_count.to_string(),
+        },
+    ]
 }
 
 fn timestamp(time_ns: u64) -> fg::Timestamp {
