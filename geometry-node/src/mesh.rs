@@ -142,13 +142,21 @@ impl Clone for Mesh {
         }
     }
 
-    /// Copies `source` into this mesh's buffers (no allocation once they are large enough).
+    /// Copies `source` into this mesh's buffers (no allocation once they are large enough). The
+    /// pattern names every field, so a field added later cannot be left out.
     fn clone_from(&mut self, source: &Self) {
-        self.positions.clone_from(&source.positions);
-        self.triangles.clone_from(&source.triangles);
-        self.classes.clone_from(&source.classes);
-        self.fragments.clone_from(&source.fragments);
-        self.face_count = source.face_count;
+        let Self {
+            positions,
+            triangles,
+            classes,
+            fragments,
+            face_count,
+        } = self;
+        positions.clone_from(&source.positions);
+        triangles.clone_from(&source.triangles);
+        classes.clone_from(&source.classes);
+        fragments.clone_from(&source.fragments);
+        *face_count = source.face_count;
     }
 }
 

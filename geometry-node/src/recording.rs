@@ -374,10 +374,10 @@ impl SceneEncoder {
     /// Encodes the scene update of `mesh` at log time `time_ns`; the bytes live until the next
     /// call.
     ///
-    /// The bytes are those prost writes for the `foxglove.SceneUpdate` that
-    /// [`SceneEncoder::scene_update`] builds (a test compares the two), written straight into the
-    /// buffer: building the message first allocated every primitive's points and indices anew,
-    /// and prost measured each nested message again at every level it was framed in.
+    /// The bytes are those prost writes for the `foxglove.SceneUpdate` of the frame (the tests
+    /// build that message and compare), written straight into the buffer: building the message
+    /// first allocated every primitive's points and indices anew, and prost measured each nested
+    /// message again at every level it was framed in.
     pub fn encode(&mut self, mesh: &Mesh, time_ns: u64) -> Result<&[u8], RecordingError> {
         let timestamp = timestamp(time_ns);
         let identity = identity_pose();
