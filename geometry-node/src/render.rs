@@ -115,7 +115,7 @@ fn linear_to_srgb(c: f32) -> u8 {
 const SRGB_LOW_BITS: u32 = 0x3900_0000;
 /// Mantissa bits dropped from a value's bits to give its bucket: 2¹¹ buckets an octave, each at
 /// most 0.05 % of its values wide, where the curve's steps are at least 0.88 % of theirs apart
-/// (near 1; wider below), so a walk takes one step at most.
+/// (near 1; wider below), so a value is at most one step above its bucket's byte.
 const SRGB_SHIFT: u32 = 12;
 /// Buckets of [`SrgbTable::guess`]: the 13 octaves from 2⁻¹³ to 1.
 const SRGB_BUCKETS: usize = ((0x3f80_0000 - SRGB_LOW_BITS) >> SRGB_SHIFT) as usize;
@@ -126,7 +126,7 @@ struct SrgbTable {
     /// bisection over the f32 bit patterns, which order as the non-negative values do).
     steps: [f32; 256],
     /// `guess[b]`: the byte of the lower bound of bucket `b` (values of `f32` bits from
-    /// `SRGB_LOW_BITS + (b << SRGB_SHIFT)`), where a value in the bucket starts its walk.
+    /// `SRGB_LOW_BITS + (b << SRGB_SHIFT)`); a value in the bucket has it or the next one.
     guess: Vec<u8>,
 }
 
@@ -164,8 +164,8 @@ fn srgb_table() -> &'static SrgbTable {
 }
 
 /// [`linear_to_srgb`] without a `powf` per call: the last step at or below `c` (the same byte,
-/// since the curve only rises; a test compares the two). It starts from the byte of `c`'s bucket
-/// and walks to that step, so the result does not depend on the guess being right.
+/// since the curve only rises; a test compares the two, at every step and on a dense sweep). It
+/// takes the byte of `c`'s bucket and adds one where `c` reaches the next step.
 #[inline(always)]
 fn linear_to_srgb_fast(c: f32, table: &SrgbTable) -> u8 {
     let steps = &table.steps;
@@ -179,8 +179,9 @@ fn linear_to_srgb_fast(c: f32, table: &SrgbTable) -> u8 {
     // 0 < c < 1 here, so its bits order as its value does.
     let bucket = (c.to_bits().saturating_sub(SRGB_LOW_BITS) >> SRGB_SHIFT) as usize;
     let k = usize::from(table.guess[bucket.min(SRGB_BUCKETS - 1)]);
-    // The bucket's lower bound is at or below c, and no two steps share a bucket
-    // (`srgb_table` checks it): c is at most one step above the guess.
+    // The bucket's lower bound is at or below c (below 2⁻¹³, where bucket 0's byte 0 is every
+    // value's), and no two steps share a bucket (`srgb_table` checks it): c is at most one step
+    // above the guess.
     (k + usize::from(steps[k + 1] <= c)) as u8
 }
 
