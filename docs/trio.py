@@ -7,8 +7,12 @@ all of them alike):
   2. live: launch/crack-a.toml with mode = "live", record = false, and the geometry's
      args = ["--every", "21", "--mcap", "scene.mcap"] (issue 18's configuration);
   3. offline, as shipped: launch/crack-a.toml (the topology view, 13 glb + png, recorded);
+  4. the replay of that recording at full speed, with the geometry view and the scene MCAP at
+     every frame: launch replay run.mcap --max-speed --with F (F: the live file, offline);
 and prints the physics' steps/s, the live ratio to alone, the offline command's wall time against
-alone, and every stage's CPU from the summaries; then the median and range of each figure.
+alone, the replay's wall time against the 3 simulated seconds (and the launcher's own real-time
+factor, counted from the replay's first message), and every stage's CPU from the summaries; then
+the median and range of each figure.
 
     cargo build --release --workspace
     python3 docs/trio.py --rounds 3                      # target/release
@@ -59,7 +63,10 @@ args = ["--every", "21", "--mcap", "scene.mcap"]
         sys.exit(f"{SHIPPED}: expected its scenario and out paths to be the shipped ones")
     offline = tmp / "offline.toml"
     offline.write_text(text)
-    return live, offline
+    replay = tmp / "replay.toml"
+    replay.write_text(live.read_text().replace('mode = "live"', 'mode = "offline"').replace(
+        str(tmp / "out-live"), str(tmp / "out-replay")))
+    return live, offline, replay
 
 
 def run(cmd: list[str]) -> float:
@@ -80,7 +87,7 @@ def cpu(n: dict) -> str:
     return " ".join(f"{k} {v.get('cpu_seconds', 0):.2f}" for k, v in sorted(n.items()))
 
 
-def one_round(bindir: Path, tmp: Path, live: Path, offline: Path) -> dict:
+def one_round(bindir: Path, tmp: Path, live: Path, offline: Path, replay: Path) -> dict:
     alone_json = tmp / "alone.json"
     alone_wall = run([str(bindir / "physics-node"), "--scenario", str(SCENARIO),
                       "--summary", str(alone_json)])
@@ -89,6 +96,10 @@ def one_round(bindir: Path, tmp: Path, live: Path, offline: Path) -> dict:
     lv = nodes(tmp / "out-live" / "summary.json")
     off_wall = run([str(bindir / "launch"), "run", str(offline)])
     of = nodes(tmp / "out-off" / "summary.json")
+    replay_wall = run([str(bindir / "launch"), "replay", str(tmp / "out-off" / "run.mcap"),
+                       "--max-speed", "--with", str(replay), "--out", str(tmp / "out-replay")])
+    rp = nodes(tmp / "out-replay" / "summary.json")
+    seconds = rp["replay"]["sim_seconds"]
     r = {
         "alone steps/s": alone["steps_per_second"],
         "alone s": alone_wall,
@@ -97,10 +108,15 @@ def one_round(bindir: Path, tmp: Path, live: Path, offline: Path) -> dict:
         "live frames": lv["geometry"].get("frames_built", 0),
         "offline s": off_wall,
         "offline ratio": off_wall / alone_wall,
+        "replay s": replay_wall,
+        "replay x real": seconds / replay_wall,
+        "replay rtf": rp["replay"]["realtime_factor"],
     }
     print(f"  {bindir}: alone {r['alone steps/s']:.0f} steps/s ({alone_wall:.2f} s) | live "
           f"{r['live steps/s']:.0f} ({r['live ratio']:.2f} of alone, {r['live frames']} frames; "
-          f"CPU {cpu(lv)}) | offline {off_wall:.2f} s ({r['offline ratio']:.2f} x; CPU {cpu(of)})")
+          f"CPU {cpu(lv)}) | offline {off_wall:.2f} s ({r['offline ratio']:.2f} x; CPU {cpu(of)})"
+          f" | replay {replay_wall:.2f} s ({r['replay x real']:.2f} x real time; from its first "
+          f"message {r['replay rtf']:.2f}; CPU {cpu(rp)})")
     return r
 
 
@@ -116,11 +132,11 @@ def main() -> None:
     results = {d: [] for d in a.bindirs}
     with tempfile.TemporaryDirectory(prefix="trio-") as t:
         tmp = Path(t)
-        live, offline = launch_files(tmp)
+        live, offline, replay = launch_files(tmp)
         for i in range(a.rounds):
             print(f"round {i + 1}")
             for d in a.bindirs:
-                results[d].append(one_round(d.resolve(), tmp, live, offline))
+                results[d].append(one_round(d.resolve(), tmp, live, offline, replay))
     for d, rs in results.items():
         print(f"{d}: median (range) over {len(rs)} rounds")
         for k in rs[0]:
