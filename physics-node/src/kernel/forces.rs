@@ -146,16 +146,9 @@ impl Forces<'_> {
         !self.lane_by_lane && u64::from_le_bytes(b) & !0x0101_0101_0101_0101 == 0
     }
 
-    /// `u` and `v` of the unions of 8 consecutive nodes from `i0` along `pencil` (`i0` may be −1:
-    /// the guards), found by `lanes` (zero for an empty slot).
-    #[inline(always)]
-    fn load(&self, lanes: Lanes, pencil: usize, i0: isize) -> ([F8; 3], [F8; 3]) {
-        let [u, v] = self.rows([self.u, self.v], lanes, pencil, i0);
-        (u, v)
-    }
-
-    /// The 3 rows of each of the state arrays `s` ([`Forces::u`], [`Forces::v`]) that
-    /// [`Forces::load`] reads.
+    /// The 3 rows of each of the state arrays `s` ([`Forces::u`], [`Forces::v`]) for the unions of
+    /// 8 consecutive nodes from `i0` along `pencil` (`i0` may be −1: the guards), found by `lanes`
+    /// (zero for an empty slot).
     #[inline(always)]
     fn rows<const N: usize>(
         &self,
@@ -448,6 +441,7 @@ fn entity_slab(
         // further.
         let ring_plane = g.nmid * 3 * g.row;
         let mut upper = [false; CORNERS];
+        let mut ring_slot = [0usize; CORNERS];
         let mut ring0 = [0usize; CORNERS];
         // And where its row summaries (block 0's; a block is 3 further) and plane bytes are.
         let mut summary = [0usize; CORNERS];
@@ -456,8 +450,9 @@ fn entity_slab(
             summary[c] = g.row_plane(cp[c], 7 - c, 0, isize::from(CORNER_OFFSETS[c][0] != 0));
             slots[c] = g.slot_row(cp[c], 7 - c);
             upper[c] = CORNER_OFFSETS[c][g.slow] != 0;
-            let r = if upper[c] { (js + 1) % 2 } else { js % 2 };
-            ring0[c] = g.ring(r, 0, cp[c] % g.nmid, 0) + usize::from(CORNER_OFFSETS[c][0]);
+            ring_slot[c] = if upper[c] { (js + 1) % 2 } else { js % 2 };
+            ring0[c] =
+                g.ring(ring_slot[c], 0, cp[c] % g.nmid, 0) + usize::from(CORNER_OFFSETS[c][0]);
         }
         // Where the 4 node pencils around are intact, every corner is in plane 0 (or a ghost's).
         let mut intact = !f.lane_by_lane;
@@ -528,9 +523,7 @@ fn entity_slab(
                 let joint = mixed & (3 << c0) == 0 && plane[c0] == plane[c1];
                 if carried[pair] != NO_PLANE && !(joint && plane[c0] == carried[pair]) {
                     let at = ring0[c0] + carried[pair] * ring_plane + i0;
-                    for a in 0..3 {
-                        ring[at + a * g.row] += carry[pair][a];
-                    }
+                    add_carry(ring, at, g.row, &carry[pair]);
                     carried[pair] = NO_PLANE;
                 }
                 if joint {
@@ -559,8 +552,16 @@ fn entity_slab(
                         }
                     } else {
                         let x = i0 + usize::from(CORNER_OFFSETS[c][0]);
-                        let r = if upper[c] { (js + 1) % 2 } else { js % 2 };
-                        scatter(ring, g, r, cp[c] % g.nmid, &force, &each[c], c, x);
+                        scatter(
+                            ring,
+                            g,
+                            ring_slot[c],
+                            cp[c] % g.nmid,
+                            &force,
+                            &each[c],
+                            c,
+                            x,
+                        );
                     }
                 }
             }
@@ -573,11 +574,18 @@ fn entity_slab(
             if carried[pair] != NO_PLANE {
                 let ring = if upper[2 * pair] { &mut *hi } else { &mut *lo };
                 let at = ring0[2 * pair] + carried[pair] * ring_plane + g.blocks * LANES;
-                for a in 0..3 {
-                    ring[at + a * g.row] += carry[pair][a];
-                }
+                add_carry(ring, at, g.row, &carry[pair]);
             }
         }
+    }
+}
+
+/// Adds a corner pair's carried last lane (one value per coordinate) into the node at `at` of the
+/// 3 rows `row` apart.
+#[inline(always)]
+fn add_carry(ring: &mut [f32], at: usize, row: usize, carry: &[f32; 3]) {
+    for (a, &c) in carry.iter().enumerate() {
+        ring[at + a * row] += c;
     }
 }
 
@@ -594,7 +602,7 @@ fn gather(
 ) {
     for c in (0..CORNERS).filter(|c| mixed & (1 << c) != 0) {
         let x = (i0 + usize::from(CORNER_OFFSETS[c][0])) as isize;
-        let (uc, vc) = f.load(Lanes::Each(each[c]), cp[c], x);
+        let [uc, vc] = f.rows([f.u, f.v], Lanes::Each(each[c]), cp[c], x);
         for a in 0..3 {
             u[c * 3 + a] = uc[a];
             v[c * 3 + a] = vc[a];
