@@ -341,15 +341,20 @@ fn point_len(p: [f32; 3]) -> usize {
     2 + 9 * p.iter().filter(|&&c| c != 0.0).count()
 }
 
+/// Writes one `Point3` entry of `points` ([`point_len`] bytes), its length byte filled in after
+/// the coordinates.
 fn put_point(p: [f32; 3], buf: &mut Vec<u8>) {
     buf.push(key::POINTS);
-    buf.push((point_len(p) - 2) as u8);
+    let len_at = buf.len();
+    buf.push(0);
     for (k, c) in key::POINT.iter().zip(p) {
         if c != 0.0 {
             buf.push(*k);
             buf.extend_from_slice(&f64::from(c).to_le_bytes());
         }
     }
+    // At most 27 bytes: one byte of varint.
+    buf[len_at] = (buf.len() - len_at - 1) as u8;
 }
 
 impl Primitive {
