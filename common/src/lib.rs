@@ -32,6 +32,7 @@
 //! simulated time. Corner and face numbering of an entity: [`lattice`]. Ids: [`ids`].
 
 pub mod address;
+pub mod cli;
 pub mod ids;
 pub mod lattice;
 pub mod memory;
