@@ -38,6 +38,7 @@ pub mod lattice;
 pub mod memory;
 pub mod payload;
 pub mod protocol;
+pub mod random;
 pub mod run;
 pub mod stream;
 pub mod summary;

@@ -534,6 +534,43 @@ impl WriterWatch {
     pub fn seen_a_writer(&self) -> bool {
         self.seen
     }
+
+    /// [`WriterWatch::gone`] as the one error every consumer reports: `Err` once `stream` has had
+    /// no live writer for the grace period, with what the consumer was `waiting_for`.
+    pub fn check<S: StreamSpec>(
+        &mut self,
+        stream: &Stream<S>,
+        waiting_for: impl FnOnce() -> String,
+    ) -> Result<(), UpstreamGone> {
+        if self.gone(stream) {
+            Err(UpstreamGone {
+                stream: S::NAME,
+                service: stream.service_name().to_owned(),
+                grace: self.grace,
+                waiting_for: waiting_for(),
+            })
+        } else {
+            Ok(())
+        }
+    }
+}
+
+/// A stream's producer is gone before the end of the run: the stream has had no live writer for
+/// the grace period (the producer exited without an end of run, failed, or was killed). Every
+/// consumer reports it in these words.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the {stream} stream {service} has had no writer for {grace:?} while {waiting_for} (did the upstream node exit?)"
+)]
+pub struct UpstreamGone {
+    /// The stream's name ([`StreamSpec::NAME`]).
+    pub stream: &'static str,
+    /// Its iceoryx2 service name.
+    pub service: String,
+    /// How long it had no writer.
+    pub grace: Duration,
+    /// What the consumer was waiting for, e.g. `waiting for step 42`.
+    pub waiting_for: String,
 }
 
 fn existing_version(node: &Node<ipc::Service>, name: &ServiceName) -> String {

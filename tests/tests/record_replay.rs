@@ -5,12 +5,11 @@
 // Test helpers outside #[test] functions unwrap too: a failure is a test failure.
 #![allow(clippy::unwrap_used)]
 
-mod support;
-
 use common::RunId;
 use launch::recording::{Kind, Recording};
 use std::process::{Command, Stdio};
-use support::*;
+use tests::harness::*;
+use tests::script::*;
 
 fn recorder(run: &RunId, dir: &std::path::Path, extra: &[&str]) -> std::process::Child {
     std::fs::write(dir.join("scenario.toml"), SCENARIO).unwrap();
@@ -19,7 +18,7 @@ fn recorder(run: &RunId, dir: &std::path::Path, extra: &[&str]) -> std::process:
         "# the launch file of the scripted run\n",
     )
     .unwrap();
-    Command::new(launch_bin())
+    Command::new(bin("launch"))
         .args(["record-node", "--run-id", run.as_str(), "--out"])
         .arg(dir.join("run.mcap"))
         .arg("--scenario")
@@ -90,7 +89,7 @@ fn record_info_replay_round_trip_is_byte_exact() {
     );
 
     // `launch info`.
-    let out = Command::new(launch_bin())
+    let out = Command::new(bin("launch"))
         .arg("info")
         .arg(dir.join("run.mcap"))
         .output()
@@ -117,7 +116,7 @@ fn record_info_replay_round_trip_is_byte_exact() {
     // Replay into a fresh run, with the test as the frame consumer.
     let run2 = RunId::unique("replay");
     let consumer = Consumer::new(&run2, "consumer", false);
-    let mut replay = Command::new(launch_bin())
+    let mut replay = Command::new(bin("launch"))
         .args(["replay-node", "--run-id", run2.as_str(), "--recording"])
         .arg(dir.join("run.mcap"))
         .args(["--sync-frames", "1", "--max-speed", "--summary"])

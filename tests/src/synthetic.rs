@@ -7,6 +7,7 @@ use launch::recording::{Manifest, RecordingWriter};
 use std::path::Path;
 
 /// What [`write`] wrote.
+#[derive(Debug)]
 pub struct Written {
     /// Masses of the model.
     pub masses: usize,

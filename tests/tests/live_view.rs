@@ -5,12 +5,10 @@
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
 
-mod support;
-
 use std::collections::BTreeMap;
 use std::path::Path;
-use support::viewer::*;
-use support::*;
+use tests::harness::*;
+use tests::viewer::*;
 use tungstenite::Message;
 
 /// The MCAP's messages of `topic`, by log time.
@@ -32,7 +30,7 @@ fn port_is_free(port: u16) -> bool {
 fn a_viewer_gets_the_scene_mcap_bytes_of_every_frame_it_sees() {
     stage_bins();
     let dir = temp_dir("ws-view");
-    let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let mut cleanup = Cleanup::folder(dir.clone());
     // Live, 2 s at the paced rate: time to connect and watch.
     let (file, out) = launch_file(&dir, 2100, "live");
     let mut run = launch(&file, &mut cleanup);
@@ -99,7 +97,7 @@ fn a_viewer_gets_the_scene_mcap_bytes_of_every_frame_it_sees() {
 fn a_viewer_that_never_reads_does_not_hold_the_run_up() {
     stage_bins();
     let dir = temp_dir("ws-stalled");
-    let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let mut cleanup = Cleanup::folder(dir.clone());
     // Offline, so every frame step's frame is built and sent whatever the viewer does: the tear's
     // 151 frames are about 45 MB of scene, far more than the sockets' buffers hold (the viewer's
     // is 4 KiB), so the server's writes stall from the first frames on and it has to drop.
@@ -123,8 +121,8 @@ fn two_runs_get_two_ports_and_ctrl_c_frees_the_port() {
     stage_bins();
     let dir = temp_dir("ws-two");
     let (mut c1, mut c2) = (
-        Cleanup(None, dir.join("a"), Vec::new()),
-        Cleanup(None, dir.join("b"), Vec::new()),
+        Cleanup::folder(dir.join("a")),
+        Cleanup::folder(dir.join("b")),
     );
     std::fs::create_dir_all(dir.join("a")).unwrap();
     std::fs::create_dir_all(dir.join("b")).unwrap();

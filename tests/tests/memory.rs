@@ -11,8 +11,6 @@
 #![allow(clippy::unwrap_used, clippy::print_stdout)] // a test: panics are failures
 #![cfg(target_os = "linux")]
 
-mod support;
-
 use launch::recording::Recording;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -37,8 +35,8 @@ fn main() {
         println!("memory: test");
         return;
     }
-    let dir = support::temp_dir("memory");
-    let _cleanup = support::Cleanup(None, dir.clone(), Vec::new());
+    let dir = tests::harness::temp_dir("memory");
+    let _cleanup = tests::harness::Cleanup::folder(dir.clone());
     let mut peaks = BTreeMap::new();
     for (name, frames) in [("short", SHORT), ("long", LONG)] {
         let recording = dir.join(format!("{name}.mcap"));
@@ -49,8 +47,8 @@ fn main() {
         std::fs::copy(&recording, &copy).unwrap();
         // As the geometry writes it (ids apart: joined record by record), and numbered from 0
         // as the recording is (joined by re-encoding every message).
-        support::scene::write(&scene, frames, Some(common::SCENE_MCAP_ID_BASE), 1 << 19);
-        support::scene::write(&numbered, frames, None, 1 << 19);
+        tests::scene::write(&scene, frames, Some(common::SCENE_MCAP_ID_BASE), 1 << 19);
+        tests::scene::write(&numbered, frames, None, 1 << 19);
         let size = std::fs::metadata(&recording).unwrap().len() as f64 / 1e6;
         let info = measure(&["info", recording.to_str().unwrap()]);
         let splice = measure(&[
@@ -135,6 +133,6 @@ fn helper(args: &[String]) {
 /// A recording of a 30 × 30 × 10 box (72,000 masses, 0.86 MB a frame), `frames` frames.
 fn write_recording(path: &Path, frames: u64) {
     let spf = 21;
-    let written = support::synthetic::write(path, (30, 30, 10), (frames - 1) * spf);
+    let written = tests::synthetic::write(path, (30, 30, 10), (frames - 1) * spf);
     assert_eq!(written.frames, frames);
 }

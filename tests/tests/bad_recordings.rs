@@ -5,14 +5,13 @@
 // Test helpers outside #[test] functions unwrap too: a failure is a test failure.
 #![allow(clippy::unwrap_used)]
 
-mod support;
-
 use common::RunId;
 use common::payload::*;
 use launch::recording::{Manifest, Recording, RecordingWriter};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use support::*;
+use tests::harness::*;
+use tests::script::*;
 
 fn good(dir: &Path) -> PathBuf {
     let path = dir.join("good.mcap");
@@ -28,7 +27,7 @@ fn variant(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
 
 /// `launch info` and `launch replay-node` both refuse `path` with a message containing `needle`.
 fn refused(path: &Path, needle: &str) {
-    let out = Command::new(launch_bin())
+    let out = Command::new(bin("launch"))
         .arg("info")
         .arg(path)
         .output()
@@ -49,7 +48,7 @@ fn refused(path: &Path, needle: &str) {
     assert!(line.contains(needle), "expected {needle:?} in: {err}");
 
     let run = RunId::unique("bad");
-    let out = Command::new(launch_bin())
+    let out = Command::new(bin("launch"))
         .args([
             "replay-node",
             "--run-id",
@@ -116,7 +115,7 @@ fn corrupted_recordings_are_refused() {
 fn a_missing_file_is_named() {
     let dir = temp_dir("missing");
     let p = dir.join("nope.mcap");
-    let out = Command::new(launch_bin())
+    let out = Command::new(bin("launch"))
         .arg("info")
         .arg(&p)
         .output()
@@ -136,7 +135,7 @@ fn a_replay_of_intact_bytes_that_break_the_format_stops_before_publishing() {
     // refuses it before it publishes anything, and the launcher fails with that error.
     stage_bins();
     let dir = temp_dir("replay-bad");
-    let _cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let _cleanup = Cleanup::folder(dir.clone());
     let p = dir.join("order.mcap");
     write_bad(&p, |w, s| {
         let n = s.model.masses.len();
@@ -156,7 +155,7 @@ fn a_replay_of_intact_bytes_that_break_the_format_stops_before_publishing() {
     )
     .unwrap();
     let replayed = dir.join("replayed");
-    let out = Command::new(launch_bin())
+    let out = Command::new(bin("launch"))
         .arg("replay")
         .arg(&p)
         .args(["--max-speed", "--with"])

@@ -8,48 +8,24 @@
 
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 
-mod support;
-
 use common::RunId;
 use common::stream::UPSTREAM_GRACE;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use support::*;
+use tests::harness::*;
 
-/// A spawned binary, killed if the test fails while it runs.
-struct Proc(Child, &'static str);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Removes the run's shared memory and the test's folder, also when the test fails (declared
-/// before the processes, so dropped after them).
-struct Cleanup(RunId, PathBuf);
-
-impl Drop for Cleanup {
-    fn drop(&mut self) {
-        common::run::remove_leftovers(&self.0);
-        let _ = std::fs::remove_dir_all(&self.1);
-    }
-}
-
-fn spawn(name: &'static str, path: &Path, args: &[&str]) -> Proc {
-    let child = Command::new(path)
+fn spawn(name: &'static str, path: &Path, args: &[&str]) -> Stage {
+    let mut command = Command::new(path);
+    command
         .args(args)
         .env_remove("RUST_LOG")
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("cannot start {}: {e}", path.display()));
-    Proc(child, name)
+        .stderr(Stdio::piped());
+    Stage::spawn(name, command)
 }
 
-fn physics(run: &RunId, sync_frames: &str) -> Proc {
+fn physics(run: &RunId, sync_frames: &str) -> Stage {
     let small = scenarios().join("small.toml");
     spawn(
         "physics-node",
@@ -69,11 +45,11 @@ fn physics(run: &RunId, sync_frames: &str) -> Proc {
 }
 
 /// Waits until `ready` holds (at most 30 s), checking that the physics still runs.
-fn wait_until(physics: &mut Proc, what: &str, mut ready: impl FnMut() -> bool) {
+fn wait_until(physics: &mut Stage, what: &str, mut ready: impl FnMut() -> bool) {
     let started = Instant::now();
     while !ready() {
         assert!(
-            physics.0.try_wait().unwrap().is_none(),
+            physics.try_wait().unwrap().is_none(),
             "the physics ended early"
         );
         assert!(started.elapsed() < Duration::from_secs(30), "{what}");
@@ -84,41 +60,31 @@ fn wait_until(physics: &mut Proc, what: &str, mut ready: impl FnMut() -> bool) {
 /// Kills the physics; then each consumer must exit 1, once the grace period is over and before
 /// `deadline` after the kill, with a last error line naming one of its `streams` as without a
 /// writer.
-fn kill_and_expect(physics: &mut Proc, consumers: &mut [(&mut Proc, &[&str])], deadline: Duration) {
-    physics.0.kill().unwrap();
-    physics.0.wait().unwrap();
+fn kill_and_expect(
+    physics: &mut Stage,
+    consumers: &mut [(&mut Stage, &[&str])],
+    deadline: Duration,
+) {
+    physics.kill().unwrap();
+    physics.wait().unwrap();
     let killed = Instant::now();
     for (p, streams) in consumers.iter_mut() {
-        let (status, err) = loop {
-            if let Some(status) = p.0.try_wait().unwrap() {
-                let mut err = String::new();
-                use std::io::Read;
-                p.0.stderr.take().unwrap().read_to_string(&mut err).unwrap();
-                break (status, err);
-            }
-            assert!(
-                killed.elapsed() < deadline,
-                "{} still runs {deadline:?} after the physics was killed",
-                p.1
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        };
+        let (status, err) = p.wait_exit(deadline.saturating_sub(killed.elapsed()));
+        let name = p.name().to_owned();
         assert!(
             killed.elapsed() >= UPSTREAM_GRACE,
-            "{} gave up after {:?}, before the grace period ({UPSTREAM_GRACE:?})",
-            p.1,
+            "{name} gave up after {:?}, before the grace period ({UPSTREAM_GRACE:?})",
             killed.elapsed()
         );
-        assert_eq!(status.code(), Some(1), "{}: {status}\n{err}", p.1);
+        assert_eq!(status.code(), Some(1), "{name}: {status}\n{err}");
         let last = err.lines().last().unwrap_or_default();
         assert!(
-            last.starts_with(&format!("{}: error: ", p.1))
+            last.starts_with(&format!("{name}: error: "))
                 && streams
                     .iter()
                     .any(|s| last.contains(&format!("the {s} stream")))
                 && last.contains("no writer for"),
-            "{}: {err}",
-            p.1
+            "{name}: {err}"
         );
         assert!(
             !err.contains("panicked") && !err.contains("stack backtrace"),
@@ -141,7 +107,7 @@ fn leftovers(run: &RunId) -> Vec<PathBuf> {
 fn a_topology_node_under_a_killed_physics_fails_with_one_clear_error() {
     stage_bins();
     let run = RunId::unique("killed-t");
-    let _cleanup = Cleanup(run.clone(), temp_dir("killed-t"));
+    let _cleanup = Cleanup::folder(temp_dir("killed-t")).with_run(run.clone());
     let mut physics = physics(&run, "0");
     let mut topology = spawn(
         "topology-node",
@@ -168,7 +134,7 @@ fn geometry_csv_under_a_killed_physics_fails_and_leaves_no_csv() {
     stage_bins();
     let dir = temp_dir("killed-g");
     let run = RunId::unique("killed-g");
-    let _cleanup = Cleanup(run.clone(), dir.clone());
+    let _cleanup = Cleanup::folder(dir.clone()).with_run(run.clone());
     let out = dir.join("csv");
     // A CSV of an earlier run must not survive a run that fails.
     std::fs::create_dir_all(&out).unwrap();
@@ -181,7 +147,7 @@ fn geometry_csv_under_a_killed_physics_fails_and_leaves_no_csv() {
     );
     let mut csv = spawn(
         "geometry-csv",
-        Path::new(env!("CARGO_BIN_EXE_geometry-csv")),
+        &bin("geometry-csv"),
         &["--run-id", run.as_str(), "--out", out.to_str().unwrap()],
     );
     // Frames flowing: a header and at least one frame's line written.

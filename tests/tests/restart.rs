@@ -6,11 +6,10 @@
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
 
-mod support;
-
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use support::*;
+use tests::harness::*;
+use tests::script::*;
 
 /// An offline tear run (3 s, 3150 steps) without recording, a `.glb` every 210 steps and a scene
 /// MCAP; `topology` and `geometry` are extra lines for those sections.
@@ -45,7 +44,7 @@ struct Ended {
 fn run(file: &Path, out: &Path, stage: &str, kill_at: &[usize]) -> Ended {
     let (mut launcher, lines, run) = spawn_run(file);
     // The run's shared memory; `out` stays for the test to read (its folder goes at its end).
-    let _cleanup = Cleanup(Some(run), PathBuf::new(), Vec::new());
+    let _cleanup = Cleanup::of_run(run);
     let reader = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
     for &frames in kill_at {
         wait_glb_frames(out, frames);
@@ -113,7 +112,7 @@ const ON_FAILURE: &str = "restart = \"on-failure\"";
 fn a_killed_geometry_is_restarted_and_the_run_ends_with_the_undisturbed_mesh() {
     stage_bins();
     let dir = temp_dir("restart-geometry");
-    let _cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let _cleanup = Cleanup::folder(dir.clone());
     let (file, out) = launch_file(&dir, "", ON_FAILURE);
     let calm = run(&file, &out, "geometry", &[]);
     assert_eq!(calm.code, Some(0), "{:?}", calm.lines);
@@ -155,7 +154,7 @@ fn a_killed_geometry_is_restarted_and_the_run_ends_with_the_undisturbed_mesh() {
 fn a_killed_topology_is_restarted_resynchronises_and_loses_no_frame() {
     stage_bins();
     let dir = temp_dir("restart-topology");
-    let _cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let _cleanup = Cleanup::folder(dir.clone());
     let (file, out) = launch_file(&dir, ON_FAILURE, "");
     let calm = run(&file, &out, "topology", &[]);
     assert_eq!(calm.code, Some(0), "{:?}", calm.lines);
@@ -182,7 +181,7 @@ fn a_killed_topology_is_restarted_resynchronises_and_loses_no_frame() {
 fn a_killed_recorder_is_restarted_and_its_resumed_recording_replays_to_the_same_mesh() {
     stage_bins();
     let dir = temp_dir("restart-recorder");
-    let _cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let _cleanup = Cleanup::folder(dir.clone());
     let (file, out) = launch_file_with(
         &dir,
         "record = true\n\n[recorder]\nrestart = \"on-failure\"",
@@ -213,7 +212,7 @@ fn a_killed_recorder_is_restarted_and_its_resumed_recording_replays_to_the_same_
     let (h, unions) = r.unions_snapshot().unwrap();
     assert_eq!((h.step, unions.len()), (first, r.masses().len()));
     assert_eq!(r.step_range.0, first);
-    let info = std::process::Command::new(launch_bin())
+    let info = std::process::Command::new(bin("launch"))
         .arg("info")
         .arg(&recording)
         .output()
@@ -227,7 +226,7 @@ fn a_killed_recorder_is_restarted_and_its_resumed_recording_replays_to_the_same_
     // snapshot, the geometry draws from the recording's start.
     let replayed = dir.join("replayed");
     let (mut child, lines, run) = {
-        let mut c = std::process::Command::new(launch_bin());
+        let mut c = std::process::Command::new(bin("launch"));
         c.arg("replay")
             .arg(&recording)
             .arg("--max-speed")
@@ -238,7 +237,7 @@ fn a_killed_recorder_is_restarted_and_its_resumed_recording_replays_to_the_same_
             .stderr(std::process::Stdio::piped());
         spawn_command(c)
     };
-    let _replay_cleanup = Cleanup(Some(run), PathBuf::new(), Vec::new());
+    let _replay_cleanup = Cleanup::of_run(run);
     let said: Vec<String> = lines.map_while(Result::ok).collect();
     assert!(child.wait().unwrap().success(), "{said:?}");
     let summary = json(&replayed.join("summary.json"));
@@ -258,7 +257,7 @@ fn a_killed_recorder_is_restarted_and_its_resumed_recording_replays_to_the_same_
 fn without_a_policy_or_past_max_restarts_a_killed_stage_fails_the_run() {
     stage_bins();
     let dir = temp_dir("restart-spent");
-    let _cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let _cleanup = Cleanup::folder(dir.clone());
     let (file, out) = launch_file(&dir, "", "");
     let never = run(&file, &out, "geometry", &[3]);
     assert_eq!(never.code, Some(1), "{:?}", never.lines);

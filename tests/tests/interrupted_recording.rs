@@ -6,15 +6,14 @@
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
 
-mod support;
-
-use support::*;
+use tests::harness::*;
+use tests::script::*;
 
 #[test]
 fn a_recorded_run_stopped_by_an_interrupt_leaves_a_recording_that_verifies() {
     stage_bins();
     let dir = temp_dir("interrupted-recording");
-    let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let mut cleanup = Cleanup::folder(dir.clone());
     let (file, out) = (dir.join("tear.toml"), dir.join("out"));
     std::fs::write(
         &file,
@@ -26,7 +25,7 @@ fn a_recorded_run_stopped_by_an_interrupt_leaves_a_recording_that_verifies() {
     )
     .unwrap();
     let (mut launcher, lines, run) = spawn_run(&file);
-    cleanup.0 = Some(run);
+    cleanup.run = Some(run);
     let said = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
     // Stopped mid-run: once the geometry has drawn a few frames (the tear has 16).
     wait_glb_frames(&out, 5);

@@ -40,7 +40,7 @@ pub fn write(path: &Path, frames: u64, base: Option<u16>, bytes: usize) {
         };
         channels.push((channel, if i == 0 { bytes } else { bytes / 16 }));
     }
-    let mut rng = super::Rng::new(7);
+    let mut rng = common::random::SplitMix64::new(7);
     let mut data = vec![0u8; bytes];
     for f in 0..frames {
         for &(channel, len) in &channels {

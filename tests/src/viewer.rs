@@ -1,7 +1,8 @@
 //! A Foxglove WebSocket viewer for the live-view tests and bench: launch files with the view on,
 //! a launcher whose live view URL is read from its lines, and a client on loopback.
 
-use super::{Cleanup, scenarios, spawn_run};
+use crate::harness::{Cleanup, scenarios};
+use crate::script::spawn_run;
 use std::collections::BTreeMap;
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
@@ -36,6 +37,7 @@ pub fn scenario_launch_file(
 
 /// A launcher started on `file`, its run id and live view URL read from its first lines; the rest
 /// of what it says is collected on a thread.
+#[derive(Debug)]
 pub struct Launched {
     /// The launcher.
     pub child: Child,
@@ -46,8 +48,8 @@ pub struct Launched {
 
 pub fn launch(file: &Path, cleanup: &mut Cleanup) -> Launched {
     let (child, mut lines, run) = spawn_run(file);
-    cleanup.0 = Some(run);
-    cleanup.2.push(child.id());
+    cleanup.run = Some(run);
+    cleanup.pids.push(child.id());
     let mut seen = Vec::new();
     let port = loop {
         let line = lines

@@ -4,16 +4,15 @@
 // Test helpers outside #[test] functions unwrap too: a failure is a test failure.
 #![allow(clippy::unwrap_used)]
 
-mod support;
-
 use std::path::Path;
 use std::process::Command;
-use support::*;
+use tests::harness::*;
+use tests::script::*;
 
 const GOOD: &str = "[run]\nscenario = \"scenario.toml\"\nsteps = 10\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n\n[geometry]\nbin = \"geometry-node\"\n";
 
 fn launch(args: &[&str], file: &Path) -> (Option<i32>, String) {
-    let out = Command::new(launch_bin())
+    let out = Command::new(bin("launch"))
         .args(args)
         .arg(file)
         .output()
@@ -124,7 +123,7 @@ fn replay_arguments_and_recordings_are_checked() {
     let (code, err) = launch(&["replay", "--rate", "0"], &rec);
     assert_eq!(code, Some(1));
     assert!(error_line(&err).contains("--rate 0"), "{err}");
-    let out = Command::new(launch_bin())
+    let out = Command::new(bin("launch"))
         .args(["replay", "--rate", "2", "--max-speed"])
         .arg(&rec)
         .output()
@@ -135,7 +134,7 @@ fn replay_arguments_and_recordings_are_checked() {
     assert_eq!(code, Some(1));
     assert!(error_line(&err).contains("--with LAUNCH_FILE"), "{err}");
     // Replaying into the recording's own folder would overwrite the live run's outputs.
-    let out = Command::new(launch_bin())
+    let out = Command::new(bin("launch"))
         .arg("replay")
         .arg(&rec)
         .arg("--out")
@@ -185,7 +184,7 @@ fn the_stored_launch_file_is_made_usable_from_the_output_folder() {
 
 #[test]
 fn geometry_csv_refuses_arguments_it_does_not_know() {
-    let csv = std::path::Path::new(launch_bin()).with_file_name("geometry-csv");
+    let csv = bin("geometry-csv");
     let out = Command::new(csv)
         .args(["--bogus", "--run-id", "x"])
         .output()

@@ -9,11 +9,8 @@
 //!
 //!     cargo build --release --workspace && cargo bench -p launch --bench live_view [-- --rounds=N]
 
-#[path = "../tests/support/mod.rs"]
-mod support;
-
-use support::viewer::{connect_with, launch, scenario_launch_file, subscribe};
-use support::{Cleanup, json, stage_bins, temp_dir};
+use tests::harness::{Cleanup, json, stage_bins, temp_dir};
+use tests::viewer::{connect_with, launch, scenario_launch_file, subscribe};
 
 fn main() {
     let rounds = std::env::args()
@@ -51,7 +48,7 @@ fn main() {
 /// One run; the physics' steps/s and the geometry's CPU seconds.
 fn run(stalled: bool) -> (f64, f64) {
     let dir = temp_dir("bench-view");
-    let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let mut cleanup = Cleanup::folder(dir.clone());
     let (file, out) = scenario_launch_file(&dir, "tear.toml", 3150, "offline");
     let mut launched = launch(&file, &mut cleanup);
     let viewer = stalled.then(|| {

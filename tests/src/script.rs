@@ -1,55 +1,23 @@
-//! Test support: a scripted producer that plays the physics' side of the run protocol in process
-//! (ARCHITECTURE.md), a frame consumer that plays the geometry's, and small helpers.
-#![allow(dead_code, clippy::unwrap_used)]
+//! Fixture nodes in process: a scripted producer that plays the physics' side of the run protocol
+//! (ARCHITECTURE.md), a frame consumer that plays the geometry's, recordings written from a script,
+//! and the `launch run` processes the launcher's tests start.
 
 use common::payload::*;
+use common::random::SplitMix64;
 use common::stream::*;
 use common::{RunId, UnionId};
 use launch::recording::{Kind, encode};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 use topology_node::fixtures::{Model, UnionTracker, box_model};
 
-pub mod scene;
-pub mod synthetic;
-pub mod viewer;
-
-/// The `launch` binary.
-pub fn launch_bin() -> &'static str {
-    env!("CARGO_BIN_EXE_launch")
-}
-
-/// A fresh, empty folder under the target's temporary directory.
-pub fn temp_dir(tag: &str) -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("launch-{tag}-{}", RunId::unique("d").as_str()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// splitmix64.
-pub struct Rng(u64);
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-    pub fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-}
-
+#[derive(Debug)]
 /// A scripted run: a box model, the split events of every step and the positions of every step.
 pub struct Script {
     pub model: Model,
     pub steps: u64,
     pub events: Vec<Vec<SplitEvent>>,
-    seed: u64,
 }
 
 impl Script {
@@ -60,7 +28,7 @@ impl Script {
         model.header.seed = seed;
         model.header.scenario_digest = *blake3::hash(SCENARIO.as_bytes()).as_bytes();
         let mut tracker = UnionTracker::new(&model.masses);
-        let mut rng = Rng::new(seed);
+        let mut rng = SplitMix64::new(seed);
         let mut events = Vec::new();
         for s in 0..=steps {
             let mut step_events = Vec::new();
@@ -83,7 +51,6 @@ impl Script {
             model,
             steps,
             events,
-            seed,
         }
     }
 
@@ -291,6 +258,7 @@ pub struct Seen {
 }
 
 /// Ready consumer ports (created before the producer starts).
+#[allow(missing_debug_implementations)] // iceoryx2 ports
 pub struct Consumer {
     _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
     model: Reader<ModelStream>,
@@ -611,102 +579,6 @@ pub fn expected_unions(script: &Script) -> Vec<(u64, u64, Vec<UnionId>)> {
     out
 }
 
-/// Builds the stage binaries the end-to-end tests start (a no-op when `cargo test --workspace`
-/// already built them), in the profile of this test's `launch` binary.
-pub fn stage_bins() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        // `cargo test --workspace` has built them already: a nested cargo would only re-resolve
-        // features for a subset of the workspace and may rebuild.
-        if ["physics-node", "topology-node", "geometry-node"]
-            .iter()
-            .all(|b| bin(b).is_file())
-        {
-            return;
-        }
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.args([
-            "build",
-            "-p",
-            "physics-node",
-            "-p",
-            "topology-node",
-            "-p",
-            "geometry-node",
-        ])
-        .current_dir(env!("CARGO_MANIFEST_DIR"));
-        if launch_bin().contains("/release/") {
-            cmd.arg("--release");
-        }
-        let status = cmd
-            .status()
-            .expect("running cargo build for the stage binaries");
-        assert!(status.success(), "building the stage binaries failed");
-    });
-}
-
-/// A binary next to `launch`.
-pub fn bin(name: &str) -> PathBuf {
-    Path::new(launch_bin()).with_file_name(name)
-}
-
-/// The repository's scenarios folder.
-pub fn scenarios() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios")
-}
-
-/// Reads a JSON file.
-pub fn json(path: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap()
-}
-
-/// Waits until the run has an alive iceoryx2 node named `name`.
-pub fn wait_alive(run: &RunId, name: &str) {
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while !run.alive_nodes().unwrap().iter().any(|n| n == name) {
-        assert!(Instant::now() < deadline, "{name} never became ready");
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
-/// Pids of the live (not zombie) processes whose parent is `parent`.
-pub fn children_of(parent: u32) -> Vec<u32> {
-    let mut out = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Some(pid) = entry
-            .file_name()
-            .to_str()
-            .and_then(|n| n.parse::<u32>().ok())
-        else {
-            continue;
-        };
-        if let Some((state, ppid)) = stat(pid)
-            && ppid == parent
-            && state != 'Z'
-        {
-            out.push(pid);
-        }
-    }
-    out
-}
-
-/// State and parent pid of `pid`, from /proc/pid/stat (the command may hold spaces: read after
-/// its closing parenthesis).
-pub fn stat(pid: u32) -> Option<(char, u32)> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let rest = &text[text.rfind(')')? + 2..];
-    let mut fields = rest.split(' ');
-    let state = fields.next()?.chars().next()?;
-    let ppid = fields.next()?.parse().ok()?;
-    Some((state, ppid))
-}
-
-pub fn alive(pid: u32) -> bool {
-    stat(pid).is_some_and(|(state, _)| state != 'Z')
-}
-
 /// Frame files (`.glb`) in `out`.
 pub fn glb_frames(out: &Path) -> usize {
     std::fs::read_dir(out).map_or(0, |d| {
@@ -730,27 +602,6 @@ pub fn wait_glb_frames(out: &Path, n: usize) {
     }
 }
 
-/// Kills the nodes left (a failed test), removes the run's shared memory and the test's folder,
-/// also when the test fails.
-pub struct Cleanup(pub Option<RunId>, pub PathBuf, pub Vec<u32>);
-
-impl Drop for Cleanup {
-    fn drop(&mut self) {
-        for &pid in &self.2 {
-            if alive(pid) {
-                let _ = nix::sys::signal::kill(
-                    nix::unistd::Pid::from_raw(pid as i32),
-                    nix::sys::signal::Signal::SIGKILL,
-                );
-            }
-        }
-        if let Some(run) = &self.0 {
-            common::run::remove_leftovers(run);
-        }
-        let _ = std::fs::remove_dir_all(&self.1);
-    }
-}
-
 /// Starts `launch run FILE` with stderr piped; returns it, the rest of its stderr lines, and the
 /// run id its `launch: run` line names.
 pub fn spawn_run(
@@ -760,7 +611,7 @@ pub fn spawn_run(
     std::io::Lines<std::io::BufReader<std::process::ChildStderr>>,
     RunId,
 ) {
-    let mut c = Command::new(launch_bin());
+    let mut c = Command::new(crate::harness::bin("launch"));
     c.arg("run")
         .arg(file)
         .stdin(std::process::Stdio::null())

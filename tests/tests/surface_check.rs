@@ -7,16 +7,15 @@
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
 
-mod support;
-
-use support::*;
+use tests::harness::*;
+use tests::script::*;
 
 /// Runs `scenario` offline with a geometry frame on every frame step, each one checked; returns
 /// the geometry's summary.
 fn checked_run(tag: &str, scenario: &str) -> serde_json::Value {
     stage_bins();
     let dir = temp_dir(tag);
-    let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let mut cleanup = Cleanup::folder(dir.clone());
     let (file, out) = (dir.join("check.toml"), dir.join("out"));
     std::fs::write(
         &file,
@@ -28,7 +27,7 @@ fn checked_run(tag: &str, scenario: &str) -> serde_json::Value {
     )
     .unwrap();
     let (mut launcher, lines, run) = spawn_run(&file);
-    cleanup.0 = Some(run);
+    cleanup.run = Some(run);
     let said: Vec<String> = lines.map_while(Result::ok).collect();
     assert!(launcher.wait().unwrap().success(), "{said:?}");
     json(&out.join("summary.json"))["nodes"]["geometry"]["summary"].clone()

@@ -5,8 +5,6 @@
 // Test helpers outside #[test] functions unwrap too: a failure is a test failure.
 #![allow(clippy::unwrap_used)]
 
-mod support;
-
 use common::RunId;
 use common::payload::*;
 use common::stream::*;
@@ -15,7 +13,8 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use std::process::Command;
 use std::time::{Duration, Instant};
-use support::*;
+use tests::harness::*;
+use tests::script::*;
 
 #[test]
 fn a_looped_replay_is_one_endless_run_until_sigterm() {
@@ -38,7 +37,7 @@ fn a_looped_replay_is_one_endless_run_until_sigterm() {
         .unwrap()
         .writer(1)
         .unwrap();
-    let mut child = Command::new(launch_bin())
+    let mut child = Command::new(bin("launch"))
         .args([
             "replay-node",
             "--run-id",
@@ -134,7 +133,7 @@ fn a_recording_cut_short_by_sigterm_replays_with_end_markers_made_up() {
     let dir = temp_dir("cut");
     let script = Script::new(2, 2, 1, 40, 4, 2);
     let run = RunId::unique("cut");
-    let mut rec = Command::new(launch_bin())
+    let mut rec = Command::new(bin("launch"))
         .args(["record-node", "--run-id", run.as_str(), "--out"])
         .arg(dir.join("run.mcap"))
         .spawn()
@@ -153,7 +152,7 @@ fn a_recording_cut_short_by_sigterm_replays_with_end_markers_made_up() {
 
     let run2 = RunId::unique("cutreplay");
     let consumer = Consumer::new(&run2, "consumer", false);
-    let replay = Command::new(launch_bin())
+    let replay = Command::new(bin("launch"))
         .args([
             "replay-node",
             "--run-id",

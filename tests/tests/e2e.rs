@@ -5,14 +5,13 @@
 // Test helpers outside #[test] functions unwrap too: a failure is a test failure.
 #![allow(clippy::unwrap_used)]
 
-mod support;
-
 use common::RunId;
 use common::payload::face_kind;
 use common::stream::{SplitStream, Stream};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use support::*;
+use tests::harness::*;
+use tests::script::*;
 
 const STEPS: u64 = 105;
 
@@ -40,7 +39,7 @@ fn launch_file(
 const GEOMETRY_ARGS: &str = "\"--glb\", \"--png-every\", \"3\", \"--mcap\", \"scene.mcap\"";
 
 fn launch(args: &[&str]) -> Output {
-    let out = Command::new(launch_bin()).args(args).output().unwrap();
+    let out = Command::new(bin("launch")).args(args).output().unwrap();
     if !out.status.success() {
         panic!(
             "launch {args:?} failed ({}):\n{}",
@@ -245,7 +244,7 @@ fn topology_frames(
         assert!(std::time::Instant::now() < deadline);
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    let mut replay = Command::new(launch_bin())
+    let mut replay = Command::new(bin("launch"))
         .args([
             "replay-node",
             "--run-id",
@@ -274,7 +273,7 @@ fn the_oracle_and_the_gmap_publish_identical_topology_frames() {
     // Record a real physics run, the recorder being its only frame consumer.
     let run = RunId::unique("phys");
     let recording = dir.join("run.mcap");
-    let mut rec = Command::new(launch_bin())
+    let mut rec = Command::new(bin("launch"))
         .args(["record-node", "--run-id", run.as_str(), "--out"])
         .arg(&recording)
         .spawn()
@@ -321,7 +320,7 @@ fn the_oracle_and_the_gmap_publish_identical_topology_frames() {
 
 #[test]
 fn the_launch_files_load() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = repository().join("launch");
     for f in [
         "quickstart.toml",
         "crack-a.toml",
@@ -352,8 +351,9 @@ fn shm_entries(prefix: &str) -> Vec<String> {
 fn run_trio_sh_runs_the_three_binaries_and_cleans_up() {
     stage_bins();
     let dir = temp_dir("e2e-trio");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("run-trio.sh");
-    let bins = Path::new(launch_bin()).parent().unwrap();
+    let script = repository().join("launch/run-trio.sh");
+    let launch = bin("launch");
+    let bins = launch.parent().unwrap();
     let before = shm_entries("frac_trio-");
     let out = Command::new("bash")
         .arg(&script)

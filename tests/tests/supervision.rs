@@ -4,11 +4,10 @@
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
 
-mod support;
-
 use std::process::Command;
 use std::time::{Duration, Instant};
-use support::*;
+use tests::harness::*;
+use tests::script::*;
 
 /// A live launch file in `dir` for `steps` steps of the small scenario with `geometry` as the
 /// geometry stage; returns it and its output folder.
@@ -44,18 +43,18 @@ impl LiveRun {
     fn start(tag: &str) -> Self {
         stage_bins();
         let dir = temp_dir(tag);
-        let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
+        let mut cleanup = Cleanup::folder(dir.clone());
         let (file, out) = live_launch_file(&dir, 100_000, "geometry-node");
         // Its first line names the run.
         let (launcher, lines, run) = spawn_run(&file);
-        cleanup.0 = Some(run.clone());
+        cleanup.run = Some(run.clone());
         // Keep reading what it says, so no pipe fills up.
         let reader = std::thread::spawn(move || lines.map_while(Result::ok).collect());
         for name in ["physics", "topology", "geometry"] {
             wait_alive(&run, name);
         }
         let nodes = children_of(launcher.id());
-        cleanup.2.clone_from(&nodes);
+        cleanup.pids.clone_from(&nodes);
         assert_eq!(nodes.len(), 3, "{nodes:?}");
         Self {
             launcher,
@@ -95,7 +94,7 @@ fn nodes_stop_when_the_launcher_is_killed() {
     r.launcher.wait().unwrap();
     r.wait_nodes_gone(Duration::from_secs(30));
     let _ = r.reader.take().map(std::thread::JoinHandle::join);
-    assert!(r.cleanup.1.is_dir());
+    assert!(r.cleanup.dir.is_dir());
 }
 
 #[test]
@@ -123,10 +122,10 @@ fn a_second_interrupt_kills_the_nodes_at_once_and_still_writes_the_summary() {
 fn geometry_csv_runs_live_with_a_line_per_frame_period_at_most() {
     stage_bins();
     let dir = temp_dir("csv-live");
-    let cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let cleanup = Cleanup::folder(dir.clone());
     // 420 steps: 21 frame periods, 0.4 s of wall time at the paced rate.
     let (file, out) = live_launch_file(&dir, 420, "geometry-csv");
-    let o = Command::new(launch_bin())
+    let o = Command::new(bin("launch"))
         .arg("run")
         .arg(&file)
         .output()

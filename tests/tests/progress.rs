@@ -4,16 +4,14 @@
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
 
-mod support;
-
 use std::process::Command;
-use support::*;
+use tests::harness::*;
 
 #[test]
 fn progress_is_plain_lines_off_a_terminal_and_logs_are_plain_text() {
     stage_bins();
     let dir = temp_dir("progress");
-    let mut cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let mut cleanup = Cleanup::folder(dir.clone());
     let out = dir.join("out");
     let file = dir.join("p.toml");
     // Live: 3,780 steps take 3.6 s of wall time, past the first plain line at 3 s.
@@ -25,7 +23,7 @@ fn progress_is_plain_lines_off_a_terminal_and_logs_are_plain_text() {
         ),
     )
     .unwrap();
-    let o = Command::new(launch_bin())
+    let o = Command::new(bin("launch"))
         .arg("run")
         .arg(&file)
         .output()
@@ -37,7 +35,7 @@ fn progress_is_plain_lines_off_a_terminal_and_logs_are_plain_text() {
         .and_then(|l| l.strip_prefix("launch: run "))
         .and_then(|r| r.split(' ').next())
     {
-        cleanup.0 = common::RunId::new(run).ok();
+        cleanup.run = common::RunId::new(run).ok();
     }
     assert!(o.status.success(), "{text}");
     let progress: Vec<_> = text

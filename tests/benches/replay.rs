@@ -12,11 +12,10 @@
 use common::RunId;
 use launch::recording::Recording;
 
-#[path = "../tests/support/synthetic.rs"]
-mod synthetic;
 use launch::replay::{Pace, ReplayOptions};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
+use tests::synthetic;
 
 fn main() {
     let filter = std::env::args().skip(1).find(|a| !a.starts_with('-'));

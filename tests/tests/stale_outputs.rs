@@ -4,14 +4,12 @@
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
 
-mod support;
-
 use std::path::Path;
 use std::process::Command;
-use support::*;
+use tests::harness::*;
 
 fn run(file: &Path) -> String {
-    let o = Command::new(launch_bin())
+    let o = Command::new(bin("launch"))
         .arg("run")
         .arg(file)
         .output()
@@ -48,7 +46,7 @@ fn names(dir: &Path) -> Vec<String> {
 fn a_rerun_into_a_used_folder_leaves_nothing_stale() {
     stage_bins();
     let dir = temp_dir("stale");
-    let cleanup = Cleanup(None, dir.clone(), Vec::new());
+    let cleanup = Cleanup::folder(dir.clone());
     let out = dir.join("out");
     // The first run: 420 steps, a mesh and a picture per frame, a scene MCAP.
     run(&launch_file(
