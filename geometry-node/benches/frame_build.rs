@@ -14,8 +14,8 @@
 use common::payload::{BoundaryFace, Position};
 use geometry_node::export;
 use geometry_node::mesh::{Affectation, Mesh};
-use geometry_node::recording::{FrameInfo, SceneRecorder};
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
+use geometry_node::scene::{FrameInfo, SceneRecorder};
 use geometry_node::synthetic::BoxModel;
 use geometry_node::views::{EntityTable, FrameBuilder, View};
 use std::alloc::{GlobalAlloc, Layout, System};

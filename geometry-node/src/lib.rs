@@ -12,8 +12,8 @@
 //! - [`views::FrameBuilder`]: the three views of the paper's Fig. 7 ([`views::View`]: masses,
 //!   topology, geometry), from the model's [`views::EntityTable`].
 //! - [`export`]: `.glb`, `.ply`, `.obj`; [`render::Renderer`]: headless PNG pictures;
-//!   [`recording::SceneRecorder`]: the MCAP recording (`foxglove.SceneUpdate`, made by
-//!   [`recording::SceneEncoder`]); [`ws::LiveView`]: the same messages to Foxglove, live;
+//!   [`scene::SceneRecorder`]: the scene MCAP (`foxglove.SceneUpdate`, made by
+//!   [`scene::SceneEncoder`]); [`ws::LiveView`]: the same messages to Foxglove, live;
 //!   [`animation::Animation`]: an animated PNG of the run.
 //! - [`node`]: the process's run loop over the iceoryx2 streams (offline, frame-acknowledged; or
 //!   live at 50 Hz of wall time); [`synthetic`]: box models and their topology frames for tests and
@@ -40,7 +40,7 @@
 //! [--glb] [--ply] [--obj] [--png-every N] [--mcap FILE] [--animation FILE] [--ws [ADDR:]PORT]
 //! [--summary FILE]` plays the geometry stage of a run ([`node`]). In `--out` it writes
 //! `frame_<step:06>.glb/.ply/.obj` per rendered frame when asked, a PNG every N rendered frames and
-//! always the last frame's, the MCAP recording ([`recording`]) and the run as one animated PNG
+//! always the last frame's, the scene MCAP ([`scene`]) and the run as one animated PNG
 //! ([`animation`]); `--ws` serves the live Foxglove view ([`ws`]) with the MCAP's channels;
 //! `--summary` gets `frames`, `boundary_faces_last`, `fragments_last`, `frame_build_ms_mean`,
 //! `frame_build_ms_max`, `mesh_digest_last` ([`mesh::Mesh::digest`]), `mcap_bytes` and `ws_address`,
@@ -61,8 +61,8 @@ pub mod export;
 pub mod mesh;
 pub mod node;
 pub mod output;
-pub mod recording;
 pub mod render;
+pub mod scene;
 pub mod synthetic;
 pub mod views;
 pub mod ws;

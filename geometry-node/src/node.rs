@@ -14,7 +14,7 @@
 //! never acknowledges, so it never slows the physics.
 
 use crate::output::{OutputError, OutputFigures, OutputOptions, OutputThread, Outputs};
-use crate::recording::FrameInfo;
+use crate::scene::FrameInfo;
 use crate::views::{EntityTable, FrameBuilder, FrameError, ModelError, View};
 use crate::ws::{LiveView, LiveViewError, LiveViewFigures, WsAddress};
 use common::payload::{EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader};

@@ -1,17 +1,17 @@
 //! The files a run writes into its output folder, and the figures of its summary.
 //!
 //! Per rendered frame of step `s`: `frame_<s:06>.glb`, `.ply`, `.obj` (+ `.mtl`) when asked, a PNG
-//! every N rendered frames, and the frame's scene in the MCAP recording. The last frame always gets
+//! every N rendered frames, and the frame's scene in the scene MCAP. The last frame always gets
 //! a PNG, so a run leaves at least one picture. Every file is written to a temporary sibling and
 //! renamed (the MCAP file when it is finalized), so nothing half-written looks valid.
 
 use crate::animation::{Animation, AnimationError, AnimationFigures, AnimationOptions};
 use crate::export::{self, ExportError};
 use crate::mesh::Mesh;
-use crate::recording::{
-    FrameInfo, Pace, RecordingError, SceneEncoder, SceneRecorder, frame_message, sim_time_ns,
-};
 use crate::render::{RenderOptions, Renderer, encode_png};
+use crate::scene::{
+    FrameInfo, Pace, SceneEncoder, SceneError, SceneRecorder, frame_message, sim_time_ns,
+};
 use crate::views::View;
 use crate::ws::LiveView;
 use common::summary::write_atomic;
@@ -33,7 +33,7 @@ pub struct OutputOptions {
     pub obj: bool,
     /// A PNG every this many rendered frames (the first rendered frame has one; 0 = only the last).
     pub png_every: u32,
-    /// The MCAP recording's path, if any (relative paths are under `dir`).
+    /// The scene MCAP's path, if any (relative paths are under `dir`).
     pub mcap: Option<PathBuf>,
     /// The view, recorded in the MCAP frame statistics.
     pub view: View,
@@ -64,14 +64,14 @@ pub enum OutputError {
         #[source]
         source: ExportError,
     },
-    /// The MCAP recording failed.
+    /// The scene MCAP failed (the message's words are unchanged).
     #[error("mcap recording {path}: {source}")]
-    Recording {
+    SceneMcap {
         /// The file.
         path: PathBuf,
         /// The cause.
         #[source]
-        source: RecordingError,
+        source: SceneError,
     },
     /// PNG encoding failed.
     #[error("cannot encode {path}: {reason}")]
@@ -106,7 +106,8 @@ pub struct OutputFigures {
     pub animation: Option<AnimationFigures>,
 }
 
-struct Recording {
+/// The scene MCAP being written: to `tmp`, renamed to `path` when finished.
+struct SceneFile {
     recorder: SceneRecorder<BufWriter<File>>,
     tmp: PathBuf,
     path: PathBuf,
@@ -116,7 +117,7 @@ struct Recording {
 pub struct Outputs {
     options: OutputOptions,
     renderer: Renderer,
-    recording: Option<Recording>,
+    scene_file: Option<SceneFile>,
     encoder: SceneEncoder,
     live: Option<Arc<LiveView>>,
     animation: Option<Animation>,
@@ -145,7 +146,7 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
 }
 
 impl Outputs {
-    /// Creates the folder and opens the MCAP recording. `generator` names the writer in every file
+    /// Creates the folder and opens the scene MCAP. `generator` names the writer in every file
     /// (pin it: it is part of the bytes). Frames also go to the `live` view, if any.
     pub fn open(
         options: OutputOptions,
@@ -153,7 +154,7 @@ impl Outputs {
         live: Option<Arc<LiveView>>,
     ) -> Result<Self, OutputError> {
         std::fs::create_dir_all(&options.dir).map_err(io_err(&options.dir))?;
-        let recording = match &options.mcap {
+        let scene_file = match &options.mcap {
             None => None,
             Some(p) => {
                 let path = if p.is_absolute() {
@@ -175,12 +176,12 @@ impl Outputs {
                 let file = File::create(&tmp).map_err(io_err(&tmp))?;
                 let recorder =
                     SceneRecorder::new(BufWriter::new(file), generator).map_err(|source| {
-                        OutputError::Recording {
+                        OutputError::SceneMcap {
                             path: path.clone(),
                             source,
                         }
                     })?;
-                Some(Recording {
+                Some(SceneFile {
                     recorder,
                     tmp,
                     path,
@@ -194,7 +195,7 @@ impl Outputs {
         Ok(Self {
             renderer: Renderer::new(options.render),
             options,
-            recording,
+            scene_file,
             encoder: SceneEncoder::default(),
             live,
             animation,
@@ -272,7 +273,7 @@ impl Outputs {
         Ok(())
     }
 
-    /// The frame's scene messages, encoded once, into the MCAP recording and the live view.
+    /// The frame's scene messages, encoded once, into the scene MCAP and the live view.
     fn scene(
         &mut self,
         mesh: &Mesh,
@@ -280,14 +281,14 @@ impl Outputs {
         pace: Option<&Pace>,
         digest: &str,
     ) -> Result<(), OutputError> {
-        if self.recording.is_none() && self.live.is_none() {
+        if self.scene_file.is_none() && self.live.is_none() {
             return Ok(());
         }
         let path = self
-            .recording
+            .scene_file
             .as_ref()
             .map_or_else(|| PathBuf::from("(live view)"), |r| r.path.clone());
-        let failed = |source| OutputError::Recording {
+        let failed = |source| OutputError::SceneMcap {
             path: path.clone(),
             source,
         };
@@ -295,7 +296,7 @@ impl Outputs {
         let time_ns = sim_time_ns(info.sim_time);
         let frame = frame_message(mesh, info, view, digest, None).map_err(failed)?;
         let scene = self.encoder.encode(mesh, time_ns).map_err(failed)?;
-        if let Some(r) = &mut self.recording {
+        if let Some(r) = &mut self.scene_file {
             r.recorder.write(time_ns, scene, &frame).map_err(failed)?;
         }
         if let Some(live) = &self.live {
@@ -349,12 +350,12 @@ impl Outputs {
         if let Some(a) = self.animation.take() {
             figures.animation = a.finish()?;
         }
-        if let Some(r) = self.recording.take() {
-            let recording_err = |source| OutputError::Recording {
+        if let Some(r) = self.scene_file.take() {
+            let scene_err = |source| OutputError::SceneMcap {
                 path: r.path.clone(),
                 source,
             };
-            let writer = r.recorder.finish(complete).map_err(recording_err)?;
+            let writer = r.recorder.finish(complete).map_err(scene_err)?;
             let file = writer.into_inner().map_err(|e| OutputError::Io {
                 path: r.tmp.clone(),
                 source: e.into_error(),
@@ -371,8 +372,8 @@ impl Outputs {
 
 impl Drop for Outputs {
     fn drop(&mut self) {
-        // An unfinished recording (an error path) must not be mistaken for a valid file.
-        if let Some(r) = self.recording.take() {
+        // An unfinished scene MCAP (an error path) must not be mistaken for a valid file.
+        if let Some(r) = self.scene_file.take() {
             drop(r.recorder);
             let _ = std::fs::remove_file(&r.tmp);
         }

@@ -5,13 +5,13 @@
 //! advertises `/fracture/scene` (`foxglove.SceneUpdate`, protobuf) and `/fracture/frame`
 //! (`fracture.Frame`, JSON) and sends every frame the node builds: the scene bytes are the very bytes
 //! of the scene MCAP's message, with the same log time (the simulated time); the frame message
-//! adds the physics' pace ([`crate::recording::Pace`]).
+//! adds the physics' pace ([`crate::scene::Pace`]).
 //!
 //! Each client has a queue of [`WS_BACKLOG`] messages. When a client falls behind, the server drops
 //! its oldest messages: a slow or vanished viewer never slows the node. [`LiveView::stop`] closes
 //! every connection and frees the port.
 
-use crate::recording::{FRAME_SCHEMA, FRAME_SCHEMA_NAME, FRAME_TOPIC, SCENE_TOPIC, scene_schema};
+use crate::scene::{FRAME_SCHEMA, FRAME_SCHEMA_NAME, FRAME_TOPIC, SCENE_TOPIC, scene_schema};
 pub use common::address::WsAddress;
 use foxglove::{
     Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle,

@@ -4,8 +4,8 @@
 
 use geometry_node::export;
 use geometry_node::mesh::{Affectation, FaceClass, Mesh};
-use geometry_node::recording::{FRAME_TOPIC, FrameInfo, SCENE_TOPIC, SceneRecorder};
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
+use geometry_node::scene::{FRAME_TOPIC, FrameInfo, SCENE_TOPIC, SceneRecorder};
 use geometry_node::synthetic::BoxModel;
 use geometry_node::views::{EntityTable, FrameBuilder, View};
 use prost::Message as _;
@@ -440,7 +440,7 @@ fn an_empty_frame_still_gives_valid_files() {
 /// and shows the scene topic, and every plotted path is a field of the `/fracture/frame` schema.
 #[test]
 fn the_foxglove_layout_plots_fields_the_frame_messages_have() {
-    use geometry_node::recording::FRAME_SCHEMA;
+    use geometry_node::scene::FRAME_SCHEMA;
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/foxglove-layout.json");
     let layout: serde_json::Value =
@@ -498,7 +498,7 @@ fn the_foxglove_layout_plots_fields_the_frame_messages_have() {
 /// A scene finalized by a run that did not reach its end says so inside the file.
 #[test]
 fn a_scene_says_whether_its_run_reached_the_end() {
-    use geometry_node::recording::SCENE_METADATA;
+    use geometry_node::scene::SCENE_METADATA;
     let b = BoxModel::new(2, 2, 1, 0.01);
     let mut a = Affectation::new();
     let mesh = a

@@ -326,7 +326,7 @@ fn offline_run_acknowledges_every_frame_and_writes_consistent_outputs() {
     let mut scene_times = Vec::new();
     for m in mcap::MessageStream::new(&mcap).unwrap() {
         let m = m.unwrap();
-        if m.channel.topic == geometry_node::recording::SCENE_TOPIC {
+        if m.channel.topic == geometry_node::scene::SCENE_TOPIC {
             scene_times.push(m.log_time);
         } else {
             let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
@@ -336,7 +336,7 @@ fn offline_run_acknowledges_every_frame_and_writes_consistent_outputs() {
     }
     let expected: Vec<u64> = frame_steps
         .iter()
-        .map(|&s| geometry_node::recording::sim_time_ns(s as f64 / 1050.0))
+        .map(|&s| geometry_node::scene::sim_time_ns(s as f64 / 1050.0))
         .collect();
     assert_eq!(scene_times, expected);
 
