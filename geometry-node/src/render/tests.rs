@@ -1,0 +1,97 @@
+//! The renderer's shortcuts against the plain arithmetic they replace, and culling against no
+//! culling.
+
+use super::raster::{ceil_isize, floor_non_negative};
+use super::srgb::{linear_to_srgb, linear_to_srgb_fast, srgb_table};
+use super::*;
+use crate::synthetic::BoxModel;
+use crate::views::{EntityTable, FrameBuilder, View};
+
+#[test]
+fn the_srgb_steps_give_the_bytes_of_the_curve() {
+    let table = srgb_table();
+    let steps = &table.steps;
+    let mut c = 0.0f32;
+    // Every value near every step, and a dense sweep of [0, 1].
+    for &t in steps.iter() {
+        for x in [
+            t,
+            f32::from_bits(t.to_bits().saturating_sub(1)),
+            f32::from_bits(t.to_bits() + 1),
+        ] {
+            assert_eq!(linear_to_srgb_fast(x, table), linear_to_srgb(x), "{x}");
+        }
+    }
+    while c <= 1.0 {
+        assert_eq!(linear_to_srgb_fast(c, table), linear_to_srgb(c), "{c}");
+        c += 1.0 / 3_000_017.0;
+    }
+    for x in [-1.0, 2.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        assert_eq!(linear_to_srgb_fast(x, table), linear_to_srgb(x), "{x}");
+    }
+}
+
+#[test]
+fn the_bounds_round_as_floor_and_ceil() {
+    let mut values = vec![
+        0.0f32,
+        -0.0,
+        0.5,
+        -0.5,
+        1.0,
+        -1.0,
+        1.5,
+        -1.5,
+        799.999,
+        8_388_607.5,
+        8_388_608.0,
+        1e12,
+        -1e12,
+        f32::MAX,
+        f32::MIN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NAN,
+    ];
+    let mut x = -3000.0f32;
+    while x < 3000.0 {
+        values.push(x);
+        x += 0.173;
+    }
+    for v in values {
+        assert_eq!(floor_non_negative(v), v.floor().max(0.0) as usize, "{v}");
+        assert_eq!(ceil_isize(v), v.ceil() as isize, "{v}");
+    }
+}
+
+#[test]
+fn skipping_hidden_triangles_leaves_the_picture_unchanged() {
+    // The topology view of a fully split block: most of its triangles are hidden.
+    let block = BoxModel::new(8, 6, 4, 0.01);
+    let entities = EntityTable::from_model(&block.model_masses(), block.entity_count()).unwrap();
+    let mut b = FrameBuilder::new(View::Topology, block.edge);
+    let mesh = b
+        .build(
+            &block.fully_split_faces(),
+            &block.rest_positions(),
+            &entities,
+        )
+        .unwrap()
+        .clone();
+    let options = RenderOptions {
+        width: 320,
+        height: 240,
+        supersample: 2,
+    };
+    let culled = Renderer::new(options).render(&mesh);
+    let mut all = Renderer::new(options);
+    all.raster.no_culling = true;
+    assert!(culled == all.render(&mesh), "culling changed the picture");
+    // Not a blank picture: the block covers part of it (the background is one colour a
+    // row, and the framing leaves the first column to it).
+    let covered = (0..culled.height)
+        .flat_map(|y| (0..culled.width).map(move |x| (x, y)))
+        .filter(|&(x, y)| culled.pixel(x, y) != culled.pixel(0, y))
+        .count();
+    assert!(covered > 10_000, "{covered}");
+}
