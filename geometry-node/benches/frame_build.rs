@@ -12,8 +12,9 @@
 //! `cargo bench -p geometry-node --bench frame_build [-- --samples N]`
 
 use common::payload::{BoundaryFace, Position};
+use geometry_node::affectation::Affectation;
 use geometry_node::export;
-use geometry_node::mesh::{Affectation, Mesh};
+use geometry_node::mesh::Mesh;
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
 use geometry_node::scene::{FrameInfo, SceneRecorder};
 use geometry_node::synthetic::BoxModel;

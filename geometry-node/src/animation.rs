@@ -182,7 +182,7 @@ pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::Affectation;
+    use crate::affectation::Affectation;
     use crate::synthetic::BoxModel;
 
     #[test]

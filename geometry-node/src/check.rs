@@ -4,7 +4,7 @@ use crate::mesh::{FragmentRange, Mesh};
 
 /// The first edge (vertex indices) of the fragment's triangles that is not used as many times in
 /// each direction, if any. `None` means the fragment's surface is closed and consistently
-/// oriented, with vertices identified by topological vertex (as [`crate::mesh::Affectation`] welds
+/// oriented, with vertices identified by topological vertex (as [`crate::affectation::Affectation`] welds
 /// them). That is what a geometry-view fragment promises.
 ///
 /// Most edges are used once each way (two triangles of opposite orientation). An edge used k > 1

@@ -1,11 +1,11 @@
-//! The geometry stage of the fracture pipeline: *affectation* (DESIGN §5, the paper's §2.4.4) turns
+//! The geometry stage of the fracture pipeline: *affectation* (the paper's §2.4.4) turns
 //! every α3-free face of the topology into geometry, each corner taking the position of the
 //! evolution function (mass) associated with it; then exporters write the frame as meshes, pictures
 //! and a Foxglove-ready MCAP recording.
 //!
 //! Principal types:
 //!
-//! - [`mesh::Affectation`]: boundary faces + positions → a [`mesh::Mesh`] welded by topological
+//! - [`affectation::Affectation`]: boundary faces + positions → a [`mesh::Mesh`] welded by topological
 //!   vertex, triangulated consistently, outward-facing, grouped per fragment, each triangle
 //!   knowing its [`mesh::FaceClass`] (exterior or crack). Buffers are reused: after warm-up a frame
 //!   build allocates nothing.
@@ -20,7 +20,7 @@
 //!   benchmarks; [`check`]: closedness and volume of fragment surfaces.
 //!
 //! ```
-//! use geometry_node::{mesh::Affectation, synthetic::BoxModel, check};
+//! use geometry_node::{affectation::Affectation, synthetic::BoxModel, check};
 //! let block = BoxModel::new(4, 3, 2, 0.01);
 //! let faces = block.split_plane_faces(2); // two fragments, crack faces on x = 2 cm
 //! let positions = block.rest_positions();
@@ -31,7 +31,7 @@
 //!     assert!(check::open_edge(mesh, f).is_none());
 //!     assert!(check::volume(mesh, f) > 0.0);
 //! }
-//! # Ok::<(), geometry_node::mesh::AffectationError>(())
+//! # Ok::<(), geometry_node::affectation::AffectationError>(())
 //! ```
 //!
 //! # The binary
@@ -55,6 +55,7 @@
 //! the split events dated ≤ s"; its time is the simulated time `s · Δt` (Δt = 1/1050 s by default),
 //! written into every output (MCAP log time in nanoseconds).
 
+pub mod affectation;
 pub mod animation;
 pub mod check;
 pub mod export;
@@ -67,5 +68,6 @@ pub mod synthetic;
 pub mod views;
 pub mod ws;
 
-pub use mesh::{Affectation, FaceClass, FragmentRange, Mesh};
+pub use affectation::Affectation;
+pub use mesh::{FaceClass, FragmentRange, Mesh};
 pub use views::{EntityTable, FrameBuilder, View};

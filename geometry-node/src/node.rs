@@ -15,7 +15,7 @@
 
 use crate::output::{OutputError, OutputFigures, OutputOptions, OutputThread, Outputs};
 use crate::scene::FrameInfo;
-use crate::views::{EntityTable, FrameBuilder, FrameError, ModelError, View};
+use crate::views::{EntityTable, EntityTableError, FrameBuilder, FrameError, View};
 use crate::ws::{LiveView, LiveViewError, LiveViewFigures, WsAddress};
 use common::payload::{EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelHeader};
 use common::protocol::{LIVE_PERIOD, LiveSampler, PaceMeter, send_frame_ack};
@@ -70,7 +70,7 @@ pub enum NodeError {
     Stream(#[from] StreamError),
     /// The model message is not usable.
     #[error(transparent)]
-    Model(#[from] ModelError),
+    Model(#[from] EntityTableError),
     /// A frame could not be built.
     #[error("step {step}: {source}")]
     Frame {

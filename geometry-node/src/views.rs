@@ -1,7 +1,8 @@
 //! The three views of a frame, as in the paper's Fig. 7: the masses, the topology (sewn and unsewn
 //! faces in distinct colours), and the geometry (the final surfaces).
 
-use crate::mesh::{Affectation, AffectationError, FaceClass, FragmentRange, INTERIOR, Mesh};
+use crate::affectation::{Affectation, AffectationError, is_finite};
+use crate::mesh::{FaceClass, FragmentRange, INTERIOR, Mesh};
 use common::ids::{FragmentId, MassId};
 use common::lattice::{CORNERS, FACE_CORNERS, FACES};
 use common::payload::{BoundaryFace, ModelMass, Position, face_kind};
@@ -40,7 +41,7 @@ pub struct EntityTable {
 
 /// The model message does not describe whole hexahedra.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum ModelError {
+pub enum EntityTableError {
     /// A mass names an entity beyond the header's count.
     #[error("model: mass {mass} names entity {entity}, but the model has {entities} entities")]
     EntityOutOfRange {
@@ -83,14 +84,14 @@ pub enum ModelError {
 
 impl EntityTable {
     /// Builds the table from the model's masses (indexed by [`MassId`]) and its entity count.
-    pub fn from_model(masses: &[ModelMass], entity_count: usize) -> Result<Self, ModelError> {
+    pub fn from_model(masses: &[ModelMass], entity_count: usize) -> Result<Self, EntityTableError> {
         const NONE: MassId = MassId(u32::MAX);
         let mut table = vec![[NONE; CORNERS]; entity_count];
         for (m, mass) in masses.iter().enumerate() {
             let m = m as u32;
             let e = mass.entity.index();
             if e >= entity_count {
-                return Err(ModelError::EntityOutOfRange {
+                return Err(EntityTableError::EntityOutOfRange {
                     mass: m,
                     entity: mass.entity.0,
                     entities: entity_count,
@@ -98,13 +99,13 @@ impl EntityTable {
             }
             let c = mass.corner as usize;
             if c >= CORNERS {
-                return Err(ModelError::CornerOutOfRange {
+                return Err(EntityTableError::CornerOutOfRange {
                     mass: m,
                     corner: mass.corner,
                 });
             }
             if table[e][c] != NONE {
-                return Err(ModelError::DuplicateCorner {
+                return Err(EntityTableError::DuplicateCorner {
                     entity: mass.entity.0,
                     corner: mass.corner,
                     first: table[e][c].0,
@@ -115,7 +116,7 @@ impl EntityTable {
         }
         for (e, corners) in table.iter().enumerate() {
             if let Some(c) = corners.iter().position(|&m| m == NONE) {
-                return Err(ModelError::MissingCorner {
+                return Err(EntityTableError::MissingCorner {
                     entity: e as u32,
                     corner: c as u32,
                 });
@@ -252,10 +253,7 @@ impl FrameBuilder {
             return Ok(self.affectation.build(faces, positions)?);
         }
         self.classify(faces, entities)?;
-        if let Some(m) = positions[..masses]
-            .iter()
-            .position(|p| !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()))
-        {
+        if let Some(m) = positions[..masses].iter().position(|p| !is_finite(p)) {
             return Err(FrameError::NonFinite {
                 mass: m as u32,
                 position: positions[m].to_array(),

@@ -3,8 +3,9 @@
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
 use common::payload::face_kind;
+use geometry_node::affectation::Affectation;
 use geometry_node::check;
-use geometry_node::mesh::{Affectation, FaceClass, Mesh};
+use geometry_node::mesh::{FaceClass, Mesh};
 use geometry_node::synthetic::BoxModel;
 use geometry_node::views::{EntityTable, FrameBuilder, View};
 

@@ -2,8 +2,9 @@
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
+use geometry_node::affectation::Affectation;
 use geometry_node::export;
-use geometry_node::mesh::{Affectation, FaceClass, Mesh};
+use geometry_node::mesh::{FaceClass, Mesh};
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
 use geometry_node::scene::{FRAME_TOPIC, FrameInfo, SCENE_TOPIC, SceneRecorder};
 use geometry_node::synthetic::BoxModel;

@@ -8,7 +8,7 @@
 use common::payload::*;
 use common::run::{RunId, remove_leftovers};
 use common::stream::*;
-use geometry_node::mesh::Affectation;
+use geometry_node::affectation::Affectation;
 use geometry_node::synthetic::BoxModel;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

@@ -48,11 +48,12 @@ impl Camera {
         }
     }
 
-    /// Screen x, screen y (down), and 1/depth (0 behind the camera).
+    /// Screen x, screen y (down), and 1/depth (0 behind the camera). `p` is finite, as every
+    /// mesh position is ([`crate::mesh::Mesh::positions`]).
     pub(super) fn project(&self, p: V3) -> V3 {
         let q = sub(p, self.eye);
         let z = dot(q, self.forward);
-        if z.is_nan() || z <= 1e-9 || !p.iter().all(|c| c.is_finite()) {
+        if z.is_nan() || z <= 1e-9 {
             return [0.0, 0.0, 0.0];
         }
         let inv = 1.0 / z;

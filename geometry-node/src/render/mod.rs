@@ -191,12 +191,10 @@ impl Renderer {
                 continue;
             }
             for p in &mesh.positions[f.vertices()] {
-                if p.iter().all(|c| c.is_finite()) {
-                    any = true;
-                    for a in 0..3 {
-                        lo[a] = lo[a].min(p[a]);
-                        hi[a] = hi[a].max(p[a]);
-                    }
+                any = true;
+                for a in 0..3 {
+                    lo[a] = lo[a].min(p[a]);
+                    hi[a] = hi[a].max(p[a]);
                 }
             }
         }
