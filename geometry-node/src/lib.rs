@@ -65,6 +65,7 @@ pub mod output;
 pub mod render;
 pub mod scene;
 pub mod synthetic;
+pub mod upstream;
 pub mod views;
 pub mod ws;
 
