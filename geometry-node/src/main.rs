@@ -15,9 +15,9 @@ use std::path::PathBuf;
 #[derive(Debug, Parser)]
 #[command(version, about)]
 struct Args {
-    /// Run id (the iceoryx2 prefix shared by the run's nodes).
-    #[arg(long, default_value = "default")]
-    run_id: String,
+    /// `--run-id` and `--summary`.
+    #[command(flatten)]
+    stage: common::cli::StageArgs,
     /// What to draw.
     #[arg(long, value_enum, default_value_t = View::Geometry)]
     view: View,
@@ -64,9 +64,6 @@ struct Args {
     /// Frames in the animation at most: a longer run keeps every 2nd, 4th, … rendered frame.
     #[arg(long, value_name = "N", default_value_t = 120, value_parser = clap::value_parser!(u32).range(2..=10_000))]
     animation_frames: u32,
-    /// Write the run's figures as JSON to this file.
-    #[arg(long, value_name = "FILE")]
-    summary: Option<PathBuf>,
     /// Serve the live view to Foxglove (WebSocket) on [ADDR:]PORT; ADDR defaults to 127.0.0.1
     /// (this machine only). Port 0 picks a free port; the URL is logged and in the summary.
     #[arg(long, value_name = "[ADDR:]PORT")]
@@ -80,7 +77,6 @@ fn main() -> std::process::ExitCode {
 fn run(args: Args) -> anyhow::Result<()> {
     common::telemetry::init("geometry-node");
     let stop = common::telemetry::termination_flag();
-    let run = common::RunId::new(&args.run_id).context("--run-id")?;
     if args.check && args.view != View::Geometry {
         anyhow::bail!(
             "--check with --view {}: the check is of the geometry view's fragment surfaces, expected --view geometry",
@@ -88,7 +84,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let options = NodeOptions {
-        run,
+        run: args.stage.run_or_default(),
         view: args.view,
         every: args.every,
         live: args.live,
@@ -110,7 +106,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 max_frames: args.animation_frames,
             }),
         },
-        summary: args.summary,
+        summary: args.stage.summary,
         ws: args.ws,
     };
     let generator = concat!("geometry-node ", env!("CARGO_PKG_VERSION"));
