@@ -199,12 +199,7 @@ fn stage_binaries_report_a_bad_argument_in_one_line_without_a_backtrace() {
     stage_bins();
     // `RUST_BACKTRACE=1` (set on many machines, CI's included) makes an `anyhow::Error` returned
     // from `main` print a stack backtrace: the stages must not.
-    for name in [
-        "topology-node",
-        "geometry-node",
-        "topology-oracle",
-        "geometry-csv",
-    ] {
+    for name in ["topology-node", "topology-oracle"] {
         let out = Command::new(bin(name))
             .args(["--run-id", "not/a/run"])
             .env("RUST_BACKTRACE", "1")
@@ -219,6 +214,22 @@ fn stage_binaries_report_a_bad_argument_in_one_line_without_a_backtrace() {
             ),
             "{name}"
         );
+    }
+    // The stages whose `--run-id` is `common::cli::StageArgs`: clap's error, exit 2.
+    for name in ["geometry-node", "geometry-csv"] {
+        let out = Command::new(bin(name))
+            .args(["--run-id", "not/a/run"])
+            .env("RUST_BACKTRACE", "1")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        assert_eq!(
+            stderr.lines().next().unwrap_or_default(),
+            "error: invalid value 'not/a/run' for '--run-id <ID>': invalid run id \"not/a/run\": expected 1 to 48 characters from [A-Za-z0-9_-]",
+            "{name}"
+        );
+        assert!(!stderr.contains("backtrace"), "{name}: {stderr}");
     }
 }
 

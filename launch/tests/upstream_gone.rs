@@ -181,7 +181,7 @@ fn geometry_csv_under_a_killed_physics_fails_and_leaves_no_csv() {
     );
     let mut csv = spawn(
         "geometry-csv",
-        Path::new(env!("CARGO_BIN_EXE_geometry-csv")),
+        &bin("geometry-csv"),
         &["--run-id", run.as_str(), "--out", out.to_str().unwrap()],
     );
     // Frames flowing: a header and at least one frame's line written.

@@ -618,9 +618,14 @@ pub fn stage_bins() {
     ONCE.call_once(|| {
         // `cargo test --workspace` has built them already: a nested cargo would only re-resolve
         // features for a subset of the workspace and may rebuild.
-        if ["physics-node", "topology-node", "geometry-node"]
-            .iter()
-            .all(|b| bin(b).is_file())
+        if [
+            "physics-node",
+            "topology-node",
+            "geometry-node",
+            "geometry-csv",
+        ]
+        .iter()
+        .all(|b| bin(b).is_file())
         {
             return;
         }

@@ -14,8 +14,8 @@ use common::payload::{FLAG_END_OF_RUN, FLAG_FRAME, face_kind};
 use common::protocol::{LIVE_PERIOD, LiveSampler};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Stream, StreamError, TopologyStream,
-    UPSTREAM_GRACE, WriterWatch,
 };
+use geometry_node::upstream::UpstreamWatch;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -25,15 +25,12 @@ use std::time::Duration;
 #[derive(Debug, Parser)]
 #[command(version, about)]
 struct Args {
-    /// Run id.
-    #[arg(long, default_value = "default")]
-    run_id: String,
+    /// `--run-id` and `--summary`.
+    #[command(flatten)]
+    stage: common::cli::StageArgs,
     /// Output folder (fragments.csv is written there).
     #[arg(long, value_name = "DIR", default_value = "out")]
     out: PathBuf,
-    /// Write the node's figures as JSON to this file at exit.
-    #[arg(long)]
-    summary: Option<PathBuf>,
     /// Live mode: sample the latest frame, at most once per frame period, never acknowledge.
     #[arg(long)]
     live: bool,
@@ -46,14 +43,14 @@ fn main() -> std::process::ExitCode {
 fn run(args: Args) -> Result<()> {
     common::telemetry::init("geometry-csv");
     let stop = common::telemetry::termination_flag();
-    let run = common::RunId::new(&args.run_id).context("--run-id")?;
+    let run = args.stage.run_or_default();
     let node = run.node("geometry")?;
-    let s = Streams {
+    let streams = Streams {
         model: Stream::open(&node, &run)?,
         evolution: Stream::open(&node, &run)?,
         topology: Stream::open(&node, &run)?,
     };
-    let model = s.model.reader()?;
+    let model = streams.model.reader()?;
     let acks = Stream::<FrameAckStream>::open(&node, &run)?.writer(1)?;
     let (entities, steps_per_frame) = loop {
         if let Some(m) = model.receive()? {
@@ -80,9 +77,14 @@ fn run(args: Args) -> Result<()> {
     let sampler = args
         .live
         .then(|| LiveSampler::new(u64::from(steps_per_frame)));
-    let result = frames(&s, &stop, entities, &partial, sampler, |step, flags| {
-        common::protocol::send_frame_ack(&acks, step, flags)
-    });
+    let result = frames(
+        &streams,
+        &stop,
+        entities,
+        &partial,
+        sampler,
+        |step, flags| common::protocol::send_frame_ack(&acks, step, flags),
+    );
     let (frames, skipped, last, complete) = match result {
         Ok(r) => r,
         Err(e) => {
@@ -95,10 +97,11 @@ fn run(args: Args) -> Result<()> {
     if !args.live {
         common::protocol::send_frame_ack(&acks, u64::MAX, FLAG_END_OF_RUN)?;
     }
-    if let Some(p) = &args.summary {
+    if let Some(p) = &args.stage.summary {
         let ending = if complete { "end_of_run" } else { "stopped" };
-        let s = serde_json::json!({"node": "geometry-csv", "ending": ending, "live": args.live, "frames": frames, "frames_built": frames, "frame_steps_skipped": skipped, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string(), "cpu_seconds": common::summary::cpu_seconds()});
-        common::summary::write_json(p, &s).with_context(|| format!("writing {}", p.display()))?;
+        let summary = serde_json::json!({"node": "geometry-csv", "ending": ending, "live": args.live, "frames": frames, "frames_built": frames, "frame_steps_skipped": skipped, "fragments_last": last.0, "boundary_faces_last": last.1, "csv": path.display().to_string(), "cpu_seconds": common::summary::cpu_seconds()});
+        common::summary::write_json(p, &summary)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
 }
@@ -116,19 +119,19 @@ struct Streams {
 /// or a stop, acknowledging each frame step with `ack`; live (with a sampler), a line for the
 /// frames it takes, acknowledging nothing. Returns the frames written, the frame steps skipped,
 /// the last one's fragments and boundary faces, and whether the run ended (rather than was
-/// stopped). Fails when a
-/// producer is gone (no writer for [`UPSTREAM_GRACE`]: killed, or exited) before the end of the
-/// run; the topology only once it has been seen (it may be started after this node).
+/// stopped). Fails when a producer is gone (no writer for [`common::stream::UPSTREAM_GRACE`]:
+/// killed, or exited) before the end of the run; the topology only once it has been seen (it may
+/// be started after this node).
 fn frames(
-    s: &Streams,
+    streams: &Streams,
     stop: &AtomicBool,
     entities: usize,
     path: &Path,
     mut live: Option<LiveSampler>,
     ack: impl Fn(u64, u32) -> Result<(), StreamError>,
 ) -> Result<(u64, u64, (u64, u64), bool)> {
-    let evolution = s.evolution.reader()?;
-    let topology = s.topology.reader()?;
+    let evolution = streams.evolution.reader()?;
+    let topology = streams.topology.reader()?;
     let mut csv = std::io::BufWriter::new(
         std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
     );
@@ -139,10 +142,9 @@ fn frames(
     let (mut frames, mut last) = (0u64, (0u64, 0u64));
     let mut per_fragment = vec![0u32; entities];
     let mut held = None;
-    let (mut evolution_up, mut topology_up) = (
-        WriterWatch::new(UPSTREAM_GRACE),
-        WriterWatch::new(UPSTREAM_GRACE),
-    );
+    // The topology fails only once it has been seen: it may be started after this node.
+    let (mut evolution_writer, mut topology_writer) =
+        (UpstreamWatch::new(), UpstreamWatch::once_seen());
     let mut next_poll = std::time::Instant::now();
     'run: while !stop.load(Ordering::Relaxed) {
         if live.is_some() {
@@ -154,12 +156,7 @@ fn frames(
             next_poll = next_poll.max(now) + LIVE_PERIOD;
         }
         let Some(e) = evolution.latest()? else {
-            if evolution_up.gone(&s.evolution) {
-                bail!(
-                    "the evolution stream {} has had no writer for {UPSTREAM_GRACE:?} before the end of the run (did the physics exit?)",
-                    s.evolution.service_name()
-                );
-            }
+            evolution_writer.check(&streams.evolution, || "a frame step".to_owned())?;
             evolution.wait(POLL)?;
             continue;
         };
@@ -196,12 +193,12 @@ fn frames(
             match &held {
                 Some(t) if t.user_header().split_events >= h.split_events => break t,
                 _ if stop.load(Ordering::Relaxed) => break 'run,
-                _ if topology_up.gone(&s.topology) && topology_up.seen_a_writer() => bail!(
-                    "the topology stream {} has had no writer for {UPSTREAM_GRACE:?} while step {} waited for its frame",
-                    s.topology.service_name(),
-                    h.step
-                ),
-                _ => topology.wait(POLL)?,
+                _ => {
+                    topology_writer.check(&streams.topology, || {
+                        format!("the topology frame of step {}", h.step)
+                    })?;
+                    topology.wait(POLL)?
+                }
             };
         };
         let (th, faces) = (*t.user_header(), t.payload());
