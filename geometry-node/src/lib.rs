@@ -1,26 +1,26 @@
-//! The geometry stage of the fracture pipeline: *affectation* (DESIGN §5, the paper's §2.4.4) turns
+//! The geometry stage of the fracture pipeline: *affectation* (the paper's §2.4.4) turns
 //! every α3-free face of the topology into geometry, each corner taking the position of the
 //! evolution function (mass) associated with it; then exporters write the frame as meshes, pictures
 //! and a Foxglove-ready MCAP recording.
 //!
 //! Principal types:
 //!
-//! - [`mesh::Affectation`]: boundary faces + positions → a [`mesh::Mesh`] welded by topological
+//! - [`affectation::Affectation`]: boundary faces + positions → a [`mesh::Mesh`] welded by topological
 //!   vertex, triangulated consistently, outward-facing, grouped per fragment, each triangle
 //!   knowing its [`mesh::FaceClass`] (exterior or crack). Buffers are reused: after warm-up a frame
 //!   build allocates nothing.
 //! - [`views::FrameBuilder`]: the three views of the paper's Fig. 7 ([`views::View`]: masses,
 //!   topology, geometry), from the model's [`views::EntityTable`].
 //! - [`export`]: `.glb`, `.ply`, `.obj`; [`render::Renderer`]: headless PNG pictures;
-//!   [`recording::SceneRecorder`]: the MCAP recording (`foxglove.SceneUpdate`, made by
-//!   [`recording::SceneEncoder`]); [`ws::LiveView`]: the same messages to Foxglove, live;
+//!   [`scene::SceneRecorder`]: the scene MCAP (`foxglove.SceneUpdate`, made by
+//!   [`scene::SceneEncoder`]); [`ws::LiveView`]: the same messages to Foxglove, live;
 //!   [`animation::Animation`]: an animated PNG of the run.
 //! - [`node`]: the process's run loop over the iceoryx2 streams (offline, frame-acknowledged; or
 //!   live at 50 Hz of wall time); [`synthetic`]: box models and their topology frames for tests and
 //!   benchmarks; [`check`]: closedness and volume of fragment surfaces.
 //!
 //! ```
-//! use geometry_node::{mesh::Affectation, synthetic::BoxModel, check};
+//! use geometry_node::{affectation::Affectation, synthetic::BoxModel, check};
 //! let block = BoxModel::new(4, 3, 2, 0.01);
 //! let faces = block.split_plane_faces(2); // two fragments, crack faces on x = 2 cm
 //! let positions = block.rest_positions();
@@ -31,7 +31,7 @@
 //!     assert!(check::open_edge(mesh, f).is_none());
 //!     assert!(check::volume(mesh, f) > 0.0);
 //! }
-//! # Ok::<(), geometry_node::mesh::AffectationError>(())
+//! # Ok::<(), geometry_node::affectation::AffectationError>(())
 //! ```
 //!
 //! # The binary
@@ -40,7 +40,7 @@
 //! [--glb] [--ply] [--obj] [--png-every N] [--mcap FILE] [--animation FILE] [--ws [ADDR:]PORT]
 //! [--summary FILE]` plays the geometry stage of a run ([`node`]). In `--out` it writes
 //! `frame_<step:06>.glb/.ply/.obj` per rendered frame when asked, a PNG every N rendered frames and
-//! always the last frame's, the MCAP recording ([`recording`]) and the run as one animated PNG
+//! always the last frame's, the scene MCAP ([`scene`]) and the run as one animated PNG
 //! ([`animation`]); `--ws` serves the live Foxglove view ([`ws`]) with the MCAP's channels;
 //! `--summary` gets `frames`, `boundary_faces_last`, `fragments_last`, `frame_build_ms_mean`,
 //! `frame_build_ms_max`, `mesh_digest_last` ([`mesh::Mesh::digest`]), `mcap_bytes` and `ws_address`,
@@ -55,17 +55,20 @@
 //! the split events dated ≤ s"; its time is the simulated time `s · Δt` (Δt = 1/1050 s by default),
 //! written into every output (MCAP log time in nanoseconds).
 
+pub mod affectation;
 pub mod animation;
 pub mod check;
 pub mod export;
 pub mod mesh;
 pub mod node;
 pub mod output;
-pub mod recording;
 pub mod render;
+pub mod scene;
 pub mod synthetic;
+pub mod upstream;
 pub mod views;
 pub mod ws;
 
-pub use mesh::{Affectation, FaceClass, FragmentRange, Mesh};
+pub use affectation::Affectation;
+pub use mesh::{FaceClass, FragmentRange, Mesh};
 pub use views::{EntityTable, FrameBuilder, View};
