@@ -1,0 +1,215 @@
+//! The state derived from the map and kept up to date on demand: the topological vertex of every
+//! boundary corner (from the faces unsewn since the last refresh) and the fragments (a union-find
+//! over the entities through sewn faces).
+
+use super::indexing::dart_of;
+use super::structure::Topology;
+use crate::layout::{CORNER_FACE_DARTS, DART_CORNER, DARTS_PER_FACE, DARTS_PER_VOLUME};
+use common::ids::{FragmentId, MassId, VertexId};
+use common::lattice::{CORNERS, FACE_CORNERS, FACES};
+
+impl Topology {
+    /// The volume corners of a topological vertex, from one of them: ≤ 8 corners linked through sewn
+    /// faces (the vertex orbit ⟨α1, α2, α3⟩ read corner by corner).
+    fn vertex_corners(&self, vc: usize, out: &mut [u32; 8]) -> usize {
+        let alpha3 = self.gmap.alpha_array(3);
+        out[0] = vc as u32;
+        // Per queued corner, the faces not to follow: the one it was reached through leads back.
+        let mut skip = [0u8; 8];
+        let mut len = 1;
+        let mut head = 0;
+        while head < len {
+            let x = out[head] as usize;
+            let (e, c) = (x / CORNERS, x % CORNERS);
+            let open = !self.free_faces[e] & !skip[head] & CORNER_FACE_MASK[c];
+            head += 1;
+            if open == 0 {
+                continue;
+            }
+            for &l in &CORNER_FACE_DARTS[c] {
+                if open & (1 << (l as usize / DARTS_PER_FACE)) == 0 {
+                    continue;
+                }
+                let y = alpha3[dart_of(e, l as usize)] as usize;
+                let yl = y % DARTS_PER_VOLUME;
+                let yc = (y / DARTS_PER_VOLUME * CORNERS + DART_CORNER[yl] as usize) as u32;
+                if !out[..len].contains(&yc) && len < out.len() {
+                    out[len] = yc;
+                    skip[len] = 1 << (yl / DARTS_PER_FACE);
+                    len += 1;
+                }
+            }
+        }
+        len
+    }
+
+    fn refresh_vertex_of(&mut self, vc: usize) {
+        let (e, c) = (vc / CORNERS, vc % CORNERS);
+        let mask = CORNER_FACE_MASK[c];
+        if self.free_faces[e] & mask == mask {
+            // All 3 faces at the corner are free: the corner is a vertex on its own.
+            self.vertex[vc] = VertexId(self.mass_at[vc].0);
+            return;
+        }
+        let mut corners = [0u32; 8];
+        let len = self.vertex_corners(vc, &mut corners);
+        let id = corners[..len]
+            .iter()
+            .map(|&c| self.mass_at[c as usize].0)
+            .min()
+            .unwrap_or(u32::MAX);
+        for &c in &corners[..len] {
+            self.vertex[c as usize] = VertexId(id);
+        }
+    }
+
+    /// Brings the vertex ids and fragments up to date (after unsews). Cost: O(changed corners) for
+    /// vertices, O(entities) for fragments when any face was unsewn.
+    pub fn refresh(&mut self) {
+        self.refresh_vertices();
+        if self.fragments_dirty {
+            self.refresh_fragments();
+        }
+    }
+
+    /// Brings the vertex ids of the boundary faces' corners up to date: O(corners of the faces
+    /// unsewn since the last refresh), or O(boundary faces) after a resync or a long drain.
+    pub fn refresh_vertices(&mut self) {
+        const NONE: VertexId = VertexId(u32::MAX);
+        // Beyond this many dirty faces, recomputing every free corner costs less.
+        if (self.unsewn.len() - self.refreshed) * 2 > dirty_capacity(self.vertex.len()) {
+            self.all_dirty = true;
+        }
+        if self.all_dirty {
+            // Only the corners of α3-free faces are published: compute those (and their orbits).
+            self.vertex.fill(NONE);
+            for e in 0..self.entity_count {
+                let mut free = self.free_faces[e];
+                while free != 0 {
+                    let f = free.trailing_zeros() as usize;
+                    free &= free - 1;
+                    for &c in &FACE_CORNERS[f] {
+                        let vc = e * CORNERS + c as usize;
+                        if self.vertex[vc] == NONE {
+                            self.refresh_vertex_of(vc);
+                        }
+                    }
+                }
+            }
+            self.all_dirty = false;
+        } else {
+            // Every corner whose orbit changed is in the new orbit of a corner of a dirty face:
+            // clear those corners, then recompute each orbit once.
+            let unsewn = core::mem::take(&mut self.unsewn);
+            let corners = |i: &u32| {
+                let (e, f) = (*i as usize / FACES, *i as usize % FACES);
+                FACE_CORNERS[f].map(move |c| e * CORNERS + c as usize)
+            };
+            let dirty = || unsewn[self.refreshed..].iter().flatten().flat_map(corners);
+            for vc in dirty() {
+                self.vertex[vc] = NONE;
+            }
+            for vc in dirty() {
+                if self.vertex[vc] == NONE {
+                    self.refresh_vertex_of(vc);
+                }
+            }
+            self.unsewn = unsewn;
+        }
+        self.refreshed = self.unsewn.len();
+    }
+
+    /// Recomputes the fragments: connected components of volumes through sewn faces, by union-find
+    /// over the entities (every root is the smallest entity of its component). O(entities).
+    pub fn refresh_fragments(&mut self) {
+        fn find(p: &mut [u32], mut x: u32) -> u32 {
+            while p[x as usize] != x {
+                let up = p[p[x as usize] as usize];
+                p[x as usize] = up;
+                x = up;
+            }
+            x
+        }
+        let p = &mut self.fragment;
+        for (e, slot) in p.iter_mut().enumerate() {
+            *slot = e as u32;
+        }
+        for (e, (&free, neighbour)) in self
+            .free_faces
+            .iter()
+            .zip(self.neighbour.chunks_exact(FACES))
+            .enumerate()
+        {
+            let mut sewn = !free & 0b11_1111;
+            while sewn != 0 {
+                let f = sewn.trailing_zeros() as usize;
+                sewn &= sewn - 1;
+                // A sewn face is sewn to its construction partner (faces are only unsewn).
+                let other = neighbour[f];
+                if other as usize <= e {
+                    continue;
+                }
+                let (ra, rb) = (find(p, e as u32), find(p, other));
+                if ra < rb {
+                    p[rb as usize] = ra;
+                } else if rb < ra {
+                    p[ra as usize] = rb;
+                }
+            }
+        }
+        let mut count = 0;
+        for e in 0..self.entity_count {
+            let r = find(p, e as u32);
+            p[e] = r;
+            if r as usize == e {
+                count += 1;
+            }
+        }
+        self.fragment_count = count;
+        self.fragments_dirty = false;
+    }
+
+    /// Number of fragments (as of the last [`Topology::refresh`]).
+    pub fn fragment_count(&self) -> usize {
+        self.fragment_count
+    }
+
+    /// The fragment of every entity (as of the last [`Topology::refresh`]).
+    pub fn fragments(&self) -> impl ExactSizeIterator<Item = FragmentId> + '_ {
+        self.fragment.iter().map(|&f| FragmentId(f))
+    }
+
+    /// The topological vertex of a mass's corner: the smallest mass over the corners of its vertex
+    /// orbit ⟨α1, α2, α3⟩. O(orbit) = O(1) (at most 8 corners); always current.
+    pub fn vertex_of(&self, m: MassId) -> VertexId {
+        let mut corners = [0u32; 8];
+        let len = self.vertex_corners(self.corner_of[m.index()] as usize, &mut corners);
+        VertexId(
+            corners[..len]
+                .iter()
+                .map(|&c| self.mass_at[c as usize].0)
+                .min()
+                .unwrap_or(m.0),
+        )
+    }
+}
+
+/// Per corner, the bits of the 3 faces that hold it.
+const CORNER_FACE_MASK: [u8; CORNERS] = {
+    let mut t = [0u8; CORNERS];
+    let mut c = 0;
+    while c < CORNERS {
+        let mut i = 0;
+        while i < 3 {
+            t[c] |= 1 << (CORNER_FACE_DARTS[c][i] as usize / DARTS_PER_FACE);
+            i += 1;
+        }
+        c += 1;
+    }
+    t
+};
+
+/// Faces queued for a vertex-id refresh before a refresh of every boundary corner is cheaper.
+fn dirty_capacity(masses: usize) -> usize {
+    (masses / 8).max(64)
+}
