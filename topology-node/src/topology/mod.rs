@@ -3,14 +3,14 @@
 //!
 //! Split by operation, each module an `impl Topology` block on the type of [`structure`]:
 //!
-//! - [`structure`]: the [`Topology`] type, its fields and its read-only queries;
-//! - [`build`]: construction from the model message ([`Topology::from_model`]);
-//! - [`apply`]: unsewing, split-event application and resynchronisation ([`Topology::apply`],
+//! - [`structure`] — the [`Topology`] type, its fields and its read-only queries;
+//! - [`build`] — construction from the model message ([`Topology::from_model`]);
+//! - [`apply`] — unsewing, split-event application and resynchronisation ([`Topology::apply`],
 //!   [`Topology::resync`]);
-//! - [`derived`]: vertex ids and fragments, refreshed on demand ([`Topology::refresh`]);
-//! - [`boundary`]: the α3-free faces as published ([`Topology::boundary_faces`]);
-//! - [`valid`]: every invariant checked from scratch ([`Topology::is_valid`]);
-//! - [`error`]: why a model, an event or a snapshot is refused, and what `is_valid` finds;
+//! - [`derived`] — vertex ids and fragments, refreshed on demand ([`Topology::refresh`]);
+//! - [`boundary`] — the α3-free faces as published ([`Topology::boundary_faces`]);
+//! - [`valid`] — every invariant checked from scratch ([`Topology::is_valid`]);
+//! - [`error`] — why a model, an event or a snapshot is refused, and what `is_valid` finds;
 //! - `indexing`: the index arithmetic they share (a leaf below all of them).
 
 pub mod apply;

@@ -64,25 +64,25 @@ impl Topology {
             let (l, yl) = (d % DARTS_PER_VOLUME, y % DARTS_PER_VOLUME);
             let error = if y >= darts {
                 Some(ValidityError::OutOfRange {
-                    i: 3,
+                    involution: 3,
                     dart: d as u32,
                     image: y as u32,
                 })
             } else if alpha3[y] as usize != d {
                 Some(ValidityError::NotInvolution {
-                    i: 3,
+                    involution: 3,
                     dart: d as u32,
                 })
             } else if alpha3[d ^ 1] as usize != y ^ 1 {
                 Some(ValidityError::CompositionNotInvolution {
-                    i: 0,
-                    j: 3,
+                    first: 0,
+                    second: 3,
                     dart: d as u32,
                 })
             } else if alpha3[d - l + ALPHA1[l] as usize] as usize != y - yl + ALPHA1[yl] as usize {
                 Some(ValidityError::CompositionNotInvolution {
-                    i: 1,
-                    j: 3,
+                    first: 1,
+                    second: 3,
                     dart: d as u32,
                 })
             } else {
