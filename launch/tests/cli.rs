@@ -199,12 +199,7 @@ fn stage_binaries_report_a_bad_argument_in_one_line_without_a_backtrace() {
     stage_bins();
     // `RUST_BACKTRACE=1` (set on many machines, CI's included) makes an `anyhow::Error` returned
     // from `main` print a stack backtrace: the stages must not.
-    for name in [
-        "topology-node",
-        "geometry-node",
-        "topology-oracle",
-        "geometry-csv",
-    ] {
+    for name in ["geometry-node", "topology-oracle", "geometry-csv"] {
         let out = Command::new(bin(name))
             .args(["--run-id", "not/a/run"])
             .env("RUST_BACKTRACE", "1")
@@ -217,6 +212,27 @@ fn stage_binaries_report_a_bad_argument_in_one_line_without_a_backtrace() {
             format!(
                 "{name}: error: --run-id: invalid run id \"not/a/run\": expected 1 to 48 characters from [A-Za-z0-9_-]"
             ),
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn stage_binaries_on_the_shared_flags_refuse_a_bad_run_id_as_a_command_line_error() {
+    stage_bins();
+    // `--run-id` comes from `common::cli::StageArgs`: clap's value parser checks it, and a bad
+    // command line exits 2 with clap's message (common/src/cli.rs), never a backtrace.
+    for name in ["topology-node"] {
+        let out = Command::new(bin(name))
+            .args(["--run-id", "not/a/run"])
+            .env("RUST_BACKTRACE", "1")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        assert_eq!(
+            stderr.trim_end(),
+            "error: invalid value 'not/a/run' for '--run-id <ID>': invalid run id \"not/a/run\": expected 1 to 48 characters from [A-Za-z0-9_-]\n\nFor more information, try '--help'.",
             "{name}"
         );
     }

@@ -10,6 +10,8 @@
 //!   split-event application, resynchronisation from a union snapshot, boundary faces and fragments;
 //! - [`cracks::CrackMap`]: where the crack faces are (count, extent and a tile map at rest), kept
 //!   up to date from the faces unsewn since the last frame;
+//! - [`node`]: the stage's run loop over the streams ([`node::run`], typed
+//!   [`node::TopologyNodeError`]), which the `topology-node` binary runs;
 //! - [`fixtures`]: box and voxel models exactly as the physics publishes them, and a reference union
 //!   tracker that emits valid split events (for tests and benches).
 //!
@@ -41,6 +43,7 @@ pub mod cracks;
 pub mod fixtures;
 pub mod gmap;
 pub mod layout;
+pub mod node;
 pub mod topology;
 
 pub use gmap::{DartId, GMap3, Orbit};

@@ -11,22 +11,21 @@
 //! frame step, however the events were batched. The batch flagged [`FLAG_END_OF_RUN`] ends the run
 //! with a final frame carrying that flag.
 
-use anyhow::{Context as _, bail};
+use crate::cracks::{CrackMap, Timeline};
+use crate::topology::{ApplyError, ModelBuildError, ResyncError, Topology};
 use common::payload::{
-    CONTRACT_VERSION, FLAG_END_OF_RUN, FLAG_FRAME, SplitEvent, TopologyHeader, check_version,
+    CONTRACT_VERSION, FLAG_END_OF_RUN, FLAG_FRAME, SplitEvent, TopologyHeader, VersionMismatch,
+    check_version,
 };
-use common::run::RunId;
+use common::run::{RunError, RunId};
 use common::stream::{
-    ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, TopologyStream, UPSTREAM_GRACE,
-    UnionsStream, Writer, WriterWatch,
+    ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, StreamError, TopologyStream,
+    UPSTREAM_GRACE, UnionsStream, Writer, WriterWatch,
 };
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use topology_node::Topology;
-use topology_node::cracks::{CrackMap, Timeline};
-use topology_node::topology::ApplyError;
 use tracing::{debug, info, warn};
 
 /// How long the node waits for the model before it says what it waits for.
@@ -36,6 +35,59 @@ const POLL: Duration = Duration::from_millis(50);
 /// Events held while waiting for a resynchronisation snapshot (the stream's whole buffer, 64
 /// batches). Older ones are dropped beyond it; the snapshot then has to reflect more.
 const PENDING_CAPACITY: usize = 64 * SPLIT_BATCH_CAPACITY;
+
+/// Why the topology node stopped with an error. The messages chain (`{:#}`) to what the streams,
+/// the model or the events said.
+#[derive(Debug, thiserror::Error)]
+pub enum TopologyNodeError {
+    /// The run's iceoryx2 node could not be created.
+    #[error("creating the topology node")]
+    CreatingNode(#[source] RunError),
+    /// A stream failed.
+    #[error(transparent)]
+    Stream(#[from] StreamError),
+    /// A message of another contract version.
+    #[error(transparent)]
+    Version(#[from] VersionMismatch),
+    /// The model cannot be built into a topology.
+    #[error("building the topology from the model stream")]
+    Build(#[source] ModelBuildError),
+    /// A split event cannot be applied (other than a gap or a disagreement, which resynchronise).
+    #[error("applying a split event")]
+    Apply(#[source] ApplyError),
+    /// The unions snapshot cannot be resynchronised from.
+    #[error("resynchronising from the unions snapshot")]
+    Resync(#[source] ResyncError),
+    /// A split batch whose header and payload disagree.
+    #[error(
+        "split batch at sequence {first_sequence}: header says {header_count} events, the sample holds {sample_count}"
+    )]
+    BatchLength {
+        /// The batch's first sequence.
+        first_sequence: u64,
+        /// Events the header counts.
+        header_count: u32,
+        /// Events the sample holds.
+        sample_count: usize,
+    },
+    /// The producer went away without ending the run.
+    #[error(
+        "the split stream {stream} has had no writer for {UPSTREAM_GRACE:?} and never sent its end of run"
+    )]
+    UpstreamGone {
+        /// The split stream's service name.
+        stream: String,
+    },
+    /// The summary file could not be written.
+    #[error("writing the summary {}", path.display())]
+    Summary {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+}
 
 /// The node's settings (the command line).
 #[derive(Debug, Clone)]
@@ -135,11 +187,15 @@ impl Summary {
 }
 
 /// Runs the node until the end of the split stream or until `stop` is set, then writes the summary.
-pub fn run(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> {
+pub fn run(options: &Options, stop: &AtomicBool) -> Result<Summary, TopologyNodeError> {
     let summary = run_streams(options, stop)?;
     if let Some(path) = &options.summary {
-        common::summary::write_json(path, &summary.to_json(&options.run))
-            .with_context(|| format!("writing the summary {}", path.display()))?;
+        common::summary::write_json(path, &summary.to_json(&options.run)).map_err(|source| {
+            TopologyNodeError::Summary {
+                path: path.clone(),
+                source,
+            }
+        })?;
     }
     Ok(summary)
 }
@@ -148,9 +204,11 @@ fn micros(since: Instant) -> u64 {
     since.elapsed().as_micros().min(u128::from(u64::MAX)) as u64
 }
 
-fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> {
+fn run_streams(options: &Options, stop: &AtomicBool) -> Result<Summary, TopologyNodeError> {
     let run = &options.run;
-    let node = run.node("topology").context("creating the topology node")?;
+    let node = run
+        .node("topology")
+        .map_err(TopologyNodeError::CreatingNode)?;
     // Readers first: the lossless split stream starts holding events for us now.
     let splits = Stream::<SplitStream>::open(&node, run)?;
     let split_reader = splits.reader()?;
@@ -241,7 +299,7 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
                     warn!(error = %e, "split event disagrees with the unions: resynchronising");
                     need = Some(ev.sequence + 1);
                 }
-                Err(e) => return Err(e).context("applying a split event"),
+                Err(e) => return Err(TopologyNodeError::Apply(e)),
             }
         }
         summary.max_apply_micros = summary.max_apply_micros.max(micros(started));
@@ -274,11 +332,9 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> anyhow::Result<Summary> 
         }
         // Upstream gone for good (exited, or killed)?
         if end_total.is_none() && upstream.gone(&splits) {
-            bail!(
-                "the split stream {} has had no writer for {:?} and never sent its end of run",
-                splits.service_name(),
-                UPSTREAM_GRACE
-            );
+            return Err(TopologyNodeError::UpstreamGone {
+                stream: splits.service_name().to_owned(),
+            });
         }
         if need.is_some() && !resynced {
             unions_reader.wait(POLL)?;
@@ -295,9 +351,9 @@ fn wait_model(
     run: &RunId,
     reader: &Reader<ModelStream>,
     stop: &AtomicBool,
-    idle: &mut dyn FnMut(&mut Summary) -> anyhow::Result<()>,
+    idle: &mut dyn FnMut(&mut Summary) -> Result<(), TopologyNodeError>,
     summary: &mut Summary,
-) -> anyhow::Result<Option<Topology>> {
+) -> Result<Option<Topology>, TopologyNodeError> {
     let started = Instant::now();
     let mut said = false;
     loop {
@@ -319,7 +375,7 @@ fn wait_model(
             let header = *sample.user_header();
             check_version("model stream", &header)?;
             let topo = Topology::from_model(&header, sample.payload())
-                .context("building the topology from the model stream")?;
+                .map_err(TopologyNodeError::Build)?;
             summary.cracks = CrackMap::new(&header, sample.payload());
             idle(summary)?;
             return Ok(Some(topo));
@@ -342,7 +398,11 @@ struct Inbox {
 impl Inbox {
     /// Moves every queued split batch into `pending` (bounded: the oldest events go first, and a
     /// resynchronisation then covers them).
-    fn drain(&mut self, reader: &Reader<SplitStream>, summary: &mut Summary) -> anyhow::Result<()> {
+    fn drain(
+        &mut self,
+        reader: &Reader<SplitStream>,
+        summary: &mut Summary,
+    ) -> Result<(), TopologyNodeError> {
         let Self {
             pending,
             end_total,
@@ -353,12 +413,11 @@ impl Inbox {
             check_version("split stream", &h)?;
             let events = batch.payload();
             if h.event_count as usize != events.len() {
-                bail!(
-                    "split batch at sequence {}: header says {} events, the sample holds {}",
-                    h.first_sequence,
-                    h.event_count,
-                    events.len()
-                );
+                return Err(TopologyNodeError::BatchLength {
+                    first_sequence: h.first_sequence,
+                    header_count: h.event_count,
+                    sample_count: events.len(),
+                });
             }
             for ev in events {
                 if pending.len() == PENDING_CAPACITY {
@@ -385,7 +444,7 @@ fn try_resync(
     topo: &mut Topology,
     need: u64,
     summary: &mut Summary,
-) -> anyhow::Result<bool> {
+) -> Result<bool, TopologyNodeError> {
     let Some(sample) = reader.latest()? else {
         debug!(need, "waiting for a unions snapshot");
         return Ok(false);
@@ -404,7 +463,7 @@ fn try_resync(
     let before = topo.split_events();
     let unsewn = topo
         .resync(sample.payload(), h.split_events, h.step)
-        .context("resynchronising from the unions snapshot")?;
+        .map_err(TopologyNodeError::Resync)?;
     summary.resyncs += 1;
     summary.max_resync_micros = summary.max_resync_micros.max(micros(started));
     info!(
@@ -421,7 +480,7 @@ fn publish_if_new(
     topo: &mut Topology,
     published: &mut u64,
     summary: &mut Summary,
-) -> anyhow::Result<()> {
+) -> Result<(), TopologyNodeError> {
     if topo.split_events() != *published {
         publish(writer, topo, 0, summary)?;
         *published = topo.split_events();
@@ -435,7 +494,7 @@ fn publish(
     topo: &mut Topology,
     flags: u32,
     summary: &mut Summary,
-) -> anyhow::Result<()> {
+) -> Result<(), TopologyNodeError> {
     let started = Instant::now();
     let cpu = common::summary::thread_cpu_seconds;
     let cpu_started = cpu();
