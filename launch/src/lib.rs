@@ -24,7 +24,6 @@
 
 pub mod file;
 pub mod info;
-pub mod oracle;
 pub mod progress;
 pub mod record;
 pub mod recording;

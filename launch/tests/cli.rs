@@ -199,7 +199,7 @@ fn stage_binaries_report_a_bad_argument_in_one_line_without_a_backtrace() {
     stage_bins();
     // `RUST_BACKTRACE=1` (set on many machines, CI's included) makes an `anyhow::Error` returned
     // from `main` print a stack backtrace: the stages must not.
-    for name in ["geometry-node", "topology-oracle", "geometry-csv"] {
+    for name in ["geometry-node", "geometry-csv"] {
         let out = Command::new(bin(name))
             .args(["--run-id", "not/a/run"])
             .env("RUST_BACKTRACE", "1")
@@ -222,7 +222,7 @@ fn stage_binaries_on_the_shared_flags_refuse_a_bad_run_id_as_a_command_line_erro
     stage_bins();
     // `--run-id` comes from `common::cli::StageArgs`: clap's value parser checks it, and a bad
     // command line exits 2 with clap's message (common/src/cli.rs), never a backtrace.
-    for name in ["topology-node"] {
+    for name in ["topology-node", "topology-oracle"] {
         let out = Command::new(bin(name))
             .args(["--run-id", "not/a/run"])
             .env("RUST_BACKTRACE", "1")

@@ -12,6 +12,9 @@
 //!   up to date from the faces unsewn since the last frame;
 //! - [`node`]: the stage's run loop over the streams ([`node::run`], typed
 //!   [`node::TopologyNodeError`]), which the `topology-node` binary runs;
+//! - [`oracle::Oracle`]: the same topology frames computed straight from the union membership,
+//!   without a G-map (the independent check of the G-map; [`oracle::node`] is the
+//!   `topology-oracle` stage's run loop);
 //! - [`fixtures`]: box and voxel models exactly as the physics publishes them, and a reference union
 //!   tracker that emits valid split events (for tests and benches).
 //!
@@ -44,6 +47,7 @@ pub mod fixtures;
 pub mod gmap;
 pub mod layout;
 pub mod node;
+pub mod oracle;
 pub mod topology;
 
 pub use gmap::{DartId, GMap3, Orbit};

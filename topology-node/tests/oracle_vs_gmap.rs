@@ -5,12 +5,26 @@
 // Test helpers outside #[test] functions unwrap too: a failure is a test failure.
 #![allow(clippy::unwrap_used)]
 
-mod support;
-
-use launch::oracle::Oracle;
-use support::Rng;
 use topology_node::Topology;
 use topology_node::fixtures::{Model, UnionTracker, box_model, voxel_model};
+use topology_node::oracle::Oracle;
+
+/// splitmix64, as `launch/tests/support`'s `Rng` (the same sequences as before the move).
+struct Rng(u64);
+
+impl Rng {
+    fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+}
 
 fn compare(model: &Model, seed: u64, rounds: usize) {
     let mut topo = Topology::from_model(&model.header, &model.masses).unwrap();
