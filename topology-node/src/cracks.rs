@@ -33,9 +33,10 @@ pub struct CrackMap {
     counts: Vec<u32>,
     /// Faces of [`Topology::unsewn_pairs`] counted so far.
     seen: usize,
-    /// Lower and upper corner of the crack faces' rest centres (none yet: +∞, −∞).
-    lo: [f64; 3],
-    hi: [f64; 3],
+    /// Lower corner of the crack faces' rest centres (none yet: +∞).
+    lowest: [f64; 3],
+    /// Upper corner of the crack faces' rest centres (none yet: −∞).
+    highest: [f64; 3],
 }
 
 /// The figures of one topology frame (an entry of the summary's `timeline`).
@@ -135,8 +136,8 @@ impl CrackMap {
             tiles,
             counts: vec![0; tiles[0] * tiles[1]],
             seen: 0,
-            lo: [f64::INFINITY; 3],
-            hi: [f64::NEG_INFINITY; 3],
+            lowest: [f64::INFINITY; 3],
+            highest: [f64::NEG_INFINITY; 3],
         }
     }
 
@@ -150,7 +151,7 @@ impl CrackMap {
                 continue;
             };
             let p: [f64; 3] = [0, 1, 2].map(|k| 0.5 * (ca[k] + cb[k]));
-            for ((lo, hi), v) in self.lo.iter_mut().zip(&mut self.hi).zip(p) {
+            for ((lo, hi), v) in self.lowest.iter_mut().zip(&mut self.highest).zip(p) {
                 *lo = lo.min(v);
                 *hi = hi.max(v);
             }
@@ -170,7 +171,8 @@ impl CrackMap {
 
     /// Extent of the crack faces at rest (`[min, max]` along x, y, z), metres.
     pub fn extent(&self) -> Option<[[f64; 2]; 3]> {
-        (self.lo[0] <= self.hi[0]).then(|| [0, 1, 2].map(|k| [self.lo[k], self.hi[k]]))
+        (self.lowest[0] <= self.highest[0])
+            .then(|| [0, 1, 2].map(|k| [self.lowest[k], self.highest[k]]))
     }
 
     /// Crack faces in tile (`i` along x, `j` along y).

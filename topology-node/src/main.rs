@@ -23,19 +23,19 @@ fn run(args: Args) -> anyhow::Result<()> {
     common::telemetry::init("topology-node");
     let stop = common::telemetry::termination_flag();
     let options = node::Options {
-        run: args.stage.run_or_default(),
+        run_id: args.stage.run_or_default(),
         summary: args.stage.summary,
     };
     let result = node::run(&options, &stop).context("topology node");
     // Our ports are gone: if no other process of the run is left (a node started by hand), remove
     // the run's last iceoryx2 files too; under a launcher, the launcher does it at the end.
     if options
-        .run
+        .run_id
         .alive_nodes()
         .map(|nodes| nodes.is_empty())
         .unwrap_or(false)
     {
-        common::run::remove_leftovers(&options.run);
+        common::run::remove_leftovers(&options.run_id);
     }
     result.map(|_| ())
 }

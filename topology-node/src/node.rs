@@ -93,7 +93,7 @@ pub enum TopologyNodeError {
 #[derive(Debug, Clone)]
 pub struct Options {
     /// The run.
-    pub run: RunId,
+    pub run_id: RunId,
     /// Where to write the summary JSON.
     pub summary: Option<PathBuf>,
 }
@@ -190,7 +190,7 @@ impl Summary {
 pub fn run(options: &Options, stop: &AtomicBool) -> Result<Summary, TopologyNodeError> {
     let summary = run_streams(options, stop)?;
     if let Some(path) = &options.summary {
-        common::summary::write_json(path, &summary.to_json(&options.run)).map_err(|source| {
+        common::summary::write_json(path, &summary.to_json(&options.run_id)).map_err(|source| {
             TopologyNodeError::Summary {
                 path: path.clone(),
                 source,
@@ -205,7 +205,7 @@ fn micros(since: Instant) -> u64 {
 }
 
 fn run_streams(options: &Options, stop: &AtomicBool) -> Result<Summary, TopologyNodeError> {
-    let run = &options.run;
+    let run = &options.run_id;
     let node = run
         .node("topology")
         .map_err(TopologyNodeError::CreatingNode)?;

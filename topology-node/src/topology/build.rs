@@ -25,7 +25,7 @@ impl Topology {
         if header.entity_count > MAX_ENTITIES {
             return Err(ModelBuildError::TooLarge {
                 entity_count: header.entity_count,
-                max: MAX_ENTITIES,
+                max_entities: MAX_ENTITIES,
             });
         }
         let n = masses.len();

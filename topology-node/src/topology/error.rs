@@ -19,12 +19,12 @@ pub enum ModelBuildError {
         found: usize,
     },
     /// The model has more darts than 32-bit indices address.
-    #[error("model of {entity_count} entities is too large: at most {max} entities")]
+    #[error("model of {entity_count} entities is too large: at most {max_entities} entities")]
     TooLarge {
         /// Entities.
         entity_count: u32,
         /// Limit.
-        max: u32,
+        max_entities: u32,
     },
     /// A mass names an entity or corner outside the model.
     #[error(
