@@ -9,8 +9,8 @@
 //! - a neighbour face pair is *sewn* while, at all 4 corners, the two coincident masses are in the
 //!   same union; the first corner where they part unsews it for good (unions only ever split);
 //! - boundary faces are the faces without a sewn neighbour: `masses` in
-//!   [`common::lattice::FACE_CORNERS`] order, kind [`face_kind::EXTERIOR`] without a neighbour at
-//!   rest, else [`face_kind::CRACK`]; sorted by `(entity, face)`;
+//!   [`common::lattice::FACE_CORNERS`] order, kind [`face_kind::EXTERIOR`](common::payload::face_kind::EXTERIOR) without a neighbour at
+//!   rest, else [`face_kind::CRACK`](common::payload::face_kind::CRACK); sorted by `(entity, face)`;
 //! - the topological vertex of a corner is the set of volume corners (masses) at one lattice point
 //!   connected through sewn faces; its id is the smallest mass of the set (so it is *not* the union:
 //!   two masses of one union whose shared face is unsewn elsewhere are two vertices);

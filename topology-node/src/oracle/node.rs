@@ -1,6 +1,6 @@
 //! The topology stage's run loop with the oracle (the `topology-oracle` binary): the protocol of
 //! ARCHITECTURE.md. The `splits` reader is created before the model is read; one frame tagged 0
-//! right after construction; then, once a batch flagged [`FLAG_FRAME`](common::payload::FLAG_FRAME)
+//! right after construction; then, once a batch flagged [`FLAG_FRAME`]
 //! is applied and something changed since the last frame, one frame tagged with the events applied
 //! (at most one per frame step); a gap is repaired from the newest `unions` snapshot
 //! (the batches from the gap on wait until a snapshot covers them); the frame after the end-of-run

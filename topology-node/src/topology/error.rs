@@ -160,7 +160,7 @@ pub enum ResyncError {
     },
 }
 
-/// A broken invariant found by [`Topology::is_valid`].
+/// A broken invariant found by [`Topology::is_valid`](super::Topology::is_valid).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum InvalidTopology {
     /// A G-map condition.
