@@ -194,28 +194,17 @@ fn geometry_csv_refuses_arguments_it_does_not_know() {
 }
 
 #[test]
-fn stage_binaries_report_a_bad_argument_in_one_line_without_a_backtrace() {
+fn stage_binaries_on_the_shared_flags_refuse_a_bad_run_id_as_a_command_line_error() {
     stage_bins();
-    // `RUST_BACKTRACE=1` (set on many machines, CI's included) makes an `anyhow::Error` returned
-    // from `main` print a stack backtrace: the stages must not.
-    for name in ["topology-node", "topology-oracle"] {
-        let out = Command::new(bin(name))
-            .args(["--run-id", "not/a/run"])
-            .env("RUST_BACKTRACE", "1")
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(1), "{name}: {stderr}");
-        assert_eq!(
-            stderr.trim_end(),
-            format!(
-                "{name}: error: --run-id: invalid run id \"not/a/run\": expected 1 to 48 characters from [A-Za-z0-9_-]"
-            ),
-            "{name}"
-        );
-    }
-    // The stages whose `--run-id` is `common::cli::StageArgs`: clap's error, exit 2.
-    for name in ["geometry-node", "geometry-csv"] {
+    // `--run-id` comes from `common::cli::StageArgs`: clap's value parser checks it, and a bad
+    // command line exits 2 with clap's message (common/src/cli.rs), never a backtrace, even with
+    // `RUST_BACKTRACE=1` (set on many machines, CI's included).
+    for name in [
+        "topology-node",
+        "topology-oracle",
+        "geometry-node",
+        "geometry-csv",
+    ] {
         let out = Command::new(bin(name))
             .args(["--run-id", "not/a/run"])
             .env("RUST_BACKTRACE", "1")
@@ -224,11 +213,10 @@ fn stage_binaries_report_a_bad_argument_in_one_line_without_a_backtrace() {
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
         assert_eq!(
-            stderr.lines().next().unwrap_or_default(),
-            "error: invalid value 'not/a/run' for '--run-id <ID>': invalid run id \"not/a/run\": expected 1 to 48 characters from [A-Za-z0-9_-]",
+            stderr.trim_end(),
+            "error: invalid value 'not/a/run' for '--run-id <ID>': invalid run id \"not/a/run\": expected 1 to 48 characters from [A-Za-z0-9_-]\n\nFor more information, try '--help'.",
             "{name}"
         );
-        assert!(!stderr.contains("backtrace"), "{name}: {stderr}");
     }
 }
 
