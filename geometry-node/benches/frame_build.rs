@@ -17,11 +17,11 @@ use geometry_node::export;
 use geometry_node::mesh::Mesh;
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
 use geometry_node::scene::{FrameInfo, SceneRecorder};
-use geometry_node::synthetic::BoxModel;
 use geometry_node::views::{EntityTable, FrameBuilder, View};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
+use testkit::fixtures::BoxModel;
 
 /// Counts allocations, to show the build is allocation-free after warm-up.
 struct Counting;

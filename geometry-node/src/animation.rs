@@ -183,7 +183,7 @@ pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
 mod tests {
     use super::*;
     use crate::affectation::Affectation;
-    use crate::synthetic::BoxModel;
+    use testkit::fixtures::BoxModel;
 
     #[test]
     fn sizes_parse_and_bad_ones_say_what_is_expected() {

@@ -16,11 +16,14 @@
 //!   [`scene::SceneEncoder`]); [`ws::LiveView`]: the same messages to Foxglove, live;
 //!   [`animation::Animation`]: an animated PNG of the run.
 //! - [`node`]: the process's run loop over the iceoryx2 streams (offline, frame-acknowledged; or
-//!   live at 50 Hz of wall time); [`synthetic`]: box models and their topology frames for tests and
-//!   benchmarks; [`check`]: closedness and volume of fragment surfaces.
+//!   live at 50 Hz of wall time); [`check`]: closedness and volume of fragment surfaces.
+//!
+//! Its tests and benches take their box models and the topology frames of a box from the
+//! workspace's fixtures, `testkit::fixtures::BoxModel` (the `tests` crate).
 //!
 //! ```
-//! use geometry_node::{affectation::Affectation, synthetic::BoxModel, check};
+//! use geometry_node::{affectation::Affectation, check};
+//! use testkit::fixtures::BoxModel;
 //! let block = BoxModel::new(4, 3, 2, 0.01);
 //! let faces = block.split_plane_faces(2); // two fragments, crack faces on x = 2 cm
 //! let positions = block.rest_positions();
@@ -64,7 +67,6 @@ pub mod node;
 pub mod output;
 pub mod render;
 pub mod scene;
-pub mod synthetic;
 pub mod upstream;
 pub mod views;
 pub mod ws;

@@ -6,8 +6,8 @@ use common::payload::face_kind;
 use geometry_node::affectation::Affectation;
 use geometry_node::check;
 use geometry_node::mesh::{FaceClass, Mesh};
-use geometry_node::synthetic::BoxModel;
 use geometry_node::views::{EntityTable, FrameBuilder, View};
+use testkit::fixtures::BoxModel;
 
 fn assert_closed_and_positive(mesh: &Mesh) -> f64 {
     let mut total = 0.0;

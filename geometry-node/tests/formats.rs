@@ -7,11 +7,11 @@ use geometry_node::export;
 use geometry_node::mesh::{FaceClass, Mesh};
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
 use geometry_node::scene::{FRAME_TOPIC, FrameInfo, SCENE_TOPIC, SceneRecorder};
-use geometry_node::synthetic::BoxModel;
 use geometry_node::views::{EntityTable, FrameBuilder, View};
 use prost::Message as _;
 use std::io::Cursor;
 use std::path::PathBuf;
+use testkit::fixtures::BoxModel;
 
 fn split_mesh() -> Mesh {
     let b = BoxModel::new(5, 3, 2, 0.01);

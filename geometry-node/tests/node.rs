@@ -9,10 +9,10 @@ use common::payload::*;
 use common::run::{RunId, remove_leftovers};
 use common::stream::*;
 use geometry_node::affectation::Affectation;
-use geometry_node::synthetic::BoxModel;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+use testkit::fixtures::BoxModel;
 
 const SPF: u64 = 3;
 const LAST: u64 = 10;

@@ -9,8 +9,8 @@
 //!
 //!     cargo build --release --workspace && cargo bench -p launch --bench live_view [-- --rounds=N]
 
-use tests::harness::{Cleanup, json, stage_bins, temp_dir};
-use tests::viewer::{connect_with, launch, scenario_launch_file, subscribe};
+use testkit::harness::{Cleanup, json, stage_bins, temp_dir};
+use testkit::viewer::{connect_with, launch, scenario_launch_file, subscribe};
 
 fn main() {
     let rounds = std::env::args()

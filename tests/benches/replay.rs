@@ -15,7 +15,7 @@ use launch::recording::Recording;
 use launch::replay::{Pace, ReplayOptions};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
-use tests::synthetic;
+use testkit::synthetic;
 
 fn main() {
     let filter = std::env::args().skip(1).find(|a| !a.starts_with('-'));

@@ -2,6 +2,9 @@
 //!
 //! - [`harness`]: find and build the stage binaries, start one, wait until it is ready or has
 //!   exited, kill it when a test fails, and remove what a test made ([`harness::Cleanup`]).
+//! - [`fixtures`]: models exactly as the physics publishes them (boxes, voxel shapes), a reference
+//!   union tracker that makes valid split events, and [`fixtures::BoxModel`], a box with the
+//!   topology frames the topology node produces for it (for the geometry's tests and benchmarks).
 //! - [`probe`]: deterministic, verifiable content for every stream of the contract (the
 //!   `stream-probe` fixture node writes and checks it byte for byte in another process).
 //! - [`script`]: a scripted physics (a box model, random splits, wobbling positions) that plays the
@@ -16,6 +19,7 @@
 
 #![allow(clippy::unwrap_used)] // a test harness: a panic is the test's failure, with its message
 
+pub mod fixtures;
 pub mod harness;
 pub mod probe;
 pub mod scene;

@@ -2,6 +2,7 @@
 //! (ARCHITECTURE.md), a frame consumer that plays the geometry's, recordings written from a script,
 //! and the `launch run` processes the launcher's tests start.
 
+use crate::fixtures::{Model, UnionTracker, box_model};
 use common::payload::*;
 use common::random::SplitMix64;
 use common::stream::*;
@@ -10,7 +11,6 @@ use launch::recording::{Kind, encode};
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
-use topology_node::fixtures::{Model, UnionTracker, box_model};
 
 #[derive(Debug)]
 /// A scripted run: a box model, the split events of every step and the positions of every step.

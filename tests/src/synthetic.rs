@@ -22,7 +22,7 @@ pub struct Written {
 /// Writes a recording of an `nx × ny × nz` box with a frame every frame period over steps
 /// `0..=steps`, the last one the end of run.
 pub fn write(path: &Path, (nx, ny, nz): (u32, u32, u32), steps: u64) -> Written {
-    let model = topology_node::fixtures::box_model(nx, ny, nz);
+    let model = crate::fixtures::box_model(nx, ny, nz);
     let h = model.header;
     let n = model.masses.len();
     let spf = u64::from(h.steps_per_frame);

@@ -10,8 +10,8 @@ use common::payload::*;
 use launch::recording::{Manifest, Recording, RecordingWriter};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use tests::harness::*;
-use tests::script::*;
+use testkit::harness::*;
+use testkit::script::*;
 
 fn good(dir: &Path) -> PathBuf {
     let path = dir.join("good.mcap");

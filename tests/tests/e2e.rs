@@ -10,8 +10,8 @@ use common::payload::face_kind;
 use common::stream::{SplitStream, Stream};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use tests::harness::*;
-use tests::script::*;
+use testkit::harness::*;
+use testkit::script::*;
 
 const STEPS: u64 = 105;
 

@@ -6,8 +6,8 @@
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
 
-use tests::harness::*;
-use tests::script::*;
+use testkit::harness::*;
+use testkit::script::*;
 
 #[test]
 fn a_recorded_run_stopped_by_an_interrupt_leaves_a_recording_that_verifies() {

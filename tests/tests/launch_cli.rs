@@ -6,8 +6,8 @@
 
 use std::path::Path;
 use std::process::Command;
-use tests::harness::*;
-use tests::script::*;
+use testkit::harness::*;
+use testkit::script::*;
 
 const GOOD: &str = "[run]\nscenario = \"scenario.toml\"\nsteps = 10\n\n[physics]\nbin = \"physics-node\"\n\n[topology]\nbin = \"topology-node\"\n\n[geometry]\nbin = \"geometry-node\"\n";
 

@@ -7,8 +7,8 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use tests::harness::*;
-use tests::viewer::*;
+use testkit::harness::*;
+use testkit::viewer::*;
 use tungstenite::Message;
 
 /// The MCAP's messages of `topic`, by log time.

@@ -35,8 +35,8 @@ fn main() {
         println!("memory: test");
         return;
     }
-    let dir = tests::harness::temp_dir("memory");
-    let _cleanup = tests::harness::Cleanup::folder(dir.clone());
+    let dir = testkit::harness::temp_dir("memory");
+    let _cleanup = testkit::harness::Cleanup::folder(dir.clone());
     let mut peaks = BTreeMap::new();
     for (name, frames) in [("short", SHORT), ("long", LONG)] {
         let recording = dir.join(format!("{name}.mcap"));
@@ -47,8 +47,8 @@ fn main() {
         std::fs::copy(&recording, &copy).unwrap();
         // As the geometry writes it (ids apart: joined record by record), and numbered from 0
         // as the recording is (joined by re-encoding every message).
-        tests::scene::write(&scene, frames, Some(common::SCENE_MCAP_ID_BASE), 1 << 19);
-        tests::scene::write(&numbered, frames, None, 1 << 19);
+        testkit::scene::write(&scene, frames, Some(common::SCENE_MCAP_ID_BASE), 1 << 19);
+        testkit::scene::write(&numbered, frames, None, 1 << 19);
         let size = std::fs::metadata(&recording).unwrap().len() as f64 / 1e6;
         let info = measure(&["info", recording.to_str().unwrap()]);
         let splice = measure(&[
@@ -133,6 +133,6 @@ fn helper(args: &[String]) {
 /// A recording of a 30 × 30 × 10 box (72,000 masses, 0.86 MB a frame), `frames` frames.
 fn write_recording(path: &Path, frames: u64) {
     let spf = 21;
-    let written = tests::synthetic::write(path, (30, 30, 10), (frames - 1) * spf);
+    let written = testkit::synthetic::write(path, (30, 30, 10), (frames - 1) * spf);
     assert_eq!(written.frames, frames);
 }

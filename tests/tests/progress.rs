@@ -5,7 +5,7 @@
 #![cfg(target_os = "linux")]
 
 use std::process::Command;
-use tests::harness::*;
+use testkit::harness::*;
 
 #[test]
 fn progress_is_plain_lines_off_a_terminal_and_logs_are_plain_text() {

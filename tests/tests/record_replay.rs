@@ -8,8 +8,8 @@
 use common::RunId;
 use launch::recording::{Kind, Recording};
 use std::process::{Command, Stdio};
-use tests::harness::*;
-use tests::script::*;
+use testkit::harness::*;
+use testkit::script::*;
 
 fn recorder(run: &RunId, dir: &std::path::Path, extra: &[&str]) -> std::process::Child {
     std::fs::write(dir.join("scenario.toml"), SCENARIO).unwrap();

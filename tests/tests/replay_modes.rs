@@ -13,8 +13,8 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use std::process::Command;
 use std::time::{Duration, Instant};
-use tests::harness::*;
-use tests::script::*;
+use testkit::harness::*;
+use testkit::script::*;
 
 #[test]
 fn a_looped_replay_is_one_endless_run_until_sigterm() {

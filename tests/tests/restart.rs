@@ -8,8 +8,8 @@
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use tests::harness::*;
-use tests::script::*;
+use testkit::harness::*;
+use testkit::script::*;
 
 /// An offline tear run (3 s, 3150 steps) without recording, a `.glb` every 210 steps and a scene
 /// MCAP; `topology` and `geometry` are extra lines for those sections.

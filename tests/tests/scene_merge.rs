@@ -92,8 +92,8 @@ fn temporaries(dir: &Path) -> Vec<String> {
 
 #[test]
 fn the_scene_joins_the_recording_with_every_message_where_the_indexes_say() {
-    let dir = tests::harness::temp_dir("scene-merge");
-    let _cleanup = tests::harness::Cleanup::folder(dir.clone());
+    let dir = testkit::harness::temp_dir("scene-merge");
+    let _cleanup = testkit::harness::Cleanup::folder(dir.clone());
     const FRAMES: u64 = 40;
     let (spliced, reencoded, again) = (
         dir.join("spliced.mcap"),
@@ -101,11 +101,11 @@ fn the_scene_joins_the_recording_with_every_message_where_the_indexes_say() {
         dir.join("again.mcap"),
     );
     for rec in [&spliced, &reencoded, &again] {
-        tests::synthetic::write(rec, (6, 6, 2), (FRAMES - 1) * 21);
+        testkit::synthetic::write(rec, (6, 6, 2), (FRAMES - 1) * 21);
     }
     let (scene, numbered) = (dir.join("scene.mcap"), dir.join("numbered.mcap"));
-    tests::scene::write(&scene, FRAMES, Some(common::SCENE_MCAP_ID_BASE), 20_000);
-    tests::scene::write(&numbered, FRAMES, None, 20_000);
+    testkit::scene::write(&scene, FRAMES, Some(common::SCENE_MCAP_ID_BASE), 20_000);
+    testkit::scene::write(&numbered, FRAMES, None, 20_000);
     let recorded = messages(&spliced);
     let scene_messages = messages(&scene);
     assert_eq!(scene_messages, messages(&numbered));
@@ -149,13 +149,13 @@ fn the_scene_joins_the_recording_with_every_message_where_the_indexes_say() {
 
 #[test]
 fn a_damaged_scene_is_refused_and_the_recording_kept() {
-    let dir = tests::harness::temp_dir("scene-merge-damaged");
-    let _cleanup = tests::harness::Cleanup::folder(dir.clone());
+    let dir = testkit::harness::temp_dir("scene-merge-damaged");
+    let _cleanup = testkit::harness::Cleanup::folder(dir.clone());
     let rec = dir.join("run.mcap");
-    tests::synthetic::write(&rec, (4, 4, 2), 10 * 21);
+    testkit::synthetic::write(&rec, (4, 4, 2), 10 * 21);
     let before = std::fs::read(&rec).unwrap();
     let scene = dir.join("scene.mcap");
-    tests::scene::write(&scene, 10, Some(common::SCENE_MCAP_ID_BASE), 20_000);
+    testkit::scene::write(&scene, 10, Some(common::SCENE_MCAP_ID_BASE), 20_000);
     let mut bytes = std::fs::read(&scene).unwrap();
     let middle = bytes.len() / 3;
     bytes[middle] ^= 0x10;
@@ -175,7 +175,7 @@ fn a_damaged_scene_is_refused_and_the_recording_kept() {
 
     // A scene that would shadow the recording's own channels is refused too.
     let shadow = dir.join("shadow.mcap");
-    tests::synthetic::write(&shadow, (4, 4, 2), 21);
+    testkit::synthetic::write(&shadow, (4, 4, 2), 21);
     let e = add_scene(&rec, &shadow).unwrap_err().to_string();
     assert!(e.contains("shadow") && e.contains("/fracture/"), "{e}");
     assert_eq!(
@@ -189,10 +189,10 @@ fn a_damaged_scene_is_refused_and_the_recording_kept() {
 fn a_scene_with_messages_outside_chunks_is_joined_into_chunks() {
     // Copied as they are, such messages would be invisible to an indexed reader of the joined
     // file (it finds messages through the chunk indexes): they are re-encoded instead.
-    let dir = tests::harness::temp_dir("scene-merge-unchunked");
-    let _cleanup = tests::harness::Cleanup::folder(dir.clone());
+    let dir = testkit::harness::temp_dir("scene-merge-unchunked");
+    let _cleanup = testkit::harness::Cleanup::folder(dir.clone());
     let rec = dir.join("run.mcap");
-    tests::synthetic::write(&rec, (4, 4, 2), 4 * 21);
+    testkit::synthetic::write(&rec, (4, 4, 2), 4 * 21);
     let scene = dir.join("scene.mcap");
     let file = std::io::BufWriter::new(std::fs::File::create(&scene).unwrap());
     let mut w = mcap::WriteOptions::new()

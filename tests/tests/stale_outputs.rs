@@ -6,7 +6,7 @@
 
 use std::path::Path;
 use std::process::Command;
-use tests::harness::*;
+use testkit::harness::*;
 
 fn run(file: &Path) -> String {
     let o = Command::new(bin("launch"))

@@ -6,8 +6,8 @@
 
 use std::process::Command;
 use std::time::{Duration, Instant};
-use tests::harness::*;
-use tests::script::*;
+use testkit::harness::*;
+use testkit::script::*;
 
 /// A live launch file in `dir` for `steps` steps of the small scenario with `geometry` as the
 /// geometry stage; returns it and its output folder.

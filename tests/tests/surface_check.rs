@@ -7,8 +7,8 @@
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
 
-use tests::harness::*;
-use tests::script::*;
+use testkit::harness::*;
+use testkit::script::*;
 
 /// Runs `scenario` offline with a geometry frame on every frame step, each one checked; returns
 /// the geometry's summary.

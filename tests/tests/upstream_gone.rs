@@ -13,7 +13,7 @@ use common::stream::UPSTREAM_GRACE;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use tests::harness::*;
+use testkit::harness::*;
 
 fn spawn(name: &'static str, path: &Path, args: &[&str]) -> Stage {
     let mut command = Command::new(path);

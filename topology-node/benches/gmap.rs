@@ -15,8 +15,8 @@
 
 use std::hint::black_box;
 use std::time::Instant;
+use testkit::fixtures::box_model;
 use topology_node::Topology;
-use topology_node::fixtures::box_model;
 
 use common::ids::{EntityId, MassId};
 use common::payload::BoundaryFace;

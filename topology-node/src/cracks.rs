@@ -234,7 +234,7 @@ fn extent_json(e: Option<[[f64; 2]; 3]>) -> serde_json::Value {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fixtures;
+    use testkit::fixtures;
 
     #[test]
     fn the_timeline_stays_bounded_and_keeps_the_newest_frame() {

@@ -15,11 +15,13 @@
 //! - [`oracle::Oracle`]: the same topology frames computed straight from the union membership,
 //!   without a G-map (the independent check of the G-map; [`oracle::node`] is the
 //!   `topology-oracle` stage's run loop);
-//! - [`fixtures`]: box and voxel models exactly as the physics publishes them, and a reference union
-//!   tracker that emits valid split events (for tests and benches).
+//!
+//! The models of its tests and benches (box and voxel models as the physics publishes them, a
+//! reference union tracker) are the workspace's fixtures, `testkit::fixtures` (the `tests` crate).
 //!
 //! ```
-//! use topology_node::{fixtures, topology::Topology};
+//! use testkit::fixtures;
+//! use topology_node::topology::Topology;
 //! let model = fixtures::box_model(2, 1, 1);
 //! let mut topo = Topology::from_model(&model.header, &model.masses)?;
 //! assert_eq!(topo.boundary_face_count(), 10);
@@ -43,7 +45,6 @@
 //! topology comes from the union membership only, so any voxel shape works.
 
 pub mod cracks;
-pub mod fixtures;
 pub mod gmap;
 pub mod layout;
 pub mod node;

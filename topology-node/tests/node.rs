@@ -17,8 +17,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+use testkit::fixtures::{Model, UnionTracker, box_model};
 use topology_node::Topology;
-use topology_node::fixtures::{Model, UnionTracker, box_model};
 
 /// A guard against a hung test, not a speed bound.
 const PATIENCE: Duration = Duration::from_secs(60);

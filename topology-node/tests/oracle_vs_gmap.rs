@@ -5,10 +5,9 @@
 // Test helpers outside #[test] functions unwrap too: a failure is a test failure.
 #![allow(clippy::unwrap_used)]
 
+use testkit::fixtures::{Model, UnionTracker, box_model, voxel_model};
 use topology_node::Topology;
-use topology_node::fixtures::{Model, UnionTracker, box_model, voxel_model};
 use topology_node::oracle::Oracle;
-
 
 fn compare(model: &Model, seed: u64, rounds: usize) {
     let mut topo = Topology::from_model(&model.header, &model.masses).unwrap();

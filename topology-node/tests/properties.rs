@@ -5,7 +5,7 @@ use common::ids::{EntityId, UnionId};
 use common::lattice::{FACE_CORNERS, FACES, corner_across, face_axis, opposite_face};
 use common::payload::face_kind;
 use proptest::prelude::*;
-use topology_node::fixtures::{Model, UnionTracker, box_model, voxel_model};
+use testkit::fixtures::{Model, UnionTracker, box_model, voxel_model};
 use topology_node::{Orbit, Topology};
 
 /// Reference sewing state: for a voxel model, the neighbour of cell `e` across face `f`, and whether

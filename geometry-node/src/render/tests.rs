@@ -4,8 +4,8 @@
 use super::raster::{ceil_isize, floor_non_negative};
 use super::srgb::{linear_to_srgb, linear_to_srgb_fast, srgb_table};
 use super::*;
-use crate::synthetic::BoxModel;
 use crate::views::{EntityTable, FrameBuilder, View};
+use testkit::fixtures::BoxModel;
 
 #[test]
 fn the_srgb_steps_give_the_bytes_of_the_curve() {

@@ -4,11 +4,11 @@
 use super::encoder::{class_color, for_each_gone, fragment_metadata, identity_pose, timestamp};
 use super::*;
 use crate::mesh::{FaceClass, Mesh};
-use crate::synthetic::BoxModel;
 use crate::views::{EntityTable, FrameBuilder, View};
 use common::ids::FragmentId;
 use foxglove::messages as fg;
 use prost::Message as _;
+use testkit::fixtures::BoxModel;
 
 /// Meshes of a small block: split in two and fully split, in the geometry and topology views.
 fn meshes() -> Vec<Mesh> {

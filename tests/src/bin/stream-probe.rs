@@ -11,7 +11,7 @@ use common::RunId;
 use common::payload::FrameAck;
 use common::stream::*;
 use std::time::{Duration, Instant};
-use tests::Probe;
+use testkit::Probe;
 
 #[derive(Parser)]
 #[command(about = "Writes or reads a stream of the contract with verifiable content")]

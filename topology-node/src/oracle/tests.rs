@@ -2,49 +2,17 @@
 //! gaps and inconsistent events.
 
 use super::{Oracle, OracleError};
-use common::lattice::CORNERS;
-use common::payload::Position;
 use common::payload::{FLAG_END_OF_RUN, ModelMass, SplitEvent, face_kind};
 use common::{EntityId, FragmentId, MassId, UnionId, VertexId};
 
-/// A box of `nx × ny × nz` entities, x-fastest, `MassId = 8·entity + corner`, unions = smallest
-/// mass at each lattice node (as the physics publishes it).
+/// A box of `nx × ny × nz` entities as the physics publishes it.
 fn box_model(nx: u32, ny: u32, nz: u32) -> Vec<ModelMass> {
-    let cells: Vec<[u32; 3]> = (0..nz)
-        .flat_map(|k| (0..ny).flat_map(move |j| (0..nx).map(move |i| [i, j, k])))
-        .collect();
-    voxels(&cells)
+    testkit::fixtures::box_model(nx, ny, nz).masses
 }
 
+/// One entity per cell, edge 1 m.
 fn voxels(cells: &[[u32; 3]]) -> Vec<ModelMass> {
-    let point = |cell: [u32; 3], c: usize| {
-        let o = common::lattice::CORNER_OFFSETS[c];
-        [
-            cell[0] + o[0] as u32,
-            cell[1] + o[1] as u32,
-            cell[2] + o[2] as u32,
-        ]
-    };
-    let mut smallest = std::collections::BTreeMap::new();
-    for (e, &cell) in cells.iter().enumerate() {
-        for c in 0..CORNERS {
-            let s = smallest.entry(point(cell, c)).or_insert(u32::MAX);
-            *s = (*s).min((CORNERS * e + c) as u32);
-        }
-    }
-    let mut out = Vec::new();
-    for (e, &cell) in cells.iter().enumerate() {
-        for c in 0..CORNERS {
-            let p = point(cell, c);
-            out.push(ModelMass {
-                rest: Position::new(p[0] as f32, p[1] as f32, p[2] as f32),
-                entity: EntityId(e as u32),
-                corner: c as u32,
-                initial_union: UnionId(smallest[&p]),
-            });
-        }
-    }
-    out
+    testkit::fixtures::voxel_model(cells, 1.0).masses
 }
 
 /// Splits `union` so that mass `m` goes to part `group(m)` (parts by first appearance).

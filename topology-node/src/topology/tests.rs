@@ -2,14 +2,14 @@
 //! validity, and the golden digest of a random split sequence's boundary faces.
 
 use super::{ApplyError, InvalidTopology, ModelBuildError, ResyncError, Topology};
-use crate::fixtures::{UnionTracker, box_model, voxel_model};
 use crate::gmap::DartId;
 use crate::gmap::Orbit;
 use common::ids::{EntityId, MassId, UnionId};
 use common::lattice::{FACE_CORNERS, FACES};
 use common::payload::{BoundaryFace, face_kind};
+use testkit::fixtures::{UnionTracker, box_model, voxel_model};
 
-fn build(model: &crate::fixtures::Model) -> Topology {
+fn build(model: &testkit::fixtures::Model) -> Topology {
     Topology::from_model(&model.header, &model.masses).unwrap()
 }
 
