@@ -29,7 +29,6 @@ pub mod progress;
 pub mod record;
 pub mod recording;
 pub mod replay;
-pub mod splice;
 pub mod supervise;
 
 use anyhow::{Context, Result};

@@ -483,7 +483,7 @@ pub fn stored_launch_file(
     let dir = std::fs::canonicalize(dir)
         .map_err(|e| err(format!("cannot resolve {}: {e}", dir.display())))?;
     let scenario = dir.join("replay-scenario.toml");
-    crate::recording::write_text(&scenario, &m.scenario_text)
+    write_text(&scenario, &m.scenario_text)
         .map_err(|e| err(format!("cannot write {}: {e}", scenario.display())))?;
     let original_dir = std::path::Path::new(&m.launch_file_path)
         .parent()
@@ -518,7 +518,14 @@ pub fn stored_launch_file(
         toml::to_string(&table).map_err(|e| err(format!("cannot write the launch file: {e}")))?
     );
     let path = dir.join("replay-launch.toml");
-    crate::recording::write_text(&path, &text)
-        .map_err(|e| err(format!("cannot write {}: {e}", path.display())))?;
+    write_text(&path, &text).map_err(|e| err(format!("cannot write {}: {e}", path.display())))?;
     Ok(path)
+}
+
+/// Writes `text` to `path` (for `launch replay` without `--with`).
+fn write_text(path: &std::path::Path, text: &str) -> std::io::Result<()> {
+    use std::io::Write as _;
+    let mut f = std::fs::File::create(path)?;
+    f.write_all(text.as_bytes())?;
+    f.sync_all()
 }

@@ -1,4 +1,4 @@
-//! Joins a finished MCAP file onto a recording record by record, for [`crate::recording::add_scene`].
+//! Joins a finished MCAP file onto a recording record by record, for [`super::add_scene`].
 //!
 //! The recording's data section is copied as it is; the other file's data section follows it,
 //! without its magic and header; a new data-end record and a new summary section (schemas,
@@ -15,9 +15,11 @@
 //! bytes being copied; the chunks' own CRCs travel inside the copied chunks for any reader to
 //! check.
 
-use crate::recording::{
-    Kind, MANIFEST, RecordingError, Sections, Temporary, read_at, read_summary,
-};
+use super::channel::Kind;
+use super::error::RecordingError;
+use super::manifest::MANIFEST;
+use super::sections::{MAGIC, Sections, read_at, read_summary};
+use super::temporary::Temporary;
 use binrw::BinWrite as _;
 use mcap::records::{self, op};
 use std::collections::BTreeMap;
@@ -38,7 +40,7 @@ impl<'a> Source<'a> {
     fn open(path: &'a Path) -> Result<Self, RecordingError> {
         let bad = |what: String| RecordingError::new(path, what);
         let (mut file, len, sections) = Sections::open(path)?;
-        let magic = crate::recording::MAGIC.len() as u64;
+        let magic = MAGIC.len() as u64;
         let head =
             read_at(&mut file, magic, 9).map_err(|e| bad(format!("cannot read the file: {e}")))?;
         let header_end = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"))
@@ -301,7 +303,7 @@ pub fn splice(recording: &Path, other: &Path) -> Result<Option<u64>, RecordingEr
     out.put(&summary_offset_start.to_le_bytes())?;
     let summary_crc = core::mem::take(&mut out.crc).finalize();
     out.put(&summary_crc.to_le_bytes())?;
-    out.put(crate::recording::MAGIC)?;
+    out.put(MAGIC)?;
     let file = out
         .w
         .into_inner()
