@@ -26,7 +26,7 @@ pub mod file;
 pub mod info;
 pub mod oracle;
 pub mod progress;
-pub mod record;
+pub mod recorder;
 pub mod recording;
 pub mod replay;
 pub mod supervise;

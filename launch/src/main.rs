@@ -247,14 +247,14 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
             summary,
             every_step,
         } => {
-            let opts = launch::record::RecordOptions {
+            let opts = launch::recorder::RecordOptions {
                 run: common::RunId::new(&run_id).context("--run-id")?,
                 out,
                 launch_file,
                 scenario,
                 every_step,
             };
-            let result = launch::record::run(&opts, terminate).context("recorder")?;
+            let result = launch::recorder::run(&opts, terminate).context("recorder")?;
             if let Some(path) = summary {
                 common::summary::write_json(&path, &result.to_json())
                     .with_context(|| format!("writing the summary {}", path.display()))?;
