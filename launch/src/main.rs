@@ -2,7 +2,9 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use common::cli::StageArgs;
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -45,8 +47,8 @@ enum Cmd {
     Replay {
         /// The recording (made by `launch record`).
         recording: PathBuf,
-        /// Simulated seconds per wall second (default 1: real time).
-        #[arg(long, conflicts_with = "max_speed")]
+        /// Simulated seconds per wall second, 1e-6 to 1e6 (default 1: real time).
+        #[arg(long, conflicts_with = "max_speed", value_parser = rate)]
         rate: Option<f64>,
         /// As fast as the downstream nodes allow.
         #[arg(long)]
@@ -73,9 +75,9 @@ enum Cmd {
     /// The recorder stage (started by `launch record`).
     #[command(hide = true)]
     RecordNode {
-        /// Run id.
-        #[arg(long)]
-        run_id: String,
+        /// The run to record (`--run-id`) and where the recorder's figures go (`--summary`).
+        #[command(flatten)]
+        stage: StageArgs,
         /// The recording to write.
         #[arg(long)]
         out: PathBuf,
@@ -85,9 +87,6 @@ enum Cmd {
         /// The run's scenario file (stored in the manifest).
         #[arg(long)]
         scenario: Option<PathBuf>,
-        /// Write the recorder's figures as JSON to this file.
-        #[arg(long)]
-        summary: Option<PathBuf>,
         /// Record the evolution functions at every step seen, not only at frame steps.
         #[arg(long)]
         every_step: bool,
@@ -95,23 +94,20 @@ enum Cmd {
     /// The replay stage (started by `launch replay`).
     #[command(hide = true)]
     ReplayNode {
-        /// Run id.
-        #[arg(long)]
-        run_id: String,
+        /// The run to replay into (`--run-id`) and where the replay's figures go (`--summary`).
+        #[command(flatten)]
+        stage: StageArgs,
         /// The recording.
         #[arg(long)]
         recording: PathBuf,
-        /// Write the replay's figures as JSON to this file.
-        #[arg(long)]
-        summary: Option<PathBuf>,
         /// On each frame step wait until this many frame consumers acknowledged it.
         #[arg(long, default_value_t = 0)]
         sync_frames: usize,
-        /// How long to wait for them on one frame step, seconds.
-        #[arg(long, default_value_t = 30.0)]
+        /// How long to wait for them on one frame step, seconds (> 0).
+        #[arg(long, default_value_t = 30.0, value_parser = positive_seconds)]
         frame_timeout: f64,
-        /// Simulated seconds per wall second (default 1).
-        #[arg(long, conflicts_with = "max_speed")]
+        /// Simulated seconds per wall second, 1e-6 to 1e6 (default 1).
+        #[arg(long, conflicts_with = "max_speed", value_parser = rate)]
         rate: Option<f64>,
         /// As fast as possible.
         #[arg(long)]
@@ -122,32 +118,47 @@ enum Cmd {
     },
 }
 
-fn main() {
+fn main() -> ExitCode {
     common::telemetry::init_with_writer("launch", launch::progress::line_writer);
     // A second Ctrl-C kills the nodes at once (they would get SIGTERM from their parent-death
     // signal anyway), and the run still ends with its summary, `interrupted`.
     let terminate = common::telemetry::supervisor_termination_flag();
-    let code = match run(Cli::parse(), &terminate) {
-        Ok(code) => code,
-        Err(e) => {
-            common::say!("launch: error: {e:#}");
-            1
-        }
-    };
-    std::process::exit(code);
+    // The run's own exit code (0, 1 for a node that failed, 130 after an interrupt), or, on an
+    // error, `launch: error: <chain>` and 1 as every binary of the workspace does.
+    match run(Cli::parse(), &terminate) {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => common::telemetry::exit_code("launch", Err(e)),
+    }
 }
 
-fn pace(rate: Option<f64>, max_speed: bool) -> Result<launch::replay::Pace> {
-    if max_speed {
-        return Ok(launch::replay::Pace::MaxSpeed);
-    }
-    let rate = rate.unwrap_or(1.0);
+/// Parses `--rate` (clap value parser): simulated seconds per wall second, 1e-6 to 1e6.
+fn rate(value: &str) -> Result<f64, String> {
+    let rate: f64 = value.parse().map_err(|e| format!("{e}"))?;
     if !(1e-6..=1e6).contains(&rate) {
-        bail!(
-            "--rate {rate}: expected simulated seconds per wall second between 1e-6 and 1e6 (or --max-speed)"
+        return Err(
+            "expected simulated seconds per wall second between 1e-6 and 1e6 (or --max-speed)"
+                .to_owned(),
         );
     }
-    Ok(launch::replay::Pace::Rate(rate))
+    Ok(rate)
+}
+
+/// Parses a duration in seconds that must be finite and above 0 (clap value parser).
+fn positive_seconds(value: &str) -> Result<f64, String> {
+    let seconds: f64 = value.parse().map_err(|e| format!("{e}"))?;
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err("expected a number of seconds > 0".to_owned());
+    }
+    Ok(seconds)
+}
+
+/// The pace of a replay (the rate is checked by its value parser).
+fn pace(rate: Option<f64>, max_speed: bool) -> launch::replay::Pace {
+    if max_speed {
+        launch::replay::Pace::MaxSpeed
+    } else {
+        launch::replay::Pace::Rate(rate.unwrap_or(1.0))
+    }
 }
 
 /// The launch file with `--ws`, if given, in place of its `[view] ws`.
@@ -165,17 +176,17 @@ fn absolute(p: &Path) -> Result<PathBuf> {
     std::fs::canonicalize(p).with_context(|| format!("{}: no such file", p.display()))
 }
 
-fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
+fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<u8> {
     match cli.command {
         Cmd::Run { file, out, ws } => {
             let file = with_ws(launch::file::LaunchFile::load(&file)?, ws);
             let plan = launch::Plan::new(file, out, None)?;
-            launch::execute(&plan, terminate)
+            Ok(launch::execute(&plan, terminate)?)
         }
         Cmd::Record { file, out, ws } => {
             let file = with_ws(launch::file::LaunchFile::load(&file)?, ws);
             let plan = launch::Plan::with_record(file, out, None, Some(true))?;
-            launch::execute(&plan, terminate)
+            Ok(launch::execute(&plan, terminate)?)
         }
         Cmd::Replay {
             recording,
@@ -186,7 +197,6 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
             out,
             ws,
         } => {
-            pace(rate, max_speed)?;
             // Refuse a damaged recording before anything starts: every byte's CRC and the
             // manifest, without decoding (the replay node verifies the messages in full as it
             // loads them, before it publishes any, so the chunks are decompressed once).
@@ -228,7 +238,7 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
                 seconds: (!looped).then_some(seconds),
             };
             let plan = launch::Plan::with_record(file, Some(out), Some(replay), Some(false))?;
-            launch::execute(&plan, terminate)
+            Ok(launch::execute(&plan, terminate)?)
         }
         Cmd::Info { recording } => {
             let r = launch::recording::Recording::open_with_budget(&recording, 0)?;
@@ -240,51 +250,46 @@ fn run(cli: Cli, terminate: &Arc<AtomicBool>) -> Result<i32> {
             Ok(0)
         }
         Cmd::RecordNode {
-            run_id,
+            stage,
             out,
             launch_file,
             scenario,
-            summary,
             every_step,
         } => {
             let opts = launch::recorder::RecordOptions {
-                run: common::RunId::new(&run_id).context("--run-id")?,
+                run: stage.run_or_default(),
                 out,
                 launch_file,
                 scenario,
                 every_step,
             };
             let result = launch::recorder::run(&opts, terminate).context("recorder")?;
-            if let Some(path) = summary {
+            if let Some(path) = stage.summary {
                 common::summary::write_json(&path, &result.to_json())
                     .with_context(|| format!("writing the summary {}", path.display()))?;
             }
             Ok(0)
         }
         Cmd::ReplayNode {
-            run_id,
+            stage,
             recording,
-            summary,
             sync_frames,
             frame_timeout,
             rate,
             max_speed,
             looped,
         } => {
-            if !(frame_timeout.is_finite() && frame_timeout > 0.0) {
-                bail!("--frame-timeout {frame_timeout}: expected a number of seconds > 0");
-            }
             let opts = launch::replay::ReplayOptions {
-                run: common::RunId::new(&run_id).context("--run-id")?,
+                run: stage.run_or_default(),
                 sync_frames,
                 frame_timeout: Duration::from_secs_f64(frame_timeout),
-                pace: pace(rate, max_speed)?,
+                pace: pace(rate, max_speed),
                 looped,
             };
             // Verified completely before the node exists: a bad file publishes nothing.
             let r = launch::recording::Recording::open(&recording)?;
             let result = launch::replay::run(&r, &opts, terminate).context("replay")?;
-            if let Some(path) = summary {
+            if let Some(path) = stage.summary {
                 common::summary::write_json(&path, &result.to_json(&r))
                     .with_context(|| format!("writing the summary {}", path.display()))?;
             }

@@ -11,7 +11,6 @@
 //! at most `max` times in the run; the rest of the run goes on meanwhile. Its log gets a line
 //! marking each restart, and [`NodeOutcome::restarts`] says what each attempt ended with.
 
-use anyhow::{Context, Result, bail};
 use common::RunId;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
@@ -120,15 +119,53 @@ pub struct RunOutcome {
     pub wall_seconds: f64,
 }
 
+/// Why a stage's binary is not found ([`resolve_bin`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ResolveBinError {
+    /// A path that names no file.
+    #[error("no such binary {bin:?} (resolved to {})", .resolved.display())]
+    NoFile {
+        /// The binary as given.
+        bin: String,
+        /// The path it resolves to.
+        resolved: PathBuf,
+    },
+    /// A name found neither next to the launcher nor on PATH.
+    #[error("no such binary {bin:?} (looked in {looked})")]
+    NotFound {
+        /// The name.
+        bin: String,
+        /// Where it was looked for.
+        looked: String,
+    },
+}
+
+/// Why the stages could not be supervised.
+#[derive(Debug, thiserror::Error)]
+pub enum SuperviseError {
+    /// The log folder or a stage's log cannot be created.
+    #[error("creating {}", .path.display())]
+    Log {
+        /// The folder or file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        error: std::io::Error,
+    },
+}
+
 /// Finds a stage's binary: a path (relative to `base`), or a name next to our own executable, then on
 /// PATH.
-pub fn resolve_bin(bin: &str, base: &Path) -> Result<PathBuf> {
+pub fn resolve_bin(bin: &str, base: &Path) -> Result<PathBuf, ResolveBinError> {
     if bin.contains('/') {
         let p = base.join(bin);
         if p.is_file() {
             return Ok(p);
         }
-        bail!("no such binary {:?} (resolved to {})", bin, p.display());
+        return Err(ResolveBinError::NoFile {
+            bin: bin.to_owned(),
+            resolved: p,
+        });
     }
     let mut looked = Vec::new();
     if let Some(dir) = std::env::current_exe()
@@ -150,10 +187,10 @@ pub fn resolve_bin(bin: &str, base: &Path) -> Result<PathBuf> {
         }
         looked.push("PATH".to_owned());
     }
-    bail!(
-        "no such binary {bin:?} (looked in {})",
-        looked.join(" and ")
-    )
+    Err(ResolveBinError::NotFound {
+        bin: bin.to_owned(),
+        looked: looked.join(" and "),
+    })
 }
 
 struct Running {
@@ -265,8 +302,11 @@ pub fn supervise(
     stop_timeout: Duration,
     terminate: &Arc<AtomicBool>,
     tick: &mut dyn FnMut(),
-) -> Result<RunOutcome> {
-    std::fs::create_dir_all(log_dir).with_context(|| format!("creating {}", log_dir.display()))?;
+) -> Result<RunOutcome, SuperviseError> {
+    std::fs::create_dir_all(log_dir).map_err(|error| SuperviseError::Log {
+        path: log_dir.to_path_buf(),
+        error,
+    })?;
     let started = Instant::now();
     let mut running: Vec<Running> = Vec::new();
     let mut failure = None;
@@ -275,8 +315,10 @@ pub fn supervise(
             break;
         }
         let log_path = log_dir.join(format!("{}.log", spec.stage));
-        let log = std::fs::File::create(&log_path)
-            .with_context(|| format!("creating {}", log_path.display()))?;
+        let log = std::fs::File::create(&log_path).map_err(|error| SuperviseError::Log {
+            path: log_path.clone(),
+            error,
+        })?;
         let log = Arc::new(std::sync::Mutex::new(log));
         let (child, pumps) = match Running::start(spec, Arc::clone(&log), 0) {
             Ok(started) => started,

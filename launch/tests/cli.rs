@@ -1,5 +1,5 @@
 //! Bad input to the `launch` binary: one clear error line naming the file or argument, exit
-//! status 1, and no half-written output that looks valid.
+//! status 1 (2 for a bad command line: clap's message), and no half-written output that looks valid.
 
 // Test helpers outside #[test] functions unwrap too: a failure is a test failure.
 #![allow(clippy::unwrap_used)]
@@ -121,9 +121,13 @@ fn replay_arguments_and_recordings_are_checked() {
     let dir = temp_dir("cli-replay");
     let rec = dir.join("run.mcap");
     write_recording(&rec, &Script::new(1, 1, 1, 4, 2, 1));
+    // A value out of its range is a command-line error: clap's message, exit status 2.
     let (code, err) = launch(&["replay", "--rate", "0"], &rec);
-    assert_eq!(code, Some(1));
-    assert!(error_line(&err).contains("--rate 0"), "{err}");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("invalid value '0' for '--rate <RATE>': expected simulated seconds per wall second between 1e-6 and 1e6"),
+        "{err}"
+    );
     let out = Command::new(launch_bin())
         .args(["replay", "--rate", "2", "--max-speed"])
         .arg(&rec)
