@@ -18,7 +18,8 @@ pub enum RecordError {
     #[error(transparent)]
     Recording(#[from] RecordingError),
     /// An input file (scenario, launch file) cannot be read.
-    #[error("cannot read {path}: {source}")]
+    // The cause is the source: `launch: error:` prints the chain, once.
+    #[error("cannot read {path}")]
     Input {
         /// The file.
         path: String,

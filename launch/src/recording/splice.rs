@@ -72,15 +72,19 @@ impl<'a> Source<'a> {
 
 /// The output: written through a buffer, with its position and a running CRC.
 struct Out<'a> {
+    /// The file being written (for messages).
     path: &'a Path,
-    w: BufWriter<std::fs::File>,
+    /// Its buffered writer.
+    writer: BufWriter<std::fs::File>,
+    /// Bytes written so far: the offset of the next record.
     at: u64,
+    /// CRC of the bytes written so far.
     crc: crc32fast::Hasher,
 }
 
 impl Out<'_> {
     fn put(&mut self, bytes: &[u8]) -> Result<(), RecordingError> {
-        self.w
+        self.writer
             .write_all(bytes)
             .map_err(|e| RecordingError::new(self.path, format!("cannot write: {e}")))?;
         self.crc.update(bytes);
@@ -179,7 +183,7 @@ pub fn splice(recording: &Path, other: &Path) -> Result<Option<u64>, RecordingEr
     })?;
     let mut out = Out {
         path: recording,
-        w: BufWriter::with_capacity(1 << 20, file),
+        writer: BufWriter::with_capacity(1 << 20, file),
         at: 0,
         crc: crc32fast::Hasher::new(),
     };
@@ -305,7 +309,7 @@ pub fn splice(recording: &Path, other: &Path) -> Result<Option<u64>, RecordingEr
     out.put(&summary_crc.to_le_bytes())?;
     out.put(MAGIC)?;
     let file = out
-        .w
+        .writer
         .into_inner()
         .map_err(|e| RecordingError::new(recording, format!("cannot write: {}", e.error())))?;
     file.sync_all()
