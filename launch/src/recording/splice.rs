@@ -1,4 +1,4 @@
-//! Joins a finished MCAP file onto a recording record by record, for [`crate::recording::add_scene`].
+//! Joins a finished MCAP file onto a recording record by record, for [`super::add_scene`].
 //!
 //! The recording's data section is copied as it is; the other file's data section follows it,
 //! without its magic and header; a new data-end record and a new summary section (schemas,
@@ -15,9 +15,11 @@
 //! bytes being copied; the chunks' own CRCs travel inside the copied chunks for any reader to
 //! check.
 
-use crate::recording::{
-    Kind, MANIFEST, RecordingError, Sections, Temporary, read_at, read_summary,
-};
+use super::channel::Kind;
+use super::error::RecordingError;
+use super::manifest::MANIFEST;
+use super::sections::{MAGIC, Sections, read_at, read_summary};
+use super::temporary::Temporary;
 use binrw::BinWrite as _;
 use mcap::records::{self, op};
 use std::collections::BTreeMap;
@@ -38,7 +40,7 @@ impl<'a> Source<'a> {
     fn open(path: &'a Path) -> Result<Self, RecordingError> {
         let bad = |what: String| RecordingError::new(path, what);
         let (mut file, len, sections) = Sections::open(path)?;
-        let magic = crate::recording::MAGIC.len() as u64;
+        let magic = MAGIC.len() as u64;
         let head =
             read_at(&mut file, magic, 9).map_err(|e| bad(format!("cannot read the file: {e}")))?;
         let header_end = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"))
@@ -70,15 +72,19 @@ impl<'a> Source<'a> {
 
 /// The output: written through a buffer, with its position and a running CRC.
 struct Out<'a> {
+    /// The file being written (for messages).
     path: &'a Path,
-    w: BufWriter<std::fs::File>,
+    /// Its buffered writer.
+    writer: BufWriter<std::fs::File>,
+    /// Bytes written so far: the offset of the next record.
     at: u64,
+    /// CRC of the bytes written so far.
     crc: crc32fast::Hasher,
 }
 
 impl Out<'_> {
     fn put(&mut self, bytes: &[u8]) -> Result<(), RecordingError> {
-        self.w
+        self.writer
             .write_all(bytes)
             .map_err(|e| RecordingError::new(self.path, format!("cannot write: {e}")))?;
         self.crc.update(bytes);
@@ -177,7 +183,7 @@ pub fn splice(recording: &Path, other: &Path) -> Result<Option<u64>, RecordingEr
     })?;
     let mut out = Out {
         path: recording,
-        w: BufWriter::with_capacity(1 << 20, file),
+        writer: BufWriter::with_capacity(1 << 20, file),
         at: 0,
         crc: crc32fast::Hasher::new(),
     };
@@ -301,9 +307,9 @@ pub fn splice(recording: &Path, other: &Path) -> Result<Option<u64>, RecordingEr
     out.put(&summary_offset_start.to_le_bytes())?;
     let summary_crc = core::mem::take(&mut out.crc).finalize();
     out.put(&summary_crc.to_le_bytes())?;
-    out.put(crate::recording::MAGIC)?;
+    out.put(MAGIC)?;
     let file = out
-        .w
+        .writer
         .into_inner()
         .map_err(|e| RecordingError::new(recording, format!("cannot write: {}", e.error())))?;
     file.sync_all()
