@@ -1,9 +1,9 @@
 //! The simulation state and the step: forces, union integration, sensors, splits.
 
-use crate::kernel::forces::{self, Forces, Part};
-use crate::kernel::{
-    DUP_SLOTS, EMPTY, GUARD, Grid, Ground, LANES, Material, PLANES, Shared, one_plane,
-};
+use crate::kernel::node_forces;
+use crate::kernel::pass::{self, Part, Pass};
+use crate::kernel::{DUP_SLOTS, EMPTY, GUARD, Grid, Ground, Material, PLANES, Shared, one_plane};
+use crate::lanes::LANES;
 use crate::model::{FACE_PLUS, NONE, Structure, node_components};
 use crate::params::{PhysicsParameters, dot};
 use crate::pool::Pool;
@@ -826,7 +826,7 @@ impl World {
             *d = c.displacement(t_next).map(|v| v as f32);
         }
         {
-            let pass = Forces {
+            let pass = Pass {
                 g: &self.g,
                 u: &self.u,
                 v: &self.v,
@@ -858,7 +858,7 @@ impl World {
             let parts = &self.parts;
             self.pool.run(parts.len(), &|part| {
                 let mut part = parts[part].lock().unwrap_or_else(|p| p.into_inner());
-                forces::run(&pass, &mut part);
+                pass::run(&pass, &mut part);
             });
         }
         // Splits in node order, whatever the thread count (no allocation: sorts in place). Each
@@ -1004,8 +1004,8 @@ impl World {
         let (pencil, x) = self.g.key_node(key);
         let node = self.s.node_coords[n].map(|c| c as usize);
         let mut mass_force = [[0.0f32; 3]; CORNERS];
-        forces::node_forces(
-            &forces::State {
+        node_forces::node_forces(
+            &node_forces::State {
                 g: &self.g,
                 u: &self.u,
                 v: &self.v,

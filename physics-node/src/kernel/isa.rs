@@ -1,0 +1,199 @@
+//! The vector instructions a pass is compiled for: what this machine has ([`level`]), a type per
+//! instruction set for the few operations without a portable formulation ([`Isa`]), and
+//! [`dispatch!`], which compiles a pass once per instruction set and runs the one detected.
+
+use crate::lanes::{F8, LANES};
+
+/// The vector instructions the step uses (detected once; results are bit-identical whichever).
+/// The x86 levels hold the token that proves the machine has them, so that a pass compiled for
+/// them can only be entered from here.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Level {
+    /// No vector extension beyond the target's baseline.
+    Portable,
+    /// x86_64 AVX2 (with FMA).
+    #[cfg(target_arch = "x86_64")]
+    Avx2(Avx2),
+    /// x86_64 AVX-512F and VL (8-lane f32 vectors with AVX-512's encoding), with AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    Avx512(Avx512),
+}
+
+/// The vector instructions of this machine. `PHYSICS_NODE_SIMD=portable|avx2` caps them, to
+/// compare (results are identical).
+pub(crate) fn level() -> Level {
+    static LEVEL: std::sync::OnceLock<Level> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        let cap = std::env::var("PHYSICS_NODE_SIMD").unwrap_or_default();
+        #[cfg(target_arch = "x86_64")]
+        {
+            if cap != "portable"
+                && cap != "avx2"
+                && let Some(token) = Avx512::detect()
+            {
+                return Level::Avx512(token);
+            }
+            if cap != "portable"
+                && let Some(token) = Avx2::detect()
+            {
+                return Level::Avx2(token);
+            }
+        }
+        let _ = cap;
+        Level::Portable
+    })
+}
+
+/// The vector instructions a pass was compiled for, as a type: the few operations that have no
+/// portable formulation the compiler turns into single instructions (a transpose) go through it.
+/// Every implementation moves the same bits.
+pub(crate) trait Isa: Copy {
+    /// Transposes 8 rows of 8 lanes: lane `l` of row `j` becomes lane `j` of row `l`.
+    fn transpose8(self, r: &[F8; LANES]) -> [F8; LANES];
+}
+
+/// Any machine: element by element.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Portable;
+
+impl Isa for Portable {
+    #[inline(always)]
+    fn transpose8(self, r: &[F8; LANES]) -> [F8; LANES] {
+        let mut o = [F8::default(); LANES];
+        for l in 0..LANES {
+            for j in 0..LANES {
+                o[l].0[j] = r[j].0[l];
+            }
+        }
+        o
+    }
+}
+
+/// x86_64 with AVX2 and FMA. The field is private to this module, and the one function that builds
+/// an `Avx2` ([`Avx2::detect`]) does so only on a machine that has them: holding one proves it.
+#[cfg(target_arch = "x86_64")]
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Avx2(());
+
+#[cfg(target_arch = "x86_64")]
+impl Avx2 {
+    /// The token, if this machine has AVX2 and FMA.
+    fn detect() -> Option<Self> {
+        (std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"))
+            .then_some(Avx2(()))
+    }
+}
+
+/// x86_64 with AVX-512F and VL, AVX2 and FMA. As [`Avx2`]: only [`Avx512::detect`] builds one.
+#[cfg(target_arch = "x86_64")]
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Avx512(());
+
+#[cfg(target_arch = "x86_64")]
+impl Avx512 {
+    /// The token, if this machine has AVX-512F and VL, AVX2 and FMA.
+    fn detect() -> Option<Self> {
+        (std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        .then_some(Avx512(()))
+    }
+
+    /// The AVX2 token this one implies (the pass compiled for AVX-512 uses AVX2's transpose).
+    #[inline(always)]
+    pub(crate) fn avx2(self) -> Avx2 {
+        Avx2(())
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Isa for Avx2 {
+    #[inline(always)]
+    fn transpose8(self, r: &[F8; LANES]) -> [F8; LANES] {
+        use std::arch::x86_64::*;
+        // SAFETY: `self` exists, so the machine has AVX2 (only `Avx2::detect` builds one); the loads
+        // and stores are of whole `F8`s.
+        unsafe {
+            let v: [__m256; LANES] = [
+                _mm256_loadu_ps(r[0].0.as_ptr()),
+                _mm256_loadu_ps(r[1].0.as_ptr()),
+                _mm256_loadu_ps(r[2].0.as_ptr()),
+                _mm256_loadu_ps(r[3].0.as_ptr()),
+                _mm256_loadu_ps(r[4].0.as_ptr()),
+                _mm256_loadu_ps(r[5].0.as_ptr()),
+                _mm256_loadu_ps(r[6].0.as_ptr()),
+                _mm256_loadu_ps(r[7].0.as_ptr()),
+            ];
+            let t = [
+                _mm256_unpacklo_ps(v[0], v[1]),
+                _mm256_unpackhi_ps(v[0], v[1]),
+                _mm256_unpacklo_ps(v[2], v[3]),
+                _mm256_unpackhi_ps(v[2], v[3]),
+                _mm256_unpacklo_ps(v[4], v[5]),
+                _mm256_unpackhi_ps(v[4], v[5]),
+                _mm256_unpacklo_ps(v[6], v[7]),
+                _mm256_unpackhi_ps(v[6], v[7]),
+            ];
+            let q = [
+                _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+                _mm256_shuffle_ps::<0xEE>(t[0], t[2]),
+                _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+                _mm256_shuffle_ps::<0xEE>(t[1], t[3]),
+                _mm256_shuffle_ps::<0x44>(t[4], t[6]),
+                _mm256_shuffle_ps::<0xEE>(t[4], t[6]),
+                _mm256_shuffle_ps::<0x44>(t[5], t[7]),
+                _mm256_shuffle_ps::<0xEE>(t[5], t[7]),
+            ];
+            let o = [
+                _mm256_permute2f128_ps::<0x20>(q[0], q[4]),
+                _mm256_permute2f128_ps::<0x20>(q[1], q[5]),
+                _mm256_permute2f128_ps::<0x20>(q[2], q[6]),
+                _mm256_permute2f128_ps::<0x20>(q[3], q[7]),
+                _mm256_permute2f128_ps::<0x31>(q[0], q[4]),
+                _mm256_permute2f128_ps::<0x31>(q[1], q[5]),
+                _mm256_permute2f128_ps::<0x31>(q[2], q[6]),
+                _mm256_permute2f128_ps::<0x31>(q[3], q[7]),
+            ];
+            let mut out = [F8::default(); LANES];
+            for l in 0..LANES {
+                _mm256_storeu_ps(out[l].0.as_mut_ptr(), o[l]);
+            }
+            out
+        }
+    }
+}
+
+/// Defines `$name(args…)`, which runs `$body(isa, args…)` compiled for the detected vector
+/// instructions ([`level`]): the same source and IEEE operations, so the same bits. The functions
+/// compiled for AVX2 and AVX-512 take the token of their instructions, so they can only be called
+/// with one that [`level`] found.
+macro_rules! dispatch {
+    ($(#[$doc:meta])* fn $name:ident($($arg:ident: $ty:ty),*) => $body:path) => {
+        $(#[$doc])*
+        pub(crate) fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                use $crate::kernel::isa::{Avx2, Avx512, Level};
+                #[target_feature(enable = "avx2,fma")]
+                fn avx2(isa: Avx2, $($arg: $ty),*) {
+                    $body(isa, $($arg),*)
+                }
+                #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+                fn avx512(isa: Avx512, $($arg: $ty),*) {
+                    $body(isa.avx2(), $($arg),*)
+                }
+                match $crate::kernel::isa::level() {
+                    // SAFETY: `token` exists, so AVX-512F/VL, AVX2 and FMA were detected at run
+                    // time (`Avx512::detect`).
+                    Level::Avx512(token) => return unsafe { avx512(token, $($arg),*) },
+                    // SAFETY: `token` exists, so AVX2 and FMA were detected (`Avx2::detect`).
+                    Level::Avx2(token) => return unsafe { avx2(token, $($arg),*) },
+                    Level::Portable => {}
+                }
+            }
+            $body($crate::kernel::isa::Portable, $($arg),*)
+        }
+    };
+}
+pub(crate) use dispatch;

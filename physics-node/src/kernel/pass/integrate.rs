@@ -1,0 +1,89 @@
+//! The integration of a node slab: every union in use moves with its summed force to step n + 1.
+
+use super::rows::Pass;
+use crate::lanes::{F8, LANES};
+use crate::model::NONE;
+
+/// Moves every union of node slab `ns` in use: `a = F/M + g`, `v += a·Δt²`, `u += v`, from step n
+/// into the step n + 1 arrays; clamped nodes go to the clamp's position. By pencil, then plane in
+/// use along it, then node group using it.
+#[inline(always)]
+pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
+    let g = f.g;
+    let dt2 = F8::splat(f.dt2);
+    let zero = F8::default();
+    let gravity = [
+        F8::splat(f.gravity[0]),
+        F8::splat(f.gravity[1]),
+        F8::splat(f.gravity[2]),
+    ];
+    let r = ns % 2;
+    // A plane's 3 rows along a pencil, from node 0 of the first to the last group of the third.
+    let len = 2 * g.row + g.groups * LANES;
+    for km in 0..g.nmid {
+        let pencil = ns * g.nmid + km;
+        // The next pencil's step n + 1 rows, to be written: fetched while this one is moved.
+        if km + 1 < g.nmid {
+            let mut planes = f.pencil_planes[pencil + 1];
+            while planes != 0 {
+                let pl = planes.trailing_zeros() as usize;
+                planes &= planes - 1;
+                let s0 = g.state(pl, pencil + 1, 0);
+                f.u_next.prefetch_write(s0..s0 + len);
+                f.v_next.prefetch_write(s0..s0 + len);
+            }
+        }
+        let clamped = f.pencil_clamped[pencil];
+        let groups = &f.group_planes[pencil * g.groups..(pencil + 1) * g.groups];
+        let mut planes = f.pencil_planes[pencil];
+        while planes != 0 {
+            let pl = planes.trailing_zeros() as usize;
+            planes &= planes - 1;
+            let s0 = g.state(pl, pencil, 0);
+            let fr = g.ring(r, pl, km, 0);
+            let (u_rows, v_rows) = (&f.u[s0..s0 + len], &f.v[s0..s0 + len]);
+            let (lo_rows, hi_rows) = (&lo[fr..fr + len], &hi[fr..fr + len]);
+            // SAFETY: rows of node slab `ns`, which only this part integrates, and which nobody
+            // reads during the pass (the step n arrays are separate).
+            let (un_rows, vn_rows) =
+                unsafe { (f.u_next.slice(s0..s0 + len), f.v_next.slice(s0..s0 + len)) };
+            for (grp, &used) in groups.iter().enumerate() {
+                if used & (1 << pl) == 0 {
+                    continue;
+                }
+                let i0 = grp * LANES;
+                let inv = F8::load(f.inv_mass, g.inv_at(pl, pencil, i0));
+                let u = F8::load3(u_rows, i0, g.row);
+                let v = F8::load3(v_rows, i0, g.row);
+                let flo = F8::load3(lo_rows, i0, g.row);
+                let fhi = F8::load3(hi_rows, i0, g.row);
+                let mut un = [F8::default(); 3];
+                let mut vn = [F8::default(); 3];
+                for a in 0..3 {
+                    let force = flo[a] + fhi[a];
+                    let acc = F8::select_pos(inv, force.mul_add(inv, gravity[a]), zero);
+                    vn[a] = acc.mul_add(dt2, v[a]);
+                    un[a] = u[a] + vn[a];
+                }
+                if clamped {
+                    let node = g.node_row(pencil) + i0;
+                    for l in 0..LANES {
+                        let c = f.clamp[node + l];
+                        if c == NONE || inv.0[l] <= 0.0 {
+                            continue;
+                        }
+                        let d = f.clamp_disp[c as usize];
+                        for a in 0..3 {
+                            vn[a].0[l] = d[a] - u[a].0[l];
+                            un[a].0[l] = d[a];
+                        }
+                    }
+                }
+                for a in 0..3 {
+                    un[a].store(un_rows, i0 + a * g.row);
+                    vn[a].store(vn_rows, i0 + a * g.row);
+                }
+            }
+        }
+    }
+}

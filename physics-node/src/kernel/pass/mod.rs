@@ -1,0 +1,54 @@
+//! The step's pass: per slab, interaction and ground forces into the unions' force rows, the
+//! published positions, the sensors, and the integration (see the [kernel docs](super)).
+
+mod entity_slab;
+mod integrate;
+mod rows;
+mod sensors;
+
+use super::isa::{Isa, dispatch};
+use entity_slab::entity_slab;
+use integrate::integrate;
+use rows::zero_ring;
+pub(crate) use rows::{Part, Pass};
+use sensors::sensors;
+
+dispatch! {
+    /// The pass over `part`'s slabs (see [`Part`]).
+    fn run(f: &Pass<'_>, part: &mut Part) => run_body
+}
+
+#[inline(always)]
+fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
+    part.trips.clear();
+    let Part {
+        node_slabs,
+        lo,
+        hi,
+        trips,
+        paths,
+    } = part;
+    let (a, b) = (node_slabs.start, node_slabs.end);
+    if a == b {
+        return;
+    }
+    let cells = f.g.cells[f.g.slow];
+    if a == 0 {
+        // Node slab 0 has no entity slab below it.
+        zero_ring(f, hi, 0, 0);
+    }
+    for j in a.saturating_sub(1)..b {
+        if j < cells {
+            entity_slab(isa, f, j, j >= a, lo, hi, paths);
+        } else {
+            // The last node slab has no entity slab above it.
+            zero_ring(f, lo, j % 2, j);
+        }
+        if j >= a {
+            sensors(f, j, trips, paths);
+            integrate(f, j, lo, hi);
+        }
+    }
+}
+
+const _: () = assert!(super::DUP_SLOTS <= 16);

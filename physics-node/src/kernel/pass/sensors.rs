@@ -1,0 +1,157 @@
+//! The sensors of a node slab: every active duplet's distance against its trip level, at step n.
+
+use super::rows::{Lanes, Pass};
+use crate::kernel::grid::DUP_SLOTS;
+use crate::lanes::{F8, LANES};
+use crate::model::FACE_PLUS;
+
+/// Reads the sensors of node slab `ns`, appending the tripped nodes to `trips`.
+#[inline(always)]
+pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [u64; 2]) {
+    let g = f.g;
+    let four_e = F8::splat(4.0 * f.material.edge);
+    for km in 0..g.nmid {
+        let pencil = ns * g.nmid + km;
+        // Duplets along slow / mid exist only between two entity rows.
+        let mut along = [true; 3];
+        along[g.slow] = ns >= 1 && ns + 1 < g.nslow;
+        along[g.mid] = km >= 1 && km + 1 < g.nmid;
+        // Intact neighbourhoods (this pencil and those around it along the sensors' axes):
+        // every node group is.
+        let mut around = !f.lane_by_lane && f.pencil_planes[pencil] <= 1;
+        if along[g.slow] {
+            around &=
+                f.pencil_planes[pencil - g.nmid] <= 1 && f.pencil_planes[pencil + g.nmid] <= 1;
+        }
+        if along[g.mid] {
+            around &= f.pencil_planes[pencil - 1] <= 1 && f.pencil_planes[pencil + 1] <= 1;
+        }
+        for grp in 0..g.groups {
+            let i0 = grp * LANES;
+            let mut tripped = [0u16; LANES];
+            for axis in 0..3 {
+                if !along[axis] {
+                    continue;
+                }
+                // The duplet slots with an active duplet, and their smallest thresholds: a
+                // distance below those trips nothing, and the thresholds stay unread.
+                let mins = (pencil * g.groups + grp) * DUP_SLOTS + axis * 4;
+                let mut tmin = [0.0f32; 4];
+                tmin.copy_from_slice(&f.thr_min[mins..mins + 4]);
+                let mut live = 0u8;
+                for k in 0..4 {
+                    if tmin[k] != f32::INFINITY {
+                        live |= 1 << k;
+                    }
+                }
+                if live == 0 {
+                    continue;
+                }
+
+                // The neighbour nodes N − e_axis and N + e_axis: pencil and x offset.
+                let i = i0 as isize;
+                let (pa, ia, pb, ib) = if axis == 0 {
+                    (pencil, i - 1, pencil, i + 1)
+                } else if axis == g.slow {
+                    (pencil - g.nmid, i, pencil + g.nmid, i)
+                } else {
+                    (pencil - 1, i, pencil + 1, i)
+                };
+                let at_a = g.state(0, pa, 0).wrapping_add_signed(ia);
+                let at_b = g.state(0, pb, 0).wrapping_add_signed(ib);
+                let intact = around
+                    || (f.intact(g.node_row(pa).wrapping_add_signed(ia))
+                        && f.intact(g.node_row(pb).wrapping_add_signed(ib)));
+                if intact {
+                    // A's and B's far masses are the unions of N − e_axis and N + e_axis for all
+                    // four duplets of the axis: one distance for the four.
+                    paths[0] += 2 * u64::from(live.count_ones());
+                    let q = excess(f.u, at_a, at_b, g.row, axis, four_e);
+                    for k in 0..4 {
+                        if live & (1 << k) != 0 && q.any_gt(F8::splat(tmin[k])) {
+                            let t = F8::load(f.thr, g.thr_row(pencil, axis * 4 + k) + i0);
+                            if q.any_gt(t) {
+                                tripped_lanes(&mut tripped, q.gt_mask(t), axis * 4 + k);
+                            }
+                        }
+                    }
+                    continue;
+                }
+                let bit = 1usize << axis;
+                for (k, &c) in FACE_PLUS[axis].iter().enumerate() {
+                    if live & (1 << k) == 0 {
+                        continue;
+                    }
+                    // A (slot s, on the negative side) has its far mass at N − e_axis in slot
+                    // s | bit; B's is at N + e_axis in slot s.
+                    let s = 7 - c;
+                    let la = f.lanes(pa, s | bit, grp, ia - i, paths);
+                    let lb = f.lanes(pb, s, grp, ib - i, paths);
+                    let q = match (la, lb) {
+                        (Lanes::One(a), Lanes::One(b)) => excess(
+                            f.u,
+                            at_a + a * g.plane_len,
+                            at_b + b * g.plane_len,
+                            g.row,
+                            axis,
+                            four_e,
+                        ),
+                        _ => {
+                            let [ua] = f.rows([f.u], la, pa, ia);
+                            let [ub] = f.rows([f.u], lb, pb, ib);
+                            excess_of(ua, ub, axis, four_e)
+                        }
+                    };
+                    // As above: below the group's smallest threshold, the row stays unread.
+                    if !q.any_gt(F8::splat(tmin[k])) {
+                        continue;
+                    }
+                    let t = F8::load(f.thr, g.thr_row(pencil, axis * 4 + k) + i0);
+                    if q.any_gt(t) {
+                        tripped_lanes(&mut tripped, q.gt_mask(t), axis * 4 + k);
+                    }
+                }
+            }
+            for (l, &t) in tripped.iter().enumerate() {
+                if t != 0 {
+                    trips.push(((g.node_row(pencil) + i0 + l) as u32, t));
+                }
+            }
+        }
+    }
+}
+
+/// Sets duplet slot `ds` in the lanes of `mask`.
+#[inline(always)]
+fn tripped_lanes(tripped: &mut [u16; LANES], mut mask: u8, ds: usize) {
+    while mask != 0 {
+        let l = mask.trailing_zeros() as usize;
+        mask &= mask - 1;
+        tripped[l] |= 1 << ds;
+    }
+}
+
+/// A sensor's `|x_B − x_A|² − (2·edge)²` from the displacements of its far masses A and B (rows
+/// `at_a`, `at_b` of `u`, `stride` apart).
+#[inline(always)]
+fn excess(u: &[f32], at_a: usize, at_b: usize, stride: usize, axis: usize, four_e: F8) -> F8 {
+    excess_of(
+        F8::load3(u, at_a, stride),
+        F8::load3(u, at_b, stride),
+        axis,
+        four_e,
+    )
+}
+
+/// [`excess`] of loaded displacements, without cancellation.
+#[inline(always)]
+fn excess_of(ua: [F8; 3], ub: [F8; 3], axis: usize, four_e: F8) -> F8 {
+    let (o1, o2) = match axis {
+        0 => (1, 2),
+        1 => (2, 0),
+        _ => (0, 1),
+    };
+    let d = [ub[0] - ua[0], ub[1] - ua[1], ub[2] - ua[2]];
+    let lead = (four_e + d[axis]) * d[axis];
+    d[o2].mul_add(d[o2], d[o1].mul_add(d[o1], lead))
+}
