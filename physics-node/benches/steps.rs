@@ -19,14 +19,14 @@
 //! one plane; `planes_per_group`), and the step-cost ratios to intact.
 //!
 //! Then, per state, size and thread count, the yardstick: the engine and
-//! [`physics_node::plain::PlainLoop`] (a plain single-threaded loop over the same work, built
+//! [`physics_node::yardstick::PlainLoop`] (a plain single-threaded loop over the same work, built
 //! from a box of the same size with the same duplets inactivated; for the realistic state it
 //! lacks the clamps, which cost it next to nothing) timed in alternating rounds, so both see the
 //! same machine load; it prints the medians of the rounds' steps/s and of their ratio
 //! `engine_over_plain`. `--no-plain` skips it, `--rounds=N` sets the rounds (default 7).
 
 use common::payload::Position;
-use physics_node::plain::PlainLoop;
+use physics_node::yardstick::PlainLoop;
 use physics_node::{PhysicsParameters, World};
 use std::mem::MaybeUninit;
 use std::time::Instant;

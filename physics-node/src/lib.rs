@@ -10,7 +10,7 @@
 //!
 //! Principal types: [`PhysicsParameters`] (what a scenario describes) → [`World`] (the state and
 //! [`World::step`]) with its [`PhysicsCounters`]; [`scenario::Scenario`] reads TOML files;
-//! [`node::run`] is the stream loop of the `physics-node` binary; [`plain::PlainLoop`] is a plain
+//! [`node::run`] is the stream loop of the `physics-node` binary; [`yardstick::PlainLoop`] is a plain
 //! single-threaded loop over the same work, the benchmark's yardstick.
 //!
 //! ```
@@ -60,7 +60,7 @@
 //! mass on an entity's edge oscillate at their analytic periods to 0.1 % and 1 %; an intact union
 //! of 8 moves as one mass of the summed inertia to 2e-8 m per step of an f64 replay; momentum is
 //! bit-identical across a split and drifts by under 1e-6 of itself in the 100 steps after; the
-//! plain f64 loop ([`plain::PlainLoop`]) and the engine stay within 1e-6 m over 150 steps of a
+//! plain f64 loop ([`yardstick::PlainLoop`]) and the engine stay within 1e-6 m over 150 steps of a
 //! struck block, with the same unions. Positions are published as f32 anyway.
 //!
 //! A step from state `s` to `s + 1` is one pass over the model by slabs (details in the `kernel`
@@ -101,10 +101,10 @@ mod lanes;
 pub mod model;
 pub mod node;
 pub mod params;
-pub mod plain;
 mod pool;
 pub mod scenario;
 pub mod world;
+pub mod yardstick;
 
 pub use lanes::{MIN_SQUARED_LENGTH, interaction_force, verlet};
 pub use model::{DupletSet, VoxelMask, node_components};

@@ -49,9 +49,9 @@ pub struct RunOptions {
     pub scenario_digest: [u8; 32],
 }
 
-/// Errors of a run.
+/// Why a physics run stopped before its last step (wraps the run set-up's own [`common::run::RunError`]).
 #[derive(Debug, thiserror::Error)]
-pub enum RunError {
+pub enum PhysicsError {
     /// Setting up the run's iceoryx2 node failed.
     #[error(transparent)]
     Run(#[from] common::run::RunError),
@@ -240,7 +240,7 @@ pub fn run(
     run: &RunId,
     opts: &RunOptions,
     stop: Arc<AtomicBool>,
-) -> Result<RunSummary, RunError> {
+) -> Result<RunSummary, PhysicsError> {
     let node = run.node("physics")?;
     let n = world.mass_count();
     let model = Stream::<ModelStream>::open(&node, run)?;
@@ -309,7 +309,7 @@ pub fn run(
                 // Neither this step's events nor its positions are sent: consumers keep the last
                 // sound frame, and the run fails.
                 tracing::error!(step = s, mass, "the simulation diverged");
-                return Err(RunError::Diverged {
+                return Err(PhysicsError::Diverged {
                     step: s,
                     mass: mass as u64,
                     position,

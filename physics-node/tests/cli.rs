@@ -20,8 +20,20 @@ fn small() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/small.toml")
 }
 
+/// The one line a failed run prints: `physics-node: error: …`.
+fn one_error_line(err: &str) -> &str {
+    assert_eq!(
+        err.trim().lines().count(),
+        1,
+        "one line, no backtrace: {err}"
+    );
+    let line = err.trim();
+    assert!(line.starts_with("physics-node: error: "), "{err}");
+    line
+}
+
 #[test]
-fn a_bad_scenario_gives_one_clear_error_and_exit_2() {
+fn a_bad_scenario_gives_one_clear_error_and_exit_1() {
     let file = tmp("bad.toml");
     std::fs::write(
         &file,
@@ -29,26 +41,74 @@ fn a_bad_scenario_gives_one_clear_error_and_exit_2() {
     )
     .unwrap();
     let out = bin().arg("--scenario").arg(&file).output().unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(&format!("{}:4:", file.display())), "{err}");
-    assert_eq!(
-        err.trim().lines().count(),
-        1,
-        "one line, no backtrace: {err}"
-    );
+    let line = one_error_line(&err);
+    assert!(line.contains(&format!("{}:4:", file.display())), "{err}");
     let out = bin()
         .args(["--scenario", "/nonexistent.toml"])
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let out = bin()
-        .arg("--scenario")
-        .arg(small())
-        .args(["--run-id", "bad id"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let line = one_error_line(&err);
+    assert!(
+        line.contains("/nonexistent.toml: cannot read the scenario"),
+        "{err}"
+    );
+}
+
+#[test]
+fn bad_flag_values_are_refused_at_parse_time_with_exit_2() {
+    for (flag, bad, expected) in [
+        ("--run-id", "bad id", "--run-id"),
+        ("--seconds", "-1", "expected a finite number ≥ 0, found -1"),
+        (
+            "--seconds",
+            "inf",
+            "expected a finite number ≥ 0, found inf",
+        ),
+        (
+            "--seconds",
+            "soon",
+            "expected a finite number ≥ 0, found soon",
+        ),
+        (
+            "--frame-timeout",
+            "0",
+            "expected a number of seconds > 0, found 0",
+        ),
+        (
+            "--frame-timeout",
+            "NaN",
+            "expected a number of seconds > 0, found NaN",
+        ),
+        (
+            "--rate",
+            "0",
+            "expected simulated seconds per wall second, a finite number > 0, found 0",
+        ),
+        (
+            "--rate",
+            "-2",
+            "expected simulated seconds per wall second, a finite number > 0, found -2",
+        ),
+    ] {
+        let out = bin()
+            .arg("--scenario")
+            .arg(small())
+            .args([flag, bad])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flag} {bad}: {err}");
+        assert!(err.contains(flag), "{flag} {bad}: names the flag: {err}");
+        assert!(err.contains(expected), "{flag} {bad}: says what: {err}");
+        assert!(
+            !err.contains("physics ready"),
+            "{flag} {bad}: started anyway: {err}"
+        );
+    }
 }
 
 #[test]
@@ -59,13 +119,13 @@ fn a_model_too_large_for_the_machine_is_one_clear_error_not_an_abort() {
     std::fs::write(&file, "[model]\nsize = [360, 360, 360]\n").unwrap();
     let out = bin().arg("--scenario").arg(&file).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(err.contains(&format!("{}:2:", file.display())), "{err}");
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let line = one_error_line(&err);
+    assert!(line.contains(&format!("{}:2:", file.display())), "{err}");
     assert!(
-        err.contains("GB of memory") && err.contains("available"),
+        line.contains("GB of memory") && line.contains("available"),
         "{err}"
     );
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
 
 #[test]
@@ -217,7 +277,9 @@ fn a_diverging_run_stops_with_one_clear_error() {
     );
     let last = err.trim().lines().last().unwrap();
     assert!(
-        last.starts_with("error: ") && last.contains("diverged at step") && last.contains("mass"),
+        last.starts_with(&format!("physics-node: error: run {run_id}: "))
+            && last.contains("diverged at step")
+            && last.contains("mass"),
         "{err}"
     );
     assert!(

@@ -661,7 +661,7 @@ fn the_plain_loop_does_the_engines_work() {
     for (name, cut) in starts {
         let mut w = World::new(&p).unwrap();
         w.inactivate_duplets(cut);
-        let mut plain = plain::PlainLoop::new(&w).unwrap();
+        let mut plain = yardstick::PlainLoop::new(&w).unwrap();
         let unions_at_start = w.counters().unions;
         let mut out_w = vec![std::mem::MaybeUninit::uninit(); w.mass_count()];
         let mut out_p = vec![common::payload::Position::default(); w.mass_count()];
@@ -713,7 +713,7 @@ fn the_plain_loop_does_the_engines_work() {
         damping: 0.0,
         friction: 0.0,
     });
-    assert!(plain::PlainLoop::new(&World::new(&grounded).unwrap()).is_none());
+    assert!(yardstick::PlainLoop::new(&World::new(&grounded).unwrap()).is_none());
     let mut clamped = p.clone();
     clamped.clamps = vec![Clamp {
         region: Region {
@@ -723,5 +723,5 @@ fn the_plain_loop_does_the_engines_work() {
         velocity: [0.0; 3],
         ramp: 0.0,
     }];
-    assert!(plain::PlainLoop::new(&World::new(&clamped).unwrap()).is_none());
+    assert!(yardstick::PlainLoop::new(&World::new(&clamped).unwrap()).is_none());
 }

@@ -5,7 +5,7 @@
 use common::payload::{FLAG_END_OF_RUN, FLAG_FRAME};
 use common::run::{RunId, remove_leftovers};
 use common::stream::{EvolutionStream, SplitStream, Stream, UnionsStream};
-use physics_node::node::{RunError, RunOptions, run};
+use physics_node::node::{PhysicsError, RunOptions, run};
 use physics_node::scenario::Scenario;
 use std::path::Path;
 use std::sync::Arc;
@@ -140,7 +140,7 @@ fn sync_frames_times_out_naming_the_step() {
     assert!(
         matches!(
             e,
-            RunError::FrameWait(common::protocol::FrameWaitError::Timeout { step: 0, .. })
+            PhysicsError::FrameWait(common::protocol::FrameWaitError::Timeout { step: 0, .. })
         ),
         "{e}"
     );

@@ -10,7 +10,7 @@ use common::lattice::CORNERS;
 use common::payload::{CONTRACT_VERSION, ModelHeader, ModelMass, Position};
 
 impl World {
-    /// What [`crate::plain::PlainLoop`] copies besides the public state, or `None` with a ground
+    /// What [`crate::yardstick::PlainLoop`] copies besides the public state, or `None` with a ground
     /// plane or clamps (which it does not model).
     pub(crate) fn plain_parts(&self) -> Option<PlainParts<'_>> {
         if self.ground.is_some() || !self.clamps.is_empty() {
