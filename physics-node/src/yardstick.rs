@@ -26,13 +26,15 @@ use common::payload::Position;
 /// The plain loop's state; see the module docs.
 #[derive(Debug, Clone)]
 pub struct PlainLoop {
-    s: Structure,
-    x: Vec<[f64; 3]>,
-    xp: Vec<[f64; 3]>,
+    structure: Structure,
+    /// Per mass: position at the current step and at the one before, metres.
+    position: Vec<[f64; 3]>,
+    previous: Vec<[f64; 3]>,
     /// Per interaction kind (edge, body diagonal): stiffness, damping / Δt, rest length.
     springs: [[f64; 3]; 2],
     gravity: [f64; 3],
-    dt2: f64,
+    /// Δt², s².
+    time_step_squared: f64,
     mass: Vec<f64>,
     /// Per duplet: active, its two sensor masses, its squared trip distance.
     active: Vec<bool>,
@@ -66,11 +68,11 @@ impl PlainLoop {
             }
         }
         let mut me = Self {
-            x: (0..masses).map(|m| world.position(m)).collect(),
-            xp: (0..masses).map(|m| world.previous_position(m)).collect(),
+            position: (0..masses).map(|m| world.position(m)).collect(),
+            previous: (0..masses).map(|m| world.previous_position(m)).collect(),
             springs: plain.springs,
             gravity: plain.gravity,
-            dt2: world.time_step() * world.time_step(),
+            time_step_squared: world.time_step() * world.time_step(),
             mass: (0..masses).map(|m| world.mass(m)).collect(),
             active: (0..duplets).map(|d| world.duplet_active(d)).collect(),
             sensor: s.dup_sensor.clone(),
@@ -82,7 +84,7 @@ impl PlainLoop {
             union_force: Vec::with_capacity(masses),
             dirty: Vec::with_capacity(s.node_count()),
             step: world.counters().step,
-            s,
+            structure: s,
         };
         me.rebuild_unions();
         Some(me)
@@ -91,7 +93,7 @@ impl PlainLoop {
     /// The union numbering from `union_of` (no allocation: the vectors have their capacity).
     fn rebuild_unions(&mut self) {
         self.inv_mass.clear();
-        for m in 0..self.x.len() {
+        for m in 0..self.position.len() {
             let u = self.union_of[m] as usize;
             if u == m {
                 self.union_index[m] = self.inv_mass.len() as u32;
@@ -114,14 +116,14 @@ impl PlainLoop {
     /// O(masses) here, and no split events are built: the loop is a yardstick for steps without
     /// trips, and a check of the engine's splits).
     pub fn step_publishing(&mut self, out: &mut [Position]) -> usize {
-        assert_eq!(out.len(), self.x.len(), "one position per mass");
-        for (o, p) in out.iter_mut().zip(&self.x) {
+        assert_eq!(out.len(), self.position.len(), "one position per mass");
+        for (o, p) in out.iter_mut().zip(&self.position) {
             *o = Position::new(p[0] as f32, p[1] as f32, p[2] as f32);
         }
         self.dirty.clear();
         for d in 0..self.active.len() {
             let [a, b] = self.sensor[d];
-            let r = sub(self.x[a as usize], self.x[b as usize]);
+            let r = sub(self.position[a as usize], self.position[b as usize]);
             if self.active[d] && dot(r, r) > self.trip2[d] {
                 self.active[d] = false;
                 self.dirty.push(self.dup_node[d]);
@@ -134,19 +136,19 @@ impl PlainLoop {
             for &n in &self.dirty {
                 let n = n as usize;
                 let (s0, s1) = (
-                    self.s.node_start[n] as usize,
-                    self.s.node_start[n + 1] as usize,
+                    self.structure.node_start[n] as usize,
+                    self.structure.node_start[n + 1] as usize,
                 );
                 let (d0, d1) = (
-                    self.s.node_dup_start[n] as usize,
-                    self.s.node_dup_start[n + 1] as usize,
+                    self.structure.node_dup_start[n] as usize,
+                    self.structure.node_dup_start[n + 1] as usize,
                 );
                 let active = &self.active[d0..d1];
                 let (labels, _) =
-                    node_components(s1 - s0, &self.s.dup_slots[d0..d1], |i| active[i]);
+                    node_components(s1 - s0, &self.structure.dup_slots[d0..d1], |i| active[i]);
                 let mut first = [u32::MAX; 8];
                 for (i, si) in (s0..s1).enumerate() {
-                    let m = self.s.slot_mass[si];
+                    let m = self.structure.slot_mass[si];
                     let l = usize::from(labels[i]);
                     if first[l] == u32::MAX {
                         first[l] = m;
@@ -161,9 +163,9 @@ impl PlainLoop {
         self.union_force.fill([0.0; 3]);
         let (union_force, union_index) = (&mut self.union_force, &self.union_index);
         let entities = self
-            .x
+            .position
             .chunks_exact(CORNERS)
-            .zip(self.xp.chunks_exact(CORNERS));
+            .zip(self.previous.chunks_exact(CORNERS));
         for (e, (xs, xps)) in entities.enumerate() {
             // The corners' positions and displacements over the last step.
             let mut p = [[0.0; 3]; CORNERS];
@@ -201,20 +203,21 @@ impl PlainLoop {
                 f[i] = f[i] * self.inv_mass[u] + self.gravity[i];
             }
         }
-        for m in 0..self.x.len() {
+        for m in 0..self.position.len() {
             let acc = self.union_force[self.union_index[m] as usize];
             for i in 0..3 {
-                self.xp[m][i] = 2.0 * self.x[m][i] - self.xp[m][i] + acc[i] * self.dt2;
+                self.previous[m][i] = 2.0 * self.position[m][i] - self.previous[m][i]
+                    + acc[i] * self.time_step_squared;
             }
         }
-        std::mem::swap(&mut self.x, &mut self.xp);
+        std::mem::swap(&mut self.position, &mut self.previous);
         self.step += 1;
         reformed
     }
 
     /// Position of mass `m` at the current step.
     pub fn position(&self, m: usize) -> [f64; 3] {
-        self.x[m]
+        self.position[m]
     }
 
     /// The union of every mass (its smallest mass id).

@@ -31,7 +31,7 @@ pub(crate) fn block_forces(
                     d[x] = u[a * 3 + x] - u[b * 3 + x];
                     // The rest vector x_a − x_b: ± one edge along the axes where the corners differ.
                     if oa[x] != ob[x] {
-                        let r = if oa[x] > ob[x] { m.edge } else { -m.edge };
+                        let r = if oa[x] > ob[x] { m.edge_length } else { -m.edge_length };
                         d[x] = d[x] + F8::splat(r);
                     }
                     dd[x] = v[a * 3 + x] - v[b * 3 + x];
@@ -45,15 +45,16 @@ pub(crate) fn block_forces(
         };
     }
     const _: () = assert!(EDGES.len() == 12 && BODY_DIAGONALS.len() == 4);
-    pairs!(EDGES, k_e, zdt_e, l0_e; 0 1 2 3 4 5 6 7 8 9 10 11);
-    pairs!(BODY_DIAGONALS, k_d, zdt_d, l0_d; 0 1 2 3);
+    pairs!(EDGES, edge_stiffness, edge_damping_dt, edge_rest; 0 1 2 3 4 5 6 7 8 9 10 11);
+    pairs!(BODY_DIAGONALS, diagonal_stiffness, diagonal_damping_dt, diagonal_rest; 0 1 2 3);
     if let Some(gr) = ground {
         for c in 0..CORNERS {
             let r = c * 3;
             let pen = gap[c] - u[r + 2];
-            let fz = acc[r + 2] + (F8::splat(gr.k) * pen - F8::splat(gr.zdt) * v[r + 2]);
-            let fx = acc[r] - F8::splat(gr.fdt) * v[r];
-            let fy = acc[r + 1] - F8::splat(gr.fdt) * v[r + 1];
+            let fz =
+                acc[r + 2] + (F8::splat(gr.stiffness) * pen - F8::splat(gr.damping_dt) * v[r + 2]);
+            let fx = acc[r] - F8::splat(gr.friction_dt) * v[r];
+            let fy = acc[r + 1] - F8::splat(gr.friction_dt) * v[r + 1];
             acc[r + 2] = F8::select_pos(pen, fz, acc[r + 2]);
             acc[r] = F8::select_pos(pen, fx, acc[r]);
             acc[r + 1] = F8::select_pos(pen, fy, acc[r + 1]);

@@ -21,15 +21,15 @@ pub(crate) struct Grid {
     /// Cells per physical axis.
     pub cells: [usize; 3],
     /// Physical axis of the pencils' slow coordinate.
-    pub slow: usize,
+    pub slow_axis: usize,
     /// Physical axis of the pencils' mid coordinate.
-    pub mid: usize,
+    pub mid_axis: usize,
     /// Elements per row: guards, then the nodes along x padded to whole groups, then guards.
-    pub row: usize,
+    pub row_len: usize,
     /// Nodes along the mid axis.
-    pub nmid: usize,
+    pub mid_nodes: usize,
     /// Nodes along the slow axis (node slabs).
-    pub nslow: usize,
+    pub slow_nodes: usize,
     /// Node groups of [`LANES`] along x.
     pub groups: usize,
     /// Entity blocks of [`LANES`] along x.
@@ -45,11 +45,11 @@ impl Grid {
         let groups = (cells[0] + 1).div_ceil(LANES);
         Self {
             cells,
-            slow,
-            mid,
-            row: GUARD + groups * LANES + GUARD,
-            nmid: cells[mid] + 1,
-            nslow: cells[slow] + 1,
+            slow_axis: slow,
+            mid_axis: mid,
+            row_len: GUARD + groups * LANES + GUARD,
+            mid_nodes: cells[mid] + 1,
+            slow_nodes: cells[slow] + 1,
             groups,
             blocks: cells[0].div_ceil(LANES),
             plane_len: (cells[slow] + 1) * (cells[mid] + 1) * 3 * (GUARD + groups * LANES + GUARD),
@@ -58,54 +58,56 @@ impl Grid {
 
     /// Node pencils.
     pub(crate) fn pencils(&self) -> usize {
-        self.nslow * self.nmid
+        self.slow_nodes * self.mid_nodes
     }
 
     /// Pencil of a node.
     #[inline]
     pub(crate) fn pencil_of(&self, node: [usize; 3]) -> usize {
-        node[self.slow] * self.nmid + node[self.mid]
+        node[self.slow_axis] * self.mid_nodes + node[self.mid_axis]
     }
 
     /// Node pencil of corner `c` of the entities of cell pencil `(slow, mid)`.
     #[inline(always)]
     pub(crate) fn corner_pencil(&self, cslow: usize, cmid: usize, c: usize) -> usize {
         let o = CORNER_OFFSETS[c];
-        (cslow + usize::from(o[self.slow])) * self.nmid + cmid + usize::from(o[self.mid])
+        (cslow + usize::from(o[self.slow_axis])) * self.mid_nodes
+            + cmid
+            + usize::from(o[self.mid_axis])
     }
 
     /// Index of node 0 of the state row `(plane, pencil, axis)`.
     #[inline(always)]
     pub(crate) fn state(&self, plane: usize, pencil: usize, axis: usize) -> usize {
-        plane * self.plane_len + (pencil * 3 + axis) * self.row + GUARD
+        plane * self.plane_len + (pencil * 3 + axis) * self.row_len + GUARD
     }
 
     /// Length of a state (or force) array.
     pub(crate) fn state_len(&self) -> usize {
-        PLANES * self.pencils() * 3 * self.row
+        PLANES * self.pencils() * 3 * self.row_len
     }
 
     /// Index of node 0 of a force row in a part's ring ([`Part`](super::pass::Part)): ring slot `r` (0 or 1),
     /// `plane`, mid coordinate `km` (a slab's pencil), `axis`.
     #[inline(always)]
     pub(crate) fn ring(&self, r: usize, plane: usize, km: usize, axis: usize) -> usize {
-        (((r * PLANES + plane) * self.nmid + km) * 3 + axis) * self.row + GUARD
+        (((r * PLANES + plane) * self.mid_nodes + km) * 3 + axis) * self.row_len + GUARD
     }
 
     /// Length of a force ring: two slabs of every plane.
     pub(crate) fn ring_len(&self) -> usize {
-        2 * PLANES * self.nmid * 3 * self.row
+        2 * PLANES * self.mid_nodes * 3 * self.row_len
     }
 
     /// Index of node 0 of the plane bytes of `slot` along `pencil`.
     #[inline(always)]
     pub(crate) fn slot_row(&self, pencil: usize, slot: usize) -> usize {
-        (pencil * PLANES + slot) * self.row + GUARD
+        (pencil * PLANES + slot) * self.row_len + GUARD
     }
 
     /// Length of the plane-byte array.
     pub(crate) fn slot_len(&self) -> usize {
-        self.pencils() * PLANES * self.row
+        self.pencils() * PLANES * self.row_len
     }
 
     /// Index of the plane summary ([`one_plane`]) of the 8 plane bytes of `slot` along `pencil`
@@ -123,12 +125,12 @@ impl Grid {
     /// Index of node 0 of `pencil` in per-node arrays (the node key of node `i` is this `+ i`).
     #[inline(always)]
     pub(crate) fn node_row(&self, pencil: usize) -> usize {
-        pencil * self.row + GUARD
+        pencil * self.row_len + GUARD
     }
 
     /// Length of a per-node array.
     pub(crate) fn node_len(&self) -> usize {
-        self.pencils() * self.row
+        self.pencils() * self.row_len
     }
 
     /// Index of the inverse mass of `plane`'s union at node `x` of `pencil`: by node group, then
@@ -145,24 +147,24 @@ impl Grid {
 
     /// Index of node 0 of the threshold row of duplet slot `ds` along `pencil`.
     #[inline(always)]
-    pub(crate) fn thr_row(&self, pencil: usize, ds: usize) -> usize {
-        (pencil * DUP_SLOTS + ds) * self.row + GUARD
+    pub(crate) fn trip_row(&self, pencil: usize, ds: usize) -> usize {
+        (pencil * DUP_SLOTS + ds) * self.row_len + GUARD
     }
 
     /// Length of the threshold array.
-    pub(crate) fn thr_len(&self) -> usize {
-        self.pencils() * DUP_SLOTS * self.row
+    pub(crate) fn trip_len(&self) -> usize {
+        self.pencils() * DUP_SLOTS * self.row_len
     }
 
     /// Index of entity lane 0 of cell pencil `(slow, mid)` in per-cell arrays.
     #[inline(always)]
     pub(crate) fn cell_row(&self, cslow: usize, cmid: usize) -> usize {
-        (cslow * self.cells[self.mid] + cmid) * self.blocks * LANES
+        (cslow * self.cells[self.mid_axis] + cmid) * self.blocks * LANES
     }
 
     /// Length of a per-cell array.
     pub(crate) fn cell_len(&self) -> usize {
-        self.cells[self.slow] * self.cells[self.mid] * self.blocks * LANES
+        self.cells[self.slow_axis] * self.cells[self.mid_axis] * self.blocks * LANES
     }
 
     /// The node key (see [`Grid::node_row`]) of a node.
@@ -174,7 +176,7 @@ impl Grid {
     /// Pencil and x index of a node key.
     #[inline]
     pub(crate) fn key_node(&self, key: usize) -> (usize, usize) {
-        (key / self.row, key % self.row - GUARD)
+        (key / self.row_len, key % self.row_len - GUARD)
     }
 }
 
@@ -206,21 +208,30 @@ pub(crate) fn one_plane(b: [u8; LANES]) -> u8 {
 /// Interaction constants (f32): stiffness, damping / Δt, rest length, for edges and diagonals.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Material {
-    pub k_e: f32,
-    pub zdt_e: f32,
-    pub l0_e: f32,
-    pub k_d: f32,
-    pub zdt_d: f32,
-    pub l0_d: f32,
+    /// Edge stiffness, N/m.
+    pub edge_stiffness: f32,
+    /// Edge damping over Δt, N/m.
+    pub edge_damping_dt: f32,
+    /// Edge rest length, metres.
+    pub edge_rest: f32,
+    /// Body-diagonal stiffness, N/m.
+    pub diagonal_stiffness: f32,
+    /// Body-diagonal damping over Δt, N/m.
+    pub diagonal_damping_dt: f32,
+    /// Body-diagonal rest length, metres.
+    pub diagonal_rest: f32,
     /// Edge length (the rest vectors of the interactions), metres.
-    pub edge: f32,
+    pub edge_length: f32,
 }
 
 /// Unilateral ground contact: stiffness, damping / Δt, tangential friction / Δt (its height is in
 /// the per-pencil gaps of [`Pass::ground_gap`](super::pass::Pass::ground_gap)).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Ground {
-    pub k: f32,
-    pub zdt: f32,
-    pub fdt: f32,
+    /// Stiffness, N/m.
+    pub stiffness: f32,
+    /// Damping over Δt, N/m.
+    pub damping_dt: f32,
+    /// Tangential friction over Δt, N/m.
+    pub friction_dt: f32,
 }

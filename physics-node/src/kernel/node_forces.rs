@@ -10,12 +10,19 @@ use common::lattice::{CORNER_OFFSETS, CORNERS};
 /// What [`node_forces`] reads: the state, and what the ground needs.
 #[derive(Debug)]
 pub(crate) struct State<'a> {
-    pub g: &'a Grid,
-    pub u: &'a [f32],
-    pub v: &'a [f32],
+    /// The bounding box and how its arrays are indexed.
+    pub grid: &'a Grid,
+    /// Displacement from rest `u` of every union at step n ([`Grid::state`]), metres.
+    pub u_now: &'a [f32],
+    /// Last-step displacement `v` of every union at step n, metres.
+    pub v_now: &'a [f32],
+    /// Plane of every slot's union, or `EMPTY` ([`Grid::slot_row`]).
     pub planes: &'a [u8],
+    /// Per pencil: ground height minus the rest z.
     pub ground_gap: &'a [f32],
+    /// The interactions' constants.
     pub material: Material,
+    /// The ground contact's constants, if there is a ground plane.
     pub ground: Option<Ground>,
 }
 
@@ -28,7 +35,7 @@ dispatch! {
 
 #[inline(always)]
 fn node_forces_body(_: impl Isa, st: &State<'_>, node: [usize; 3], out: &mut [[f32; 3]; CORNERS]) {
-    let g = st.g;
+    let g = st.grid;
     let mut u = [F8::default(); CORNERS * 3];
     let mut v = [F8::default(); CORNERS * 3];
     let mut gap = [F8::default(); CORNERS];
@@ -41,15 +48,15 @@ fn node_forces_body(_: impl Isa, st: &State<'_>, node: [usize; 3], out: &mut [[f
         let off = CORNER_OFFSETS[slot];
         let cell = [0, 1, 2].map(|a| node[a] + usize::from(off[a]) - 1);
         for c in 0..CORNERS {
-            let pencil = g.corner_pencil(cell[g.slow], cell[g.mid], c);
+            let pencil = g.corner_pencil(cell[g.slow_axis], cell[g.mid_axis], c);
             let i = cell[0] + usize::from(CORNER_OFFSETS[c][0]);
             gap[c].0[slot] = st.ground_gap[pencil];
             let p = st.planes[g.slot_row(pencil, 7 - c) + i];
             debug_assert!(p != EMPTY && usize::from(p) < PLANES);
             for a in 0..3 {
                 let s = g.state(usize::from(p), pencil, a) + i;
-                u[c * 3 + a].0[slot] = st.u[s];
-                v[c * 3 + a].0[slot] = st.v[s];
+                u[c * 3 + a].0[slot] = st.u_now[s];
+                v[c * 3 + a].0[slot] = st.v_now[s];
             }
         }
     }

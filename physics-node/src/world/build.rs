@@ -222,17 +222,17 @@ impl World {
         let nodes = s.node_count();
 
         // Rest coordinates as the kernel adds them to the displacements (f32).
-        let mut rest_x = vec![0.0f32; g.row];
+        let mut rest_x = vec![0.0f32; g.row_len];
         for (j, r) in rest_x.iter_mut().enumerate() {
             *r = (p.origin[0] + (j as f64 - GUARD as f64) * e) as f32;
         }
         let mut rest_pencil = vec![[0.0f32; 3]; g.pencils()];
         let mut ground_gap = vec![0.0f32; g.pencils()];
         for pencil in 0..g.pencils() {
-            let (js, km) = (pencil / g.nmid, pencil % g.nmid);
+            let (js, km) = (pencil / g.mid_nodes, pencil % g.mid_nodes);
             let mut r = [0.0f64; 3];
-            r[g.slow] = p.origin[g.slow] + js as f64 * e;
-            r[g.mid] = p.origin[g.mid] + km as f64 * e;
+            r[g.slow_axis] = p.origin[g.slow_axis] + js as f64 * e;
+            r[g.mid_axis] = p.origin[g.mid_axis] + km as f64 * e;
             rest_pencil[pencil] = r.map(|c| c as f32);
             if let Some(gr) = &p.ground {
                 ground_gap[pencil] = (gr.height - r[2]) as f32;
@@ -260,7 +260,8 @@ impl World {
         let mut cell_mass = vec![NONE; g.cell_len()];
         for (ent, cell) in s.entity_cells.iter().enumerate() {
             let cell = cell.map(|c| c as usize);
-            cell_mass[g.cell_row(cell[g.slow], cell[g.mid]) + cell[0]] = (ent * CORNERS) as u32;
+            cell_mass[g.cell_row(cell[g.slow_axis], cell[g.mid_axis]) + cell[0]] =
+                (ent * CORNERS) as u32;
         }
         let block_real = cell_mass
             .chunks(LANES)
@@ -289,9 +290,9 @@ impl World {
                 dup_strain.push(eps as f32);
             }
         }
-        let mut thr = huge_vec(g.thr_len(), f32::INFINITY);
+        let mut trip_level = huge_vec(g.trip_len(), f32::INFINITY);
         let mut key_dup = vec![NONE; g.node_len() * DUP_SLOTS];
-        let mut dup_thr = vec![0u32; dups];
+        let mut dup_trip_at = vec![0u32; dups];
         for (ent, cell) in s.entity_cells.iter().enumerate() {
             let cell = cell.map(|c| c as usize);
             for axis in 0..3 {
@@ -304,10 +305,10 @@ impl World {
                     let node = [0, 1, 2].map(|a| cell[a] + usize::from(off[a]));
                     let ds = axis * 4 + k;
                     let key = g.node_key(node);
-                    let ti = g.thr_row(g.pencil_of(node), ds) + node[0];
+                    let ti = g.trip_row(g.pencil_of(node), ds) + node[0];
                     key_dup[key * DUP_SLOTS + ds] = d;
-                    dup_thr[d as usize] = ti as u32;
-                    thr[ti] = f32_at_least(dup_trip2[d as usize] - 4.0 * e * e);
+                    dup_trip_at[d as usize] = ti as u32;
+                    trip_level[ti] = f32_at_least(dup_trip2[d as usize] - 4.0 * e * e);
                 }
             }
         }
@@ -320,20 +321,20 @@ impl World {
         let m = &p.material;
         let len = g.state_len();
         let mut w = Self {
-            dt: p.time_step,
-            dt2: (p.time_step * p.time_step) as f32,
+            time_step: p.time_step,
+            time_step_squared: (p.time_step * p.time_step) as f32,
             gravity: p.gravity,
             steps_per_frame: p.steps_per_frame,
             edge_length: e,
             seed: th.seed,
             material: Material {
-                k_e: m.edge_stiffness as f32,
-                zdt_e: (m.edge_damping / p.time_step) as f32,
-                l0_e: e as f32,
-                k_d: m.diagonal_stiffness as f32,
-                zdt_d: (m.diagonal_damping / p.time_step) as f32,
-                l0_d: (e * 3f64.sqrt()) as f32,
-                edge: e as f32,
+                edge_stiffness: m.edge_stiffness as f32,
+                edge_damping_dt: (m.edge_damping / p.time_step) as f32,
+                edge_rest: e as f32,
+                diagonal_stiffness: m.diagonal_stiffness as f32,
+                diagonal_damping_dt: (m.diagonal_damping / p.time_step) as f32,
+                diagonal_rest: (e * 3f64.sqrt()) as f32,
+                edge_length: e as f32,
             },
             springs: [
                 [m.edge_stiffness, m.edge_damping / p.time_step, e],
@@ -344,13 +345,13 @@ impl World {
                 ],
             ],
             ground: p.ground.map(|g| Ground {
-                k: g.stiffness as f32,
-                zdt: (g.damping / p.time_step) as f32,
-                fdt: (g.friction / p.time_step) as f32,
+                stiffness: g.stiffness as f32,
+                damping_dt: (g.damping / p.time_step) as f32,
+                friction_dt: (g.friction / p.time_step) as f32,
             }),
             masses,
-            u: huge_vec(len, 0.0),
-            v: huge_vec(len, 0.0),
+            u_now: huge_vec(len, 0.0),
+            v_now: huge_vec(len, 0.0),
             u_next: huge_vec(len, 0.0),
             v_next: huge_vec(len, 0.0),
             inv_mass: huge_vec(g.inv_len(), 0.0),
@@ -359,8 +360,8 @@ impl World {
             pencil_planes: vec![0; g.pencils()],
             node_planes: vec![0; g.node_len()],
             group_planes: vec![0; g.pencils() * g.groups],
-            thr_min: vec![f32::INFINITY; g.pencils() * g.groups * DUP_SLOTS],
-            thr,
+            group_trip_min: vec![f32::INFINITY; g.pencils() * g.groups * DUP_SLOTS],
+            trip_level,
             cell_mass,
             block_real,
             rest_x,
@@ -373,7 +374,7 @@ impl World {
             node_key,
             key_struct,
             key_dup,
-            dup_thr,
+            dup_trip_at,
             dup_trip2,
             dup_active: vec![true; dups],
             inv_count,
@@ -391,15 +392,15 @@ impl World {
             events: Vec::new(),
             counters: PhysicsCounters::default(),
             rest,
-            s,
-            g,
+            structure: s,
+            grid: g,
         };
         let mut unions = 0u64;
         for n in 0..nodes {
             unions += w.relabel(n) as u64;
         }
         for d in 0..dups {
-            w.refresh_thr_min(w.dup_thr[d] as usize);
+            w.refresh_thr_min(w.dup_trip_at[d] as usize);
         }
         w.set_initial_velocities(p);
         w.set_threads(1);
@@ -419,7 +420,7 @@ impl World {
 
     /// Sets the initial velocities (`v = velocity · Δt`), node by node, for every union of the node.
     fn set_initial_velocities(&mut self, p: &PhysicsParameters) {
-        for n in 0..self.s.node_count() {
+        for n in 0..self.structure.node_count() {
             let r = self.node_rest[n];
             let mut vel = [0.0; 3];
             for iv in &p.initial_velocities {
@@ -434,11 +435,11 @@ impl World {
                 let c = &p.clamps[self.node_clamp[key] as usize];
                 step = c.displacement(p.time_step).map(|c| c as f32);
             }
-            let (pencil, i) = self.g.key_node(key);
+            let (pencil, i) = self.grid.key_node(key);
             for pl in 0..PLANES {
-                if self.inv_mass[self.g.inv_at(pl, pencil, i)] > 0.0 {
+                if self.inv_mass[self.grid.inv_at(pl, pencil, i)] > 0.0 {
                     for a in 0..3 {
-                        self.v[self.g.state(pl, pencil, a) + i] = step[a];
+                        self.v_now[self.grid.state(pl, pencil, a) + i] = step[a];
                     }
                 }
             }

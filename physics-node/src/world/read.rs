@@ -17,7 +17,7 @@ impl World {
             return None;
         }
         Some(PlainParts {
-            structure: &self.s,
+            structure: &self.structure,
             springs: self.springs,
             gravity: self.gravity,
             trip2: (0..self.dup_trip2.len())
@@ -36,19 +36,19 @@ impl World {
     /// x index.
     #[inline]
     fn state_of(&self, m: usize) -> (usize, usize, usize) {
-        let key = self.node_key[self.s.mass_node[m] as usize] as usize;
-        let (pencil, x) = self.g.key_node(key);
-        let pl = self.planes[self.g.slot_row(pencil, slot_of(m as u32)) + x];
-        (self.g.state(usize::from(pl), pencil, 0) + x, pencil, x)
+        let key = self.node_key[self.structure.mass_node[m] as usize] as usize;
+        let (pencil, x) = self.grid.key_node(key);
+        let pl = self.planes[self.grid.slot_row(pencil, slot_of(m as u32)) + x];
+        (self.grid.state(usize::from(pl), pencil, 0) + x, pencil, x)
     }
 
     /// `u` (displacement from rest) and `v` (last step's displacement) of mass `m`'s union.
     fn uv(&self, m: usize) -> ([f32; 3], [f32; 3]) {
         let (s, _, _) = self.state_of(m);
-        let r = self.g.row;
+        let r = self.grid.row_len;
         (
-            [self.u[s], self.u[s + r], self.u[s + 2 * r]],
-            [self.v[s], self.v[s + r], self.v[s + 2 * r]],
+            [self.u_now[s], self.u_now[s + r], self.u_now[s + 2 * r]],
+            [self.v_now[s], self.v_now[s + r], self.v_now[s + 2 * r]],
         )
     }
 
@@ -66,22 +66,22 @@ impl World {
 
     /// Number of entities.
     pub fn entity_count(&self) -> usize {
-        self.s.entity_cells.len()
+        self.structure.entity_cells.len()
     }
 
     /// Number of lattice nodes holding masses.
     pub fn node_count(&self) -> usize {
-        self.s.node_count()
+        self.structure.node_count()
     }
 
     /// Number of duplets.
     pub fn duplet_count(&self) -> usize {
-        self.s.dup_slots.len()
+        self.structure.dup_slots.len()
     }
 
     /// Physics step, seconds.
     pub fn time_step(&self) -> f64 {
-        self.dt
+        self.time_step
     }
 
     /// Frame period, steps.
@@ -91,7 +91,7 @@ impl World {
 
     /// Simulated time of the current state, seconds.
     pub fn time(&self) -> f64 {
-        self.counters.step as f64 * self.dt
+        self.counters.step as f64 * self.time_step
     }
 
     /// Position of mass `m` at the current step (its rest position plus its union's
@@ -114,12 +114,12 @@ impl World {
     #[inline]
     pub fn position_f32(&self, m: usize) -> Position {
         let (s, pencil, x) = self.state_of(m);
-        let r = self.g.row;
+        let r = self.grid.row_len;
         let rest = self.rest_pencil[pencil];
         Position::new(
-            self.rest_x[GUARD + x] + self.u[s],
-            rest[1] + self.u[s + r],
-            rest[2] + self.u[s + 2 * r],
+            self.rest_x[GUARD + x] + self.u_now[s],
+            rest[1] + self.u_now[s + r],
+            rest[2] + self.u_now[s + 2 * r],
         )
     }
 
@@ -139,7 +139,7 @@ impl World {
     /// Velocity of mass `m` (backward difference over the last step), m/s.
     pub fn velocity(&self, m: usize) -> [f64; 3] {
         let (_, v) = self.uv(m);
-        v.map(|c| f64::from(c) / self.dt)
+        v.map(|c| f64::from(c) / self.time_step)
     }
 
     /// Inertia of mass `m`, kg.
@@ -154,12 +154,12 @@ impl World {
 
     /// The lattice node (index into the node table) that mass `m` sits at.
     pub fn node_of(&self, m: usize) -> usize {
-        self.s.mass_node[m] as usize
+        self.structure.mass_node[m] as usize
     }
 
     /// Lattice cell `(i, j, k)` of entity `e`.
     pub fn entity_cell(&self, e: usize) -> [u32; 3] {
-        self.s.entity_cells[e]
+        self.structure.entity_cells[e]
     }
 
     /// The union of every mass (its smallest mass id), indexed by mass.
@@ -171,7 +171,7 @@ impl World {
     /// of its corners the two entities' masses share a union (the topology node's rule). `None` when
     /// there is no neighbour.
     pub fn face_sewn(&self, e: usize, axis: usize) -> Option<bool> {
-        let b = self.s.entity_next[e][axis];
+        let b = self.structure.entity_next[e][axis];
         if b == NONE {
             return None;
         }
@@ -196,7 +196,7 @@ impl World {
         for e in 0..n {
             for axis in 0..3 {
                 if self.face_sewn(e, axis) == Some(true) {
-                    let b = self.s.entity_next[e][axis];
+                    let b = self.structure.entity_next[e][axis];
                     let (ra, rb) = (find(&mut parent, e as u32), find(&mut parent, b));
                     if ra != rb {
                         parent[ra.max(rb) as usize] = ra.min(rb);
@@ -238,7 +238,7 @@ impl World {
     /// Rest position of the node of duplet `d` (where the duplet ties its union).
     pub fn duplet_position(&self, d: usize) -> [f64; 3] {
         let n = self
-            .s
+            .structure
             .node_dup_start
             .partition_point(|&start| start as usize <= d)
             - 1;
@@ -252,12 +252,12 @@ impl World {
 
     /// The two sensor masses of duplet `d`.
     pub fn duplet_sensor(&self, d: usize) -> [MassId; 2] {
-        self.s.dup_sensor[d].map(MassId)
+        self.structure.dup_sensor[d].map(MassId)
     }
 
     /// Axis (0 = x, 1 = y, 2 = z) of the shared face normal of duplet `d`.
     pub fn duplet_axis(&self, d: usize) -> usize {
-        usize::from(self.s.dup_axis[d])
+        usize::from(self.structure.dup_axis[d])
     }
 
     /// The model message's payload: every mass's rest position, entity, corner and initial union.
@@ -283,7 +283,7 @@ impl World {
             mass_count: self.masses as u32,
             entity_count: self.entity_count() as u32,
             union_count: self.counters.unions as u32,
-            time_step: self.dt,
+            time_step: self.time_step,
             steps_per_frame: self.steps_per_frame,
             edge_length: self.edge_length as f32,
             seed: self.seed,

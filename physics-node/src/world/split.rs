@@ -14,12 +14,13 @@ impl World {
     /// and gives each union its plane (see `kernel`), with its `1/M`. Returns the number of unions
     /// at the node. Planes only ever gain unions, so no state is moved here.
     pub(super) fn relabel(&mut self, n: usize) -> usize {
-        let s0 = self.s.node_start[n] as usize;
-        let s1 = self.s.node_start[n + 1] as usize;
-        let d0 = self.s.node_dup_start[n] as usize;
-        let d1 = self.s.node_dup_start[n + 1] as usize;
+        let s0 = self.structure.node_start[n] as usize;
+        let s1 = self.structure.node_start[n + 1] as usize;
+        let d0 = self.structure.node_dup_start[n] as usize;
+        let d1 = self.structure.node_dup_start[n + 1] as usize;
         let active = &self.dup_active[d0..d1];
-        let (labels, count) = node_components(s1 - s0, &self.s.dup_slots[d0..d1], |d| active[d]);
+        let (labels, count) =
+            node_components(s1 - s0, &self.structure.dup_slots[d0..d1], |d| active[d]);
         let mut first = [NONE; 8];
         let mut plane = [0u8; 8];
         let mut size = [0usize; 8];
@@ -28,7 +29,7 @@ impl World {
             self.slot_label[si] = labels[i];
             size[l] += 1;
             if first[l] == NONE {
-                let m = self.s.slot_mass[si];
+                let m = self.structure.slot_mass[si];
                 first[l] = m;
                 // Label 0 holds the node's smallest slot: plane 0; any other union the plane of
                 // its smallest slot.
@@ -36,21 +37,21 @@ impl World {
             }
         }
         let key = self.node_key[n] as usize;
-        let (pencil, x) = self.g.key_node(key);
+        let (pencil, x) = self.grid.key_node(key);
         for pl in 0..PLANES {
-            self.inv_mass[self.g.inv_at(pl, pencil, x)] = 0.0;
+            self.inv_mass[self.grid.inv_at(pl, pencil, x)] = 0.0;
         }
         self.node_planes[key] = 0;
         for (i, si) in (s0..s1).enumerate() {
-            let m = self.s.slot_mass[si];
+            let m = self.structure.slot_mass[si];
             let l = labels[i] as usize;
             self.union_of[m as usize] = UnionId(first[l]);
-            self.planes[self.g.slot_row(pencil, slot_of(m)) + x] = plane[l];
-            self.inv_mass[self.g.inv_at(usize::from(plane[l]), pencil, x)] =
+            self.planes[self.grid.slot_row(pencil, slot_of(m)) + x] = plane[l];
+            self.inv_mass[self.grid.inv_at(usize::from(plane[l]), pencil, x)] =
                 self.inv_count[size[l]];
             self.pencil_planes[pencil] |= 1 << plane[l];
             self.node_planes[key] |= 1 << plane[l];
-            self.group_planes[pencil * self.g.groups + x / LANES] |= 1 << plane[l];
+            self.group_planes[pencil * self.grid.groups + x / LANES] |= 1 << plane[l];
         }
         // The summaries of the rows through node x: per shift, the row from node
         // `LANES · gr + shift` holds x for one group `gr` at most.
@@ -59,14 +60,14 @@ impl World {
                 continue;
             };
             let gr = from / LANES;
-            if gr >= self.g.groups {
+            if gr >= self.grid.groups {
                 continue;
             }
             for slot in 0..PLANES {
-                let at = (self.g.slot_row(pencil, slot) + gr * LANES).wrapping_add_signed(shift);
+                let at = (self.grid.slot_row(pencil, slot) + gr * LANES).wrapping_add_signed(shift);
                 let mut b = [0u8; LANES];
                 b.copy_from_slice(&self.planes[at..at + LANES]);
-                self.row_planes[self.g.row_plane(pencil, slot, gr, shift)] = one_plane(b);
+                self.row_planes[self.grid.row_plane(pencil, slot, gr, shift)] = one_plane(b);
             }
         }
         count
@@ -76,25 +77,25 @@ impl World {
     pub(super) fn inactivate(&mut self, d: usize) {
         if self.dup_active[d] {
             self.dup_active[d] = false;
-            let ti = self.dup_thr[d] as usize;
-            self.thr[ti] = f32::INFINITY;
+            let ti = self.dup_trip_at[d] as usize;
+            self.trip_level[ti] = f32::INFINITY;
             self.refresh_thr_min(ti);
             self.counters.active_duplets -= 1;
             self.counters.inactive_duplets += 1;
         }
     }
 
-    /// Recomputes the group minimum of the threshold at index `ti` of `thr`.
+    /// Recomputes the group minimum of the threshold at index `ti` of `trip_level`.
     pub(super) fn refresh_thr_min(&mut self, ti: usize) {
-        let g = &self.g;
-        let (row, x) = (ti / g.row, ti % g.row - GUARD);
+        let g = &self.grid;
+        let (row, x) = (ti / g.row_len, ti % g.row_len - GUARD);
         let (pencil, ds) = (row / DUP_SLOTS, row % DUP_SLOTS);
-        let at = g.thr_row(pencil, ds) + x / LANES * LANES;
+        let at = g.trip_row(pencil, ds) + x / LANES * LANES;
         let mut m = f32::INFINITY;
-        for &t in &self.thr[at..at + LANES] {
+        for &t in &self.trip_level[at..at + LANES] {
             m = m.min(t);
         }
-        self.thr_min[(pencil * g.groups + x / LANES) * DUP_SLOTS + ds] = m;
+        self.group_trip_min[(pencil * g.groups + x / LANES) * DUP_SLOTS + ds] = m;
     }
 
     /// Splits the unions of the dirty nodes, in node order, emitting one event per union that split.
@@ -112,17 +113,17 @@ impl World {
     /// `v`, and one event per union that split is emitted. With `forces`, inside a step (after its
     /// pass), the node's unions are moved to step n + 1 again, each with its own force.
     pub(super) fn split_node(&mut self, n: usize, forces: bool) {
-        let s0 = self.s.node_start[n] as usize;
-        let s1 = self.s.node_start[n + 1] as usize;
+        let s0 = self.structure.node_start[n] as usize;
+        let s1 = self.structure.node_start[n + 1] as usize;
         let k = s1 - s0;
         let key = self.node_key[n] as usize;
-        let (pencil, x) = self.g.key_node(key);
+        let (pencil, x) = self.grid.key_node(key);
         let mut old = [0u8; 8];
         let mut old_plane = [0u8; 8];
         old[..k].copy_from_slice(&self.slot_label[s0..s1]);
         for i in 0..k {
-            let slot = slot_of(self.s.slot_mass[s0 + i]);
-            old_plane[i] = self.planes[self.g.slot_row(pencil, slot) + x];
+            let slot = slot_of(self.structure.slot_mass[s0 + i]);
+            old_plane[i] = self.planes[self.grid.slot_row(pencil, slot) + x];
         }
         let old_count = old[..k].iter().map(|&l| l as usize + 1).max().unwrap_or(0);
         let new_count = self.relabel(n);
@@ -132,14 +133,14 @@ impl World {
         // Every new union takes the state of the union it came from (its plane is free: see
         // `relabel`).
         for i in 0..k {
-            let slot = slot_of(self.s.slot_mass[s0 + i]);
-            let now = self.planes[self.g.slot_row(pencil, slot) + x];
+            let slot = slot_of(self.structure.slot_mass[s0 + i]);
+            let now = self.planes[self.grid.slot_row(pencil, slot) + x];
             if now != old_plane[i] {
                 for a in 0..3 {
-                    let from = self.g.state(usize::from(old_plane[i]), pencil, a) + x;
-                    let to = self.g.state(usize::from(now), pencil, a) + x;
-                    self.u[to] = self.u[from];
-                    self.v[to] = self.v[from];
+                    let from = self.grid.state(usize::from(old_plane[i]), pencil, a) + x;
+                    let to = self.grid.state(usize::from(now), pencil, a) + x;
+                    self.u_now[to] = self.u_now[from];
+                    self.v_now[to] = self.v_now[from];
                 }
             }
         }
@@ -166,7 +167,7 @@ impl World {
                     parts += 1;
                 }
                 let j = ev.mass_count as usize;
-                ev.masses[j] = MassId(self.s.slot_mass[s0 + i]);
+                ev.masses[j] = MassId(self.structure.slot_mass[s0 + i]);
                 ev.parts[j] = part_of_new[nl];
                 ev.mass_count += 1;
             }
@@ -184,17 +185,17 @@ impl World {
     /// the force of its own masses at step n (summed in ascending slot order), with the pass's
     /// arithmetic: after a split, the pass moved the unions as they were before it.
     fn reintegrate(&mut self, n: usize) {
-        let s0 = self.s.node_start[n] as usize;
-        let s1 = self.s.node_start[n + 1] as usize;
+        let s0 = self.structure.node_start[n] as usize;
+        let s1 = self.structure.node_start[n + 1] as usize;
         let key = self.node_key[n] as usize;
-        let (pencil, x) = self.g.key_node(key);
-        let node = self.s.node_coords[n].map(|c| c as usize);
+        let (pencil, x) = self.grid.key_node(key);
+        let node = self.structure.node_coords[n].map(|c| c as usize);
         let mut mass_force = [[0.0f32; 3]; CORNERS];
         node_forces::node_forces(
             &node_forces::State {
-                g: &self.g,
-                u: &self.u,
-                v: &self.v,
+                grid: &self.grid,
+                u_now: &self.u_now,
+                v_now: &self.v_now,
                 planes: &self.planes,
                 ground_gap: &self.ground_gap,
                 material: self.material,
@@ -205,23 +206,23 @@ impl World {
         );
         let mut sum = [[0.0f32; 3]; PLANES];
         for si in s0..s1 {
-            let slot = slot_of(self.s.slot_mass[si]);
-            let pl = usize::from(self.planes[self.g.slot_row(pencil, slot) + x]);
+            let slot = slot_of(self.structure.slot_mass[si]);
+            let pl = usize::from(self.planes[self.grid.slot_row(pencil, slot) + x]);
             for a in 0..3 {
                 sum[pl][a] += mass_force[slot][a];
             }
         }
         let clamp = self.node_clamp[key];
         for (pl, f) in sum.iter().enumerate() {
-            let inv = self.inv_mass[self.g.inv_at(pl, pencil, x)];
+            let inv = self.inv_mass[self.grid.inv_at(pl, pencil, x)];
             if inv <= 0.0 {
                 continue;
             }
             for a in 0..3 {
-                let s = self.g.state(pl, pencil, a) + x;
-                let (u, v) = (self.u[s], self.v[s]);
+                let s = self.grid.state(pl, pencil, a) + x;
+                let (u, v) = (self.u_now[s], self.v_now[s]);
                 let acc = f[a].mul_add(inv, self.gravity[a] as f32);
-                let (mut u1, mut v1) = crate::lanes::verlet(u, v, acc, self.dt2);
+                let (mut u1, mut v1) = crate::lanes::verlet(u, v, acc, self.time_step_squared);
                 if clamp != NONE {
                     let d = self.clamp_disp[clamp as usize][a];
                     (u1, v1) = (d, d - u);
@@ -237,9 +238,11 @@ impl World {
     /// the next [`World::step`] moves the new unions. Positions are untouched.
     pub fn inactivate_duplets(&mut self, mut cut: impl FnMut(usize) -> bool) -> &[SplitEvent] {
         self.events.clear();
-        for n in 0..self.s.node_count() {
+        for n in 0..self.structure.node_count() {
             let mut tripped = false;
-            for d in self.s.node_dup_start[n] as usize..self.s.node_dup_start[n + 1] as usize {
+            for d in self.structure.node_dup_start[n] as usize
+                ..self.structure.node_dup_start[n + 1] as usize
+            {
                 if self.dup_active[d] && cut(d) {
                     self.inactivate(d);
                     tripped = true;

@@ -53,26 +53,38 @@ pub(super) fn slot_of(m: u32) -> usize {
 /// [`World::step`] allocates nothing.
 #[derive(Debug)]
 pub struct World {
-    pub(super) s: Structure,
-    pub(super) g: Grid,
-    pub(super) dt: f64,
-    pub(super) dt2: f32,
+    /// The model: entities, nodes, their slots and duplets.
+    pub(super) structure: Structure,
+    /// The bounding box as the kernel lays it out.
+    pub(super) grid: Grid,
+    /// Δt, seconds.
+    pub(super) time_step: f64,
+    /// Δt², s² (f32, as the kernel multiplies with it).
+    pub(super) time_step_squared: f32,
+    /// Gravity, m/s².
     pub(super) gravity: [f64; 3],
+    /// Physics steps per published frame.
     pub(super) steps_per_frame: u32,
+    /// Lattice edge length, metres.
     pub(super) edge_length: f64,
+    /// The thresholds' jitter seed.
     pub(super) seed: u64,
+    /// The interactions' constants as the kernel uses them (f32).
     pub(super) material: Material,
     /// Per interaction kind (edge, body diagonal): stiffness, damping / Δt, rest length (f64, for
     /// the plain loop).
     pub(super) springs: [[f64; 3]; 2],
+    /// The ground contact's constants, if there is a ground plane.
     pub(super) ground: Option<Ground>,
+    /// Masses (8 per entity).
     pub(super) masses: usize,
     /// Per union: displacement from its node's rest position (`Grid::state`), metres.
-    pub(super) u: Vec<f32>,
+    pub(super) u_now: Vec<f32>,
     /// Per union: displacement over the last step, `x[n] − x[n−1]`, metres.
-    pub(super) v: Vec<f32>,
-    /// `u` and `v` of the next step, written by the pass (then swapped with `u`, `v`).
+    pub(super) v_now: Vec<f32>,
+    /// `u` of the next step, written by the pass (then swapped with `u_now`).
     pub(super) u_next: Vec<f32>,
+    /// `v` of the next step, likewise.
     pub(super) v_next: Vec<f32>,
     /// Per node and plane: `1/M` of the union there, 0 if none.
     pub(super) inv_mass: Vec<f32>,
@@ -89,21 +101,25 @@ pub struct World {
     pub(super) group_planes: Vec<u8>,
     /// Per node and duplet slot: `trip² − (2·edge)²` rounded up to f32; +∞ once inactive, or when
     /// there is no duplet.
-    pub(super) thr: Vec<f32>,
+    pub(super) trip_level: Vec<f32>,
     /// Per node group and duplet slot (`(pencil · groups + group) · 12 + slot`): the smallest
     /// threshold of its 8 nodes, +∞ when none is active.
-    pub(super) thr_min: Vec<f32>,
+    pub(super) group_trip_min: Vec<f32>,
     /// Per cell: `8·entity`, or NONE for a ghost cell.
     pub(super) cell_mass: Vec<u32>,
     /// Per block of 8 cells: bit `l` set where cell `l` is an entity.
     pub(super) block_real: Vec<u8>,
+    /// Rest x of node `i` at `GUARD + i` (f32, as the kernel adds it).
     pub(super) rest_x: Vec<f32>,
+    /// Per pencil: rest coordinates (its y and z; x unused).
     pub(super) rest_pencil: Vec<[f32; 3]>,
+    /// Per pencil: ground height minus the rest z.
     pub(super) ground_gap: Vec<f32>,
     /// Per node key: clamp index, or NONE.
     pub(super) node_clamp: Vec<u32>,
     /// Per pencil: some node of it is clamped.
     pub(super) pencil_clamped: Vec<bool>,
+    /// The clamps of the parameters.
     pub(super) clamps: Vec<crate::params::Clamp>,
     /// Per clamp: displacement at the step being computed (refreshed each step, no allocation).
     pub(super) clamp_disp: Vec<[f32; 3]>,
@@ -113,8 +129,8 @@ pub struct World {
     pub(super) key_struct: Vec<u32>,
     /// Per node key and duplet slot: the duplet, or NONE.
     pub(super) key_dup: Vec<u32>,
-    /// Per duplet: index of its threshold in `thr`.
-    pub(super) dup_thr: Vec<u32>,
+    /// Per duplet: index of its threshold in `trip_level`.
+    pub(super) dup_trip_at: Vec<u32>,
     /// Per duplet: the squared distance past which its sensor trips, m².
     pub(super) dup_trip2: Vec<f64>,
     /// Per duplet: still active.
@@ -123,22 +139,31 @@ pub struct World {
     pub(super) inv_count: [f32; CORNERS + 1],
     /// Every lane read alone (see [`World::set_union_shortcuts`]).
     pub(super) lane_by_lane: bool,
+    /// The threads the pass runs on.
     pub(super) pool: Pool,
     /// Per part: its slabs, force rings, and what its pass found.
     pub(super) parts: Vec<Mutex<Part>>,
     /// This step's tripped nodes of every part: (structure node, node key, duplet slots).
     pub(super) trips: Vec<(u32, u32, u16)>,
+    /// Per mass: rest position, metres.
     pub(super) rest: Vec<[f64; 3]>,
+    /// Per mass: its mass, kg.
     pub(super) mass: Vec<f64>,
     /// Per node slot: the union label within the node.
     pub(super) slot_label: Vec<u8>,
+    /// Per structure node: rest position, metres.
     pub(super) node_rest: Vec<[f64; 3]>,
     /// The elongation ε each duplet was built with (for inspection and tests).
     pub(super) dup_strain: Vec<f32>,
+    /// Per mass: its union (the smallest mass id in it).
     pub(super) union_of: Vec<UnionId>,
+    /// Per structure node: in `dirty`.
     pub(super) node_dirty: Vec<bool>,
+    /// Structure nodes whose duplets were cut outside a step, to split.
     pub(super) dirty: Vec<u32>,
+    /// The split events of the last step (or cut), reserved for the worst case.
     pub(super) events: Vec<SplitEvent>,
+    /// The run's counters.
     pub(super) counters: PhysicsCounters,
 }
 

@@ -60,22 +60,22 @@ impl World {
     /// loses its core to another process then holds up one part, not half the step.
     pub fn set_threads(&mut self, threads: usize) {
         // No more parts than slabs: a part without work is only a thread that waits.
-        let threads = threads.max(1).min(self.g.nslow);
+        let threads = threads.max(1).min(self.grid.slow_nodes);
         self.pool = Pool::new(threads);
         let parts = if self.pool.threads() > 1 {
-            (self.pool.threads() * PARTS_PER_THREAD).min(self.g.nslow)
+            (self.pool.threads() * PARTS_PER_THREAD).min(self.grid.slow_nodes)
         } else {
             1
         };
         let split = |n: usize, p: usize| p * n / parts..(p + 1) * n / parts;
         self.parts = (0..parts)
             .map(|p| {
-                let node_slabs = split(self.g.nslow, p);
-                let nodes = node_slabs.len() * self.g.nmid * self.g.groups * LANES;
+                let node_slabs = split(self.grid.slow_nodes, p);
+                let nodes = node_slabs.len() * self.grid.mid_nodes * self.grid.groups * LANES;
                 Mutex::new(Part {
                     node_slabs,
-                    lo: vec![0.0; self.g.ring_len()],
-                    hi: vec![0.0; self.g.ring_len()],
+                    ring_lo: vec![0.0; self.grid.ring_len()],
+                    ring_hi: vec![0.0; self.grid.ring_len()],
                     trips: Vec::with_capacity(nodes),
                     paths: [0; 2],
                 })
@@ -92,8 +92,8 @@ impl World {
     /// GB/s.
     #[doc(hidden)]
     pub fn bytes_per_step(&self) -> u64 {
-        let g = &self.g;
-        let row = g.row as u64;
+        let g = &self.grid;
+        let row = g.row_len as u64;
         let f = std::mem::size_of::<f32>() as u64;
         let planes: u64 = self
             .group_planes
@@ -132,30 +132,30 @@ impl World {
 
     fn advance(&mut self, out: Option<Shared<MaybeUninit<Position>>>) -> &[SplitEvent] {
         self.events.clear();
-        let t_next = (self.counters.step + 1) as f64 * self.dt;
+        let t_next = (self.counters.step + 1) as f64 * self.time_step;
         for (d, c) in self.clamp_disp.iter_mut().zip(&self.clamps) {
             *d = c.displacement(t_next).map(|v| v as f32);
         }
         {
             let pass = Pass {
-                g: &self.g,
-                u: &self.u,
-                v: &self.v,
+                grid: &self.grid,
+                u_now: &self.u_now,
+                v_now: &self.v_now,
                 u_next: Shared::new(&mut self.u_next),
                 v_next: Shared::new(&mut self.v_next),
                 inv_mass: &self.inv_mass,
-                clamp: &self.node_clamp,
+                node_clamp: &self.node_clamp,
                 pencil_clamped: &self.pencil_clamped,
                 clamp_disp: &self.clamp_disp,
                 gravity: self.gravity.map(|g| g as f32),
-                dt2: self.dt2,
+                time_step_squared: self.time_step_squared,
                 planes: &self.planes,
                 row_planes: &self.row_planes,
                 pencil_planes: &self.pencil_planes,
                 node_planes: &self.node_planes,
                 group_planes: &self.group_planes,
-                thr: &self.thr,
-                thr_min: &self.thr_min,
+                trip_level: &self.trip_level,
+                group_trip_min: &self.group_trip_min,
                 cell_mass: &self.cell_mass,
                 block_real: &self.block_real,
                 rest_x: &self.rest_x,
@@ -163,7 +163,7 @@ impl World {
                 ground_gap: &self.ground_gap,
                 material: self.material,
                 ground: self.ground,
-                out,
+                published: out,
                 lane_by_lane: self.lane_by_lane,
             };
             let parts = &self.parts;
@@ -191,8 +191,8 @@ impl World {
             }
             self.split_node(n as usize, true);
         }
-        std::mem::swap(&mut self.u, &mut self.u_next);
-        std::mem::swap(&mut self.v, &mut self.v_next);
+        std::mem::swap(&mut self.u_now, &mut self.u_next);
+        std::mem::swap(&mut self.v_now, &mut self.v_next);
         self.counters.step += 1;
         &self.events
     }

@@ -28,11 +28,11 @@ pub(super) fn entity_slab(
     hi: &mut [f32],
     paths: &mut [u64; 2],
 ) {
-    let g = f.g;
+    let g = f.grid;
     zero_ring(f, lo, js % 2, js);
     zero_ring(f, hi, (js + 1) % 2, js + 1);
     let gr = f.ground.as_ref();
-    for km in 0..g.cells[g.mid] {
+    for km in 0..g.cells[g.mid_axis] {
         let mut cp = [0usize; CORNERS];
         let mut gap = [F8::default(); CORNERS];
         for c in 0..CORNERS {
@@ -43,21 +43,21 @@ pub(super) fn entity_slab(
         // The state rows of the two node pencils the next entity pencil is the first to read
         // (mid + 2), all planes in use there: the hardware prefetchers do not follow the dozens
         // of rows a block reads.
-        if km + 1 < g.cells[g.mid] {
+        if km + 1 < g.cells[g.mid_axis] {
             for os in 0..2 {
-                let pencil = (js + os) * g.nmid + km + 2;
+                let pencil = (js + os) * g.mid_nodes + km + 2;
                 let mut planes = f.pencil_planes[pencil];
                 while planes != 0 {
                     let p = planes.trailing_zeros() as usize;
                     planes &= planes - 1;
                     let s = g.state(p, pencil, 0) - GUARD;
-                    prefetch(f.u, s, 3 * g.row);
-                    prefetch(f.v, s, 3 * g.row);
+                    prefetch(f.u_now, s, 3 * g.row_len);
+                    prefetch(f.v_now, s, 3 * g.row_len);
                 }
             }
             // And the published positions of the next entity pencil, to be written (the model
             // numbers entities x-fastest, so a pencil's masses are one range).
-            if let (true, Some(out)) = (publish_slab, f.out.as_ref()) {
+            if let (true, Some(out)) = (publish_slab, f.published.as_ref()) {
                 let next = &f.cell_mass[cells + g.blocks * LANES..cells + 2 * g.blocks * LANES];
                 let (mut first, mut last) = (NONE, NONE);
                 for &m in next {
@@ -74,7 +74,7 @@ pub(super) fn entity_slab(
         // Per corner, what does not change along the pencil: whether it adds into the `lo` or
         // the `hi` ring, and its force row in plane 0 there (node 0); a plane is `ring_plane`
         // further.
-        let ring_plane = g.nmid * 3 * g.row;
+        let ring_plane = g.mid_nodes * 3 * g.row_len;
         let mut upper = [false; CORNERS];
         let mut ring_slot = [0usize; CORNERS];
         let mut ring0 = [0usize; CORNERS];
@@ -84,10 +84,10 @@ pub(super) fn entity_slab(
         for c in 0..CORNERS {
             summary[c] = g.row_plane(cp[c], 7 - c, 0, isize::from(CORNER_OFFSETS[c][0] != 0));
             slots[c] = g.slot_row(cp[c], 7 - c);
-            upper[c] = CORNER_OFFSETS[c][g.slow] != 0;
+            upper[c] = CORNER_OFFSETS[c][g.slow_axis] != 0;
             ring_slot[c] = if upper[c] { (js + 1) % 2 } else { js % 2 };
             ring0[c] =
-                g.ring(ring_slot[c], 0, cp[c] % g.nmid, 0) + usize::from(CORNER_OFFSETS[c][0]);
+                g.ring(ring_slot[c], 0, cp[c] % g.mid_nodes, 0) + usize::from(CORNER_OFFSETS[c][0]);
         }
         // Where the 4 node pencils around are intact, every corner is in plane 0 (or a ghost's).
         let mut intact = !f.lane_by_lane;
@@ -128,8 +128,8 @@ pub(super) fn entity_slab(
                 base[c] = g.state(plane[c], cp[c], 0) + x;
             }
             // Every corner as one vector per row (`u` and `v` are written whole).
-            F8::load3x8(&mut u, f.u, &base, g.row);
-            F8::load3x8(&mut v, f.v, &base, g.row);
+            F8::load3x8(&mut u, f.u_now, &base, g.row_len);
+            F8::load3x8(&mut v, f.v_now, &base, g.row_len);
             if mixed != 0 {
                 gather(f, &mut u, &mut v, &each, mixed, &cp, i0);
             }
@@ -158,21 +158,21 @@ pub(super) fn entity_slab(
                 let joint = mixed & (3 << c0) == 0 && plane[c0] == plane[c1];
                 if carried[pair] != NO_PLANE && !(joint && plane[c0] == carried[pair]) {
                     let at = ring0[c0] + carried[pair] * ring_plane + i0;
-                    add_carry(ring, at, g.row, &carry[pair]);
+                    add_carry(ring, at, g.row_len, &carry[pair]);
                     carried[pair] = NO_PLANE;
                 }
                 if joint {
                     let at = ring0[c0] + plane[c0] * ring_plane + i0;
-                    let rows = &mut ring[at..at + 2 * g.row + LANES];
+                    let rows = &mut ring[at..at + 2 * g.row_len + LANES];
                     for a in 0..3 {
-                        let mut r = F8::load(rows, a * g.row);
+                        let mut r = F8::load(rows, a * g.row_len);
                         if carried[pair] != NO_PLANE {
                             let mut first = F8::default();
                             first.0[0] = carry[pair][a];
                             r = r + first;
                         }
                         let (up, last) = force[c1 * 3 + a].shift_up();
-                        ((r + force[c0 * 3 + a]) + up).store(rows, a * g.row);
+                        ((r + force[c0 * 3 + a]) + up).store(rows, a * g.row_len);
                         carry[pair][a] = last;
                     }
                     carried[pair] = plane[c0];
@@ -181,9 +181,9 @@ pub(super) fn entity_slab(
                 for c in [c0, c1] {
                     if mixed & (1 << c) == 0 {
                         let at = ring0[c] + plane[c] * ring_plane + i0;
-                        let rows = &mut ring[at..at + 2 * g.row + LANES];
+                        let rows = &mut ring[at..at + 2 * g.row_len + LANES];
                         for a in 0..3 {
-                            force[c * 3 + a].add_to(rows, a * g.row);
+                            force[c * 3 + a].add_to(rows, a * g.row_len);
                         }
                     } else {
                         let x = i0 + usize::from(CORNER_OFFSETS[c][0]);
@@ -191,7 +191,7 @@ pub(super) fn entity_slab(
                             ring,
                             g,
                             ring_slot[c],
-                            cp[c] % g.nmid,
+                            cp[c] % g.mid_nodes,
                             &force,
                             &each[c],
                             c,
@@ -200,7 +200,7 @@ pub(super) fn entity_slab(
                     }
                 }
             }
-            if let (true, Some(out)) = (publish_slab, f.out.as_ref()) {
+            if let (true, Some(out)) = (publish_slab, f.published.as_ref()) {
                 publish(isa, f, out, &u, &cp, cells + i0, i0);
             }
         }
@@ -209,7 +209,7 @@ pub(super) fn entity_slab(
             if carried[pair] != NO_PLANE {
                 let ring = if upper[2 * pair] { &mut *hi } else { &mut *lo };
                 let at = ring0[2 * pair] + carried[pair] * ring_plane + g.blocks * LANES;
-                add_carry(ring, at, g.row, &carry[pair]);
+                add_carry(ring, at, g.row_len, &carry[pair]);
             }
         }
     }
@@ -237,7 +237,7 @@ fn gather(
 ) {
     for c in (0..CORNERS).filter(|c| mixed & (1 << c) != 0) {
         let x = (i0 + usize::from(CORNER_OFFSETS[c][0])) as isize;
-        let [uc, vc] = f.rows([f.u, f.v], Lanes::Each(each[c]), cp[c], x);
+        let [uc, vc] = f.rows([f.u_now, f.v_now], Lanes::Each(each[c]), cp[c], x);
         for a in 0..3 {
             u[c * 3 + a] = uc[a];
             v[c * 3 + a] = vc[a];
@@ -268,7 +268,7 @@ fn scatter(
         todo &= !lanes;
         let at = g.ring(r, usize::from(p), km, 0) + x;
         for a in 0..3 {
-            F8::select_pos(mine, force[c * 3 + a], F8::default()).add_to(ring, at + a * g.row);
+            F8::select_pos(mine, force[c * 3 + a], F8::default()).add_to(ring, at + a * g.row_len);
         }
     }
 }

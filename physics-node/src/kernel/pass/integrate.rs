@@ -9,8 +9,8 @@ use crate::model::NONE;
 /// use along it, then node group using it.
 #[inline(always)]
 pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
-    let g = f.g;
-    let dt2 = F8::splat(f.dt2);
+    let g = f.grid;
+    let dt2 = F8::splat(f.time_step_squared);
     let zero = F8::default();
     let gravity = [
         F8::splat(f.gravity[0]),
@@ -19,11 +19,11 @@ pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
     ];
     let r = ns % 2;
     // A plane's 3 rows along a pencil, from node 0 of the first to the last group of the third.
-    let len = 2 * g.row + g.groups * LANES;
-    for km in 0..g.nmid {
-        let pencil = ns * g.nmid + km;
+    let len = 2 * g.row_len + g.groups * LANES;
+    for km in 0..g.mid_nodes {
+        let pencil = ns * g.mid_nodes + km;
         // The next pencil's step n + 1 rows, to be written: fetched while this one is moved.
-        if km + 1 < g.nmid {
+        if km + 1 < g.mid_nodes {
             let mut planes = f.pencil_planes[pencil + 1];
             while planes != 0 {
                 let pl = planes.trailing_zeros() as usize;
@@ -41,7 +41,7 @@ pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
             planes &= planes - 1;
             let s0 = g.state(pl, pencil, 0);
             let fr = g.ring(r, pl, km, 0);
-            let (u_rows, v_rows) = (&f.u[s0..s0 + len], &f.v[s0..s0 + len]);
+            let (u_rows, v_rows) = (&f.u_now[s0..s0 + len], &f.v_now[s0..s0 + len]);
             let (lo_rows, hi_rows) = (&lo[fr..fr + len], &hi[fr..fr + len]);
             // SAFETY: rows of node slab `ns`, which only this part integrates, and which nobody
             // reads during the pass (the step n arrays are separate).
@@ -53,10 +53,10 @@ pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
                 }
                 let i0 = grp * LANES;
                 let inv = F8::load(f.inv_mass, g.inv_at(pl, pencil, i0));
-                let u = F8::load3(u_rows, i0, g.row);
-                let v = F8::load3(v_rows, i0, g.row);
-                let flo = F8::load3(lo_rows, i0, g.row);
-                let fhi = F8::load3(hi_rows, i0, g.row);
+                let u = F8::load3(u_rows, i0, g.row_len);
+                let v = F8::load3(v_rows, i0, g.row_len);
+                let flo = F8::load3(lo_rows, i0, g.row_len);
+                let fhi = F8::load3(hi_rows, i0, g.row_len);
                 let mut un = [F8::default(); 3];
                 let mut vn = [F8::default(); 3];
                 for a in 0..3 {
@@ -68,7 +68,7 @@ pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
                 if clamped {
                     let node = g.node_row(pencil) + i0;
                     for l in 0..LANES {
-                        let c = f.clamp[node + l];
+                        let c = f.node_clamp[node + l];
                         if c == NONE || inv.0[l] <= 0.0 {
                             continue;
                         }
@@ -80,8 +80,8 @@ pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
                     }
                 }
                 for a in 0..3 {
-                    un[a].store(un_rows, i0 + a * g.row);
-                    vn[a].store(vn_rows, i0 + a * g.row);
+                    un[a].store(un_rows, i0 + a * g.row_len);
+                    vn[a].store(vn_rows, i0 + a * g.row_len);
                 }
             }
         }

@@ -23,8 +23,8 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
     part.trips.clear();
     let Part {
         node_slabs,
-        lo,
-        hi,
+        ring_lo: lo,
+        ring_hi: hi,
         trips,
         paths,
     } = part;
@@ -32,7 +32,7 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
     if a == b {
         return;
     }
-    let cells = f.g.cells[f.g.slow];
+    let cells = f.grid.cells[f.grid.slow_axis];
     if a == 0 {
         // Node slab 0 has no entity slab below it.
         zero_ring(f, hi, 0, 0);

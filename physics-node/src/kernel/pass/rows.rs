@@ -11,24 +11,28 @@ use std::ops::Range;
 /// What the pass reads, and where it writes.
 #[derive(Debug)]
 pub(crate) struct Pass<'a> {
-    pub g: &'a Grid,
-    /// Displacements from rest `u` and last-step displacements `v` of every union at step n
-    /// ([`Grid::state`]), read only.
-    pub u: &'a [f32],
-    pub v: &'a [f32],
-    /// The same at step n + 1, written: each part writes its own node slabs.
+    /// The bounding box and how its arrays are indexed.
+    pub grid: &'a Grid,
+    /// Displacement from rest `u` of every union at step n ([`Grid::state`]), metres; read only.
+    pub u_now: &'a [f32],
+    /// Last-step displacement `v = x[n] − x[n−1]` of every union at step n, metres; read only.
+    pub v_now: &'a [f32],
+    /// `u` at step n + 1, written: each part writes its own node slabs.
     pub u_next: Shared<f32>,
+    /// `v` at step n + 1, written likewise.
     pub v_next: Shared<f32>,
     /// `1/M` of each plane's union per node ([`Grid::inv_at`]), 0 where the plane is not in use.
     pub inv_mass: &'a [f32],
     /// Per node ([`Grid::node_row`]): its clamp, or NONE.
-    pub clamp: &'a [u32],
+    pub node_clamp: &'a [u32],
     /// Per pencil: some node of it is clamped.
     pub pencil_clamped: &'a [bool],
     /// Per clamp: the displacement from rest at step n+1.
     pub clamp_disp: &'a [[f32; 3]],
+    /// Gravity, m/s².
     pub gravity: [f32; 3],
-    pub dt2: f32,
+    /// Δt², s².
+    pub time_step_squared: f32,
     /// Plane of every slot's union, or [`EMPTY`] ([`Grid::slot_row`]).
     pub planes: &'a [u8],
     /// Per row of 8 slots the pass reads, the one plane of its unions, or [`MIXED`]
@@ -43,10 +47,10 @@ pub(crate) struct Pass<'a> {
     pub group_planes: &'a [u8],
     /// Per node and duplet slot: the sensor's trip level, `d² − (2·edge)²` with `d` the distance
     /// it trips past (+∞ when there is no duplet or it is inactive).
-    pub thr: &'a [f32],
+    pub trip_level: &'a [f32],
     /// Per node group and duplet slot (`(pencil · groups + group) · 12 + slot`): the smallest of
     /// its 8 thresholds (+∞ when none is active).
-    pub thr_min: &'a [f32],
+    pub group_trip_min: &'a [f32],
     /// Per cell: the mass id of its corner 0 (`8·entity`), or NONE for a ghost.
     pub cell_mass: &'a [u32],
     /// Per entity block (per-cell index / 8): bit `l` set where lane `l` is an entity, not a
@@ -58,10 +62,12 @@ pub(crate) struct Pass<'a> {
     pub rest_pencil: &'a [[f32; 3]],
     /// Per pencil: ground height minus the rest z.
     pub ground_gap: &'a [f32],
+    /// The interactions' constants.
     pub material: Material,
+    /// The ground contact's constants, if there is a ground plane.
     pub ground: Option<Ground>,
     /// Where the positions of step n go (every mass's), if anywhere.
-    pub out: Option<Shared<MaybeUninit<Position>>>,
+    pub published: Option<Shared<MaybeUninit<Position>>>,
     /// Read every row by the general path (by its lanes' planes), for tests: the same bits.
     pub lane_by_lane: bool,
 }
@@ -78,9 +84,10 @@ pub(crate) struct Pass<'a> {
 pub(crate) struct Part {
     /// Node slabs it owns.
     pub node_slabs: Range<usize>,
-    /// Force rings ([`Grid::ring`]).
-    pub lo: Vec<f32>,
-    pub hi: Vec<f32>,
+    /// The `lo` force ring ([`Grid::ring`]): what entity slab `j` adds into node slab `j`.
+    pub ring_lo: Vec<f32>,
+    /// The `hi` force ring: what entity slab `j` adds into node slab `j + 1`.
+    pub ring_hi: Vec<f32>,
     /// Node keys whose sensors tripped, with the tripped duplet slots, in node-key order.
     pub trips: Vec<(u32, u16)>,
     /// Rows read as one vector, and by the general path (for tests and profiling).
@@ -108,7 +115,7 @@ impl Pass<'_> {
         shift: isize,
         paths: &mut [u64; 2],
     ) -> Lanes {
-        let g = self.g;
+        let g = self.grid;
         let at = (g.slot_row(pencil, slot) + grp * LANES).wrapping_add_signed(shift);
         self.lanes_at(g.row_plane(pencil, slot, grp, shift), at, paths)
     }
@@ -148,13 +155,13 @@ impl Pass<'_> {
         pencil: usize,
         i0: isize,
     ) -> [[F8; 3]; N] {
-        let g = self.g;
+        let g = self.grid;
         let mut out = [[F8::default(); 3]; N];
         match lanes {
             Lanes::One(p) => {
                 let at = g.state(p, pencil, 0).wrapping_add_signed(i0);
                 for n in 0..N {
-                    out[n] = F8::load3(s[n], at, g.row);
+                    out[n] = F8::load3(s[n], at, g.row_len);
                 }
             }
             Lanes::Each(b) => {
@@ -167,7 +174,7 @@ impl Pass<'_> {
                     todo &= !lanes;
                     let at = g.state(usize::from(p), pencil, 0).wrapping_add_signed(i0);
                     for n in 0..N {
-                        let r = F8::load3(s[n], at, g.row);
+                        let r = F8::load3(s[n], at, g.row_len);
                         for a in 0..3 {
                             out[n][a] = F8::select_pos(mine, r[a], out[n][a]);
                         }
@@ -183,14 +190,14 @@ impl Pass<'_> {
 /// each plane in use somewhere along it, guards included.
 #[inline(always)]
 pub(super) fn zero_ring(f: &Pass<'_>, ring: &mut [f32], r: usize, slab: usize) {
-    let g = f.g;
-    for km in 0..g.nmid {
-        let mut planes = f.pencil_planes[slab * g.nmid + km];
+    let g = f.grid;
+    for km in 0..g.mid_nodes {
+        let mut planes = f.pencil_planes[slab * g.mid_nodes + km];
         while planes != 0 {
             let p = planes.trailing_zeros() as usize;
             planes &= planes - 1;
             let s = g.ring(r, p, km, 0) - GUARD;
-            ring[s..s + 3 * g.row].fill(0.0);
+            ring[s..s + 3 * g.row_len].fill(0.0);
         }
     }
 }

@@ -8,22 +8,22 @@ use crate::model::FACE_PLUS;
 /// Reads the sensors of node slab `ns`, appending the tripped nodes to `trips`.
 #[inline(always)]
 pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [u64; 2]) {
-    let g = f.g;
-    let four_e = F8::splat(4.0 * f.material.edge);
-    for km in 0..g.nmid {
-        let pencil = ns * g.nmid + km;
+    let g = f.grid;
+    let four_e = F8::splat(4.0 * f.material.edge_length);
+    for km in 0..g.mid_nodes {
+        let pencil = ns * g.mid_nodes + km;
         // Duplets along slow / mid exist only between two entity rows.
         let mut along = [true; 3];
-        along[g.slow] = ns >= 1 && ns + 1 < g.nslow;
-        along[g.mid] = km >= 1 && km + 1 < g.nmid;
+        along[g.slow_axis] = ns >= 1 && ns + 1 < g.slow_nodes;
+        along[g.mid_axis] = km >= 1 && km + 1 < g.mid_nodes;
         // Intact neighbourhoods (this pencil and those around it along the sensors' axes):
         // every node group is.
         let mut around = !f.lane_by_lane && f.pencil_planes[pencil] <= 1;
-        if along[g.slow] {
-            around &=
-                f.pencil_planes[pencil - g.nmid] <= 1 && f.pencil_planes[pencil + g.nmid] <= 1;
+        if along[g.slow_axis] {
+            around &= f.pencil_planes[pencil - g.mid_nodes] <= 1
+                && f.pencil_planes[pencil + g.mid_nodes] <= 1;
         }
-        if along[g.mid] {
+        if along[g.mid_axis] {
             around &= f.pencil_planes[pencil - 1] <= 1 && f.pencil_planes[pencil + 1] <= 1;
         }
         for grp in 0..g.groups {
@@ -37,7 +37,7 @@ pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, path
                 // distance below those trips nothing, and the thresholds stay unread.
                 let mins = (pencil * g.groups + grp) * DUP_SLOTS + axis * 4;
                 let mut tmin = [0.0f32; 4];
-                tmin.copy_from_slice(&f.thr_min[mins..mins + 4]);
+                tmin.copy_from_slice(&f.group_trip_min[mins..mins + 4]);
                 let mut live = 0u8;
                 for k in 0..4 {
                     if tmin[k] != f32::INFINITY {
@@ -52,8 +52,8 @@ pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, path
                 let i = i0 as isize;
                 let (pa, ia, pb, ib) = if axis == 0 {
                     (pencil, i - 1, pencil, i + 1)
-                } else if axis == g.slow {
-                    (pencil - g.nmid, i, pencil + g.nmid, i)
+                } else if axis == g.slow_axis {
+                    (pencil - g.mid_nodes, i, pencil + g.mid_nodes, i)
                 } else {
                     (pencil - 1, i, pencil + 1, i)
                 };
@@ -66,10 +66,10 @@ pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, path
                     // A's and B's far masses are the unions of N − e_axis and N + e_axis for all
                     // four duplets of the axis: one distance for the four.
                     paths[0] += 2 * u64::from(live.count_ones());
-                    let q = excess(f.u, at_a, at_b, g.row, axis, four_e);
+                    let q = excess(f.u_now, at_a, at_b, g.row_len, axis, four_e);
                     for k in 0..4 {
                         if live & (1 << k) != 0 && q.any_gt(F8::splat(tmin[k])) {
-                            let t = F8::load(f.thr, g.thr_row(pencil, axis * 4 + k) + i0);
+                            let t = F8::load(f.trip_level, g.trip_row(pencil, axis * 4 + k) + i0);
                             if q.any_gt(t) {
                                 tripped_lanes(&mut tripped, q.gt_mask(t), axis * 4 + k);
                             }
@@ -89,16 +89,16 @@ pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, path
                     let lb = f.lanes(pb, s, grp, ib - i, paths);
                     let q = match (la, lb) {
                         (Lanes::One(a), Lanes::One(b)) => excess(
-                            f.u,
+                            f.u_now,
                             at_a + a * g.plane_len,
                             at_b + b * g.plane_len,
-                            g.row,
+                            g.row_len,
                             axis,
                             four_e,
                         ),
                         _ => {
-                            let [ua] = f.rows([f.u], la, pa, ia);
-                            let [ub] = f.rows([f.u], lb, pb, ib);
+                            let [ua] = f.rows([f.u_now], la, pa, ia);
+                            let [ub] = f.rows([f.u_now], lb, pb, ib);
                             excess_of(ua, ub, axis, four_e)
                         }
                     };
@@ -106,7 +106,7 @@ pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, path
                     if !q.any_gt(F8::splat(tmin[k])) {
                         continue;
                     }
-                    let t = F8::load(f.thr, g.thr_row(pencil, axis * 4 + k) + i0);
+                    let t = F8::load(f.trip_level, g.trip_row(pencil, axis * 4 + k) + i0);
                     if q.any_gt(t) {
                         tripped_lanes(&mut tripped, q.gt_mask(t), axis * 4 + k);
                     }
