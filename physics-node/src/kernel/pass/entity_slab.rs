@@ -40,37 +40,7 @@ pub(super) fn entity_slab(
             gap[c] = F8::splat(f.ground_gap[cp[c]]);
         }
         let cells = g.cell_row(js, km);
-        // The state rows of the two node pencils the next entity pencil is the first to read
-        // (mid + 2), all planes in use there: the hardware prefetchers do not follow the dozens
-        // of rows a block reads.
-        if km + 1 < g.cells[g.mid_axis] {
-            for os in 0..2 {
-                let pencil = (js + os) * g.mid_nodes + km + 2;
-                let mut planes = f.pencil_planes[pencil];
-                while planes != 0 {
-                    let p = planes.trailing_zeros() as usize;
-                    planes &= planes - 1;
-                    let s = g.state(p, pencil, 0) - GUARD;
-                    prefetch(f.u_now, s, 3 * g.row_len);
-                    prefetch(f.v_now, s, 3 * g.row_len);
-                }
-            }
-            // And the published positions of the next entity pencil, to be written (the model
-            // numbers entities x-fastest, so a pencil's masses are one range).
-            if let (true, Some(out)) = (publish_slab, f.published.as_ref()) {
-                let next = &f.cell_mass[cells + g.blocks * LANES..cells + 2 * g.blocks * LANES];
-                let (mut first, mut last) = (NONE, NONE);
-                for &m in next {
-                    if m != NONE {
-                        first = first.min(m);
-                        last = if last == NONE { m } else { last.max(m) };
-                    }
-                }
-                if first != NONE {
-                    out.prefetch_write(first as usize..last as usize + CORNERS);
-                }
-            }
-        }
+        prefetch_next_pencil(f, js, km, cells, publish_slab);
         // Per corner, what does not change along the pencil: whether it adds into the `lo` or
         // the `hi` ring, and its force row in plane 0 there (node 0); a plane is `ring_plane`
         // further.
@@ -135,18 +105,7 @@ pub(super) fn entity_slab(
             }
             let mut force = block_forces(&u, &v, &f.material, gr, &gap);
             // Ghost lanes were read from the plane of their real neighbours: drop their forces.
-            let real = f.block_real[cells / LANES + b];
-            if real != 0xFF {
-                let mut keep = F8::default();
-                for l in 0..LANES {
-                    if real & (1 << l) != 0 {
-                        keep.0[l] = 1.0;
-                    }
-                }
-                for r in &mut force {
-                    *r = F8::select_pos(keep, *r, F8::default());
-                }
-            }
+            drop_ghost_forces(&mut force, f.block_real[cells / LANES + b]);
             // In corner order, whichever way each is added: the same sums, in the same order,
             // either way. Corners `c` (x offset 0) and `c + 1` (offset 1) add into the same rows,
             // one node apart: where both are in one plane, their rows are added in one pass
@@ -211,6 +170,61 @@ pub(super) fn entity_slab(
                 let at = ring0[2 * pair] + carried[pair] * ring_plane + g.blocks * LANES;
                 add_carry(ring, at, g.row_len, &carry[pair]);
             }
+        }
+    }
+}
+
+/// Hints the cache to fetch what the entity pencil after `km` of entity slab `js` (per-cell rows
+/// from `cells`) reads first: the state rows of the two node pencils it is the first to read, and
+/// the published positions it writes if `publish_slab`.
+#[inline(always)]
+fn prefetch_next_pencil(f: &Pass<'_>, js: usize, km: usize, cells: usize, publish_slab: bool) {
+    let g = f.grid;
+    // The state rows of the two node pencils the next entity pencil is the first to read
+    // (mid + 2), all planes in use there: the hardware prefetchers do not follow the dozens
+    // of rows a block reads.
+    if km + 1 < g.cells[g.mid_axis] {
+        for os in 0..2 {
+            let pencil = (js + os) * g.mid_nodes + km + 2;
+            let mut planes = f.pencil_planes[pencil];
+            while planes != 0 {
+                let p = planes.trailing_zeros() as usize;
+                planes &= planes - 1;
+                let s = g.state(p, pencil, 0) - GUARD;
+                prefetch(f.u_now, s, 3 * g.row_len);
+                prefetch(f.v_now, s, 3 * g.row_len);
+            }
+        }
+        // And the published positions of the next entity pencil, to be written (the model
+        // numbers entities x-fastest, so a pencil's masses are one range).
+        if let (true, Some(out)) = (publish_slab, f.published.as_ref()) {
+            let next = &f.cell_mass[cells + g.blocks * LANES..cells + 2 * g.blocks * LANES];
+            let (mut first, mut last) = (NONE, NONE);
+            for &m in next {
+                if m != NONE {
+                    first = first.min(m);
+                    last = if last == NONE { m } else { last.max(m) };
+                }
+            }
+            if first != NONE {
+                out.prefetch_write(first as usize..last as usize + CORNERS);
+            }
+        }
+    }
+}
+
+/// Sets to +0 the forces of the lanes of a block that are ghosts (bit `l` of `real` clear).
+#[inline(always)]
+fn drop_ghost_forces(force: &mut Rows, real: u8) {
+    if real != 0xFF {
+        let mut keep = F8::default();
+        for l in 0..LANES {
+            if real & (1 << l) != 0 {
+                keep.0[l] = 1.0;
+            }
+        }
+        for r in force.iter_mut() {
+            *r = F8::select_pos(keep, *r, F8::default());
         }
     }
 }
