@@ -1,6 +1,7 @@
 //! Building a [`World`] from parameters: their domains and stability checked ([`BuildError`]),
 //! the model laid out for the kernel, the duplets' thresholds drawn, and the initial state set.
 
+use common::random::splitmix64;
 use super::stability::stability;
 use super::state::{PhysicsCounters, World, huge_vec};
 use crate::kernel::{DUP_SLOTS, EMPTY, GUARD, Grid, Ground, Material, PLANES};
@@ -87,16 +88,9 @@ fn finite3(what: &str, v: [f64; 3]) -> Result<(), BuildError> {
     }
 }
 
-/// splitmix64: a tiny, well-mixed, portable hash for the threshold jitter.
-fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// Uniform in [−1, 1] from a seed and an index.
 fn jitter_unit(seed: u64, index: u64) -> f64 {
+    // splitmix64: a tiny, well-mixed, portable hash.
     let h = splitmix64(seed ^ splitmix64(index));
     // 53 random bits → [0, 1), then → [−1, 1).
     ((h >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
