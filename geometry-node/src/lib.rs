@@ -67,7 +67,6 @@ pub mod node;
 pub mod output;
 pub mod render;
 pub mod scene;
-pub mod upstream;
 pub mod views;
 pub mod ws;
 

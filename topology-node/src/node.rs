@@ -20,7 +20,7 @@ use common::payload::{
 use common::run::{RunError, RunId};
 use common::stream::{
     ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, StreamError, TopologyStream,
-    UPSTREAM_GRACE, UnionsStream, Writer, WriterWatch,
+    UPSTREAM_GRACE, UnionsStream, UpstreamGone, Writer, WriterWatch,
 };
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -71,13 +71,8 @@ pub enum TopologyNodeError {
         sample_count: usize,
     },
     /// The producer went away without ending the run.
-    #[error(
-        "the split stream {stream} has had no writer for {UPSTREAM_GRACE:?} and never sent its end of run"
-    )]
-    UpstreamGone {
-        /// The split stream's service name.
-        stream: String,
-    },
+    #[error(transparent)]
+    UpstreamGone(#[from] UpstreamGone),
     /// The summary file could not be written.
     #[error("writing the summary {}", path.display())]
     Summary {
@@ -331,10 +326,8 @@ fn run_streams(options: &Options, stop: &AtomicBool) -> Result<Summary, Topology
             break;
         }
         // Upstream gone for good (exited, or killed)?
-        if end_total.is_none() && upstream.gone(&splits) {
-            return Err(TopologyNodeError::UpstreamGone {
-                stream: splits.service_name().to_owned(),
-            });
+        if end_total.is_none() {
+            upstream.check(&splits, || "its end of run".to_owned())?;
         }
         if need.is_some() && !resynced {
             unions_reader.wait(POLL)?;

@@ -15,7 +15,7 @@ use common::protocol::{LIVE_PERIOD, LiveSampler};
 use common::stream::{
     EvolutionStream, FrameAckStream, ModelStream, Stream, StreamError, TopologyStream,
 };
-use geometry_node::upstream::UpstreamWatch;
+use common::stream::{UPSTREAM_GRACE, WriterWatch};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -143,8 +143,10 @@ fn frames(
     let mut per_fragment = vec![0u32; entities];
     let mut held = None;
     // The topology fails only once it has been seen: it may be started after this node.
-    let (mut evolution_writer, mut topology_writer) =
-        (UpstreamWatch::new(), UpstreamWatch::once_seen());
+    let (mut evolution_writer, mut topology_writer) = (
+        WriterWatch::new(UPSTREAM_GRACE),
+        WriterWatch::once_seen(UPSTREAM_GRACE),
+    );
     let mut next_poll = std::time::Instant::now();
     'run: while !stop.load(Ordering::Relaxed) {
         if live.is_some() {

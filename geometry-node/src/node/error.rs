@@ -2,12 +2,12 @@
 
 use crate::check::SurfaceFault;
 use crate::output::OutputError;
-use crate::upstream::UpstreamGone;
 use crate::views::{EntityTableError, FrameError};
 use crate::ws::LiveViewError;
 use common::ids::FragmentId;
 use common::run::RunError;
 use common::stream::StreamError;
+use common::stream::UpstreamGone;
 use std::path::PathBuf;
 
 /// Why the node stopped with an error. Messages say what was expected.

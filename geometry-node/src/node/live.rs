@@ -5,9 +5,9 @@ use super::error::NodeError;
 use super::frame::FrameSink;
 use super::streams::{Streams, check_evolution};
 use super::summary::Ending;
-use crate::upstream::UpstreamWatch;
 use common::payload::FLAG_END_OF_RUN;
 use common::protocol::{LIVE_PERIOD, LiveSampler};
+use common::stream::WriterWatch;
 use common::stream::{EvolutionStream, Received, TopologyStream, UPSTREAM_GRACE};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -24,7 +24,7 @@ pub(super) fn live(
     let mut evolution: Option<Received<EvolutionStream>> = None;
     let mut topology: Option<Received<TopologyStream>> = None;
     let mut sampler = LiveSampler::new(every);
-    let mut upstream = UpstreamWatch::new();
+    let mut upstream = WriterWatch::new(UPSTREAM_GRACE);
     let mut next = Instant::now();
     loop {
         if stop.load(Ordering::Relaxed) {

@@ -5,10 +5,10 @@ use super::error::NodeError;
 use super::frame::FrameSink;
 use super::streams::{POLL, Streams, check_evolution};
 use super::summary::Ending;
-use crate::upstream::UpstreamWatch;
 use common::payload::{FLAG_END_OF_RUN, FLAG_FRAME};
 use common::protocol::send_frame_ack;
 use common::stream::{Received, TopologyStream};
+use common::stream::{UPSTREAM_GRACE, WriterWatch};
 use std::sync::atomic::{AtomicBool, Ordering};
 use tracing::warn;
 
@@ -30,7 +30,7 @@ pub(super) fn offline(
     let masses = sink.entities.len() * common::lattice::CORNERS;
     let mut topology: Option<Received<TopologyStream>> = None;
     let mut acked = 0u64;
-    let mut evolution_writer = UpstreamWatch::new();
+    let mut evolution_writer = WriterWatch::new(UPSTREAM_GRACE);
     loop {
         if stop.load(Ordering::Relaxed) {
             return Ok((Ending::Stopped, acked));
@@ -51,7 +51,7 @@ pub(super) fn offline(
             continue;
         }
         check_evolution(&h, evolution.payload().len(), masses)?;
-        let mut topology_writer = UpstreamWatch::new();
+        let mut topology_writer = WriterWatch::new(UPSTREAM_GRACE);
         let wait = loop {
             if streams.topology_reader.has_samples() {
                 // A reader may borrow one sample at a time: release the held one first.

@@ -343,10 +343,8 @@ pub(super) fn record(
             interrupted = true;
             break;
         }
-        if upstream.gone(&streams.evolution) {
-            tracing::warn!(
-                "the evolution stream has had no writer for {UPSTREAM_GRACE:?}: finishing the recording as incomplete"
-            );
+        if let Err(gone) = upstream.check(&streams.evolution, || "the next step".to_owned()) {
+            tracing::warn!("{gone}: finishing the recording as incomplete");
             break;
         }
         streams.evolution_reader.wait(poll)?;

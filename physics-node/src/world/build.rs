@@ -1,7 +1,6 @@
 //! Building a [`World`] from parameters: their domains and stability checked ([`BuildError`]),
 //! the model laid out for the kernel, the duplets' thresholds drawn, and the initial state set.
 
-use common::random::splitmix64;
 use super::stability::stability;
 use super::state::{PhysicsCounters, World, huge_vec};
 use crate::kernel::{DUP_SLOTS, EMPTY, GUARD, Grid, Ground, Material, PLANES};
@@ -11,6 +10,7 @@ use crate::params::{PhysicsParameters, dot};
 use crate::pool::Pool;
 use common::ids::UnionId;
 use common::lattice::{CORNER_OFFSETS, CORNERS};
+use common::random::splitmix64;
 
 /// Why a [`World`] cannot be built from some parameters.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

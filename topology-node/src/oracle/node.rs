@@ -14,7 +14,7 @@ use common::payload::{FLAG_END_OF_RUN, FLAG_FRAME, SplitBatchHeader, SplitEvent,
 use common::run::{RunError, RunId};
 use common::stream::{
     ModelStream, SplitStream, Stream, StreamError, TopologyStream, UPSTREAM_GRACE, UnionsStream,
-    WriterWatch,
+    UpstreamGone, WriterWatch,
 };
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -35,10 +35,8 @@ pub enum OracleNodeError {
     #[error(transparent)]
     Oracle(#[from] OracleError),
     /// The producer went away without ending the run.
-    #[error(
-        "stream {0}: no writer for {UPSTREAM_GRACE:?} before the end of the run; did the physics exit?"
-    )]
-    UpstreamGone(String),
+    #[error(transparent)]
+    UpstreamGone(#[from] UpstreamGone),
 }
 
 /// What the node did (its `--summary` JSON).
@@ -152,7 +150,7 @@ pub fn run(run: &RunId, stop: &AtomicBool) -> Result<OracleSummary, OracleNodeEr
     let mut backlog: VecDeque<(SplitBatchHeader, Vec<SplitEvent>)> = VecDeque::new();
     let mut snapshot: Option<(UnionsHeader, Vec<UnionId>)> = None;
     let mut ended = false;
-    let mut upstream = WriterWatch::new(UPSTREAM_GRACE);
+    let mut upstream = WriterWatch::once_seen(UPSTREAM_GRACE);
     // Changed since the last frame; a frame step's batches are all applied.
     let (mut changed, mut frame_due) = (false, false);
     loop {
@@ -210,10 +208,9 @@ pub fn run(run: &RunId, stop: &AtomicBool) -> Result<OracleSummary, OracleNodeEr
         // the latest frame from history only when we update our connections.
         writer.update_connections()?;
         // (Only once the physics has been seen: it may start after us.)
-        if upstream.gone(&splits) && upstream.seen_a_writer() && !split_reader.has_samples() {
-            return Err(OracleNodeError::UpstreamGone(
-                splits.service_name().to_owned(),
-            ));
+        let gone = upstream.check(&splits, || "its end of run".to_owned());
+        if !split_reader.has_samples() {
+            gone?;
         }
         split_reader.wait(POLL)?;
     }
