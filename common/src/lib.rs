@@ -1,7 +1,7 @@
 //! The stream contract of the fracture pipeline: the only place where types that cross a process
 //! boundary live.
 //!
-//! Three (or more) processes exchange five streams over iceoryx2 shared memory (DESIGN §3):
+//! Three (or more) processes exchange five streams over iceoryx2 shared memory (ARCHITECTURE.md, "Streams"):
 //!
 //! - [`stream::ModelStream`]: the model, once, kept in history for late joiners;
 //! - [`stream::EvolutionStream`]: the position of every mass every physics step, latest-value;
@@ -50,6 +50,6 @@ pub use run::RunId;
 
 /// The first schema and channel id of a frame consumer's MCAP file (the geometry node's scene).
 /// A recording numbers its own from 0 and 1, so the launcher can join the two files record by
-/// record, without decoding a message (`launch::splice`). A file numbered otherwise is still
+/// record, without decoding a message (`launch::recording::splice`). A file numbered otherwise is still
 /// joined, by re-encoding its messages.
 pub const SCENE_MCAP_ID_BASE: u16 = 256;

@@ -1,4 +1,4 @@
-//! Payload and header types of the streams (DESIGN §3).
+//! Payload and header types of the streams (ARCHITECTURE.md, "Streams").
 //!
 //! All are `#[repr(C)]`, [`ZeroCopySend`] and carry a pinned type name. Every header starts with
 //! `contract_version`, which a reader checks with [`check_version`] before trusting the payload.
@@ -245,7 +245,7 @@ pub struct TopologyHeader {
 }
 
 /// A frame consumer's acknowledgement: it holds the positions and topology of `step` and the producer
-/// may go on. Used offline only, for deterministic frames (DESIGN §3).
+/// may go on. Used offline only, for deterministic frames (ARCHITECTURE.md, "The run protocol").
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[type_name("fracture::FrameAck")]

@@ -6,29 +6,20 @@
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
 use common::payload::*;
-use common::run::{RunId, remove_leftovers};
+use common::run::RunId;
 use common::stream::*;
 use geometry_node::affectation::Affectation;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use testkit::fixtures::BoxModel;
+use testkit::harness::{Cleanup, Stage};
 
 const SPF: u64 = 3;
 const LAST: u64 = 10;
 const SPLIT_STEP: u64 = 6;
 const SPLIT_EVENTS: u64 = 5;
 const TIMEOUT: Duration = Duration::from_secs(120);
-
-/// Removes the run's iceoryx2 leftovers when dropped, also when the test panics. Declared before
-/// the ports, so it drops after them.
-struct Leftovers(RunId);
-
-impl Drop for Leftovers {
-    fn drop(&mut self) {
-        remove_leftovers(&self.0);
-    }
-}
 
 fn block() -> BoxModel {
     BoxModel::new(3, 2, 2, 0.01)
@@ -58,42 +49,18 @@ fn faces(events: u64) -> Vec<BoundaryFace> {
     }
 }
 
-fn spawn(run: &RunId, out: &Path, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_geometry-node"))
+/// The geometry node of `run`, killed if the test fails while it runs.
+fn spawn(run: &RunId, out: &Path, extra: &[&str]) -> Stage {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_geometry-node"));
+    command
         .args(["--run-id", run.as_str(), "--out"])
         .arg(out)
         .args(extra)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
-        .env("RUST_LOG", "info")
-        .spawn()
-        .unwrap()
-}
-
-fn wait_exit(child: &mut Child) -> (std::process::ExitStatus, String) {
-    let start = Instant::now();
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            let mut err = String::new();
-            use std::io::Read as _;
-            child
-                .stderr
-                .take()
-                .unwrap()
-                .read_to_string(&mut err)
-                .unwrap();
-            return (status, err);
-        }
-        if start.elapsed() > TIMEOUT {
-            let _ = child.kill();
-            let mut err = String::new();
-            use std::io::Read as _;
-            let _ = child.stderr.take().unwrap().read_to_string(&mut err);
-            panic!("geometry-node did not exit: {err}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+        .env("RUST_LOG", "info");
+    Stage::spawn("geometry-node", command)
 }
 
 struct Upstream {
@@ -232,7 +199,7 @@ fn play(tag: &str, extra: &[&str]) -> (PathBuf, Vec<FrameAck>) {
         let got = up.acks_within(TIMEOUT, |a| a.step == step && a.flags == 0);
         if !got.iter().any(|a| a.step == step && a.flags == 0) {
             let _ = child.kill();
-            let (_, err) = wait_exit(&mut child);
+            let (_, err) = child.wait_exit(TIMEOUT);
             panic!("no ack for frame step {step}: {got:?}\n{err}");
         }
         acks.extend(got);
@@ -243,7 +210,7 @@ fn play(tag: &str, extra: &[&str]) -> (PathBuf, Vec<FrameAck>) {
         "{end:?}"
     );
     acks.extend(end);
-    let (status, stderr) = wait_exit(&mut child);
+    let (status, stderr) = child.wait_exit(TIMEOUT);
     assert!(status.success(), "geometry-node failed: {stderr}");
     (t.out.clone(), acks)
 }
@@ -360,7 +327,7 @@ fn offline_run_acknowledges_every_frame_and_writes_consistent_outputs() {
 #[test]
 fn every_must_be_a_multiple_of_the_frame_period() {
     let run = RunId::unique("geom-every");
-    let _leftovers = Leftovers(run.clone());
+    let _cleanup = Cleanup::of_run(run.clone());
     let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join("geometry-node-runs")
         .join(run.as_str());
@@ -375,7 +342,7 @@ fn every_must_be_a_multiple_of_the_frame_period() {
         acks.extend(up.acks_within(Duration::from_millis(20), |_| false));
     }
     acks.extend(up.acks_within(Duration::from_millis(100), |_| false));
-    let (status, stderr) = wait_exit(&mut child);
+    let (status, stderr) = child.wait_exit(TIMEOUT);
     assert!(!status.success());
     assert!(
         stderr.contains("--every 4") && stderr.contains("3 steps"),
@@ -397,17 +364,13 @@ fn sigterm_finalizes_the_recording_and_the_summary() {
     let got = up.acks_within(TIMEOUT, |a| a.step == 0 && a.flags == 0);
     assert!(got.iter().any(|a| a.step == 0), "{got:?}");
     // The node now waits for the next frame step; the physics is "slow". Stop it.
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(child.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    )
-    .expect("SIGTERM to the node");
+    child.terminate();
     let start = Instant::now();
     let mut acks = Vec::new();
     while child.try_wait().unwrap().is_none() && start.elapsed() < TIMEOUT {
         acks.extend(up.acks_within(Duration::from_millis(20), |_| false));
     }
-    let (status, stderr) = wait_exit(&mut child);
+    let (status, stderr) = child.wait_exit(TIMEOUT);
     assert!(status.success(), "{stderr}");
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&t.summary).unwrap()).unwrap();
@@ -431,13 +394,13 @@ struct TestRun {
     out: PathBuf,
     summary: PathBuf,
     run: RunId,
-    _leftovers: Leftovers,
+    _cleanup: Cleanup,
 }
 
 impl TestRun {
     fn start(tag: &str) -> Self {
         let run = RunId::unique(tag);
-        let leftovers = Leftovers(run.clone());
+        let cleanup = Cleanup::of_run(run.clone());
         let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
             .join("geometry-node-runs")
             .join(run.as_str());
@@ -452,12 +415,12 @@ impl TestRun {
             summary: out.join("summary.json"),
             out,
             run,
-            _leftovers: leftovers,
+            _cleanup: cleanup,
         }
     }
 
     /// The geometry node with `extra` and its summary.
-    fn spawn(&self, extra: &[&str]) -> Child {
+    fn spawn(&self, extra: &[&str]) -> Stage {
         let summary = self.summary.to_string_lossy().into_owned();
         let mut args = extra.to_vec();
         args.extend(["--summary", &summary]);
@@ -502,7 +465,7 @@ fn live_mode_takes_the_latest_frame_and_never_acknowledges() {
     while child.try_wait().unwrap().is_none() && start.elapsed() < TIMEOUT {
         acks.extend(up.acks_within(Duration::from_millis(20), |_| false));
     }
-    let (status, stderr) = wait_exit(&mut child);
+    let (status, stderr) = child.wait_exit(TIMEOUT);
     assert!(status.success(), "{stderr}");
     assert!(acks.is_empty(), "live mode acknowledged: {acks:?}");
     let s: serde_json::Value =
@@ -554,7 +517,7 @@ fn live_frames_follow_the_wall_clock_when_the_physics_is_ahead_of_it() {
         acks.extend(up.acks_within(Duration::from_millis(20), |_| false));
     }
     assert!(acks.is_empty(), "live mode acknowledged: {acks:?}");
-    let (status, stderr) = wait_exit(&mut child);
+    let (status, stderr) = child.wait_exit(TIMEOUT);
     assert!(status.success(), "{stderr}");
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(summary).unwrap()).unwrap();

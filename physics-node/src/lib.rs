@@ -1,4 +1,4 @@
-//! The Splitting-MAT physics engine of the fracture pipeline (DESIGN §2), and the node that
+//! The Splitting-MAT physics engine of the fracture pipeline (the paper's §2), and the node that
 //! publishes it through the `common` streams.
 //!
 //! A model is a set of hexahedral *entities* (8 masses of their own, 16 visco-elastic interactions:

@@ -5,15 +5,16 @@
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use testkit::harness::{Cleanup, temp_dir};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_physics-node"))
 }
 
-fn tmp(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("physics-node-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// A file `name` in a fresh folder of its own, removed when the guard drops (also on failure).
+fn tmp(name: &str) -> (std::path::PathBuf, Cleanup) {
+    let dir = temp_dir("physics-cli");
+    (dir.join(name), Cleanup::folder(dir))
 }
 
 fn small() -> std::path::PathBuf {
@@ -34,7 +35,7 @@ fn one_error_line(err: &str) -> &str {
 
 #[test]
 fn a_bad_scenario_gives_one_clear_error_and_exit_1() {
-    let file = tmp("bad.toml");
+    let (file, _file_dir) = tmp("bad.toml");
     std::fs::write(
         &file,
         "[model]\nsize = [2, 2, 2]\n[material]\nmass = \"heavy\"\n",
@@ -115,7 +116,7 @@ fn bad_flag_values_are_refused_at_parse_time_with_exit_2() {
 fn a_model_too_large_for_the_machine_is_one_clear_error_not_an_abort() {
     // 46.7 M cells: about 140 GB, more than any machine this runs on has available (it used to
     // abort in an allocation, exit 134).
-    let file = tmp("huge.toml");
+    let (file, _file_dir) = tmp("huge.toml");
     std::fs::write(&file, "[model]\nsize = [360, 360, 360]\n").unwrap();
     let out = bin().arg("--scenario").arg(&file).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -149,7 +150,7 @@ fn a_thread_count_out_of_range_is_refused_at_parse_time() {
 
 #[test]
 fn a_run_writes_its_summary() {
-    let summary = tmp("summary.json");
+    let (summary, _summary_dir) = tmp("summary.json");
     let run_id = common::RunId::unique("pn-cli");
     let out = bin()
         .arg("--scenario")
@@ -212,7 +213,7 @@ fn a_realtime_run_keeps_to_the_clock_and_says_how_well() {
     // With --realtime the node never runs ahead of the wall clock: its real-time factor is at
     // most 1, exactly 1 when no state was late, and it reports how far it fell behind (0 when it
     // kept up).
-    let summary = tmp("realtime.json");
+    let (summary, _summary_dir) = tmp("realtime.json");
     let run_id = common::RunId::unique("pn-rt");
     let out = bin()
         .arg("--scenario")
@@ -258,9 +259,9 @@ fn a_diverging_run_stops_with_one_clear_error() {
         .replace("edge_stiffness = 20.0", "edge_stiffness = 265.0")
         .replace("diagonal_stiffness = 20.0", "diagonal_stiffness = 265.0");
     assert_ne!(stiff, text);
-    let file = tmp("stiff-tear.toml");
+    let (file, _file_dir) = tmp("stiff-tear.toml");
     std::fs::write(&file, stiff).unwrap();
-    let summary = tmp("stiff-tear.json");
+    let (summary, _summary_dir) = tmp("stiff-tear.json");
     let run_id = common::RunId::unique("pn-diverge");
     let out = bin()
         .arg("--scenario")
@@ -304,7 +305,7 @@ fn sighup_stops_like_sigterm() {
 }
 
 fn stops_cleanly_on(signal: nix::sys::signal::Signal, tag: &str) {
-    let summary = tmp(&format!("summary-{tag}.json"));
+    let (summary, _summary_dir) = tmp(&format!("summary-{tag}.json"));
     let run_id = common::RunId::unique(&format!("pn-{tag}"));
     let mut child = bin()
         .arg("--scenario")

@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::needless_range_loop)] // tests: panics are failures; index loops mirror the maths
 
 use common::payload::{FLAG_END_OF_RUN, FLAG_FRAME};
-use common::run::{RunId, remove_leftovers};
+use common::run::RunId;
 use common::stream::{EvolutionStream, SplitStream, Stream, UnionsStream};
 use physics_node::node::{PhysicsError, RunOptions, run};
 use physics_node::scenario::Scenario;
@@ -11,6 +11,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
+use testkit::harness::Cleanup;
 
 fn small() -> Scenario {
     Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/small.toml")).unwrap()
@@ -29,6 +30,7 @@ fn options(steps: u64) -> RunOptions {
 #[test]
 fn split_events_arrive_in_order_without_gaps_and_end_with_a_marker() {
     let run_id = RunId::unique("pn-splits");
+    let _cleanup = Cleanup::of_run(run_id.clone());
     let node = run_id.node("topology").unwrap();
     let splits = Stream::<SplitStream>::open(&node, &run_id)
         .unwrap()
@@ -110,12 +112,12 @@ fn split_events_arrive_in_order_without_gaps_and_end_with_a_marker() {
         assert_eq!(h.split_events, summary.split_events);
     }
     drop((splits, unions, evolution, unions_stream, node));
-    remove_leftovers(&run_id);
 }
 
 #[test]
 fn without_readers_split_events_are_counted_as_undelivered_and_the_run_goes_on() {
     let run_id = RunId::unique("pn-nobody");
+    let _cleanup = Cleanup::of_run(run_id.clone());
     let world = small().build().unwrap();
     let summary = run(
         world,
@@ -126,12 +128,12 @@ fn without_readers_split_events_are_counted_as_undelivered_and_the_run_goes_on()
     .unwrap();
     assert!(summary.split_events > 0);
     assert_eq!(summary.split_events_undelivered, summary.split_events);
-    remove_leftovers(&run_id);
 }
 
 #[test]
 fn sync_frames_times_out_naming_the_step() {
     let run_id = RunId::unique("pn-sync");
+    let _cleanup = Cleanup::of_run(run_id.clone());
     let world = small().build().unwrap();
     let mut opts = options(60);
     opts.sync_frames = 1;
@@ -145,18 +147,17 @@ fn sync_frames_times_out_naming_the_step() {
         "{e}"
     );
     assert!(e.to_string().contains("frame step 0"), "{e}");
-    remove_leftovers(&run_id);
 }
 
 #[test]
 fn a_stop_request_ends_the_run_at_a_step_boundary() {
     let run_id = RunId::unique("pn-stop");
+    let _cleanup = Cleanup::of_run(run_id.clone());
     let world = small().build().unwrap();
     let stop = Arc::new(AtomicBool::new(true));
     let summary = run(world, &run_id, &options(1000), stop).unwrap();
     assert_eq!(summary.steps, 0);
     assert!(summary.interrupted);
-    remove_leftovers(&run_id);
 }
 
 /// A frame consumer like the geometry node's offline mode: acknowledges every frame step it sees,
@@ -210,6 +211,7 @@ fn frame_consumer(
 fn sync_frames_waits_for_every_frame_and_stops_waiting_for_a_consumer_that_left() {
     for leave_after in [None, Some(42)] {
         let run_id = RunId::unique("pn-acks");
+        let _cleanup = Cleanup::of_run(run_id.clone());
         let (tx, rx) = std::sync::mpsc::channel();
         let id = run_id.clone();
         let consumer = std::thread::spawn(move || frame_consumer(id, leave_after, tx));
@@ -228,6 +230,5 @@ fn sync_frames_waits_for_every_frame_and_stops_waiting_for_a_consumer_that_left(
             ),
             Some(_) => assert_eq!(frames, vec![0, 21, 42]),
         }
-        remove_leftovers(&run_id);
     }
 }

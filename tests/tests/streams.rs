@@ -4,21 +4,30 @@
 use common::RunId;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::Duration;
+use testkit::harness::Cleanup;
 
 const PROBE: &str = env!("CARGO_BIN_EXE_stream-probe");
 
-/// A run of one test: its own id, and its shared memory checked and removed at the end.
-struct TestRun(RunId);
+/// A run of one test: its own id, and its shared memory checked and removed at the end (by the
+/// harness's clean-up also when the test fails).
+struct TestRun {
+    run: RunId,
+    _cleanup: Cleanup,
+}
 
 impl TestRun {
     fn new(tag: &str) -> Self {
-        Self(RunId::unique(tag))
+        let run = RunId::unique(tag);
+        Self {
+            run: run.clone(),
+            _cleanup: Cleanup::of_run(run),
+        }
     }
 
     fn probe(&self, args: &[&str]) -> Child {
         Command::new(PROBE)
             .args(args)
-            .args(["--run", self.0.as_str()])
+            .args(["--run", self.run.as_str()])
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
@@ -28,8 +37,8 @@ impl TestRun {
     /// Waits until `n` readers are attached to the run's split stream.
     fn wait_for_split_readers(&self, n: usize) {
         use common::stream::{SplitStream, Stream};
-        let node = self.0.node("test-watch").expect("test node");
-        let splits = Stream::<SplitStream>::open(&node, &self.0).expect("split stream");
+        let node = self.run.node("test-watch").expect("test node");
+        let splits = Stream::<SplitStream>::open(&node, &self.run).expect("split stream");
         let deadline = std::time::Instant::now() + Duration::from_secs(20);
         while splits.reader_count() < n {
             assert!(
@@ -43,23 +52,17 @@ impl TestRun {
     /// After every process of the run has exited cleanly, iceoryx2 must have removed every service:
     /// what may remain is the domain's 16-byte `global_mgmt` file, which we remove.
     fn finish(self) {
-        let left = common::run::leftovers(&self.0);
+        let left = common::run::leftovers(&self.run);
         let unexpected: Vec<_> = left
             .iter()
             .filter(|p| !p.to_string_lossy().ends_with("global_mgmt"))
             .collect();
-        common::run::remove_leftovers(&self.0);
+        common::run::remove_leftovers(&self.run);
         assert!(
             unexpected.is_empty(),
             "left in shared memory: {unexpected:?}"
         );
-        assert!(common::run::leftovers(&self.0).is_empty());
-    }
-}
-
-impl Drop for TestRun {
-    fn drop(&mut self) {
-        common::run::remove_leftovers(&self.0);
+        assert!(common::run::leftovers(&self.run).is_empty());
     }
 }
 

@@ -1,5 +1,5 @@
 //! The topology stage of the fracture pipeline: a 3-dimensional generalized map (3-G-map) of the
-//! model's hexahedra that follows the physics' Mass-union splits (DESIGN §4; the paper's §2.4).
+//! model's hexahedra that follows the physics' Mass-union splits (the paper's §2.4).
 //!
 //! Principal types:
 //! - [`gmap::GMap3`]: a 3-G-map with a fixed number of darts, α0..α3 in four flat `u32` arrays,

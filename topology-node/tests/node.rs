@@ -7,17 +7,18 @@ use common::payload::{
     BoundaryFace, CONTRACT_VERSION, FLAG_END_OF_RUN, FLAG_FRAME, SplitBatchHeader, SplitEvent,
     TopologyHeader, UnionsHeader,
 };
-use common::run::{RunId, remove_leftovers};
+use common::run::RunId;
 use common::stream::{
     ModelStream, Reader, SPLIT_BATCH_CAPACITY, SplitStream, Stream, TopologyStream, UnionsStream,
 };
 use iceoryx2::prelude::{Node, ipc};
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use testkit::fixtures::{Model, UnionTracker, box_model};
+use testkit::harness::{Cleanup, Stage};
 use topology_node::Topology;
 
 /// A guard against a hung test, not a speed bound.
@@ -157,85 +158,22 @@ fn physics_thread(
     }
 }
 
-/// Removes the run's iceoryx2 files when the test ends, even by a panic (declare it first, so it
-/// drops last).
-struct RunGuard(RunId);
-
-impl Drop for RunGuard {
-    fn drop(&mut self) {
-        remove_leftovers(&self.0);
-    }
-}
-
-/// The spawned binary, killed if the test panics while it runs.
-struct NodeProcess(Child);
-
-impl Drop for NodeProcess {
-    fn drop(&mut self) {
-        if let Ok(None) = self.0.try_wait() {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-}
-
-impl std::ops::Deref for NodeProcess {
-    type Target = Child;
-    fn deref(&self) -> &Child {
-        &self.0
-    }
-}
-
-impl std::ops::DerefMut for NodeProcess {
-    fn deref_mut(&mut self) -> &mut Child {
-        &mut self.0
-    }
-}
-
-fn spawn_node(run: &RunId, summary: &PathBuf) -> NodeProcess {
-    let child = Command::new(env!("CARGO_BIN_EXE_topology-node"))
+/// The topology node of `run`, killed if the test fails while it runs.
+fn spawn_node(run: &RunId, summary: &PathBuf) -> Stage {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_topology-node"));
+    command
         .args(["--run-id", run.as_str(), "--summary"])
         .arg(summary)
         .env("RUST_LOG", "info")
         .stdin(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn topology-node");
-    NodeProcess(child)
-}
-
-/// SIGTERM to the node.
-fn terminate(child: &Child) {
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(child.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    )
-    .expect("SIGTERM to the node");
-}
-
-fn wait_exit(child: &mut Child) -> (std::process::ExitStatus, String) {
-    let start = Instant::now();
-    loop {
-        if let Some(status) = child.try_wait().expect("try_wait") {
-            let mut err = String::new();
-            if let Some(mut s) = child.stderr.take() {
-                use std::io::Read as _;
-                let _ = s.read_to_string(&mut err);
-            }
-            return (status, err);
-        }
-        if start.elapsed() > PATIENCE {
-            let _ = child.kill();
-            panic!("topology-node did not exit");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+        .stderr(Stdio::piped());
+    Stage::spawn("topology-node", command)
 }
 
 /// The newest frame that satisfies `pred`.
 fn wait_frame(
     reader: &Reader<TopologyStream>,
-    child: &mut Child,
+    child: &mut Stage,
     pred: impl Fn(&TopologyHeader) -> bool,
 ) -> (TopologyHeader, Vec<BoundaryFace>) {
     let start = Instant::now();
@@ -249,7 +187,7 @@ fn wait_frame(
             last = Some(h);
         }
         if let Some(status) = child.try_wait().expect("try_wait") {
-            let (_, err) = wait_exit(child);
+            let (_, err) = child.wait_exit(PATIENCE);
             panic!("topology-node exited ({status}) before the frame; last {last:?}\n{err}");
         }
         assert!(
@@ -321,7 +259,7 @@ fn observer(run: &RunId) -> Observer {
 #[test]
 fn follows_the_split_stream_and_ends_with_it() {
     let run = RunId::unique("topo-follow");
-    let _guard = RunGuard(run.clone());
+    let _guard = Cleanup::of_run(run.clone());
     let summary = std::env::temp_dir().join(format!("{run}.summary.json"));
     let model = box_model(3, 2, 2);
     let physics = Physics::start(&run, &model);
@@ -358,7 +296,7 @@ fn follows_the_split_stream_and_ends_with_it() {
     physics.batch(&[], total, 8, FLAG_END_OF_RUN);
     let (h, faces) = wait_frame(reader, &mut child, |h| h.flags & FLAG_END_OF_RUN != 0);
     check_frame(&h, &faces, &topo);
-    let (status, err) = wait_exit(&mut child);
+    let (status, err) = child.wait_exit(PATIENCE);
     assert!(status.success(), "{status}\n{err}");
     let s = read_summary(&summary);
     assert_eq!(s["ending"], "end_of_run");
@@ -394,7 +332,7 @@ fn follows_the_split_stream_and_ends_with_it() {
 #[test]
 fn a_late_start_resynchronises_from_the_unions_snapshot() {
     let run = RunId::unique("topo-late");
-    let _guard = RunGuard(run.clone());
+    let _guard = Cleanup::of_run(run.clone());
     let summary = std::env::temp_dir().join(format!("{run}.summary.json"));
     let model = box_model(4, 3, 2);
     let physics = Physics::start(&run, &model);
@@ -429,7 +367,7 @@ fn a_late_start_resynchronises_from_the_unions_snapshot() {
     let topo = expected(&model, &all);
     let (h, faces) = wait_frame(reader, &mut child, |h| h.flags & FLAG_END_OF_RUN != 0);
     check_frame(&h, &faces, &topo);
-    let (status, err) = wait_exit(&mut child);
+    let (status, err) = child.wait_exit(PATIENCE);
     assert!(status.success(), "{status}\n{err}");
     assert!(err.contains("resynchronised"), "{err}");
     let s = read_summary(&summary);
@@ -445,7 +383,7 @@ fn a_late_start_resynchronises_from_the_unions_snapshot() {
 #[test]
 fn a_restarted_node_reaches_the_same_state() {
     let run = RunId::unique("topo-restart");
-    let _guard = RunGuard(run.clone());
+    let _guard = Cleanup::of_run(run.clone());
     let summary = std::env::temp_dir().join(format!("{run}.summary.json"));
     let model = box_model(4, 3, 2);
     let physics = Physics::start(&run, &model);
@@ -489,7 +427,7 @@ fn a_restarted_node_reaches_the_same_state() {
     check_frame(&h, &faces, &expected(&model, &all));
     physics.batch(&[], total, 44, FLAG_END_OF_RUN);
     let _ = wait_frame(reader, &mut second, |h| h.flags & FLAG_END_OF_RUN != 0);
-    let (status, err) = wait_exit(&mut second);
+    let (status, err) = second.wait_exit(PATIENCE);
     assert!(status.success(), "{status}\n{err}");
     let s = read_summary(&summary);
     assert_eq!(s["split_events_applied"], total);
@@ -502,7 +440,7 @@ fn a_restarted_node_reaches_the_same_state() {
 #[test]
 fn sigterm_stops_cleanly_with_a_summary() {
     let run = RunId::unique("topo-term");
-    let _guard = RunGuard(run.clone());
+    let _guard = Cleanup::of_run(run.clone());
     let summary = std::env::temp_dir().join(format!("{run}.summary.json"));
     let model = box_model(2, 2, 1);
     let physics = Physics::start(&run, &model);
@@ -510,8 +448,8 @@ fn sigterm_stops_cleanly_with_a_summary() {
     let reader = &observer.reader;
     let mut child = spawn_node(&run, &summary);
     let _ = wait_frame(reader, &mut child, |h| h.split_events == 0);
-    terminate(&child);
-    let (status, err) = wait_exit(&mut child);
+    child.terminate();
+    let (status, err) = child.wait_exit(PATIENCE);
     assert!(status.success(), "{status}\n{err}");
     let s = read_summary(&summary);
     assert_eq!(s["ending"], "stopped");
@@ -524,13 +462,13 @@ fn sigterm_stops_cleanly_with_a_summary() {
 #[test]
 fn a_bad_model_is_refused_with_a_clear_error() {
     let run = RunId::unique("topo-bad");
-    let _guard = RunGuard(run.clone());
+    let _guard = Cleanup::of_run(run.clone());
     let summary = std::env::temp_dir().join(format!("{run}.summary.json"));
     let mut model = box_model(2, 1, 1);
     model.masses[3].corner = 2;
     let physics = Physics::start(&run, &model);
     let mut child = spawn_node(&run, &summary);
-    let (status, err) = wait_exit(&mut child);
+    let (status, err) = child.wait_exit(PATIENCE);
     assert_eq!(status.code(), Some(1), "{err}");
     assert!(
         err.contains("model stream") && err.contains("both claim corner 2 of entity 0"),
@@ -543,7 +481,7 @@ fn a_bad_model_is_refused_with_a_clear_error() {
 #[test]
 fn a_node_started_alone_says_what_it_waits_for_and_leaves_nothing() {
     let run = RunId::unique("topo-alone");
-    let _guard = RunGuard(run.clone());
+    let _guard = Cleanup::of_run(run.clone());
     let summary = std::env::temp_dir().join(format!("{run}.summary.json"));
     let mut child = spawn_node(&run, &summary);
     let start = Instant::now();
@@ -553,8 +491,8 @@ fn a_node_started_alone_says_what_it_waits_for_and_leaves_nothing() {
     }
     // It says so after 2 s of waiting.
     std::thread::sleep(Duration::from_millis(2500));
-    terminate(&child);
-    let (status, err) = wait_exit(&mut child);
+    child.terminate();
+    let (status, err) = child.wait_exit(PATIENCE);
     assert!(status.success(), "{status}\n{err}");
     assert!(
         err.contains("waiting for the model") && err.contains(run.as_str()),
