@@ -71,18 +71,26 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    common::telemetry::exit_code("geometry-node", run(Args::parse()))
+    let args = Args::parse();
+    if args.check && args.view != View::Geometry {
+        // A command line whose flags do not go together: clap's error, exit 2.
+        use clap::CommandFactory as _;
+        Args::command()
+            .error(
+                clap::error::ErrorKind::ArgumentConflict,
+                format!(
+                    "--check with --view {}: the check is of the geometry view's fragment surfaces, expected --view geometry",
+                    args.view.name()
+                ),
+            )
+            .exit();
+    }
+    common::telemetry::exit_code("geometry-node", run(args))
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
     common::telemetry::init("geometry-node");
     let stop = common::telemetry::termination_flag();
-    if args.check && args.view != View::Geometry {
-        anyhow::bail!(
-            "--check with --view {}: the check is of the geometry view's fragment surfaces, expected --view geometry",
-            args.view.name()
-        );
-    }
     let options = NodeOptions {
         run: args.stage.run_or_default(),
         view: args.view,

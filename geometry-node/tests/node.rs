@@ -569,7 +569,7 @@ fn bad_command_lines_fail_with_a_clear_message() {
     assert!(err.contains("--every") && err.contains("1.."), "{err}");
     // The surface check is of the geometry view; refused at once with another.
     let (status, err) = run(&["--check", "--view", "topology", "--run-id", "check-view"]);
-    assert_eq!(status.code(), Some(1), "{err}");
+    assert_eq!(status.code(), Some(2), "{err}");
     assert!(
         err.contains("--check") && err.contains("--view geometry"),
         "{err}"

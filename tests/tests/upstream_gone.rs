@@ -123,7 +123,7 @@ fn a_topology_node_under_a_killed_physics_fails_with_one_clear_error() {
     std::thread::sleep(Duration::from_millis(500));
     kill_and_expect(
         &mut physics,
-        &mut [(&mut topology, &["split"])],
+        &mut [(&mut topology, &["splits"])],
         UPSTREAM_GRACE + Duration::from_secs(10),
     );
     assert_eq!(leftovers(&run), Vec::<PathBuf>::new());
@@ -164,7 +164,7 @@ fn geometry_csv_under_a_killed_physics_fails_and_leaves_no_csv() {
     kill_and_expect(
         &mut physics,
         &mut [
-            (&mut topology, &["split"]),
+            (&mut topology, &["splits"]),
             (&mut csv, &["evolution", "topology"]),
         ],
         2 * UPSTREAM_GRACE + Duration::from_secs(10),

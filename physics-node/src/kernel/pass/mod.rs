@@ -51,4 +51,4 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
     }
 }
 
-const _: () = assert!(super::DUP_SLOTS <= 16);
+const _: () = assert!(super::grid::DUP_SLOTS <= 16);
