@@ -359,19 +359,31 @@ impl FrameBuilder {
         }
     }
 
+    #[inline]
     fn shrunk_corners(
         &self,
         positions: &[Position],
         corners: &[MassId; CORNERS],
     ) -> [[f32; 3]; CORNERS] {
-        let p = corners.map(|m| positions[m.index()].to_array());
+        // Plain loops rather than `array::map`, which the compiler may leave as calls (the views'
+        // hot loop; the same operations in the same order).
+        let mut p = [[0.0f32; 3]; CORNERS];
+        for (q, m) in p.iter_mut().zip(corners) {
+            let x = &positions[m.index()];
+            *q = [x.x, x.y, x.z];
+        }
         let mut c = [0.0f32; 3];
         for q in &p {
             for a in 0..3 {
                 c[a] += q[a] / CORNERS as f32;
             }
         }
-        p.map(|q| [0, 1, 2].map(|a| c[a] + self.shrink * (q[a] - c[a])))
+        for q in &mut p {
+            for a in 0..3 {
+                q[a] = c[a] + self.shrink * (q[a] - c[a]);
+            }
+        }
+        p
     }
 
     fn topology_entity(&mut self, positions: &[Position], entities: &EntityTable, e: usize) {
