@@ -14,6 +14,12 @@
 //!
 //! Every resource derives from a [`run::RunId`], so runs and tests never collide.
 //!
+//! Besides the streams: [`protocol`] (split batching, frame acknowledgements, live sampling: the
+//! parts of the run protocol every stage needs alike), [`run`] (the run prefix, its nodes and its
+//! clean-up), [`summary`] and [`telemetry`] (summaries, logging, signals, the one error line of a
+//! binary), [`cli`] (the flags every stage shares, and the exit-code policy), [`payload`], [`ids`],
+//! [`lattice`], [`address`], [`memory`] and [`random`] (splitmix64).
+//!
 //! ```no_run
 //! use common::{run::RunId, stream::{EvolutionStream, Stream}, payload::*};
 //! let run = RunId::new("demo")?;

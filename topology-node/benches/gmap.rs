@@ -20,18 +20,7 @@ use topology_node::Topology;
 
 use common::ids::{EntityId, MassId};
 use common::payload::BoundaryFace;
-
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-}
+use common::random::SplitMix64;
 
 /// Internal face ids of a grid, shuffled.
 fn shuffled_faces(nx: u32, ny: u32, nz: u32) -> Vec<u32> {
@@ -45,7 +34,7 @@ fn shuffled_faces(nx: u32, ny: u32, nz: u32) -> Vec<u32> {
             }
         }
     }
-    let mut rng = SplitMix64(42);
+    let mut rng = SplitMix64::new(42);
     for i in (2..=ids.len()).rev() {
         let j = (rng.next() % i as u64) as usize;
         ids.swap(i - 1, j);
