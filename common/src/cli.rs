@@ -41,6 +41,15 @@ pub fn run_id(value: &str) -> Result<RunId, String> {
     RunId::new(value).map_err(|e| e.to_string())
 }
 
+/// Parses a number of seconds > 0 that a [`std::time::Duration`] holds (clap value parser, as for
+/// `--frame-timeout`): a huge value is refused here rather than panicking where it is used.
+pub fn positive_seconds(value: &str) -> Result<f64, String> {
+    match value.trim().parse::<f64>() {
+        Ok(s) if s > 0.0 && std::time::Duration::try_from_secs_f64(s).is_ok() => Ok(s),
+        _ => Err(format!("expected a number of seconds > 0, found {value}")),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -62,5 +71,16 @@ mod tests {
         let e = Cli::try_parse_from(["x", "--run-id", "a/b"]).unwrap_err();
         assert_eq!(e.exit_code(), 2);
         assert!(e.to_string().contains("--run-id"), "{e}");
+    }
+
+    #[test]
+    fn positive_seconds_fit_a_duration() {
+        assert_eq!(positive_seconds("2.5"), Ok(2.5));
+        for bad in ["0", "-1", "NaN", "inf", "1e300", "x"] {
+            assert_eq!(
+                positive_seconds(bad),
+                Err(format!("expected a number of seconds > 0, found {bad}"))
+            );
+        }
     }
 }

@@ -104,7 +104,7 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         sync_frames: usize,
         /// How long to wait for them on one frame step, seconds (> 0).
-        #[arg(long, default_value_t = 30.0, value_parser = positive_seconds)]
+        #[arg(long, default_value_t = 30.0, value_parser = common::cli::positive_seconds)]
         frame_timeout: f64,
         /// Simulated seconds per wall second, 1e-6 to 1e6 (default 1).
         #[arg(long, conflicts_with = "max_speed", value_parser = rate)]
@@ -141,15 +141,6 @@ fn rate(value: &str) -> Result<f64, String> {
         );
     }
     Ok(rate)
-}
-
-/// Parses a duration in seconds that must be finite and above 0 (clap value parser).
-fn positive_seconds(value: &str) -> Result<f64, String> {
-    let seconds: f64 = value.parse().map_err(|e| format!("{e}"))?;
-    if !(seconds.is_finite() && seconds > 0.0) {
-        return Err("expected a number of seconds > 0".to_owned());
-    }
-    Ok(seconds)
 }
 
 /// The pace of a replay (the rate is checked by its value parser).

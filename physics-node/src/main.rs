@@ -42,7 +42,7 @@ struct Args {
     #[arg(
         long,
         default_value_t = 30.0,
-        value_parser = frame_timeout,
+        value_parser = common::cli::positive_seconds,
         allow_negative_numbers = true
     )]
     frame_timeout: f64,
@@ -57,15 +57,6 @@ fn seconds(value: &str) -> Result<f64, String> {
     match value.trim().parse::<f64>() {
         Ok(s) if s.is_finite() && s >= 0.0 => Ok(s),
         _ => Err(format!("expected a finite number ≥ 0, found {value}")),
-    }
-}
-
-/// `--frame-timeout` (clap value parser): a finite number of seconds > 0.
-fn frame_timeout(value: &str) -> Result<f64, String> {
-    match value.trim().parse::<f64>() {
-        // Finite and not beyond what a `Duration` holds.
-        Ok(s) if s > 0.0 && Duration::try_from_secs_f64(s).is_ok() => Ok(s),
-        _ => Err(format!("expected a number of seconds > 0, found {value}")),
     }
 }
 
