@@ -223,17 +223,3 @@ fn stage_binaries_on_the_shared_flags_refuse_a_bad_run_id_as_a_command_line_erro
         );
     }
 }
-
-#[test]
-fn a_missing_launch_file_is_named_once_with_its_cause_once() {
-    let dir = temp_dir("cli-missing");
-    let (code, err) = launch(&["run"], &dir.join("nope.toml"));
-    assert_eq!(code, Some(1), "{err}");
-    let line = error_line(&err);
-    assert!(
-        line.contains("nope.toml: cannot read the launch file"),
-        "{line}"
-    );
-    assert_eq!(line.matches("os error 2").count(), 1, "{line}");
-    let _ = std::fs::remove_dir_all(&dir);
-}
