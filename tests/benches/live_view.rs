@@ -7,7 +7,7 @@
 //! reads. Per run: the physics' steps/s and the geometry's CPU from their summaries; at the end the
 //! medians and the median of the rounds' ratios (with / without), with their spread.
 //!
-//!     cargo build --release --workspace && cargo bench -p launch --bench live_view [-- --rounds=N]
+//!     cargo build --release --workspace && cargo bench -p tests --bench live_view [-- --rounds=N]
 
 use testkit::harness::{Cleanup, json, stage_bins, temp_dir};
 use testkit::viewer::{connect_with, launch, scenario_launch_file, subscribe};

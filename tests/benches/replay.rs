@@ -7,7 +7,7 @@
 //! MB/s, verification time, replay frames/s and the real-time factor (simulated seconds per wall
 //! second; ≥ 10 is the bar, ≥ 50 the goal).
 //!
-//!     cargo bench -p launch --bench replay            (add `-- 12x12x3` for one size only)
+//!     cargo bench -p tests --bench replay             (add `-- 12x12x3` for one size only)
 
 use common::RunId;
 use launch::recording::Recording;

@@ -6,7 +6,7 @@
 //! A test binary without libtest's harness: each measurement runs in a child process (this binary
 //! again, `--helper`), which reports its own peak (`VmHWM`), so nothing else the tests do counts.
 //!
-//!     cargo test --release -p launch --test memory
+//!     cargo test --release -p tests --test memory
 
 #![allow(clippy::unwrap_used, clippy::print_stdout)] // a test: panics are failures
 #![cfg(target_os = "linux")]
