@@ -391,7 +391,7 @@ fn an_unfinished_writer_leaves_nothing() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-const GOLDEN: &str = "8ccd8d885513eb4e01895e149ccbf670d45b2db69871018e82bb11f0983b1d50";
+const GOLDEN: &str = "a2844ffd91423bbe73e3435ce77c29eede26a3f5255a760aeb69798a39e7975d";
 
 /// The same messages and manifest give the same bytes, pinned by a golden digest (a change of the
 /// recording format, the compression settings or the MCAP writer shows up here).

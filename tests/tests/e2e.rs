@@ -91,6 +91,12 @@ fn record_run_then_replay_reproduces_the_meshes() {
     assert_eq!(s["nodes"]["physics"]["summary"]["steps"], STEPS);
     assert_eq!(s["nodes"]["recorder"]["summary"]["complete"], true);
     assert_eq!(s["nodes"]["recorder"]["summary"]["frames"], STEPS / 21 + 1);
+    // The physics keeps one state per union, so every frame is stored in per-union form; the
+    // replay below gives back every mass's position bit for bit (`positions_digest`).
+    assert_eq!(
+        s["nodes"]["recorder"]["summary"]["evolution_per_union"],
+        STEPS / 21 + 1
+    );
     let live_digest = digest(&s);
 
     // `launch info` names the scenario and counts.

@@ -16,8 +16,9 @@ enum Write {
     Finish(Box<Manifest>),
 }
 
-/// What the writer thread hands back: the file's bytes and the per-channel counts and bytes.
-type Written = (u64, [u64; KINDS], [u64; KINDS]);
+/// What the writer thread hands back: the file's bytes, the per-channel counts and bytes, and the
+/// evolution samples stored in per-union form.
+type Written = (u64, [u64; KINDS], [u64; KINDS], u64);
 
 /// A [`RecordingWriter`] on its own thread: writes are queued (bounded), position buffers come
 /// back for reuse, and the first error ends the thread and is returned by [`Background::finish`]
@@ -52,8 +53,9 @@ impl Background {
                         }
                         Write::Finish(manifest) => {
                             let (counts, bytes) = (writer.counts(), writer.message_bytes());
+                            let per_union = writer.per_union_samples();
                             let file = writer.finish(&manifest)?;
-                            return Ok((file, counts, bytes));
+                            return Ok((file, counts, bytes, per_union));
                         }
                     }
                 }

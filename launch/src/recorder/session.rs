@@ -402,12 +402,14 @@ pub(super) fn record(
             "frame steps were not recorded (was the physics run with --sync-frames counting the recorder?)"
         );
     }
-    let (file_bytes, messages, message_bytes) = session.writer.finish(manifest)?;
+    let (file_bytes, messages, message_bytes, evolution_per_union) =
+        session.writer.finish(manifest)?;
     let summary = RecordSummary {
         path: out.to_path_buf(),
         file_bytes,
         messages,
         message_bytes,
+        evolution_per_union,
         frames: session.frames,
         frames_missed: session.frames_missed,
         split_events: session.received,

@@ -14,6 +14,8 @@ pub struct RecordSummary {
     pub messages: [u64; KINDS],
     /// Uncompressed message bytes per channel.
     pub message_bytes: [u64; KINDS],
+    /// Evolution samples stored in per-union form (the others per mass, as sent).
+    pub evolution_per_union: u64,
     /// Frame steps recorded.
     pub frames: u64,
     /// Frame steps not seen.
@@ -47,6 +49,7 @@ impl RecordSummary {
             "file_bytes": self.file_bytes,
             "messages": per(self.messages),
             "message_bytes": per(self.message_bytes),
+            "evolution_per_union": self.evolution_per_union,
             "frames": self.frames,
             "frames_missed": self.frames_missed,
             "split_events": self.split_events,

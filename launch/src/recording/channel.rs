@@ -3,8 +3,12 @@
 
 use common::payload::CONTRACT_VERSION;
 
-/// Message encoding of every channel.
+/// Message encoding of the model, split and unions channels: the stream's header and payload as
+/// they sit in shared memory.
 pub const MESSAGE_ENCODING: &str = "fracture-raw-v1";
+/// Message encoding of the evolution channel: [`MESSAGE_ENCODING`]'s, or the per-union form of
+/// the payload (one position per union; see [`super::membership`]), told apart by its length.
+pub const EVOLUTION_ENCODING: &str = "fracture-evolution-v2";
 /// Schema encoding: the schema data is a text description of the header and element layouts.
 pub const SCHEMA_ENCODING: &str = "fracture-layout-v1";
 /// The model channel.
@@ -56,6 +60,21 @@ impl Kind {
         }
     }
 
+    /// The message encoding the channel is written with.
+    pub const fn message_encoding(self) -> &'static str {
+        match self {
+            Kind::Evolution => EVOLUTION_ENCODING,
+            _ => MESSAGE_ENCODING,
+        }
+    }
+
+    /// Whether a channel of this kind written with `encoding` can be read (the evolution channel
+    /// of a recording made before the per-union form says [`MESSAGE_ENCODING`]).
+    pub fn reads(self, encoding: &str) -> bool {
+        encoding == self.message_encoding()
+            || (self == Kind::Evolution && encoding == MESSAGE_ENCODING)
+    }
+
     /// The channel of a topic.
     pub fn from_topic(topic: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|k| k.topic() == topic)
@@ -87,7 +106,11 @@ pub fn schema_text(kind: Kind) -> String {
             "fracture::EvolutionHeader, 40 bytes: contract_version u32, mass_count u32, step u64, \
              sim_time f64 (s), split_events u64 (events dated <= step), flags u32 (1 = end of run, \
              2 = frame), reserved u32",
-            "mass_count × fracture::Position, 12 bytes: x, y, z f32 (m), indexed by mass id",
+            "mass_count × fracture::Position, 12 bytes: x, y, z f32 (m), indexed by mass id; or, \
+             where every mass is bit for bit at its union's position, one Position per union, in \
+             ascending union id (the payload is shorter than mass_count positions). A mass's union \
+             follows from the model's initial_union (or a resumed recording's unions snapshot) and \
+             every split event before the sample",
         ),
         Kind::Unions => (
             "fracture::UnionsHeader, 32 bytes: contract_version u32, mass_count u32, step u64, \
@@ -96,10 +119,11 @@ pub fn schema_text(kind: Kind) -> String {
         ),
     };
     format!(
-        "{}: message encoding {MESSAGE_ENCODING}: the header's bytes then the payload's, \
+        "{}: message encoding {}: the header's bytes then the payload's, \
          little-endian, no padding (contract version {CONTRACT_VERSION}).\nheader: {header}\n\
          payload: {element}\n",
-        kind.schema_name()
+        kind.schema_name(),
+        kind.message_encoding()
     )
 }
 

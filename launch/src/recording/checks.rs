@@ -5,6 +5,7 @@
 use super::channel::KINDS;
 use super::codec::Decoded;
 use super::error::RecordingError;
+use super::membership::Membership;
 use super::message::{Item, Preloaded, RawItem};
 use common::UnionId;
 use common::payload::{
@@ -78,7 +79,7 @@ struct Walk {
     /// The model header, once its message is read.
     model: Option<ModelHeader>,
     /// The union of every mass so far.
-    unions: Vec<UnionId>,
+    unions: Membership,
     /// The sequence number the next split event must have.
     next_sequence: u64,
     /// The order key `(step, rank)` of the last message (rank: 0 split batch, 1 evolution
@@ -152,9 +153,16 @@ impl Walk {
                 h.time_step, h.steps_per_frame
             ));
         }
+        let masses = d.to_vec();
+        self.unions = Membership::new(masses.iter().map(|m| m.initial_union).collect()).map_err(
+            |(m, u)| {
+                format!(
+                    "mass {m} is in union {u} at rest, which is not a mass of itself at or below it"
+                )
+            },
+        )?;
         self.model = Some(h);
-        self.found.masses = d.to_vec();
-        self.unions = self.found.masses.iter().map(|m| m.initial_union).collect();
+        self.found.masses = masses;
         Ok((h.contract_version, (0, 0)))
     }
 
@@ -184,16 +192,9 @@ impl Walk {
         }
         let snapshot = d.to_vec();
         // Every union is named by its smallest mass, which is in it.
-        if let Some((i, u)) = snapshot
-            .iter()
-            .enumerate()
-            .find(|&(i, u)| u.0 as usize > i || snapshot[u.0 as usize] != *u)
-        {
-            return Err(format!(
-                "mass {i} is in union {u}, which is not a mass of itself at or below it"
-            ));
-        }
-        self.unions.clone_from(&snapshot);
+        self.unions = Membership::new(snapshot.clone()).map_err(|(i, u)| {
+            format!("mass {i} is in union {u}, which is not a mass of itself at or below it")
+        })?;
         self.next_sequence = h.split_events;
         self.found.split_events = self.next_sequence;
         self.found.unions_snapshot = Some((h, snapshot));
@@ -276,22 +277,28 @@ impl Walk {
                 e.sequence, e.union
             ));
         }
-        if let Some(m) = ms.iter().find(|m| self.unions[m.index()] != e.union) {
+        let unions = self.unions.union_of();
+        if let Some(m) = ms.iter().find(|m| unions[m.index()] != e.union) {
             return Err(format!(
                 "event {} splits union {}, but mass {m} is in union {} by then",
                 e.sequence,
                 e.union,
-                self.unions[m.index()]
+                unions[m.index()]
             ));
         }
-        for (i, m) in ms.iter().enumerate() {
-            self.unions[m.index()] = e.new_union_of(i);
+        if let Some(p) = e.parts().iter().find(|&&p| p >= 8) {
+            return Err(format!(
+                "event {} names part {p}, expected 0..8",
+                e.sequence
+            ));
         }
+        self.unions.apply(e);
         Ok(())
     }
 
-    /// An evolution sample: after the model, of its mass count, counting the split events
-    /// recorded so far, and not after the end-of-run sample.
+    /// An evolution sample: after the model, of its mass count (one position per mass, or per
+    /// union as the membership so far says), counting the split events recorded so far, and not
+    /// after the end-of-run sample.
     fn evolution(
         &mut self,
         d: &Decoded<'_, EvolutionHeader, Position>,
@@ -300,12 +307,14 @@ impl Walk {
         let Some(m) = self.model else {
             return Err("comes before the model".into());
         };
-        if h.mass_count != m.mass_count || d.len() != m.mass_count as usize {
+        let per_union = d.len() == self.unions.unions() && d.len() != m.mass_count as usize;
+        if h.mass_count != m.mass_count || !(d.len() == m.mass_count as usize || per_union) {
             return Err(format!(
-                "header says {} masses, payload has {}, the model has {}",
+                "header says {} masses, payload has {} positions, the model has {} masses in {} unions by then",
                 h.mass_count,
                 d.len(),
-                m.mass_count
+                m.mass_count,
+                self.unions.unions()
             ));
         }
         if h.split_events != self.next_sequence {
@@ -324,6 +333,7 @@ impl Walk {
         }
         self.found.ends_with_end_of_run = h.flags & FLAG_END_OF_RUN != 0;
         if self.preload {
+            // As stored: a per-union sample is expanded when it is replayed.
             self.preloaded.push(Preloaded::Evolution(h, d.to_vec()));
         }
         Ok((h.contract_version, (h.step, 1)))

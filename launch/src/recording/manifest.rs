@@ -5,8 +5,10 @@ use std::collections::BTreeMap;
 
 /// Name of the manifest metadata record.
 pub const MANIFEST: &str = "fracture-run-manifest";
-/// `format` value of the manifest.
-pub const FORMAT: &str = "fracture-recording-v1";
+/// `format` value of the manifest (v2: evolution samples may be in per-union form).
+pub const FORMAT: &str = "fracture-recording-v2";
+/// The earlier format, still read: its evolution samples are all per mass.
+const FORMAT_V1: &str = "fracture-recording-v1";
 
 /// The run manifest stored in the recording.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -101,7 +103,7 @@ impl Manifest {
                 .map_err(|_| format!("manifest `{k}` = {v:?} is not a valid value"))
         }
         let format = get("format")?;
-        if format != FORMAT {
+        if format != FORMAT && format != FORMAT_V1 {
             return Err(format!(
                 "manifest format {format:?}: expected {FORMAT:?} (a recording written by another tool?)"
             ));

@@ -15,11 +15,20 @@
 //! `unions` snapshot of its first frame step, and its split events go on from that snapshot's
 //! count. The manifest's `first_step` says where it starts (0 for a whole run).
 //!
-//! Every message is encoded [`MESSAGE_ENCODING`] (`fracture-raw-v1`): the little-endian bytes of the
-//! stream's `#[repr(C)]` header ([`common::payload`]) immediately followed by the little-endian bytes
-//! of its payload slice, exactly as the sample sits in shared memory (none of these types has
-//! padding, so "field by field, little-endian" and "the raw bytes" are the same thing). The header
-//! tells the element count; a reader checks `len = size_of(header) + count · size_of(element)`.
+//! The model, split and unions channels are encoded [`MESSAGE_ENCODING`] (`fracture-raw-v1`): the
+//! little-endian bytes of the stream's `#[repr(C)]` header ([`common::payload`]) immediately followed
+//! by the little-endian bytes of its payload slice, exactly as the sample sits in shared memory (none
+//! of these types has padding, so "field by field, little-endian" and "the raw bytes" are the same
+//! thing). The header tells the element count; a reader checks `len = size_of(header) + count ·
+//! size_of(element)`. The evolution channel is encoded [`EVOLUTION_ENCODING`]
+//! (`fracture-evolution-v2`): the same header, then either every mass's position, as sent, or, where
+//! every mass is bit for bit at its union's position (as the physics publishes: it keeps one state
+//! per union), one position per union in ascending union id, which a reader expands with the union
+//! membership that the model and the split events before the sample give (`membership`). On the
+//! paper's block that is 55,000–66,000 positions instead of 392,000: crack-a's 151 frames hold
+//! 111 MB of positions instead of 710 MB, so the recorder compresses, and a replay decompresses,
+//! a sixth of it. Readers expand every sample to one position per mass ([`Recording::samples`]);
+//! recordings of format `fracture-recording-v1`, whose samples are all per mass, are still read.
 //! Schemas use the encoding [`SCHEMA_ENCODING`]: their data is a plain-text description of the two
 //! layouts (see [`schema_text`]), so a person or another tool can decode the file without this crate.
 //!
@@ -51,7 +60,7 @@
 //! uses it. It streams the file (a chunk at a time, plus the summary section), so `launch info`
 //! and [`add_scene`] need the same memory whatever the recording's length (`tests/memory.rs`: about
 //! 10 MB for a 30 × 30 × 10 box, 80 MB for the 70 × 70 × 10 block). A replay keeps the decoded samples
-//! in memory when they fit [`PRELOAD_BUDGET`], so it publishes each with a single copy.
+//! in memory, as stored, when they fit [`PRELOAD_BUDGET`].
 //!
 //! The recorder itself does not write the scene: the geometry node writes it to its own MCAP
 //! (`geometry-node --mcap`, ids from [`common::SCENE_MCAP_ID_BASE`]), the launcher joins it to the
@@ -62,6 +71,8 @@
 //!
 //! - `channel`: the topics, [`Kind`], the schema text and the log time of a step;
 //! - `codec`: the wire form of the contract types ([`Wire`], [`encode`], [`decode`]);
+//! - `membership`: the union of every mass as the messages go, and the per-union form of an
+//!   evolution sample;
 //! - `manifest`: the run manifest ([`Manifest`]) as MCAP metadata;
 //! - `error`: [`RecordingError`];
 //! - `temporary`: a file written under a temporary name and renamed into place;
@@ -79,6 +90,7 @@ mod codec;
 mod error;
 mod head;
 mod manifest;
+mod membership;
 mod message;
 mod reader;
 mod scene;
@@ -88,8 +100,8 @@ mod temporary;
 mod writer;
 
 pub use channel::{
-    KINDS, Kind, MESSAGE_ENCODING, SCHEMA_ENCODING, TOPIC_EVOLUTION, TOPIC_MODEL, TOPIC_SPLITS,
-    TOPIC_UNIONS, log_time, schema_text,
+    EVOLUTION_ENCODING, KINDS, Kind, MESSAGE_ENCODING, SCHEMA_ENCODING, TOPIC_EVOLUTION,
+    TOPIC_MODEL, TOPIC_SPLITS, TOPIC_UNIONS, log_time, schema_text,
 };
 pub use codec::{Decoded, Wire, decode, encode};
 pub use error::RecordingError;

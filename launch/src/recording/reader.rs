@@ -1,11 +1,12 @@
 //! [`Recording`]: a recording opened, verified in full as it is streamed once
 //! ([`super::checks`]), and read back: its channels, figures, and samples in file order.
 
-use super::channel::{Kind, MESSAGE_ENCODING};
+use super::channel::Kind;
 use super::checks::{self, Findings};
 use super::error::RecordingError;
 use super::head::Head;
 use super::manifest::Manifest;
+use super::membership::Membership;
 use super::message::{Item, Preloaded, RawItem, Sample, raw_messages};
 use common::UnionId;
 use common::payload::{ModelHeader, ModelMass, UnionsHeader};
@@ -63,7 +64,7 @@ pub struct Recording {
     /// A resumed recording's starting union membership ([`Kind::Unions`]).
     unions_snapshot: Option<(UnionsHeader, Vec<UnionId>)>,
     /// Every split batch and evolution sample, decoded at verification (when they fit
-    /// [`PRELOAD_BUDGET`]), so a replay publishes them with one copy each.
+    /// [`PRELOAD_BUDGET`]), as stored: per-union samples are expanded as they are read.
     preloaded: Option<Vec<Preloaded>>,
 }
 
@@ -141,10 +142,12 @@ impl Recording {
                 });
                 continue;
             };
-            if c.message_encoding != MESSAGE_ENCODING {
+            if !kind.reads(&c.message_encoding) {
                 return Err(bad(format!(
-                    "channel {}: message encoding {:?}, expected {MESSAGE_ENCODING:?}",
-                    c.topic, c.message_encoding
+                    "channel {}: message encoding {:?}, expected {:?}",
+                    c.topic,
+                    c.message_encoding,
+                    kind.message_encoding()
                 )));
             }
             let info = &mut channels[kind.index()];
@@ -255,18 +258,28 @@ impl Recording {
     }
 
     /// Every split batch and evolution sample in file order (the model is [`Recording::masses`]):
-    /// from memory when preloaded, else decompressed and decoded again.
+    /// from memory when preloaded, else decompressed and decoded again. Evolution samples come
+    /// with one position per mass, those stored per union expanded.
     pub fn samples(&self) -> Box<dyn Iterator<Item = Result<Sample<'_>, RecordingError>> + '_> {
+        let start = match &self.unions_snapshot {
+            Some((_, u)) => u.clone(),
+            None => self.masses.iter().map(|m| m.initial_union).collect(),
+        };
+        // Verified at opening, as every split event that follows.
+        let mut unions = Membership::new(start).unwrap_or_default();
         match &self.preloaded {
-            Some(items) => Box::new(items.iter().map(|p| {
-                Ok(match p {
-                    Preloaded::Splits(h, e) => Sample::Splits(*h, Cow::Borrowed(e.as_slice())),
-                    Preloaded::Evolution(h, x) => {
-                        Sample::Evolution(*h, Cow::Borrowed(x.as_slice()))
-                    }
-                })
+            Some(items) => Box::new(items.iter().map(move |p| {
+                Ok(expand(
+                    &mut unions,
+                    match p {
+                        Preloaded::Splits(h, e) => Sample::Splits(*h, Cow::Borrowed(e.as_slice())),
+                        Preloaded::Evolution(h, x) => {
+                            Sample::Evolution(*h, Cow::Borrowed(x.as_slice()))
+                        }
+                    },
+                ))
             })),
-            None => Box::new(self.messages().filter_map(|m| {
+            None => Box::new(self.messages().filter_map(move |m| {
                 let m = match m {
                     Ok(m) => m,
                     Err(e) => return Some(Err(e)),
@@ -274,15 +287,36 @@ impl Recording {
                 let bad = |e: String| RecordingError::new(&self.path, e);
                 match m.decode() {
                     Ok(Item::Model(_) | Item::Unions(_)) => None,
-                    Ok(Item::Splits(d)) => {
-                        Some(Ok(Sample::Splits(d.header, Cow::Owned(d.to_vec()))))
-                    }
-                    Ok(Item::Evolution(d)) => {
-                        Some(Ok(Sample::Evolution(d.header, Cow::Owned(d.to_vec()))))
-                    }
+                    Ok(Item::Splits(d)) => Some(Ok(expand(
+                        &mut unions,
+                        Sample::Splits(d.header, Cow::Owned(d.to_vec())),
+                    ))),
+                    Ok(Item::Evolution(d)) => Some(Ok(expand(
+                        &mut unions,
+                        Sample::Evolution(d.header, Cow::Owned(d.to_vec())),
+                    ))),
                     Err(e) => Some(Err(bad(e))),
                 }
             })),
         }
+    }
+}
+
+/// `sample` with every mass's position: a split batch is applied to `unions`, a sample stored per
+/// union is expanded with them.
+fn expand<'a>(unions: &mut Membership, sample: Sample<'a>) -> Sample<'a> {
+    match sample {
+        Sample::Splits(h, events) => {
+            for e in events.iter() {
+                unions.apply(e);
+            }
+            Sample::Splits(h, events)
+        }
+        Sample::Evolution(h, x) if x.len() != h.mass_count as usize => {
+            let mut all = Vec::new();
+            unions.expand(|k| x[k], &mut all);
+            Sample::Evolution(h, Cow::Owned(all))
+        }
+        evolution => evolution,
     }
 }

@@ -136,3 +136,181 @@ fn log_times_are_simulated_nanoseconds() {
     assert_eq!(log_time(1050, 1.0 / 1050.0), 1_000_000_000);
     assert_eq!(log_time(21, 1.0 / 1050.0), 20_000_000);
 }
+
+/// A recording file under the system's temporary folder, removed when dropped (also when the test
+/// fails).
+struct TempFile(std::path::PathBuf);
+
+impl TempFile {
+    fn new(name: &str) -> Self {
+        Self(std::env::temp_dir().join(format!("launch-{}-{name}.mcap", std::process::id())))
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// Two entities side by side along x: 16 masses, the 4 pairs across the shared face in one
+/// union each (entity 1's corner `c` with entity 0's corner `c + 1`), so 12 unions.
+fn two_entities() -> (ModelHeader, Vec<ModelMass>) {
+    let masses: Vec<ModelMass> = (0..16u32)
+        .map(|m| {
+            let (e, c) = (m / 8, m % 8);
+            let joined = e == 1 && c % 2 == 0;
+            ModelMass {
+                rest: Position::new((e + c % 2) as f32, ((c / 2) % 2) as f32, (c / 4) as f32),
+                entity: EntityId(e),
+                corner: c,
+                initial_union: UnionId(if joined { c + 1 } else { m }),
+            }
+        })
+        .collect();
+    let h = ModelHeader {
+        contract_version: CONTRACT_VERSION,
+        mass_count: 16,
+        entity_count: 2,
+        union_count: 12,
+        time_step: 1.0 / 1050.0,
+        steps_per_frame: 1,
+        edge_length: 1.0,
+        ..Default::default()
+    };
+    (h, masses)
+}
+
+fn evolution_header(step: u64, split_events: u64) -> EvolutionHeader {
+    EvolutionHeader {
+        contract_version: CONTRACT_VERSION,
+        mass_count: 16,
+        step,
+        sim_time: step as f64 / 1050.0,
+        split_events,
+        flags: FLAG_FRAME,
+        reserved: 0,
+    }
+}
+
+/// Every mass at a position of its union's own (bit for bit the same within a union).
+fn at_unions(union_of: &[u32], step: u64) -> Vec<Position> {
+    union_of
+        .iter()
+        .map(|&u| Position::new(u as f32 * 0.5, step as f32, -(u as f32)))
+        .collect()
+}
+
+#[test]
+fn samples_at_their_unions_positions_are_stored_per_union_and_read_back_per_mass() {
+    let file = TempFile::new("per-union");
+    let (model, masses) = two_entities();
+    let dt = model.time_step;
+    let mut union_of: Vec<u32> = masses.iter().map(|m| m.initial_union.0).collect();
+    let mut w = RecordingWriter::create(&file.0).unwrap();
+    w.model(&model, masses.iter().copied()).unwrap();
+    let mut sent = Vec::new();
+    let first = at_unions(&union_of, 0);
+    w.evolution(&evolution_header(0, 0), &first, dt).unwrap();
+    sent.push(first);
+    // Step 1: the union {1, 8} splits.
+    let mut e = SplitEvent {
+        sequence: 0,
+        step: 1,
+        union: UnionId(1),
+        mass_count: 2,
+        ..Default::default()
+    };
+    e.masses[0] = MassId(1);
+    e.masses[1] = MassId(8);
+    e.parts[1] = 1;
+    let batch = SplitBatchHeader {
+        contract_version: CONTRACT_VERSION,
+        event_count: 1,
+        first_sequence: 0,
+        step: 1,
+        flags: FLAG_FRAME,
+        reserved: 0,
+    };
+    w.splits(&batch, &[e], dt).unwrap();
+    union_of[8] = 8;
+    let second = at_unions(&union_of, 1);
+    w.evolution(&evolution_header(1, 1), &second, dt).unwrap();
+    sent.push(second);
+    // Step 2: one mass (10, in union 3) off its union's position by one ulp: stored as sent.
+    let mut third = at_unions(&union_of, 2);
+    third[10].x = f32::from_bits(third[10].x.to_bits() + 1);
+    w.evolution(&evolution_header(2, 1), &third, dt).unwrap();
+    sent.push(third);
+    assert_eq!(w.per_union_samples(), 2);
+    // 12 and 13 positions for the first two, 16 for the third.
+    assert_eq!(
+        w.message_bytes()[Kind::Evolution.index()],
+        3 * 40 + (12 + 13 + 16) * 12
+    );
+    let manifest = Manifest {
+        complete: true,
+        contract_version: CONTRACT_VERSION,
+        time_step: dt,
+        steps_per_frame: 1,
+        mass_count: 16,
+        entity_count: 2,
+        ..Default::default()
+    };
+    w.finish(&manifest).unwrap();
+    // Read back, from memory and from the file again: every mass's position, bit for bit.
+    for budget in [PRELOAD_BUDGET, 0] {
+        let r = Recording::open_with_budget(&file.0, budget).unwrap();
+        assert_eq!(r.is_preloaded(), budget > 0);
+        assert_eq!(
+            r.channels[Kind::Evolution.index()].message_encoding,
+            EVOLUTION_ENCODING
+        );
+        let read: Vec<Vec<Position>> = r
+            .samples()
+            .filter_map(|s| match s.unwrap() {
+                Sample::Evolution(_, x) => Some(x.into_owned()),
+                Sample::Splits(..) => None,
+            })
+            .collect();
+        let bits = |v: &[Vec<Position>]| -> Vec<Vec<[u32; 3]>> {
+            v.iter()
+                .map(|x| {
+                    x.iter()
+                        .map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+                        .collect()
+                })
+                .collect()
+        };
+        assert_eq!(bits(&read), bits(&sent));
+    }
+}
+
+#[test]
+fn a_per_union_sample_of_the_wrong_length_is_refused() {
+    // One position short of the 12 unions, and one more than them.
+    for positions in [11, 13] {
+        let file = TempFile::new(&format!("short-{positions}"));
+        let (model, masses) = two_entities();
+        let mut w = RecordingWriter::create(&file.0).unwrap();
+        w.model(&model, masses.iter().copied()).unwrap();
+        let mut b = Vec::new();
+        encode(
+            &evolution_header(0, 0),
+            &vec![Position::default(); positions],
+            &mut b,
+        );
+        w.raw(Kind::Evolution, 0, &b).unwrap();
+        w.finish(&Manifest {
+            contract_version: CONTRACT_VERSION,
+            ..Default::default()
+        })
+        .unwrap();
+        let e = Recording::open(&file.0).unwrap_err().to_string();
+        assert!(
+            e.contains(&format!("payload has {positions} positions"))
+                && e.contains("16 masses in 12 unions"),
+            "{e}"
+        );
+    }
+}

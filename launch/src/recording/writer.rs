@@ -1,10 +1,11 @@
 //! [`RecordingWriter`]: writes a recording's messages and manifest to MCAP with pinned settings,
 //! so the same messages give the same bytes.
 
-use super::channel::{KINDS, Kind, MESSAGE_ENCODING, SCHEMA_ENCODING, log_time, schema_text};
+use super::channel::{KINDS, Kind, SCHEMA_ENCODING, log_time, schema_text};
 use super::codec::{Wire, encode};
 use super::error::RecordingError;
 use super::manifest::{MANIFEST, Manifest};
+use super::membership::Membership;
 use super::message::mcap_messages;
 use super::temporary::Temporary;
 use common::UnionId;
@@ -33,6 +34,13 @@ pub struct RecordingWriter {
     counts: [u64; KINDS],
     bytes: [u64; KINDS],
     buf: Vec<u8>,
+    /// The union of every mass so far, from the model, a snapshot and the split events written;
+    /// `None` once something did not fit it (then every sample is written per mass).
+    membership: Option<Membership>,
+    /// The per-union form of the sample being written.
+    per_union: Vec<Position>,
+    /// Evolution samples written in per-union form.
+    per_union_samples: u64,
 }
 
 impl core::fmt::Debug for RecordingWriter {
@@ -66,6 +74,9 @@ impl RecordingWriter {
             counts: [0; KINDS],
             bytes: [0; KINDS],
             buf: Vec::new(),
+            membership: None,
+            per_union: Vec::new(),
+            per_union_samples: 0,
         };
         let mut writer = options
             .create(BufWriter::with_capacity(1 << 20, file))
@@ -79,7 +90,12 @@ impl RecordingWriter {
                 )
                 .map_err(|e| this.err("cannot add a schema", e))?;
             let channel = writer
-                .add_channel(schema, kind.topic(), MESSAGE_ENCODING, &BTreeMap::new())
+                .add_channel(
+                    schema,
+                    kind.topic(),
+                    kind.message_encoding(),
+                    &BTreeMap::new(),
+                )
                 .map_err(|e| this.err("cannot add a channel", e))?;
             this.channels[kind.index()] = channel;
         }
@@ -121,9 +137,12 @@ impl RecordingWriter {
     ) -> Result<(), RecordingError> {
         self.buf.clear();
         header.put(&mut self.buf);
+        let mut initial = Vec::with_capacity(masses.len());
         for m in masses {
             m.put(&mut self.buf);
+            initial.push(m.initial_union);
         }
+        self.membership = Membership::new(initial).ok();
         self.write(Kind::Model, 0)
     }
 
@@ -137,6 +156,12 @@ impl RecordingWriter {
     ) -> Result<(), RecordingError> {
         self.buf.clear();
         encode(header, unions, &mut self.buf);
+        let fits = self.membership.as_ref().map(Membership::masses) == Some(unions.len());
+        self.membership = if fits {
+            Membership::new(unions.to_vec()).ok()
+        } else {
+            None
+        };
         self.write(Kind::Unions, log_time(header.step, time_step))
     }
 
@@ -154,7 +179,12 @@ impl RecordingWriter {
             )
             .map_err(|e| RecordingError::new(&self.path, format!("cannot add a schema: {e}")))?;
         self.channels[kind.index()] = writer
-            .add_channel(schema, kind.topic(), MESSAGE_ENCODING, &BTreeMap::new())
+            .add_channel(
+                schema,
+                kind.topic(),
+                kind.message_encoding(),
+                &BTreeMap::new(),
+            )
             .map_err(|e| RecordingError::new(&self.path, format!("cannot add a channel: {e}")))?;
         Ok(())
     }
@@ -168,10 +198,17 @@ impl RecordingWriter {
     ) -> Result<(), RecordingError> {
         self.buf.clear();
         encode(header, events, &mut self.buf);
+        for e in events {
+            match self.membership.as_mut() {
+                Some(m) if m.fits(e) => m.apply(e),
+                _ => self.membership = None,
+            }
+        }
         self.write(Kind::Splits, log_time(header.step, time_step))
     }
 
-    /// Records an evolution sample.
+    /// Records an evolution sample (one position per mass, as sent): in per-union form where
+    /// every mass is at its union's position, else as it is ([`super::membership`]).
     pub fn evolution(
         &mut self,
         header: &EvolutionHeader,
@@ -179,7 +216,13 @@ impl RecordingWriter {
         time_step: f64,
     ) -> Result<(), RecordingError> {
         self.buf.clear();
-        encode(header, positions, &mut self.buf);
+        match &self.membership {
+            Some(m) if m.unions() < m.masses() && m.compact(positions, &mut self.per_union) => {
+                encode(header, &self.per_union, &mut self.buf);
+                self.per_union_samples += 1;
+            }
+            _ => encode(header, positions, &mut self.buf),
+        }
         self.write(Kind::Evolution, log_time(header.step, time_step))
     }
 
@@ -248,6 +291,11 @@ impl RecordingWriter {
             copied += 1;
         }
         Ok(copied)
+    }
+
+    /// Evolution samples written in per-union form.
+    pub fn per_union_samples(&self) -> u64 {
+        self.per_union_samples
     }
 
     /// Messages written per channel.
