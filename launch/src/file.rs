@@ -20,6 +20,8 @@
 //! [geometry]
 //! bin = "geometry-node"
 //! args = ["--glb", "--png-every", "10"]
+//! nice = 10                            # priority below the launcher's, 0-19 (any stage); default
+//!                                      # 10 for topology and geometry in live runs, else 0
 //!
 //! [recorder]                           # optional, with record = true
 //! restart = "on-failure"               # a restarted recorder writes a resumed recording
@@ -146,7 +148,20 @@ pub struct Stage {
     /// Restarts allowed in one run, with `restart = "on-failure"` (default [`DEFAULT_MAX_RESTARTS`]).
     #[serde(default)]
     pub max_restarts: Option<u32>,
+    /// How much lower than the launcher's the stage's scheduling priority is (a `nice` increment,
+    /// 0 to 19); default [`LIVE_NICE`] for topology and geometry in a live run, else 0.
+    #[serde(default)]
+    pub nice: Option<i32>,
 }
+
+/// The `nice` increment of the topology and geometry stages in a live run unless their section
+/// sets one: on a machine whose cores the physics fills, the stages that only draw what it computed
+/// give way to it, so a slow frame costs frames, not physics steps (the paper's separation of the
+/// two rates). At 10 they still get about a tenth of a contended core.
+pub const LIVE_NICE: i32 = 10;
+
+/// The largest `nice` increment (the lowest priority).
+pub const NICE_LIMIT: i32 = 19;
 
 /// `restart` of a stage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
@@ -169,6 +184,15 @@ impl Stage {
     /// The supervisor's policy for this stage.
     pub fn restart(&self) -> crate::supervise::Restart {
         restart_of(self.restart, self.max_restarts)
+    }
+
+    /// The stage's `nice` increment in a run of `mode` (`downstream`: topology or geometry).
+    pub fn nice_in(&self, mode: Mode, downstream: bool) -> i32 {
+        self.nice.unwrap_or(if downstream && mode == Mode::Live {
+            LIVE_NICE
+        } else {
+            0
+        })
     }
 }
 
@@ -323,6 +347,13 @@ impl LaunchFile {
                 )));
             }
             check_restart(name, stage.restart, stage.max_restarts).map_err(invalid)?;
+            if let Some(n) = stage.nice
+                && !(0..=NICE_LIMIT).contains(&n)
+            {
+                return Err(invalid(format!(
+                    "[{name}] nice = {n}: expected 0 (the launcher's priority) to {NICE_LIMIT} (the lowest); a higher priority than the launcher's needs privileges"
+                )));
+            }
         }
         check_restart("recorder", raw.recorder.restart, raw.recorder.max_restarts)
             .map_err(invalid)?;
@@ -422,6 +453,33 @@ mod tests {
             e.contains("l.toml:16:") && e.contains("expected PORT"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn downstream_stages_give_way_to_the_physics_in_live_runs() {
+        let f = LaunchFile::load(&write("nice-offline", GOOD)).unwrap();
+        assert_eq!(f.topology.nice_in(f.run.mode, true), 0);
+        assert_eq!(f.geometry.nice_in(f.run.mode, true), 0);
+        let live = GOOD.replace("steps = 10", "steps = 10\nmode = \"live\"");
+        let f = LaunchFile::load(&write("nice-live", &live)).unwrap();
+        assert_eq!(f.physics.nice_in(f.run.mode, false), 0);
+        assert_eq!(f.topology.nice_in(f.run.mode, true), LIVE_NICE);
+        assert_eq!(f.geometry.nice_in(f.run.mode, true), LIVE_NICE);
+        // A section's own value wins, in either mode.
+        let own = live.replace("bin = \"g\"", "bin = \"g\"\nnice = 0");
+        let f = LaunchFile::load(&write("nice-own", &own)).unwrap();
+        assert_eq!(f.geometry.nice_in(f.run.mode, true), 0);
+        assert_eq!(f.topology.nice_in(f.run.mode, true), LIVE_NICE);
+        for n in [-1, 20] {
+            let bad = GOOD.replace("bin = \"t\"", &format!("bin = \"t\"\nnice = {n}"));
+            let e = LaunchFile::load(&write(&format!("nice{n}"), &bad))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(&format!("[topology] nice = {n}: expected 0")),
+                "{e}"
+            );
+        }
     }
 
     #[test]

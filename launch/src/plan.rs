@@ -115,6 +115,7 @@ impl Plan {
                 bin: launch_exe.clone(),
                 args,
                 restart: supervise::Restart::Never,
+                nice: 0,
             });
         } else {
             let mut args = vec![
@@ -143,6 +144,7 @@ impl Plan {
                 bin: bin("physics", &file.physics.bin)?,
                 args,
                 restart: supervise::Restart::Never,
+                nice: file.physics.nice_in(file.run.mode, false),
             });
         }
         if record {
@@ -168,6 +170,7 @@ impl Plan {
                 bin: launch_exe,
                 args,
                 restart: file.recorder.restart(),
+                nice: 0,
             });
         }
         let mut args = vec![
@@ -183,6 +186,7 @@ impl Plan {
             bin: bin("topology", &file.topology.bin)?,
             args,
             restart: file.topology.restart(),
+            nice: file.topology.nice_in(file.run.mode, true),
         });
         let mut args = vec![
             "--run-id".to_owned(),
@@ -205,6 +209,7 @@ impl Plan {
             bin: bin("geometry", &file.geometry.bin)?,
             args,
             restart: file.geometry.restart(),
+            nice: file.geometry.nice_in(file.run.mode, true),
         });
         Ok(Self {
             file,

@@ -22,6 +22,7 @@ pub fn gather(plan: &Plan, outcome: &RunOutcome) -> serde_json::Value {
             spec.stage.clone(),
             serde_json::json!({
                 "bin": spec.bin.display().to_string(),
+                "nice": spec.nice,
                 "exit": o.map(|o| o.describe()).unwrap_or_else(|| "not started".into()),
                 "killed": o.map(|o| o.killed).unwrap_or(false),
                 "restarts": o.map(|o| o.restarts.iter().map(|r| serde_json::json!({

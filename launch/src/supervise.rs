@@ -35,6 +35,8 @@ pub struct NodeSpec {
     pub args: Vec<String>,
     /// What happens when it fails.
     pub restart: Restart,
+    /// Its `nice` increment over the launcher's priority (0: the same).
+    pub nice: i32,
 }
 
 /// What the launcher does when a stage fails (exits non-zero or is killed by a signal).
@@ -224,6 +226,7 @@ impl Running {
         // nodes in order instead of all at once.
         std::os::unix::process::CommandExt::process_group(&mut command, 0);
         orphan_guard(&mut command);
+        lower_priority(&mut command, spec.nice);
         tracing::debug!(stage = spec.stage, bin = %spec.bin.display(), args = ?spec.args, attempt, "starting");
         let mut child = command.spawn().map_err(|e| {
             format!(
@@ -452,6 +455,22 @@ fn orphan_guard(command: &mut Command) {
 
 #[cfg(not(target_os = "linux"))]
 fn orphan_guard(_command: &mut Command) {}
+
+/// Has the node run `increment` steps of `nice` below the launcher's priority.
+fn lower_priority(command: &mut Command, increment: i32) {
+    if increment <= 0 {
+        return;
+    }
+    // SAFETY: the closure runs between fork and exec and makes one system call (nice, which is
+    // async-signal-safe); it allocates nothing. A positive increment needs no privilege, so it
+    // does not fail; if it did, the node would run at the launcher's priority.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(command, move || {
+            libc::nice(increment);
+            Ok(())
+        });
+    }
+}
 
 /// SIGTERM to every live child (last started first), then SIGKILL after `timeout`, or at once on
 /// a second termination signal to the launcher; reaps them all.

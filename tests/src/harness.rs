@@ -284,6 +284,19 @@ pub fn stat(pid: u32) -> Option<(char, u32)> {
     Some((state, ppid))
 }
 
+/// The `nice` value and command name of process `pid` (`/proc/PID/stat`).
+pub fn nice_and_name(pid: u32) -> Option<(i32, String)> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let name = text[text.find('(')? + 1..text.rfind(')')?].to_owned();
+    // Fields from the state on (field 3); nice is field 19.
+    let nice = text[text.rfind(')')? + 2..]
+        .split(' ')
+        .nth(16)?
+        .parse()
+        .ok()?;
+    Some((nice, name))
+}
+
 /// Whether `pid` is a live process (not a zombie).
 pub fn alive(pid: u32) -> bool {
     stat(pid).is_some_and(|(state, _)| state != 'Z')

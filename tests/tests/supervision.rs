@@ -1,5 +1,6 @@
 //! The launcher's own lifetime and live runs: nodes never outlive it (PR_SET_PDEATHSIG), a second
-//! interrupt kills them at once and still writes the summary, and `geometry-csv` runs live.
+//! interrupt kills them at once and still writes the summary, topology and geometry run at a lower
+//! priority than the physics, and `geometry-csv` runs live.
 
 #![allow(clippy::unwrap_used)] // tests: panics are failures
 #![cfg(target_os = "linux")]
@@ -95,6 +96,35 @@ fn nodes_stop_when_the_launcher_is_killed() {
     r.wait_nodes_gone(Duration::from_secs(30));
     let _ = r.reader.take().map(std::thread::JoinHandle::join);
     assert!(r.cleanup.dir.is_dir());
+}
+
+#[test]
+fn in_a_live_run_topology_and_geometry_give_way_to_the_physics() {
+    let mut r = LiveRun::start("nice");
+    let (launcher, _) = nice_and_name(r.launcher.id()).unwrap();
+    let mut seen: Vec<(String, i32)> = r
+        .nodes
+        .iter()
+        .filter_map(|&p| nice_and_name(p))
+        .map(|(n, name)| (name, n - launcher))
+        .collect();
+    seen.sort();
+    let lowered = launch::file::LIVE_NICE.min(19 - launcher);
+    assert_eq!(
+        seen,
+        [
+            ("geometry-node".to_owned(), lowered),
+            ("physics-node".to_owned(), 0),
+            ("topology-node".to_owned(), lowered)
+        ]
+    );
+    r.signal(nix::sys::signal::Signal::SIGINT);
+    r.launcher.wait().unwrap();
+    let _ = r.reader.take().map(std::thread::JoinHandle::join);
+    let s = json(&r.out.join("summary.json"));
+    for (stage, nice) in [("physics", 0), ("topology", 10), ("geometry", 10)] {
+        assert_eq!(s["nodes"][stage]["nice"], nice, "{s:#}");
+    }
 }
 
 #[test]
