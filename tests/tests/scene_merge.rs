@@ -110,6 +110,17 @@ fn the_scene_joins_the_recording_with_every_message_where_the_indexes_say() {
     let scene_messages = messages(&scene);
     assert_eq!(scene_messages, messages(&numbered));
     let before = std::fs::read(&spliced).unwrap();
+    // What a replay reads: the recording's own samples, from memory or from the file again.
+    let replayed = |path: &std::path::Path, budget| -> Vec<String> {
+        Recording::open_with_budget(path, budget)
+            .unwrap()
+            .samples()
+            .map(|s| format!("{:?}", s.unwrap()))
+            .collect()
+    };
+    let samples = replayed(&spliced, u64::MAX);
+    // Every frame's positions, and the split batches.
+    assert!(samples.len() as u64 > FRAMES, "{}", samples.len());
 
     assert_eq!(add_scene(&spliced, &scene).unwrap(), 2 * FRAMES);
     assert_eq!(add_scene(&reencoded, &numbered).unwrap(), 2 * FRAMES);
@@ -144,6 +155,10 @@ fn the_scene_joins_the_recording_with_every_message_where_the_indexes_say() {
             .unwrap();
         assert_eq!(scene_channel.messages, FRAMES);
         assert_eq!(scene_channel.schema, "foxglove.SceneUpdate");
+        // A replay stops before the scene's chunks (it never decompresses them) and reads the
+        // same samples as before the merge.
+        assert_eq!(replayed(path, u64::MAX), samples);
+        assert_eq!(replayed(path, 0), samples);
     }
 }
 

@@ -67,19 +67,58 @@ const RECORD_LENGTH_LIMIT: usize = 1 << 30;
 
 /// Streams the messages of an MCAP file with their channels; chunk CRCs checked.
 pub(super) fn mcap_messages<R: std::io::Read>(source: R) -> mcap::io::MessageReader<R> {
+    mcap_messages_with(source, false)
+}
+
+/// [`mcap_messages`]; with `cut`, `source` may end at any record boundary of the data section
+/// (no footer or end magic expected).
+fn mcap_messages_with<R: std::io::Read>(source: R, cut: bool) -> mcap::io::MessageReader<R> {
     mcap::io::MessageReader::new_with_options(
         source,
         mcap::sans_io::LinearReaderOptions::default()
             .with_validate_chunk_crcs(true)
+            .with_skip_end_magic(cut)
             .with_record_length_limit(RECORD_LENGTH_LIMIT),
     )
 }
 
-/// Every message of the recording `source` streams, with its channel.
+/// Where the records a reader of the recording's own channels needs end: after the last chunk
+/// that holds one of its messages. The chunks after it hold only foreign channels (the scene that
+/// [`super::add_scene`] appends), which a replay never reads, so they are not decompressed (their
+/// bytes are covered by the data section's CRC, which [`super::Recording::open`] checks). `None`
+/// (read the whole file) when the summary has no chunk index.
+pub(super) fn own_records_end(summary: &mcap::Summary) -> Option<u64> {
+    let own: Vec<u16> = summary
+        .channels
+        .iter()
+        .filter(|(_, c)| Kind::from_topic(&c.topic).is_some())
+        .map(|(&id, _)| id)
+        .collect();
+    if summary.chunk_indexes.is_empty() {
+        return None;
+    }
+    Some(
+        summary
+            .chunk_indexes
+            .iter()
+            .filter(|c| c.message_index_offsets.keys().any(|id| own.contains(id)))
+            .map(|c| c.chunk_start_offset + c.chunk_length)
+            .max()
+            .unwrap_or(0),
+    )
+}
+
+/// Every message of the recording `source` streams, with its channel; with `end`, only the
+/// records before that byte ([`own_records_end`]).
 pub(super) fn raw_messages<R: std::io::Read>(
     source: R,
+    end: Option<u64>,
 ) -> impl Iterator<Item = Result<RawItem<'static>, String>> {
-    mcap_messages(source).filter_map(|m| {
+    let reader = match end {
+        Some(end) => mcap_messages_with(std::io::Read::take(source, end), true),
+        None => mcap_messages_with(std::io::Read::take(source, u64::MAX), false),
+    };
+    reader.filter_map(|m| {
         let m = match m {
             Ok(m) => m,
             Err(e) => return Some(Err(e.to_string())),

@@ -57,7 +57,10 @@
 //! so a recording that failed or was killed never looks valid. [`Recording::open`] verifies a file
 //! completely (magic, data and summary CRCs, chunk CRCs, every message's layout, contract version,
 //! order, sequence numbers, and that every split event fits the union membership) before anyone
-//! uses it. It streams the file (a chunk at a time, plus the summary section), so `launch info`
+//! uses it. It streams the file (a chunk at a time, plus the summary section) up to the end of the
+//! last chunk holding a message of its own channels: the scene's chunks joined after them are
+//! covered by the data CRC and never decompressed, since nothing replays them (crack-a's
+//! `launch info`: 1.36 → 0.42 s, with the 13 frames of the topology view's scene). So `launch info`
 //! and [`add_scene`] need the same memory whatever the recording's length (`tests/memory.rs`: about
 //! 10 MB for a 30 × 30 × 10 box, 80 MB for the 70 × 70 × 10 block). A replay keeps the decoded samples
 //! in memory, as stored, when they fit [`PRELOAD_BUDGET`].

@@ -7,7 +7,7 @@ use super::error::RecordingError;
 use super::head::Head;
 use super::manifest::Manifest;
 use super::membership::Membership;
-use super::message::{Item, Preloaded, RawItem, Sample, raw_messages};
+use super::message::{Item, Preloaded, RawItem, Sample, own_records_end, raw_messages};
 use common::UnionId;
 use common::payload::{ModelHeader, ModelMass, UnionsHeader};
 use std::borrow::Cow;
@@ -37,6 +37,8 @@ pub struct Recording {
     pub path: PathBuf,
     /// Its size, bytes.
     size: u64,
+    /// Where the records of its own channels end ([`own_records_end`]).
+    own_end: Option<u64>,
     /// The manifest.
     pub manifest: Manifest,
     /// The model header.
@@ -160,6 +162,7 @@ impl Recording {
         let mut this = Self {
             path: path.to_path_buf(),
             size: len,
+            own_end: own_records_end(&summary),
             manifest,
             model: ModelHeader::default(),
             channels,
@@ -181,7 +184,10 @@ impl Recording {
             .map(|c| c.uncompressed_size)
             .sum();
         std::io::Seek::rewind(&mut file).map_err(|e| bad(format!("cannot read the file: {e}")))?;
-        let messages = raw_messages(std::io::BufReader::with_capacity(1 << 20, file));
+        let messages = raw_messages(
+            std::io::BufReader::with_capacity(1 << 20, file),
+            this.own_end,
+        );
         let found = checks::walk(path, messages, uncompressed <= budget, each)?;
         this.take(found);
         if let Some(stats) = &summary.stats {
@@ -224,7 +230,9 @@ impl Recording {
         };
         opened.into_iter().chain(
             file.into_iter()
-                .flat_map(|f| raw_messages(std::io::BufReader::with_capacity(1 << 20, f)))
+                .flat_map(|f| {
+                    raw_messages(std::io::BufReader::with_capacity(1 << 20, f), self.own_end)
+                })
                 .map(|r| r.map_err(|e| RecordingError::new(&self.path, e))),
         )
     }
