@@ -86,7 +86,7 @@ fn mcap_messages_with<R: std::io::Read>(source: R, cut: bool) -> mcap::io::Messa
 /// that holds one of its messages. The chunks after it hold only foreign channels (the scene that
 /// [`super::add_scene`] appends), which a replay never reads, so they are not decompressed (their
 /// bytes are covered by the data section's CRC, which [`super::Recording::open`] checks). `None`
-/// (read the whole file) when the summary has no chunk index.
+/// (read the whole file) when no chunk index names one of its channels.
 pub(super) fn own_records_end(summary: &mcap::Summary) -> Option<u64> {
     let own: Vec<u16> = summary
         .channels
@@ -94,18 +94,13 @@ pub(super) fn own_records_end(summary: &mcap::Summary) -> Option<u64> {
         .filter(|(_, c)| Kind::from_topic(&c.topic).is_some())
         .map(|(&id, _)| id)
         .collect();
-    if summary.chunk_indexes.is_empty() {
-        return None;
-    }
-    Some(
-        summary
-            .chunk_indexes
-            .iter()
-            .filter(|c| c.message_index_offsets.keys().any(|id| own.contains(id)))
-            .map(|c| c.chunk_start_offset + c.chunk_length)
-            .max()
-            .unwrap_or(0),
-    )
+    // No chunk of its own (its messages outside chunks, say): the whole file.
+    summary
+        .chunk_indexes
+        .iter()
+        .filter(|c| c.message_index_offsets.keys().any(|id| own.contains(id)))
+        .map(|c| c.chunk_start_offset + c.chunk_length)
+        .max()
 }
 
 /// Every message of the recording `source` streams, with its channel; with `end`, only the
