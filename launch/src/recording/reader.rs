@@ -277,7 +277,7 @@ impl Recording {
         let mut unions = Membership::new(start).unwrap_or_default();
         match &self.preloaded {
             Some(items) => Box::new(items.iter().map(move |p| {
-                Ok(expand(
+                expand(
                     &mut unions,
                     match p {
                         Preloaded::Splits(h, e) => Sample::Splits(*h, Cow::Borrowed(e.as_slice())),
@@ -285,7 +285,8 @@ impl Recording {
                             Sample::Evolution(*h, Cow::Borrowed(x.as_slice()))
                         }
                     },
-                ))
+                )
+                .map_err(|e| RecordingError::new(&self.path, e))
             })),
             None => Box::new(self.messages().filter_map(move |m| {
                 let m = match m {
@@ -295,14 +296,20 @@ impl Recording {
                 let bad = |e: String| RecordingError::new(&self.path, e);
                 match m.decode() {
                     Ok(Item::Model(_) | Item::Unions(_)) => None,
-                    Ok(Item::Splits(d)) => Some(Ok(expand(
-                        &mut unions,
-                        Sample::Splits(d.header, Cow::Owned(d.to_vec())),
-                    ))),
-                    Ok(Item::Evolution(d)) => Some(Ok(expand(
-                        &mut unions,
-                        Sample::Evolution(d.header, Cow::Owned(d.to_vec())),
-                    ))),
+                    Ok(Item::Splits(d)) => Some(
+                        expand(
+                            &mut unions,
+                            Sample::Splits(d.header, Cow::Owned(d.to_vec())),
+                        )
+                        .map_err(bad),
+                    ),
+                    Ok(Item::Evolution(d)) => Some(
+                        expand(
+                            &mut unions,
+                            Sample::Evolution(d.header, Cow::Owned(d.to_vec())),
+                        )
+                        .map_err(bad),
+                    ),
                     Err(e) => Some(Err(bad(e))),
                 }
             })),
@@ -311,20 +318,36 @@ impl Recording {
 }
 
 /// `sample` with every mass's position: a split batch is applied to `unions`, a sample stored per
-/// union is expanded with them.
-fn expand<'a>(unions: &mut Membership, sample: Sample<'a>) -> Sample<'a> {
+/// union is expanded with them. The messages were verified when the file was opened; one that no
+/// longer fits (the file was replaced since) is an error, not a panic.
+fn expand<'a>(unions: &mut Membership, sample: Sample<'a>) -> Result<Sample<'a>, String> {
     match sample {
         Sample::Splits(h, events) => {
             for e in events.iter() {
+                if !unions.fits(e) {
+                    return Err(format!(
+                        "split event {} does not fit the union membership (the file changed since it was opened?)",
+                        e.sequence
+                    ));
+                }
                 unions.apply(e);
             }
-            Sample::Splits(h, events)
+            Ok(Sample::Splits(h, events))
         }
         Sample::Evolution(h, x) if x.len() != h.mass_count as usize => {
+            if x.len() != unions.unions() || h.mass_count as usize != unions.masses() {
+                return Err(format!(
+                    "the sample of step {} has {} positions, expected {} masses or {} unions (the file changed since it was opened?)",
+                    h.step,
+                    x.len(),
+                    unions.masses(),
+                    unions.unions()
+                ));
+            }
             let mut all = Vec::new();
             unions.expand(|k| x[k], &mut all);
-            Sample::Evolution(h, Cow::Owned(all))
+            Ok(Sample::Evolution(h, Cow::Owned(all)))
         }
-        evolution => evolution,
+        evolution => Ok(evolution),
     }
 }
