@@ -33,11 +33,9 @@
 //! every frame (the topology they wait for, tagged with all events, is there), so `--loop` works
 //! with `--sync-frames` too.
 
-use crate::recording::{Manifest, Recording, RecordingError, Sample};
-use common::UnionId;
+use crate::recording::{Manifest, Membership, Recording, RecordingError, Sample};
 use common::payload::{
-    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, ModelMass, SplitBatchHeader,
-    UnionsHeader,
+    CONTRACT_VERSION, EvolutionHeader, FLAG_END_OF_RUN, FLAG_FRAME, SplitBatchHeader, UnionsHeader,
 };
 use common::protocol::{FrameSync, SplitSender};
 use common::run::{RunError, RunId};
@@ -157,46 +155,6 @@ impl ReplaySummary {
     }
 }
 
-/// Union membership from the model's initial unions and the split events.
-#[derive(Debug, Clone)]
-pub struct Unions(Vec<UnionId>);
-
-impl Unions {
-    /// The membership at rest.
-    pub fn new(masses: &[ModelMass]) -> Self {
-        Self(masses.iter().map(|m| m.initial_union).collect())
-    }
-
-    /// Applies one event: each listed mass moves to its part's new union.
-    pub fn apply(&mut self, e: &common::payload::SplitEvent) -> Result<(), ReplayError> {
-        for (i, m) in e.masses().iter().enumerate() {
-            let slot = self
-                .0
-                .get_mut(m.index())
-                .ok_or_else(|| ReplayError::Inconsistent {
-                    sequence: e.sequence,
-                    what: format!("mass {m} is not in the model"),
-                })?;
-            if *slot != e.union {
-                return Err(ReplayError::Inconsistent {
-                    sequence: e.sequence,
-                    what: format!(
-                        "mass {m} is in union {slot}, the event splits union {}",
-                        e.union
-                    ),
-                });
-            }
-            *slot = e.new_union_of(i);
-        }
-        Ok(())
-    }
-
-    /// The union of every mass.
-    pub fn as_slice(&self) -> &[UnionId] {
-        &self.0
-    }
-}
-
 struct Writers {
     model: Writer<ModelStream>,
     evolution: Writer<EvolutionStream>,
@@ -265,10 +223,12 @@ pub fn run(
     let first_step = recording.step_range.0;
     // A resumed recording starts from its snapshot: its split events go on from the snapshot's
     // count, so a topology node downstream resynchronises from the first `unions` snapshot sent.
-    let (mut unions, first_sequence) = match recording.unions_snapshot() {
-        Some((h, snapshot)) => (Unions(snapshot.to_vec()), h.split_events),
-        None => (Unions::new(masses), 0),
+    let (start, first_sequence) = match recording.unions_snapshot() {
+        Some((h, snapshot)) => (snapshot.to_vec(), h.split_events),
+        None => (masses.iter().map(|m| m.initial_union).collect(), 0),
     };
+    // Verified when the recording was opened (and every event below fits it, or is an error).
+    let mut unions = Membership::new(start).unwrap_or_default();
     let mut last_positions = None;
     let mut summary = ReplaySummary {
         steps: 0,
@@ -300,7 +260,16 @@ pub fn run(
                         continue;
                     }
                     for e in events.iter() {
-                        unions.apply(e)?;
+                        if !unions.fits(e) {
+                            return Err(ReplayError::Inconsistent {
+                                sequence: e.sequence,
+                                what: format!(
+                                    "its masses are not all in union {} by then",
+                                    e.union
+                                ),
+                            });
+                        }
+                        unions.apply(e);
                     }
                     w.splits.send_recorded(header, &events)?;
                     summary.split_events += events.len() as u64;
@@ -375,7 +344,7 @@ pub fn run(
                             flags: 0,
                             reserved: 0,
                         };
-                        w.unions.send_slice(uh, unions.as_slice())?;
+                        w.unions.send_slice(uh, unions.union_of())?;
                         w.unions.notify()?;
                         if let Some(sync) = sync.as_mut() {
                             let mut keep_alive = || -> Result<(), StreamError> {

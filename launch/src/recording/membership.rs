@@ -17,7 +17,7 @@ use common::payload::{Position, SplitEvent};
 
 /// The union of every mass and the number of unions.
 #[derive(Debug, Clone, Default)]
-pub(super) struct Membership {
+pub(crate) struct Membership {
     /// The union of each mass (its smallest mass id, at or below the mass).
     union_of: Vec<UnionId>,
     /// Masses that are their union's id.
@@ -34,7 +34,7 @@ fn same_bits(a: Position, b: Position) -> bool {
 impl Membership {
     /// The membership `union_of` says, if every union is named by its smallest mass, which is in
     /// it; else the first mass where that fails.
-    pub(super) fn new(union_of: Vec<UnionId>) -> Result<Self, (usize, UnionId)> {
+    pub(crate) fn new(union_of: Vec<UnionId>) -> Result<Self, (usize, UnionId)> {
         if let Some((m, &u)) = union_of
             .iter()
             .enumerate()
@@ -51,24 +51,24 @@ impl Membership {
     }
 
     /// Masses.
-    pub(super) fn masses(&self) -> usize {
+    pub(crate) fn masses(&self) -> usize {
         self.union_of.len()
     }
 
     /// Unions.
-    pub(super) fn unions(&self) -> usize {
+    pub(crate) fn unions(&self) -> usize {
         self.unions
     }
 
     /// The union of every mass.
-    pub(super) fn union_of(&self) -> &[UnionId] {
+    pub(crate) fn union_of(&self) -> &[UnionId] {
         &self.union_of
     }
 
     /// Applies a split event that fits the membership (its masses in range, ascending from its
     /// union's id, all in that union: the recording's checks say so before they apply it). Each
     /// part of the split is named by its smallest mass, so the unions grow by the parts less one.
-    pub(super) fn apply(&mut self, e: &SplitEvent) {
+    pub(crate) fn apply(&mut self, e: &SplitEvent) {
         let parts = e.parts();
         let mut seen = 0u16;
         for (i, m) in e.masses().iter().enumerate() {
@@ -81,7 +81,7 @@ impl Membership {
     /// Whether `e` fits the membership as [`Membership::apply`] needs: every mass in range and in
     /// the event's union, ascending from it. (A writer checks what it is handed; a reader's checks
     /// say more.)
-    pub(super) fn fits(&self, e: &SplitEvent) -> bool {
+    pub(crate) fn fits(&self, e: &SplitEvent) -> bool {
         let ms = e.masses();
         !ms.is_empty()
             && ms[0].0 == e.union.0
@@ -95,7 +95,7 @@ impl Membership {
     /// Writes the per-union form of `positions` (one per mass) to `out`: each union's position,
     /// in ascending union id. `false`, with `out` unspecified, if some mass is not bit for bit at
     /// its union's position, or `positions` is not one per mass.
-    pub(super) fn compact(&self, positions: &[Position], out: &mut Vec<Position>) -> bool {
+    pub(crate) fn compact(&self, positions: &[Position], out: &mut Vec<Position>) -> bool {
         out.clear();
         if positions.len() != self.union_of.len() {
             return false;
@@ -114,7 +114,7 @@ impl Membership {
 
     /// One position per mass from the per-union form: `union(k)` is the position of the `k`-th
     /// union in ascending id (`k <` [`Membership::unions`]).
-    pub(super) fn expand(&self, union: impl Fn(usize) -> Position, out: &mut Vec<Position>) {
+    pub(crate) fn expand(&self, union: impl Fn(usize) -> Position, out: &mut Vec<Position>) {
         out.clear();
         out.reserve(self.union_of.len());
         let mut k = 0;

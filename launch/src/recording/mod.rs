@@ -110,6 +110,7 @@ pub use codec::{Decoded, Wire, decode, encode};
 pub use error::RecordingError;
 pub use head::Checked;
 pub use manifest::{FORMAT, MANIFEST, Manifest, hex};
+pub(crate) use membership::Membership;
 pub use message::{Item, RawItem, Sample};
 pub use reader::{ChannelInfo, PRELOAD_BUDGET, Recording};
 pub use scene::add_scene;
