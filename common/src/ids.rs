@@ -61,3 +61,32 @@ id_type!(
     VertexId,
     "fracture::VertexId"
 );
+
+/// Checks the [`UnionId`] contract on the union of every mass (indexed by mass): each union's id is
+/// a mass at or below the mass, and that mass is in the union itself. The error is the first mass
+/// where it fails, with its union.
+pub fn check_union_ids(union_of: &[UnionId]) -> Result<(), (MassId, UnionId)> {
+    for (m, &u) in union_of.iter().enumerate() {
+        if u.index() > m || union_of[u.index()] != u {
+            return Err((MassId(m as u32), u));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn union_ids_are_checked_against_their_contract() {
+        let u = |v: &[u32]| v.iter().map(|&i| UnionId(i)).collect::<Vec<_>>();
+        assert_eq!(check_union_ids(&u(&[0, 0, 2, 0])), Ok(()));
+        // A union named by a larger mass, and one named by a mass of another union.
+        assert_eq!(check_union_ids(&u(&[1, 1])), Err((MassId(0), UnionId(1))));
+        assert_eq!(
+            check_union_ids(&u(&[0, 0, 1])),
+            Err((MassId(2), UnionId(1)))
+        );
+    }
+}

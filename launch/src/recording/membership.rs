@@ -12,8 +12,9 @@
 //! tells the two apart: one position per mass, or one per union (the same thing once every mass is
 //! its own union).
 
-use common::UnionId;
+use common::ids::check_union_ids;
 use common::payload::{Position, SplitEvent};
+use common::{MassId, UnionId};
 
 /// The union of every mass and the number of unions.
 #[derive(Debug, Clone, Default)]
@@ -34,14 +35,8 @@ fn same_bits(a: Position, b: Position) -> bool {
 impl Membership {
     /// The membership `union_of` says, if every union is named by its smallest mass, which is in
     /// it; else the first mass where that fails.
-    pub(crate) fn new(union_of: Vec<UnionId>) -> Result<Self, (usize, UnionId)> {
-        if let Some((m, &u)) = union_of
-            .iter()
-            .enumerate()
-            .find(|&(m, u)| u.index() > m || union_of[u.index()] != *u)
-        {
-            return Err((m, u));
-        }
+    pub(crate) fn new(union_of: Vec<UnionId>) -> Result<Self, (MassId, UnionId)> {
+        check_union_ids(&union_of)?;
         let unions = union_of
             .iter()
             .enumerate()
@@ -135,7 +130,6 @@ impl Membership {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use common::MassId;
 
     /// Two unions of four masses: {0, 1, 2} and {3}.
     fn four() -> Membership {
@@ -161,11 +155,11 @@ mod tests {
         assert_eq!((m.masses(), m.unions()), (4, 2));
         assert_eq!(
             Membership::new(vec![UnionId(1), UnionId(1)]).unwrap_err(),
-            (0, UnionId(1))
+            (MassId(0), UnionId(1))
         );
         assert_eq!(
             Membership::new(vec![UnionId(0), UnionId(0), UnionId(1)]).unwrap_err(),
-            (2, UnionId(1))
+            (MassId(2), UnionId(1))
         );
         let e = split(0, &[0, 1, 2], &[0, 1, 1]);
         assert!(m.fits(&e));

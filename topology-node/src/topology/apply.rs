@@ -2,9 +2,10 @@
 //! union-membership snapshot.
 
 use super::error::{ApplyError, ResyncError};
-use super::indexing::{check_unions, dart_of};
+use super::indexing::dart_of;
 use super::structure::Topology;
 use crate::layout::{CORNER_FACE_DARTS, DARTS_PER_FACE, DARTS_PER_VOLUME, local_dart};
+use common::ids::check_union_ids;
 use common::ids::{EntityId, UnionId};
 use common::lattice::{CORNERS, FACES, MAX_UNION_MASSES};
 use common::payload::SplitEvent;
@@ -180,7 +181,10 @@ impl Topology {
                 applied: self.next_sequence,
             });
         }
-        check_unions(unions).map_err(|(mass, union)| ResyncError::BadUnion { mass, union })?;
+        check_union_ids(unions).map_err(|(mass, union)| ResyncError::BadUnion {
+            mass: mass.0,
+            union: union.0,
+        })?;
         self.unions.copy_from_slice(unions);
         let before = self.faces_unsewn;
         for e in 0..self.entity_count {

@@ -2,10 +2,11 @@
 //! faces share their 4 corner unions (faces matched by a counting sort on their smallest union).
 
 use super::error::ModelBuildError;
-use super::indexing::{check_unions, dart_of, face_unions, sort4};
+use super::indexing::{dart_of, face_unions, sort4};
 use super::structure::{MAX_ENTITIES, Topology};
 use crate::gmap::GMap3;
 use crate::layout::{DARTS_PER_FACE, DARTS_PER_VOLUME, VOLUME_TEMPLATE, local_dart};
+use common::ids::check_union_ids;
 use common::ids::{MassId, UnionId, VertexId};
 use common::lattice::{CORNERS, FACES};
 use common::payload::{ModelHeader, ModelMass};
@@ -56,7 +57,10 @@ impl Topology {
             unions[m] = mm.initial_union;
         }
         // n masses, n distinct corners out of n: every corner is claimed.
-        check_unions(&unions).map_err(|(mass, union)| ModelBuildError::BadUnion { mass, union })?;
+        check_union_ids(&unions).map_err(|(mass, union)| ModelBuildError::BadUnion {
+            mass: mass.0,
+            union: union.0,
+        })?;
 
         let partner = match_faces(entity_count, &mass_at, &unions)?;
         // Every volume is the same 48-dart template shifted by 48·e, and α3 links each matched

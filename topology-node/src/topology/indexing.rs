@@ -39,13 +39,3 @@ pub(super) fn face_unions(mass_at: &[MassId], unions: &[UnionId], e: usize, f: u
     let u = |k: usize| unions[mass_at[e * CORNERS + c[k] as usize].index()].0;
     [u(0), u(1), u(2), u(3)]
 }
-
-/// Checks the union-id contract: every mass's union is a mass id ≤ its own, in its own union.
-pub(super) fn check_unions(unions: &[UnionId]) -> Result<(), (u32, u32)> {
-    for (m, u) in unions.iter().enumerate() {
-        if u.index() > m || unions[u.index()] != *u {
-            return Err((m as u32, u.0));
-        }
-    }
-    Ok(())
-}

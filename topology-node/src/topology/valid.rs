@@ -2,7 +2,7 @@
 //! per invariant, in the order the first broken one is reported.
 
 use super::error::InvalidTopology;
-use super::indexing::{check_unions, dart_of, sort4};
+use super::indexing::{dart_of, sort4};
 use super::structure::Topology;
 use crate::gmap::ValidityError;
 use crate::layout::{
@@ -10,6 +10,7 @@ use crate::layout::{
     VOLUME_TEMPLATE, local_dart,
 };
 use common::ids::UnionId;
+use common::ids::check_union_ids;
 use common::lattice::{CORNERS, FACES};
 
 impl Topology {
@@ -25,8 +26,10 @@ impl Topology {
         self.check_alpha_layout()?;
         self.check_alpha3()?;
         self.check_association()?;
-        check_unions(&self.unions)
-            .map_err(|(mass, union)| InvalidTopology::Union { mass, union })?;
+        check_union_ids(&self.unions).map_err(|(mass, union)| InvalidTopology::Union {
+            mass: mass.0,
+            union: union.0,
+        })?;
         self.check_faces()
     }
 
