@@ -155,6 +155,16 @@ impl F8 {
         any
     }
 
+    /// `a` in the lanes whose bit is set in `mask`, else `b`.
+    #[inline(always)]
+    pub(crate) fn select_bits(mask: u8, a: Self, b: Self) -> Self {
+        let mut r = [0.0; LANES];
+        for i in 0..LANES {
+            r[i] = if mask & (1 << i) != 0 { a.0[i] } else { b.0[i] };
+        }
+        F8(r)
+    }
+
     /// `a` where `cond` is positive (greater than 0), else `b`.
     #[inline(always)]
     pub(crate) fn select_pos(cond: Self, a: Self, b: Self) -> Self {

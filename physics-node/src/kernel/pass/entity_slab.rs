@@ -1,7 +1,9 @@
 //! One entity slab: its blocks' forces added into the force rings of the unions at their
 //! corners, and the positions of step n published on the way.
 
-use super::rows::{Lanes, Pass, lanes_in, prefetch, real_lanes, zero_ring};
+use super::rows::{
+    Lanes, Pass, bytes_equal, groups_using, planes_of_every_group, prefetch, real_lanes, zero_ring,
+};
 use crate::kernel::block::{Rows, block_forces};
 use crate::kernel::grid::{EMPTY, GUARD, Grid};
 use crate::kernel::isa::Isa;
@@ -182,17 +184,29 @@ fn prefetch_next_pencil(f: &Pass<'_>, js: usize, km: usize, cells: usize, publis
     let g = f.grid;
     // The state rows of the two node pencils the next entity pencil is the first to read
     // (mid + 2), all planes in use there: the hardware prefetchers do not follow the dozens
-    // of rows a block reads.
+    // of rows a block reads. A plane that only some node groups use, only there (with the node
+    // after each, which a block's corners read too): the rest of its rows is never read.
     if km + 1 < g.cells[g.mid_axis] {
         for os in 0..2 {
             let pencil = (js + os) * g.mid_nodes + km + 2;
+            let every = planes_of_every_group(f, pencil);
             let mut planes = f.pencil_planes[pencil];
             while planes != 0 {
                 let p = planes.trailing_zeros() as usize;
                 planes &= planes - 1;
-                let s = g.state(p, pencil, 0) - GUARD;
-                prefetch(f.u_now, s, 3 * g.row_len);
-                prefetch(f.v_now, s, 3 * g.row_len);
+                if every & (1 << p) != 0 {
+                    let s = g.state(p, pencil, 0) - GUARD;
+                    prefetch(f.u_now, s, 3 * g.row_len);
+                    prefetch(f.v_now, s, 3 * g.row_len);
+                    continue;
+                }
+                for grp in groups_using(f, pencil, p) {
+                    for a in 0..3 {
+                        let s = g.state(p, pencil, a) + grp * LANES;
+                        prefetch(f.u_now, s, LANES + 1);
+                        prefetch(f.v_now, s, LANES + 1);
+                    }
+                }
             }
         }
         // And the published positions of the next entity pencil, to be written (the model
@@ -217,14 +231,8 @@ fn prefetch_next_pencil(f: &Pass<'_>, js: usize, km: usize, cells: usize, publis
 #[inline(always)]
 fn drop_ghost_forces(force: &mut Rows, real: u8) {
     if real != 0xFF {
-        let mut keep = F8::default();
-        for l in 0..LANES {
-            if real & (1 << l) != 0 {
-                keep.0[l] = 1.0;
-            }
-        }
         for r in force.iter_mut() {
-            *r = F8::select_pos(keep, *r, F8::default());
+            *r = F8::select_bits(real, *r, F8::default());
         }
     }
 }
@@ -278,11 +286,12 @@ fn scatter(
     let mut todo = real_lanes(each);
     while todo != 0 {
         let p = each[todo.trailing_zeros() as usize];
-        let (mine, lanes) = lanes_in(each, p);
+        let lanes = bytes_equal(each, p);
         todo &= !lanes;
         let at = g.ring(r, usize::from(p), km, 0) + x;
         for a in 0..3 {
-            F8::select_pos(mine, force[c * 3 + a], F8::default()).add_to(ring, at + a * g.row_len);
+            F8::select_bits(lanes, force[c * 3 + a], F8::default())
+                .add_to(ring, at + a * g.row_len);
         }
     }
 }

@@ -1,6 +1,6 @@
 //! The integration of a node slab: every union in use moves with its summed force to step n + 1.
 
-use super::rows::Pass;
+use super::rows::{Pass, groups_using, planes_of_every_group, prefetch};
 use crate::lanes::{F8, LANES};
 use crate::model::NONE;
 
@@ -23,14 +23,36 @@ pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
     for km in 0..g.mid_nodes {
         let pencil = ns * g.mid_nodes + km;
         // The next pencil's step n + 1 rows, to be written: fetched while this one is moved.
+        // A plane that only some groups use, only there: the rest is not written.
         if km + 1 < g.mid_nodes {
+            let every = planes_of_every_group(f, pencil + 1);
             let mut planes = f.pencil_planes[pencil + 1];
             while planes != 0 {
                 let pl = planes.trailing_zeros() as usize;
                 planes &= planes - 1;
                 let s0 = g.state(pl, pencil + 1, 0);
-                f.u_next.prefetch_write(s0..s0 + len);
-                f.v_next.prefetch_write(s0..s0 + len);
+                if every & (1 << pl) != 0 {
+                    f.u_next.prefetch_write(s0..s0 + len);
+                    f.v_next.prefetch_write(s0..s0 + len);
+                    continue;
+                }
+                for grp in groups_using(f, pencil + 1, pl) {
+                    for a in 0..3 {
+                        let s = s0 + a * g.row_len + grp * LANES;
+                        f.u_next.prefetch_write(s..s + LANES);
+                        f.v_next.prefetch_write(s..s + LANES);
+                    }
+                }
+            }
+            // And its unions' inverse masses, which are stored by group, then plane: where a
+            // pencil moves several planes, no stream a hardware prefetcher follows.
+            for grp in 0..g.groups {
+                let mut planes = f.group_planes[(pencil + 1) * g.groups + grp];
+                while planes != 0 {
+                    let pl = planes.trailing_zeros() as usize;
+                    planes &= planes - 1;
+                    prefetch(f.inv_mass, g.inv_at(pl, pencil + 1, grp * LANES), LANES);
+                }
             }
         }
         let clamped = f.pencil_clamped[pencil];

@@ -170,13 +170,13 @@ impl Pass<'_> {
                 let mut todo = real_lanes(&b);
                 while todo != 0 {
                     let p = b[todo.trailing_zeros() as usize];
-                    let (mine, lanes) = lanes_in(&b, p);
+                    let lanes = bytes_equal(&b, p);
                     todo &= !lanes;
                     let at = g.state(usize::from(p), pencil, 0).wrapping_add_signed(i0);
                     for n in 0..N {
                         let r = F8::load3(s[n], at, g.row_len);
                         for a in 0..3 {
-                            out[n][a] = F8::select_pos(mine, r[a], out[n][a]);
+                            out[n][a] = F8::select_bits(lanes, r[a], out[n][a]);
                         }
                     }
                 }
@@ -186,44 +186,97 @@ impl Pass<'_> {
     }
 }
 
-/// Zeroes ring slot `r` of `ring` for the planes node slab `slab` uses: each pencil's 3 rows of
-/// each plane in use somewhere along it, guards included.
+/// Zeroes ring slot `r` of `ring` for the planes node slab `slab` uses: along each pencil, the 3
+/// rows of a plane whole (guards included) where every node group uses it, else those of the
+/// groups that use it. The integration reads only those; elsewhere a row only ever has +0 added
+/// to it (the lanes of other unions, and of empty slots, are masked), so what it holds there is
+/// never read and never grows.
 #[inline(always)]
 pub(super) fn zero_ring(f: &Pass<'_>, ring: &mut [f32], r: usize, slab: usize) {
     let g = f.grid;
     for km in 0..g.mid_nodes {
-        let mut planes = f.pencil_planes[slab * g.mid_nodes + km];
+        let pencil = slab * g.mid_nodes + km;
+        let every = planes_of_every_group(f, pencil);
+        let mut planes = f.pencil_planes[pencil];
         while planes != 0 {
             let p = planes.trailing_zeros() as usize;
             planes &= planes - 1;
-            let s = g.ring(r, p, km, 0) - GUARD;
-            ring[s..s + 3 * g.row_len].fill(0.0);
+            if every & (1 << p) != 0 {
+                let s = g.ring(r, p, km, 0) - GUARD;
+                ring[s..s + 3 * g.row_len].fill(0.0);
+                continue;
+            }
+            for grp in groups_using(f, pencil, p) {
+                for a in 0..3 {
+                    let s = g.ring(r, p, km, a) + grp * LANES;
+                    ring[s..s + LANES].fill(0.0);
+                }
+            }
         }
+    }
+}
+
+/// The planes that every node group of `pencil` uses.
+#[inline(always)]
+pub(super) fn planes_of_every_group(f: &Pass<'_>, pencil: usize) -> u8 {
+    let g = f.grid;
+    let mut every = 0xFF;
+    for &used in &f.group_planes[pencil * g.groups..(pencil + 1) * g.groups] {
+        every &= used;
+    }
+    every
+}
+
+/// The node groups of `pencil` that use plane `p`, in order.
+#[inline(always)]
+pub(super) fn groups_using<'a>(f: &Pass<'a>, pencil: usize, p: usize) -> GroupsUsing<'a> {
+    let g = f.grid;
+    GroupsUsing {
+        used: &f.group_planes[pencil * g.groups..(pencil + 1) * g.groups],
+        bit: 1 << p,
+        next: 0,
+    }
+}
+
+/// [`groups_using`]: a plain iterator, not adaptors over closures (see [`crate::lanes`]).
+pub(super) struct GroupsUsing<'a> {
+    used: &'a [u8],
+    bit: u8,
+    next: usize,
+}
+
+impl Iterator for GroupsUsing<'_> {
+    type Item = usize;
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<usize> {
+        while let Some(&used) = self.used.get(self.next) {
+            self.next += 1;
+            if used & self.bit != 0 {
+                return Some(self.next - 1);
+            }
+        }
+        None
     }
 }
 
 /// Bit `l` set where lane `l` has a union (its plane byte is not [`EMPTY`]).
 #[inline(always)]
 pub(super) fn real_lanes(planes: &[u8; LANES]) -> u8 {
-    let mut m = 0u8;
-    for (l, &p) in planes.iter().enumerate() {
-        m |= u8::from(p != EMPTY) << l;
-    }
-    m
+    !bytes_equal(planes, EMPTY)
 }
 
-/// The lanes whose union is in plane `p`: as a selector (1 there, 0 elsewhere) and as bits.
+/// Bit `l` set where byte `l` of `bytes` is `p`: in a few integer operations on the 8 bytes as
+/// one word, not a compare and branch per byte.
 #[inline(always)]
-pub(super) fn lanes_in(planes: &[u8; LANES], p: u8) -> (F8, u8) {
-    let mut mine = F8::default();
-    let mut m = 0u8;
-    for (l, &q) in planes.iter().enumerate() {
-        if q == p {
-            mine.0[l] = 1.0;
-            m |= 1 << l;
-        }
-    }
-    (mine, m)
+pub(super) fn bytes_equal(bytes: &[u8; LANES], p: u8) -> u8 {
+    const LOW7: u64 = 0x7F7F_7F7F_7F7F_7F7F;
+    let x = u64::from_le_bytes(*bytes) ^ (u64::from(p) * 0x0101_0101_0101_0101);
+    // Bit 7 of each byte set exactly where that byte of `x` is 0 (no carry crosses a byte: the
+    // low 7 bits plus 0x7F is at most 0xFE).
+    let zero = !((x & LOW7).wrapping_add(LOW7) | x | LOW7);
+    // Bit 8·l (byte l's flag) moved to bit 56 + l: the products' bits never collide.
+    ((zero >> 7).wrapping_mul(0x0102_0408_1020_4080) >> 56) as u8
 }
 
 /// Hints the cache to load `len` elements of `s` from `start` (no effect where unsupported, or
@@ -243,4 +296,31 @@ pub(super) fn prefetch(s: &[f32], start: usize, len: usize) {
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (s, start, len);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The word formulation against a compare per byte, for every byte value in every lane
+    /// beside neighbours that differ by one bit or by the carry edge (0x7F, 0x80, 0xFF).
+    #[test]
+    fn bytes_equal_is_a_compare_per_byte() {
+        let scalar =
+            |b: &[u8; LANES], p: u8| (0..LANES).fold(0u8, |m, l| m | (u8::from(b[l] == p) << l));
+        let fillers = [0x00, 0x01, 0x7F, 0x80, 0xFE, 0xFF];
+        for lane in 0..LANES {
+            for v in 0..=255u8 {
+                for &fill in &fillers {
+                    let mut b = [fill; LANES];
+                    b[lane] = v;
+                    for p in [v, v ^ 1, v ^ 0x80, fill, fill.wrapping_add(1), EMPTY, 0] {
+                        assert_eq!(bytes_equal(&b, p), scalar(&b, p), "{b:?} {p}");
+                    }
+                }
+            }
+        }
+        assert_eq!(bytes_equal(&[3, 0, 3, EMPTY, 1, 3, 3, 0], 3), 0b0110_0101);
+        assert_eq!(real_lanes(&[3, 0, 3, EMPTY, 1, 3, 3, EMPTY]), 0b0111_0111);
+    }
 }
