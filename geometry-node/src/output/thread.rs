@@ -1,0 +1,196 @@
+//! [`OutputThread`]: the outputs of a run on two threads of their own.
+
+use super::options::{OutputError, OutputFigures, OutputOptions};
+use super::outputs::Outputs;
+use crate::mesh::Mesh;
+use crate::scene::{FrameInfo, Pace};
+use crate::ws::LiveView;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// A frame handed to an output thread: its mesh (shared by both), what the frame is, and for the
+/// scene, its pace.
+enum Job {
+    Frame(Arc<Mesh>, FrameInfo, Option<Pace>, Arc<str>),
+    /// Whether the run reached its end.
+    Finish(bool),
+}
+
+/// One output thread: its queue and its handle.
+struct Worker<T> {
+    queue: Option<std::sync::mpsc::SyncSender<Job>>,
+    thread: Option<std::thread::JoinHandle<Result<T, OutputError>>>,
+}
+
+impl<T: Send + 'static> Worker<T> {
+    /// Starts thread `name`, which hands every job to `work` until the queue closes.
+    fn start(
+        name: &str,
+        mut work: impl FnMut(Job) -> Result<Option<T>, OutputError> + Send + 'static,
+    ) -> Result<Self, OutputError> {
+        let (queue, jobs) = std::sync::mpsc::sync_channel::<Job>(OUTPUT_QUEUE);
+        let thread = std::thread::Builder::new()
+            .name(name.into())
+            .spawn(move || -> Result<T, OutputError> {
+                for job in jobs {
+                    if let Some(done) = work(job)? {
+                        return Ok(done);
+                    }
+                }
+                // Abandoned (an error elsewhere): dropping the outputs removes a partial MCAP.
+                Err(OutputError::Thread("was abandoned".into()))
+            })
+            .map_err(|e| OutputError::Thread(format!("cannot start: {e}")))?;
+        Ok(Self {
+            queue: Some(queue),
+            thread: Some(thread),
+        })
+    }
+
+    /// Queues `job`; `Err` with the thread's error if it has stopped.
+    fn send(&mut self, job: Job) -> Result<(), OutputError> {
+        if self.queue.as_ref().is_some_and(|q| q.send(job).is_ok()) {
+            return Ok(());
+        }
+        match self.join() {
+            Err(e) => Err(e),
+            Ok(_) => Err(OutputError::Thread("already finished".into())),
+        }
+    }
+
+    /// Closes the queue and waits for the thread's result.
+    fn join(&mut self) -> Result<T, OutputError> {
+        drop(self.queue.take());
+        match self.thread.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(OutputError::Thread("panicked".into())),
+            None => Err(OutputError::Thread("already finished".into())),
+        }
+    }
+}
+
+/// [`Outputs`] on two threads of their own, so that they never hold up the node's loop (offline,
+/// the acknowledgement of the next frame steps; live, the sampling), nor each other: the files
+/// (meshes, pictures, animation) on one, the scene (its encoding, the MCAP's compression, the
+/// live view) on the other. Frames are queued (at most [`OUTPUT_QUEUE`] waiting for each, so
+/// memory stays bounded and a slow output slows the loop rather than piling up) and each thread
+/// writes them in order, so the files are the same bytes as [`Outputs`] writes. The first error
+/// stops its thread; the next call returns it. The scene MCAP is finished only once the files
+/// are, so that a run whose pictures failed leaves no finished scene either.
+pub struct OutputThread {
+    files: Worker<OutputFigures>,
+    scene: Worker<(u64, Option<PathBuf>)>,
+    /// The meshes handed to the threads, copied into again once both are done with one: a fresh
+    /// copy of a frame's mesh (2–25 MB) a frame would be fresh memory, paid for in page faults.
+    /// At most `2 · (OUTPUT_QUEUE + 1) + 2` are ever in use (queued, being written, the files'
+    /// last one), so it stays that small.
+    meshes: Vec<Arc<Mesh>>,
+}
+
+/// Frames waiting for each output thread, at most (one more is being written).
+pub const OUTPUT_QUEUE: usize = 1;
+
+impl std::fmt::Debug for OutputThread {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OutputThread").finish_non_exhaustive()
+    }
+}
+
+impl OutputThread {
+    /// Opens the outputs (errors such as an unwritable folder come back here) and starts the
+    /// threads.
+    pub fn open(
+        options: OutputOptions,
+        generator: &str,
+        live: Option<Arc<LiveView>>,
+    ) -> Result<Self, OutputError> {
+        let Outputs { files, scene } = Outputs::open(options, generator, live)?;
+        // Each thread owns its half until its `Finish`, which ends it.
+        let (mut files, mut scene) = (Some(files), Some(scene));
+        let gone = || OutputError::Thread("already finished".into());
+        let mut last: Option<Arc<Mesh>> = None;
+        let files = Worker::start("geometry-files", move |job| match job {
+            Job::Frame(mesh, info, _, digest) => {
+                files
+                    .as_mut()
+                    .ok_or_else(gone)?
+                    .frame(&mesh, &info, &digest)?;
+                last = Some(mesh);
+                Ok(None)
+            }
+            Job::Finish(_) => files
+                .take()
+                .ok_or_else(gone)?
+                .finish(last.as_deref())
+                .map(Some),
+        })?;
+        let scene = Worker::start("geometry-scene", move |job| match job {
+            Job::Frame(mesh, info, pace, digest) => {
+                let scene = scene.as_mut().ok_or_else(gone)?;
+                scene.frame(&mesh, &info, pace.as_ref(), &digest)?;
+                Ok(None)
+            }
+            Job::Finish(complete) => scene.take().ok_or_else(gone)?.finish(complete).map(Some),
+        })?;
+        Ok(Self {
+            files,
+            scene,
+            meshes: Vec::new(),
+        })
+    }
+
+    /// Queues the outputs of one rendered frame (a copy of `mesh`, into a mesh both threads are
+    /// done with when there is one).
+    pub fn frame(
+        &mut self,
+        mesh: &Mesh,
+        info: &FrameInfo,
+        pace: Option<&Pace>,
+        digest: &str,
+    ) -> Result<(), OutputError> {
+        let mut copy = None;
+        for m in &mut self.meshes {
+            if let Some(spare) = Arc::get_mut(m) {
+                spare.clone_from(mesh);
+                copy = Some(Arc::clone(m));
+                break;
+            }
+        }
+        let copy = match copy {
+            Some(m) => m,
+            None => {
+                let m = Arc::new(mesh.clone());
+                self.meshes.push(Arc::clone(&m));
+                m
+            }
+        };
+        let digest: Arc<str> = digest.into();
+        self.files.send(Job::Frame(
+            Arc::clone(&copy),
+            *info,
+            None,
+            Arc::clone(&digest),
+        ))?;
+        self.scene
+            .send(Job::Frame(copy, *info, pace.copied(), digest))
+    }
+
+    /// Writes what is queued, then finishes the outputs as [`Outputs::finish`] does with the last
+    /// queued frame's mesh.
+    pub fn finish(mut self, complete: bool) -> Result<OutputFigures, OutputError> {
+        self.files.send(Job::Finish(complete))?;
+        let mut figures = self.files.join()?;
+        self.scene.send(Job::Finish(complete))?;
+        (figures.mcap_bytes, figures.mcap_path) = self.scene.join()?;
+        Ok(figures)
+    }
+}
+
+impl Drop for OutputThread {
+    /// Unfinished (an error path): the threads end, and the scene's removes the partial MCAP,
+    /// before the node goes on or exits.
+    fn drop(&mut self) {
+        let _ = self.files.join();
+        let _ = self.scene.join();
+    }
+}
