@@ -107,7 +107,7 @@ pub fn run(
     });
     if result.is_err() && !options.live {
         // Do not leave the physics waiting for a consumer that has gone.
-        let _ = goodbye(&streams.acks, u64::MAX);
+        let _ = goodbye(&streams.acks, &streams.evolution, u64::MAX);
     }
     let summary = result?;
     if let Some(path) = &options.summary {
@@ -185,7 +185,7 @@ fn run_with(
     }
     if !options.live {
         let step = sink.stats.step_last.unwrap_or(0);
-        goodbye(&streams.acks, step)?;
+        goodbye(&streams.acks, &streams.evolution, step)?;
     }
     info!(
         frames = figures.frames,

@@ -15,9 +15,12 @@ use std::time::Duration;
 /// How long a reader waits for a sample before the loop looks again (stop flag, writers).
 pub(super) const POLL: Duration = Duration::from_millis(50);
 /// How long the acknowledgement port stays open after the goodbye (an ack flagged
-/// [`FLAG_END_OF_RUN`]): samples of a publisher that is gone cannot be read, and the producer
-/// polls its acks every 20 ms.
+/// [`FLAG_END_OF_RUN`]) at most: samples of a publisher that is gone cannot be read, and the
+/// producer polls its acks every 20 ms. The node leaves sooner once the producer has left the
+/// evolution stream (it has read the goodbye and finished).
 pub const GOODBYE_LINGER: Duration = Duration::from_millis(200);
+/// How often the lingering node looks whether the producer has left.
+const GOODBYE_POLL: Duration = Duration::from_millis(2);
 
 /// The streams the node reads, and its acknowledgements.
 pub(super) struct Streams {
@@ -50,10 +53,18 @@ pub(super) fn check_evolution(
     Ok(())
 }
 
-/// Tells the producer this consumer leaves, and gives it time to read that.
-pub(super) fn goodbye(acks: &Writer<FrameAckStream>, step: u64) -> Result<(), NodeError> {
+/// Tells the producer this consumer leaves, and gives it time to read that: until the producer
+/// has left `evolution` (it read the goodbye and finished), at most [`GOODBYE_LINGER`].
+pub(super) fn goodbye(
+    acks: &Writer<FrameAckStream>,
+    evolution: &Stream<EvolutionStream>,
+    step: u64,
+) -> Result<(), NodeError> {
     send_frame_ack(acks, step, FLAG_END_OF_RUN)?;
-    std::thread::sleep(GOODBYE_LINGER);
+    let started = std::time::Instant::now();
+    while started.elapsed() < GOODBYE_LINGER && evolution.writer_count() > 0 {
+        std::thread::sleep(GOODBYE_POLL);
+    }
     Ok(())
 }
 
