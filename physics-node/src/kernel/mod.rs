@@ -48,8 +48,10 @@
 //! are read from their neighbours' plane and their forces dropped. The cost of a step follows the
 //! state: node groups (8 nodes along x) record the planes in use, so one plane is read, written
 //! and integrated where the model is intact, up to eight where it has shattered (the paper's
-//! "fully stable" bound); where a crack runs through a block, its corners read one vector per
-//! plane their lanes use; the sensors of a node group whose neighbours are intact compute one distance
+//! "fully stable" bound); a plane that only some groups of a pencil use has its force rows zeroed
+//! and its state rows fetched ahead at those groups only; where a crack runs through a block, its
+//! corners read one vector per plane their lanes use (which lanes, by a compare of the 8 plane
+//! bytes as one word); the sensors of a node group whose neighbours are intact compute one distance
 //! per axis for its four duplets, and groups of inactive duplets (threshold +∞) are skipped.
 
 mod block;
