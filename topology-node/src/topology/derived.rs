@@ -140,20 +140,24 @@ impl Topology {
             .zip(self.neighbour.chunks_exact(FACES))
             .enumerate()
         {
-            let mut sewn = !free & 0b11_1111;
-            while sewn != 0 {
-                let f = sewn.trailing_zeros() as usize;
-                sewn &= sewn - 1;
-                // A sewn face is sewn to its construction partner (faces are only unsewn).
-                let other = neighbour[f];
-                if other as usize <= e {
+            // Every sewn face once, from its + side (the face of its partner is the − face of the
+            // same axis), and the entity's own root found once for its three.
+            let sewn = !free & PLUS_FACES;
+            if sewn == 0 {
+                continue;
+            }
+            let mut root = find(p, e as u32);
+            for f in [1, 3, 5] {
+                if sewn & (1 << f) == 0 {
                     continue;
                 }
-                let (ra, rb) = (find(p, e as u32), find(p, other));
-                if ra < rb {
-                    p[rb as usize] = ra;
-                } else if rb < ra {
-                    p[ra as usize] = rb;
+                // A sewn face is sewn to its construction partner (faces are only unsewn).
+                let other = find(p, neighbour[f]);
+                if root < other {
+                    p[other as usize] = root;
+                } else if other < root {
+                    p[root as usize] = other;
+                    root = other;
                 }
             }
         }
@@ -193,6 +197,9 @@ impl Topology {
         )
     }
 }
+
+/// The bits of the +x, +y and +z faces ([`common::lattice::FACE_CORNERS`] order).
+const PLUS_FACES: u8 = 0b10_1010;
 
 /// Per corner, the bits of the 3 faces that hold it.
 const CORNER_FACE_MASK: [u8; CORNERS] = {
