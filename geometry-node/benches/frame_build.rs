@@ -1,6 +1,9 @@
 //! Frame build time of the affectation on the paper's 70×70×10 block: intact (12,600 boundary
 //! faces), split in two along a mid plane (faces of two fragments interleaved, so the
-//! counting-sort path runs), and fully split (294,000 faces, 49,000 fragments).
+//! counting-sort path runs), fully split (294,000 faces, 49,000 fragments), and crack-a's last
+//! frame: `scenarios/crack-a.toml` run by the engine to its end (3,150 steps, tens of seconds),
+//! its faces those the topology node publishes (a face unsewn where its corners' unions differ)
+//! and its positions the physics' last (its `mesh_digest` is the crack-a run's, geometry view).
 //!
 //! Then, for the block split in two (the size of a cracked block's frame) and the fully split
 //! one, the other per-frame costs (the topology and masses views, the digest, a glb, a PNG
@@ -9,7 +12,7 @@
 //! Prints one JSON line per case: median / min / max milliseconds over the samples, and the heap
 //! allocations counted during the measured builds (0 = allocation-free after warm-up).
 //!
-//! `cargo bench -p geometry-node --bench frame_build [-- --samples N]`
+//! `cargo bench -p geometry-node --bench frame_build [-- --samples N] [--no-crack-a]`
 
 use common::payload::{BoundaryFace, Position};
 use geometry_node::affectation::Affectation;
@@ -18,6 +21,7 @@ use geometry_node::mesh::Mesh;
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
 use geometry_node::scene::{FrameInfo, SceneRecorder};
 use geometry_node::views::{EntityTable, FrameBuilder, View};
+use physics_node::scenario::Scenario;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
@@ -61,16 +65,24 @@ fn main() {
         .unwrap_or(51usize)
         .max(1);
     let block = BoxModel::paper_block();
-    let positions = block.rest_positions();
-    let cases = [
-        ("intact_70x70x10", block.intact_faces()),
-        ("split_plane_70x70x10", block.split_plane_faces(35)),
-        ("fully_split_70x70x10", block.fully_split_faces()),
+    let rest = block.rest_positions();
+    let mut cases = vec![
+        ("intact_70x70x10", block.intact_faces(), rest.clone()),
+        (
+            "split_plane_70x70x10",
+            block.split_plane_faces(35),
+            rest.clone(),
+        ),
+        ("fully_split_70x70x10", block.fully_split_faces(), rest),
     ];
-    for (name, faces) in &cases {
+    if !args.iter().any(|a| a == "--no-crack-a") {
+        let (faces, positions) = crack_a_last_frame(&block);
+        cases.push(("crack_a_last_frame", faces, positions));
+    }
+    for (name, faces, positions) in &cases {
         let mut a = Affectation::new();
         for _ in 0..3 {
-            if let Err(e) = a.build(faces, &positions) {
+            if let Err(e) = a.build(faces, positions) {
                 eprintln!("{name}: {e}");
                 std::process::exit(1);
             }
@@ -81,7 +93,7 @@ fn main() {
         let mut fragments = 0;
         for _ in 0..samples {
             let t0 = Instant::now();
-            let mesh = a.build(faces, &positions).ok();
+            let mesh = a.build(faces, positions).ok();
             let dt = t0.elapsed().as_secs_f64() * 1e3;
             if let Some(m) = mesh {
                 triangles = m.triangles.len();
@@ -93,16 +105,59 @@ fn main() {
         times.sort_by(f64::total_cmp);
         if *name != "intact_70x70x10" {
             let mesh = a.mesh().clone();
-            outputs(name, &mesh, faces, &positions, &block);
+            outputs(name, &mesh, faces, positions, &block);
         }
         println!(
-            "{{\"bench\":\"frame_build\",\"case\":\"{name}\",\"faces\":{},\"triangles\":{triangles},\"fragments\":{fragments},\"samples\":{samples},\"median_ms\":{:.3},\"min_ms\":{:.3},\"max_ms\":{:.3},\"allocations\":{allocations}}}",
+            "{{\"bench\":\"frame_build\",\"case\":\"{name}\",\"faces\":{},\"triangles\":{triangles},\"fragments\":{fragments},\"samples\":{samples},\"median_ms\":{:.3},\"min_ms\":{:.3},\"max_ms\":{:.3},\"allocations\":{allocations},\"mesh_digest\":\"{}\"}}",
             faces.len(),
             times[samples / 2],
             times[0],
             times[samples - 1],
+            a.mesh().digest(),
         );
     }
+}
+
+/// Crack-a's last frame: the scenario run to its end by the engine (on every core; the result is
+/// the same bits on any count), then the boundary faces of its unions and its positions.
+fn crack_a_last_frame(block: &BoxModel) -> (Vec<BoundaryFace>, Vec<Position>) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/crack-a.toml");
+    let fail = |e: String| -> ! {
+        eprintln!("{}: {e}", path.display());
+        std::process::exit(1)
+    };
+    let scenario = Scenario::load(&path).unwrap_or_else(|e| fail(e.to_string()));
+    let mut world = scenario.build().unwrap_or_else(|e| fail(e.to_string()));
+    world.set_threads(std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let rest = block.rest_positions();
+    if world.mass_count() != rest.len()
+        || rest.iter().enumerate().any(|(m, b)| {
+            let r = world.rest_position(m);
+            (0..3).any(|k| (r[k] as f32 - [b.x, b.y, b.z][k]).abs() > 1e-6)
+        })
+    {
+        fail(format!(
+            "not the {}x{}x{} block of {} m entities the fixture numbers",
+            block.nx, block.ny, block.nz, block.edge
+        ));
+    }
+    // The node publishes states 0..=steps: the last frame's positions are those of state
+    // `steps`, and its topology has the split events dated `steps` applied (read at that state,
+    // by the step after it).
+    let t0 = Instant::now();
+    let steps = scenario.default_steps();
+    for _ in 0..steps {
+        world.step();
+    }
+    let mut positions = vec![Position::default(); world.mass_count()];
+    world.write_positions(&mut positions);
+    world.step();
+    eprintln!(
+        "crack-a: states 0..={steps} in {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
+    let faces = block.faces(|a, _, axis| world.face_sewn(a, axis) == Some(false));
+    (faces, positions)
 }
 
 /// Median milliseconds of `samples` runs of `f`.
