@@ -19,7 +19,7 @@ use geometry_node::affectation::Affectation;
 use geometry_node::export;
 use geometry_node::mesh::Mesh;
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
-use geometry_node::scene::{FrameInfo, SceneRecorder};
+use geometry_node::scene::{FrameInfo, SceneCompression, SceneRecorder};
 use geometry_node::views::{EntityTable, FrameBuilder, View};
 use physics_node::scenario::Scenario;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -220,7 +220,19 @@ fn outputs(
         3,
         median_ms(3, || drop(encode_png(&r.render(mesh)))),
     );
-    let Ok(mut rec) = SceneRecorder::new(std::io::Cursor::new(Vec::new()), "bench") else {
+    for (compression, codec) in [
+        (SceneCompression::Lz4, "lz4"),
+        (SceneCompression::Zstd, "zstd"),
+    ] {
+        scene_update(case, mesh, compression, codec);
+    }
+}
+
+/// One frame's scene update into the scene MCAP, its chunks compressed by `compression`: the
+/// time and the bytes a frame.
+fn scene_update(case: &str, mesh: &Mesh, compression: SceneCompression, codec: &str) {
+    let Ok(mut rec) = SceneRecorder::new(std::io::Cursor::new(Vec::new()), "bench", compression)
+    else {
         return;
     };
     let mut step = 0;
@@ -229,30 +241,26 @@ fn outputs(
     // so the compression sees what a real run gives it.
     let mut moving = mesh.clone();
     let mut rng = 0x9e37_79b9_7f4a_7c15u64;
-    report(
-        "mcap_scene_update",
-        samples,
-        median_ms(samples, || {
-            step += 21;
-            for (p, rest) in moving.positions.iter_mut().zip(&mesh.positions) {
-                for a in 0..3 {
-                    rng ^= rng << 13;
-                    rng ^= rng >> 7;
-                    rng ^= rng << 17;
-                    p[a] = rest[a] + ((rng >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 1e-3;
-                }
+    let ms = median_ms(samples, || {
+        step += 21;
+        for (p, rest) in moving.positions.iter_mut().zip(&mesh.positions) {
+            for a in 0..3 {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                p[a] = rest[a] + ((rng >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 1e-3;
             }
-            let info = FrameInfo {
-                step,
-                sim_time: step as f64 / 1050.0,
-                split_events: 0,
-            };
-            let _ = rec.record(&moving, &info, "geometry", "");
-        }),
-    );
+        }
+        let info = FrameInfo {
+            step,
+            sim_time: step as f64 / 1050.0,
+            split_events: 0,
+        };
+        let _ = rec.record(&moving, &info, "geometry", "");
+    });
     if let Ok(file) = rec.finish(true) {
         println!(
-            "{{\"bench\":\"mcap_bytes_per_frame\",\"case\":\"{case}\",\"frames\":{samples},\"bytes\":{}}}",
+            "{{\"bench\":\"mcap_scene_update\",\"case\":\"{case}\",\"compression\":\"{codec}\",\"samples\":{samples},\"median_ms\":{ms:.3},\"bytes_per_frame\":{}}}",
             file.into_inner().len() / samples
         );
     }

@@ -6,6 +6,7 @@ use geometry_node::animation::AnimationOptions;
 use geometry_node::node::{self, NodeOptions};
 use geometry_node::output::OutputOptions;
 use geometry_node::render::RenderOptions;
+use geometry_node::scene::SceneCompression;
 use geometry_node::views::View;
 use geometry_node::ws::WsAddress;
 use std::path::PathBuf;
@@ -51,6 +52,10 @@ struct Args {
     /// Record the run's scene to this MCAP file (relative paths are under --out).
     #[arg(long, value_name = "FILE")]
     mcap: Option<PathBuf>,
+    /// How the scene MCAP's chunks are compressed: LZ4 at frame cost, or zstd for files about
+    /// a third smaller, at about twice the CPU.
+    #[arg(long, value_enum, value_name = "CODEC", default_value_t = SceneCompression::Lz4)]
+    mcap_compression: SceneCompression,
     /// Write the rendered frames as one animated PNG (APNG) to this file (relative paths are under
     /// --out); the options below set it.
     #[arg(long, value_name = "FILE")]
@@ -104,6 +109,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             obj: args.obj,
             png_every: args.png_every,
             mcap: args.mcap,
+            mcap_compression: args.mcap_compression,
             view: args.view,
             render: RenderOptions::default(),
             animation: args.animation.map(|path| AnimationOptions {

@@ -6,7 +6,7 @@ use geometry_node::affectation::Affectation;
 use geometry_node::export;
 use geometry_node::mesh::{FaceClass, Mesh};
 use geometry_node::render::{RenderOptions, Renderer, encode_png};
-use geometry_node::scene::{FRAME_TOPIC, FrameInfo, SCENE_TOPIC, SceneRecorder};
+use geometry_node::scene::{FRAME_TOPIC, FrameInfo, SCENE_TOPIC, SceneCompression, SceneRecorder};
 use geometry_node::views::{EntityTable, FrameBuilder, View};
 use prost::Message as _;
 use std::io::Cursor;
@@ -311,8 +311,8 @@ fn pictures_show_cracks_and_are_deterministic() {
     );
 }
 
-fn record(meshes: &[Mesh]) -> Vec<u8> {
-    let mut rec = SceneRecorder::new(Cursor::new(Vec::new()), "test").unwrap();
+fn record(meshes: &[Mesh], compression: SceneCompression) -> Vec<u8> {
+    let mut rec = SceneRecorder::new(Cursor::new(Vec::new()), "test", compression).unwrap();
     for (i, m) in meshes.iter().enumerate() {
         let info = FrameInfo {
             step: 21 * i as u64,
@@ -326,6 +326,14 @@ fn record(meshes: &[Mesh]) -> Vec<u8> {
 
 #[test]
 fn mcap_reads_back_with_foxglove_scene_updates() {
+    assert_eq!(SceneCompression::default(), SceneCompression::Lz4);
+    reads_back(SceneCompression::Lz4, "lz4");
+    reads_back(SceneCompression::Zstd, "zstd");
+}
+
+/// A scene of three frames with its chunks in `compression` (`name` in the chunk index) reads
+/// back, by the `mcap` crate's reader, as the messages written.
+fn reads_back(compression: SceneCompression, name: &str) {
     let b = BoxModel::new(4, 2, 2, 0.01);
     let positions = b.rest_positions();
     let mut a = Affectation::new();
@@ -336,19 +344,18 @@ fn mcap_reads_back_with_foxglove_scene_updates() {
             .clone(),
         a.build(&b.intact_faces(), &positions).unwrap().clone(),
     ];
-    let bytes = record(&meshes);
-    assert_eq!(bytes, record(&meshes), "identical input, identical bytes");
+    let bytes = record(&meshes, compression);
+    assert_eq!(
+        bytes,
+        record(&meshes, compression),
+        "identical input, identical bytes"
+    );
 
     let summary = mcap::Summary::read(&bytes)
         .unwrap()
         .expect("summary section");
     assert!(!summary.chunk_indexes.is_empty());
-    assert!(
-        summary
-            .chunk_indexes
-            .iter()
-            .all(|c| c.compression == "zstd")
-    );
+    assert!(summary.chunk_indexes.iter().all(|c| c.compression == name));
     let stats = summary.stats.unwrap();
     assert_eq!(stats.message_count, 6);
     let mut topics: Vec<_> = summary
@@ -507,7 +514,8 @@ fn a_scene_says_whether_its_run_reached_the_end() {
         .unwrap()
         .clone();
     for complete in [true, false] {
-        let mut rec = SceneRecorder::new(Cursor::new(Vec::new()), "test").unwrap();
+        let mut rec =
+            SceneRecorder::new(Cursor::new(Vec::new()), "test", SceneCompression::Lz4).unwrap();
         let info = FrameInfo {
             step: 21,
             sim_time: 0.02,

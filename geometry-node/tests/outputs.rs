@@ -8,7 +8,7 @@ use geometry_node::Affectation;
 use geometry_node::mesh::Mesh;
 use geometry_node::output::{OutputOptions, OutputThread, Outputs};
 use geometry_node::render::RenderOptions;
-use geometry_node::scene::FrameInfo;
+use geometry_node::scene::{FrameInfo, SceneCompression};
 use geometry_node::views::View;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -63,6 +63,7 @@ fn options(dir: &Path) -> OutputOptions {
         obj: true,
         png_every: 2,
         mcap: Some(PathBuf::from("scene.mcap")),
+        mcap_compression: SceneCompression::default(),
         view: View::Geometry,
         render: RenderOptions {
             width: 160,

@@ -4,7 +4,7 @@
 use crate::animation::{AnimationError, AnimationFigures, AnimationOptions};
 use crate::export::ExportError;
 use crate::render::RenderOptions;
-use crate::scene::SceneError;
+use crate::scene::{SceneCompression, SceneError};
 use crate::views::View;
 use std::path::{Path, PathBuf};
 
@@ -23,6 +23,8 @@ pub struct OutputOptions {
     pub png_every: u32,
     /// The scene MCAP's path, if any (relative paths are under `dir`).
     pub mcap: Option<PathBuf>,
+    /// How the scene MCAP's chunks are compressed.
+    pub mcap_compression: SceneCompression,
     /// The view, recorded in the MCAP frame statistics.
     pub view: View,
     /// Picture size.

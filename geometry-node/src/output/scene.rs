@@ -62,11 +62,10 @@ impl SceneOutputs {
                 let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
                 let file = File::create(&tmp).map_err(io_err(&tmp))?;
                 let recorder =
-                    SceneRecorder::new(BufWriter::new(file), generator).map_err(|source| {
-                        OutputError::SceneMcap {
-                            path: path.clone(),
-                            source,
-                        }
+                    SceneRecorder::new(BufWriter::new(file), generator, options.mcap_compression)
+                        .map_err(|source| OutputError::SceneMcap {
+                        path: path.clone(),
+                        source,
                     })?;
                 Some(SceneFile {
                     recorder,

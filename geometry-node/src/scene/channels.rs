@@ -13,11 +13,39 @@ pub const FRAME_TOPIC: &str = "/fracture/frame";
 /// Name of the metadata record that says whether the scene is complete (a run that was stopped
 /// or failed upstream still finalizes its scene, marked `complete = false`).
 pub const SCENE_METADATA: &str = "fracture-scene";
-/// zstd level of the chunks: 1, as the recording's. Against level 3, on crack-a live (150 frames of
-/// the geometry view, 8 runs): the node's CPU 3.9–4.4 s instead of 5.6–6.1 s, for 85 MB of scene
-/// instead of 77 (the bench: 295 KB a frame instead of 195 for the block split in two, 4.9 MB
-/// instead of 5.3 fully split).
+/// How the scene MCAP's chunks are compressed (both are MCAP's standard codecs, which Foxglove,
+/// the `mcap` CLI and the `mcap` libraries read).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum SceneCompression {
+    /// LZ4 frames, at LZ4's fast level: the default, at frame cost. On crack-a's 151 frames of
+    /// the geometry view (267 MB of messages), 1.9 times smaller and about twice as fast to write
+    /// as zstd (`zstd -b1` and `lz4 -b1` on them: 290–410 against 740–780 MB/s); the replayed
+    /// pipeline, whose pace the scene's compression set, from 1.46–1.63 s to 1.17–1.31 s.
+    #[default]
+    Lz4,
+    /// zstd at level 1 (its fastest positive level), as the recording's positions: 2.8 times
+    /// smaller, for files to keep.
+    Zstd,
+}
+
+impl SceneCompression {
+    /// The codec and the level given to it.
+    pub fn codec(self) -> (mcap::Compression, u32) {
+        match self {
+            Self::Lz4 => (mcap::Compression::Lz4, LZ4_LEVEL),
+            Self::Zstd => (mcap::Compression::Zstd, ZSTD_LEVEL),
+        }
+    }
+}
+
+/// zstd level of the chunks with [`SceneCompression::Zstd`]: 1, as the recording's. Against level
+/// 3, on crack-a live (150 frames of the geometry view, 8 runs): the node's CPU 3.9–4.4 s instead
+/// of 5.6–6.1 s, for 85 MB of scene instead of 77 (the bench: 295 KB a frame instead of 195 for
+/// the block split in two, 4.9 MB instead of 5.3 fully split).
 pub const ZSTD_LEVEL: u32 = 1;
+/// LZ4 level of the chunks with [`SceneCompression::Lz4`]: 1, LZ4's fast (not high-compression)
+/// mode.
+pub const LZ4_LEVEL: u32 = 1;
 /// Uncompressed chunk size target, bytes.
 pub const CHUNK_SIZE: u64 = 4 << 20;
 

@@ -13,8 +13,9 @@
 //!
 //! [`SceneEncoder`] makes the messages; [`SceneRecorder`] writes them; the live view
 //! ([`crate::ws`]) sends the very same bytes.
-//! Log time = publish time = simulated time in nanoseconds. Chunks are zstd-compressed at a pinned
-//! level, single-threaded, with a pinned chunk size, and the writer identifies itself with a pinned
+//! Log time = publish time = simulated time in nanoseconds. Chunks are compressed with LZ4 (the
+//! default) or zstd ([`SceneCompression`]) at a pinned level, single-threaded, with a pinned chunk
+//! size, and the writer identifies itself with a pinned
 //! library string: identical runs give identical bytes.
 //!
 //! Modules: [`channels`] (topics, schemas, the frame message, [`SceneError`]), [`encoder`]
@@ -27,8 +28,9 @@ pub mod recorder;
 mod tests;
 
 pub use channels::{
-    CHUNK_SIZE, FRAME_SCHEMA, FRAME_SCHEMA_NAME, FRAME_TOPIC, FrameInfo, Pace, SCENE_METADATA,
-    SCENE_TOPIC, SceneError, ZSTD_LEVEL, frame_message, scene_schema, sim_time_ns,
+    CHUNK_SIZE, FRAME_SCHEMA, FRAME_SCHEMA_NAME, FRAME_TOPIC, FrameInfo, LZ4_LEVEL, Pace,
+    SCENE_METADATA, SCENE_TOPIC, SceneCompression, SceneError, ZSTD_LEVEL, frame_message,
+    scene_schema, sim_time_ns,
 };
 pub use encoder::SceneEncoder;
 pub use recorder::SceneRecorder;

@@ -2,7 +2,7 @@
 
 use super::channels::{
     CHUNK_SIZE, FRAME_SCHEMA, FRAME_SCHEMA_NAME, FRAME_TOPIC, FrameInfo, SCENE_METADATA,
-    SCENE_TOPIC, SceneError, ZSTD_LEVEL, frame_message, scene_schema, sim_time_ns,
+    SCENE_TOPIC, SceneCompression, SceneError, frame_message, scene_schema, sim_time_ns,
 };
 use super::encoder::SceneEncoder;
 use crate::mesh::Mesh;
@@ -30,11 +30,13 @@ impl<W: Write + Seek> std::fmt::Debug for SceneRecorder<W> {
 }
 
 impl<W: Write + Seek> SceneRecorder<W> {
-    /// Starts a recording on `w`. `library` is written into the header (pin it for identical bytes).
-    pub fn new(w: W, library: &str) -> Result<Self, SceneError> {
+    /// Starts a recording on `w`, its chunks compressed with `compression`. `library` is written
+    /// into the header (pin it for identical bytes).
+    pub fn new(w: W, library: &str, compression: SceneCompression) -> Result<Self, SceneError> {
+        let (codec, level) = compression.codec();
         let mut writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(ZSTD_LEVEL)
+            .compression(Some(codec))
+            .compression_level(level)
             .compression_threads(0)
             .chunk_size(Some(CHUNK_SIZE))
             .profile("")
