@@ -27,9 +27,14 @@ fn out_dir(name: &str) -> PathBuf {
 
 /// Three frames of a small block: intact, split in two and drifting apart.
 fn frames() -> Vec<(Mesh, FrameInfo)> {
+    frames_of(3)
+}
+
+/// `n` frames of a small block: intact, then split in two and drifting apart.
+fn frames_of(n: u64) -> Vec<(Mesh, FrameInfo)> {
     let b = BoxModel::new(5, 3, 2, 0.01);
     let mut a = Affectation::new();
-    (0..3u64)
+    (0..n)
         .map(|i| {
             let gap = 0.002 * i as f32;
             let positions = b.positions_with(|e, [x, y, z]| {
@@ -116,6 +121,52 @@ fn the_two_threads_write_the_bytes_the_calling_thread_writes() {
     assert_eq!(
         b.last_picture.as_deref().and_then(Path::file_name),
         a.last_picture.as_deref().and_then(Path::file_name)
+    );
+    for d in [one, two] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+#[test]
+fn frames_without_files_are_counted_and_the_last_still_gets_its_picture() {
+    // Only pictures, every 3rd frame: frames 1, 2 and 4 write no file, so the files thread is not
+    // sent them; the last (4) still gets its picture, of its own mesh.
+    let frames = frames_of(5);
+    let only_pictures = |dir: &Path| OutputOptions {
+        glb: false,
+        ply: false,
+        obj: false,
+        png_every: 3,
+        ..options(dir)
+    };
+    let (one, two) = (out_dir("one-thread-skips"), out_dir("two-threads-skips"));
+    let mut outputs = Outputs::open(only_pictures(&one), "test", None).unwrap();
+    for (mesh, info) in &frames {
+        outputs.frame(mesh, info, None, &mesh.digest()).unwrap();
+    }
+    let a = outputs.finish(frames.last().map(|f| &f.0), true).unwrap();
+    let mut thread = OutputThread::open(only_pictures(&two), "test", None).unwrap();
+    for (mesh, info) in &frames {
+        thread.frame(mesh, info, None, &mesh.digest()).unwrap();
+    }
+    let b = thread.finish(true).unwrap();
+    let (fa, fb) = (files(&one), files(&two));
+    let names: Vec<_> = fa.keys().map(String::as_str).collect();
+    assert_eq!(
+        names,
+        [
+            "frame_000000.png",
+            "frame_000063.png",
+            "frame_000084.png",
+            "scene.mcap"
+        ]
+    );
+    assert_eq!(fa, fb);
+    assert_eq!((a.frames, a.pictures), (5, 3));
+    assert_eq!((b.frames, b.pictures), (a.frames, a.pictures));
+    assert_eq!(
+        b.last_picture.as_deref().and_then(Path::file_name),
+        Some(std::ffi::OsStr::new("frame_000084.png"))
     );
     for d in [one, two] {
         std::fs::remove_dir_all(d).unwrap();

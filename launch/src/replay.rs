@@ -162,7 +162,7 @@ struct Writers {
     unions: Writer<UnionsStream>,
 }
 
-fn positions_digest(positions: &[common::payload::Position]) -> String {
+fn positions_digest(positions: impl Iterator<Item = common::payload::Position>) -> String {
     let mut h = blake3::Hasher::new();
     for p in positions {
         for c in p.to_array() {
@@ -229,6 +229,10 @@ pub fn run(
     };
     // Verified when the recording was opened (and every event below fits it, or is an error).
     let mut unions = Membership::new(start).unwrap_or_default();
+    // Per mass, its position's index in a per-union sample: recomputed at the first such sample
+    // after a split, so at the end it is the last sample's.
+    let mut ranks: Vec<u32> = Vec::new();
+    let mut ranks_stale;
     let mut last_positions = None;
     let mut summary = ReplaySummary {
         steps: 0,
@@ -252,10 +256,19 @@ pub fn run(
         summary.passes = pass + 1;
         let offset = pass * span;
         let mut evolution_index = 0u64;
-        for sample in recording.samples() {
+        // A later pass sends no split batch (`unions` stays final, for its snapshots), but its
+        // samples stored per union follow the membership of their time: this one, from the start.
+        let mut layout = (pass > 0).then(|| recording.starting_membership());
+        ranks_stale = true;
+        for sample in recording.stored_samples() {
             match sample? {
                 Sample::Splits(header, events) => {
                     let end = header.flags & FLAG_END_OF_RUN != 0;
+                    if let Some(l) = layout.as_mut() {
+                        // Verified at opening, and sent in the first pass.
+                        events.iter().for_each(|e| l.apply(e));
+                    }
+                    ranks_stale |= !events.is_empty();
                     if pass > 0 || (end && opts.looped) {
                         continue;
                     }
@@ -328,7 +341,31 @@ pub fn run(
                         w.splits.send_recorded(header, &[])?;
                         marked = Some(h.split_events);
                     }
-                    w.evolution.send_slice(h, &positions)?;
+                    if positions.len() == n {
+                        w.evolution.send_slice(h, &positions)?;
+                    } else {
+                        // Stored per union: each mass's position written straight into the
+                        // sample, from its union's.
+                        let lay = layout.as_ref().unwrap_or(&unions);
+                        if positions.len() != lay.unions() {
+                            return Err(RecordingError::new(
+                                &recording.path,
+                                format!(
+                                    "the sample of step {} has {} positions, expected {n} masses or {} unions (the file changed since it was opened?)",
+                                    header.step,
+                                    positions.len(),
+                                    lay.unions()
+                                ),
+                            )
+                            .into());
+                        }
+                        if ranks_stale {
+                            lay.ranks(&mut ranks);
+                            ranks_stale = false;
+                        }
+                        w.evolution
+                            .send_with(h, n, |m| positions[ranks[m] as usize])?;
+                    }
                     last_positions = Some(positions);
                     summary.samples += 1;
                     summary.steps = h.step;
@@ -393,7 +430,10 @@ pub fn run(
     summary.wall_seconds = started.elapsed().as_secs_f64();
     summary.sim_seconds = summary.steps.saturating_sub(first_step) as f64 * dt;
     summary.split_events_undelivered = w.splits.undelivered();
-    summary.positions_digest = positions_digest(last_positions.as_deref().unwrap_or(&[]));
+    summary.positions_digest = match last_positions.as_deref() {
+        Some(x) if x.len() != n => positions_digest(ranks.iter().map(|&k| x[k as usize])),
+        x => positions_digest(x.unwrap_or(&[]).iter().copied()),
+    };
     tracing::info!(
         steps = summary.steps,
         frames = summary.frames,

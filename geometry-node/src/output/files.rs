@@ -50,6 +50,21 @@ impl FileOutputs {
         }
     }
 
+    /// What the files are.
+    pub(super) fn options(&self) -> &OutputOptions {
+        &self.options
+    }
+
+    /// Frames that wrote no file ([`wants`] said so), the last of step
+    /// `last_step`: counted as [`FileOutputs::frame`] counts them.
+    pub(super) fn skipped(&mut self, frames: u64, last_step: u64) {
+        if frames > 0 {
+            self.frames += frames;
+            self.last_step = Some(last_step);
+            self.last_has_picture = false;
+        }
+    }
+
     /// The path of frame file `frame_<step:06>.<ext>`.
     fn frame_path(&self, step: u64, ext: &str) -> PathBuf {
         self.options.dir.join(format!("frame_{step:06}.{ext}"))
@@ -100,9 +115,8 @@ impl FileOutputs {
             )
             .map_err(io_err(&path))?;
         }
-        let every = u64::from(self.options.png_every);
         self.last_has_picture = false;
-        if every > 0 && self.frames.is_multiple_of(every) {
+        if picture_due(&self.options, self.frames) {
             self.picture(mesh, step)?;
         }
         if let Some(a) = &mut self.animation {
@@ -146,4 +160,19 @@ impl FileOutputs {
         }
         Ok(figures)
     }
+}
+
+/// Whether rendered frame `index` (from 0) gets a picture of its own.
+fn picture_due(options: &OutputOptions, index: u64) -> bool {
+    let every = u64::from(options.png_every);
+    every > 0 && index.is_multiple_of(every)
+}
+
+/// Whether rendered frame `index` (from 0) writes a file.
+pub(super) fn wants(options: &OutputOptions, index: u64) -> bool {
+    options.glb
+        || options.ply
+        || options.obj
+        || options.animation.is_some()
+        || picture_due(options, index)
 }

@@ -11,9 +11,19 @@ use std::sync::Arc;
 /// A frame handed to an output thread: its mesh (shared by both), what the frame is, and for the
 /// scene, its pace.
 enum Job {
-    Frame(Arc<Mesh>, FrameInfo, Option<Pace>, Arc<str>),
-    /// Whether the run reached its end.
-    Finish(bool),
+    /// For the files, the frames before it that wrote no file, which were not sent.
+    Frame(Arc<Mesh>, FrameInfo, Option<Pace>, Arc<str>, Skipped),
+    /// Whether the run reached its end; for the files, the frames not sent since the last one
+    /// that was.
+    Finish(bool, Skipped),
+}
+
+/// Frames the files thread was not sent, because they wrote no file: how many, and the last
+/// one's mesh and step (the files' last picture is of the run's last frame).
+#[derive(Default)]
+struct Skipped {
+    frames: u64,
+    last: Option<(Arc<Mesh>, u64)>,
 }
 
 /// One output thread: its queue and its handle.
@@ -73,8 +83,9 @@ impl<T: Send + 'static> Worker<T> {
 /// the acknowledgement of the next frame steps; live, the sampling), nor each other: the files
 /// (meshes, pictures, animation) on one, the scene (its encoding, the MCAP's compression, the
 /// live view) on the other. Frames are queued (at most [`OUTPUT_QUEUE`] waiting for each, so
-/// memory stays bounded and a slow output slows the loop rather than piling up) and each thread
-/// writes them in order, so the files are the same bytes as [`Outputs`] writes. The first error
+/// memory stays bounded and a slow output slows the loop rather than piling up; a frame that
+/// writes no file, as most do when pictures are every N frames, is only counted for the files)
+/// and each thread writes them in order, so the files are the same bytes as [`Outputs`] writes. The first error
 /// stops its thread; the next call returns it. The scene MCAP is finished only once the files
 /// are, so that a run whose pictures failed leaves no finished scene either.
 pub struct OutputThread {
@@ -82,9 +93,16 @@ pub struct OutputThread {
     scene: Worker<(u64, Option<PathBuf>)>,
     /// The meshes handed to the threads, copied into again once both are done with one: a fresh
     /// copy of a frame's mesh (2–25 MB) a frame would be fresh memory, paid for in page faults.
-    /// At most `2 · (OUTPUT_QUEUE + 1) + 2` are ever in use (queued, being written, the files'
-    /// last one), so it stays that small.
+    /// At most `2 · (OUTPUT_QUEUE + 1) + 3` are ever in use (queued, being written, the files'
+    /// last one, the last one not sent to the files), so it stays that small.
     meshes: Vec<Arc<Mesh>>,
+    /// What the files write, to tell which frames they need.
+    files_options: OutputOptions,
+    files_wants_next: bool,
+    /// Frames queued so far.
+    frames: u64,
+    /// Frames the files were not sent since the last one they were.
+    skipped: Skipped,
 }
 
 /// Frames waiting for each output thread, at most (one more is being written).
@@ -105,37 +123,46 @@ impl OutputThread {
         live: Option<Arc<LiveView>>,
     ) -> Result<Self, OutputError> {
         let Outputs { files, scene } = Outputs::open(options, generator, live)?;
+        let files_options = files.options().clone();
         // Each thread owns its half until its `Finish`, which ends it.
         let (mut files, mut scene) = (Some(files), Some(scene));
         let gone = || OutputError::Thread("already finished".into());
         let mut last: Option<Arc<Mesh>> = None;
         let files = Worker::start("geometry-files", move |job| match job {
-            Job::Frame(mesh, info, _, digest) => {
-                files
-                    .as_mut()
-                    .ok_or_else(gone)?
-                    .frame(&mesh, &info, &digest)?;
+            Job::Frame(mesh, info, _, digest, skipped) => {
+                let files = files.as_mut().ok_or_else(gone)?;
+                if let Some((_, step)) = skipped.last {
+                    files.skipped(skipped.frames, step);
+                }
+                files.frame(&mesh, &info, &digest)?;
                 last = Some(mesh);
                 Ok(None)
             }
-            Job::Finish(_) => files
-                .take()
-                .ok_or_else(gone)?
-                .finish(last.as_deref())
-                .map(Some),
+            Job::Finish(_, skipped) => {
+                let mut files = files.take().ok_or_else(gone)?;
+                if let Some((mesh, step)) = skipped.last {
+                    files.skipped(skipped.frames, step);
+                    last = Some(mesh);
+                }
+                files.finish(last.as_deref()).map(Some)
+            }
         })?;
         let scene = Worker::start("geometry-scene", move |job| match job {
-            Job::Frame(mesh, info, pace, digest) => {
+            Job::Frame(mesh, info, pace, digest, _) => {
                 let scene = scene.as_mut().ok_or_else(gone)?;
                 scene.frame(&mesh, &info, pace.as_ref(), &digest)?;
                 Ok(None)
             }
-            Job::Finish(complete) => scene.take().ok_or_else(gone)?.finish(complete).map(Some),
+            Job::Finish(complete, _) => scene.take().ok_or_else(gone)?.finish(complete).map(Some),
         })?;
         Ok(Self {
             files,
             scene,
             meshes: Vec::new(),
+            files_wants_next: super::files::wants(&files_options, 0),
+            files_options,
+            frames: 0,
+            skipped: Skipped::default(),
         })
     }
 
@@ -165,22 +192,39 @@ impl OutputThread {
             }
         };
         let digest: Arc<str> = digest.into();
-        self.files.send(Job::Frame(
-            Arc::clone(&copy),
+        // A frame that writes no file is not queued for the files (only counted, and its mesh
+        // kept for the last picture), so a picture being drawn holds up only the frames that
+        // have files to write, not the node's loop.
+        if self.files_wants_next {
+            self.files.send(Job::Frame(
+                Arc::clone(&copy),
+                *info,
+                None,
+                Arc::clone(&digest),
+                std::mem::take(&mut self.skipped),
+            ))?;
+        } else {
+            self.skipped.frames += 1;
+            self.skipped.last = Some((Arc::clone(&copy), info.step));
+        }
+        self.frames += 1;
+        self.files_wants_next = super::files::wants(&self.files_options, self.frames);
+        self.scene.send(Job::Frame(
+            copy,
             *info,
-            None,
-            Arc::clone(&digest),
-        ))?;
-        self.scene
-            .send(Job::Frame(copy, *info, pace.copied(), digest))
+            pace.copied(),
+            digest,
+            Skipped::default(),
+        ))
     }
 
     /// Writes what is queued, then finishes the outputs as [`Outputs::finish`] does with the last
     /// queued frame's mesh.
     pub fn finish(mut self, complete: bool) -> Result<OutputFigures, OutputError> {
-        self.files.send(Job::Finish(complete))?;
+        self.files
+            .send(Job::Finish(complete, std::mem::take(&mut self.skipped)))?;
         let mut figures = self.files.join()?;
-        self.scene.send(Job::Finish(complete))?;
+        self.scene.send(Job::Finish(complete, Skipped::default()))?;
         (figures.mcap_bytes, figures.mcap_path) = self.scene.join()?;
         Ok(figures)
     }

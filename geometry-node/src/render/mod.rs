@@ -202,15 +202,17 @@ impl Renderer {
     }
 }
 
-/// Encodes a picture as PNG with pinned settings (8-bit RGB, default compression, adaptive
-/// filtering), so equal pictures give equal bytes.
+/// Encodes a picture as PNG with pinned settings (8-bit RGB, the `png` crate's fast deflate,
+/// adaptive filtering), so equal pictures give equal bytes. The fast deflate against its balanced
+/// one, on crack-a's pictures (800 × 600): 1.1 against 9.8 ms for 59 against 53 KB at the last
+/// frame, 0.55 against 4.9 ms for 19 against 9 KB intact.
 pub fn encode_png(image: &Image) -> Result<Vec<u8>, png::EncodingError> {
     let mut out = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut out, image.width, image.height);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        enc.set_compression(png::Compression::Balanced);
+        enc.set_compression(png::Compression::Fast);
         enc.set_filter(png::Filter::Adaptive);
         enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
         let mut writer = enc.write_header()?;

@@ -107,6 +107,25 @@ impl Membership {
         true
     }
 
+    /// Writes to `out`, for every mass, the rank of its union in ascending union id: the index of
+    /// the mass's position in a sample's per-union form. It changes only when a union splits.
+    pub(crate) fn ranks(&self, out: &mut Vec<u32>) {
+        out.clear();
+        out.reserve(self.union_of.len());
+        let mut k = 0u32;
+        for (m, u) in self.union_of.iter().enumerate() {
+            let u = u.index();
+            // A union's id is at or below each of its masses, so its rank is already out.
+            let r = if u == m {
+                k += 1;
+                k - 1
+            } else {
+                out[u]
+            };
+            out.push(r);
+        }
+    }
+
     /// One position per mass from the per-union form: `union(k)` is the position of the `k`-th
     /// union in ascending id (`k <` [`Membership::unions`]).
     pub(crate) fn expand(&self, union: impl Fn(usize) -> Position, out: &mut Vec<Position>) {
@@ -130,6 +149,30 @@ impl Membership {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_mass_ranks_as_its_union_in_the_per_union_form() {
+        let u = Membership::new(vec![
+            UnionId(0),
+            UnionId(1),
+            UnionId(0),
+            UnionId(3),
+            UnionId(1),
+        ])
+        .unwrap();
+        let mut ranks = vec![9; 2];
+        u.ranks(&mut ranks);
+        assert_eq!(ranks, [0, 1, 0, 2, 1]);
+        let x = [0.0, 1.0, 2.0].map(|v| Position {
+            x: v,
+            y: -v,
+            z: 0.5,
+        });
+        let mut all = Vec::new();
+        u.expand(|k| x[k], &mut all);
+        let by_rank: Vec<_> = ranks.iter().map(|&k| x[k as usize]).collect();
+        assert_eq!(all, by_rank);
+    }
 
     /// Two unions of four masses: {0, 1, 2} and {3}.
     fn four() -> Membership {

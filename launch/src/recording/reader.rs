@@ -269,48 +269,51 @@ impl Recording {
     /// from memory when preloaded, else decompressed and decoded again. Evolution samples come
     /// with one position per mass, those stored per union expanded.
     pub fn samples(&self) -> Box<dyn Iterator<Item = Result<Sample<'_>, RecordingError>> + '_> {
+        let mut unions = self.starting_membership();
+        Box::new(self.stored_samples().map(move |s| {
+            s.and_then(|s| expand(&mut unions, s).map_err(|e| RecordingError::new(&self.path, e)))
+        }))
+    }
+
+    /// The union membership before the first sample: the model's initial unions, or a resumed
+    /// recording's snapshot (verified at opening, as every split event that follows).
+    pub(crate) fn starting_membership(&self) -> Membership {
         let start = match &self.unions_snapshot {
             Some((_, u)) => u.clone(),
             None => self.masses.iter().map(|m| m.initial_union).collect(),
         };
-        // Verified at opening, as every split event that follows.
-        let mut unions = Membership::new(start).unwrap_or_default();
+        Membership::new(start).unwrap_or_default()
+    }
+
+    /// [`Recording::samples`] as stored: an evolution sample stored per union (fewer positions
+    /// than masses) comes in that form, for a reader that follows the membership itself (the
+    /// replay writes each mass's position straight into the shared-memory sample).
+    pub fn stored_samples(
+        &self,
+    ) -> Box<dyn Iterator<Item = Result<Sample<'_>, RecordingError>> + '_> {
         match &self.preloaded {
-            Some(items) => Box::new(items.iter().map(move |p| {
-                expand(
-                    &mut unions,
-                    match p {
-                        Preloaded::Splits(h, e) => Sample::Splits(*h, Cow::Borrowed(e.as_slice())),
-                        Preloaded::Evolution(h, x) => {
-                            Sample::Evolution(*h, Cow::Borrowed(x.as_slice()))
-                        }
-                    },
-                )
-                .map_err(|e| RecordingError::new(&self.path, e))
+            Some(items) => Box::new(items.iter().map(|p| {
+                Ok(match p {
+                    Preloaded::Splits(h, e) => Sample::Splits(*h, Cow::Borrowed(e.as_slice())),
+                    Preloaded::Evolution(h, x) => {
+                        Sample::Evolution(*h, Cow::Borrowed(x.as_slice()))
+                    }
+                })
             })),
-            None => Box::new(self.messages().filter_map(move |m| {
+            None => Box::new(self.messages().filter_map(|m| {
                 let m = match m {
                     Ok(m) => m,
                     Err(e) => return Some(Err(e)),
                 };
-                let bad = |e: String| RecordingError::new(&self.path, e);
                 match m.decode() {
                     Ok(Item::Model(_) | Item::Unions(_)) => None,
-                    Ok(Item::Splits(d)) => Some(
-                        expand(
-                            &mut unions,
-                            Sample::Splits(d.header, Cow::Owned(d.to_vec())),
-                        )
-                        .map_err(bad),
-                    ),
-                    Ok(Item::Evolution(d)) => Some(
-                        expand(
-                            &mut unions,
-                            Sample::Evolution(d.header, Cow::Owned(d.to_vec())),
-                        )
-                        .map_err(bad),
-                    ),
-                    Err(e) => Some(Err(bad(e))),
+                    Ok(Item::Splits(d)) => {
+                        Some(Ok(Sample::Splits(d.header, Cow::Owned(d.to_vec()))))
+                    }
+                    Ok(Item::Evolution(d)) => {
+                        Some(Ok(Sample::Evolution(d.header, Cow::Owned(d.to_vec()))))
+                    }
+                    Err(e) => Some(Err(RecordingError::new(&self.path, e))),
                 }
             })),
         }
