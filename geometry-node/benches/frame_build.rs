@@ -231,7 +231,16 @@ fn outputs(
 /// One frame's scene update into the scene MCAP, its chunks compressed by `compression`: the
 /// time and the bytes a frame.
 fn scene_update(case: &str, mesh: &Mesh, compression: SceneCompression, codec: &str) {
-    let Ok(mut rec) = SceneRecorder::new(std::io::Cursor::new(Vec::new()), "bench", compression)
+    // Into a file, as the node writes it (a growing `Vec` would add its reallocations).
+    let path = std::env::temp_dir().join(format!(
+        "frame_build-{}-{case}-{codec}.mcap",
+        std::process::id()
+    ));
+    let Ok(file) = std::fs::File::create(&path) else {
+        eprintln!("cannot create {}", path.display());
+        return;
+    };
+    let Ok(mut rec) = SceneRecorder::new(std::io::BufWriter::new(file), "bench", compression)
     else {
         return;
     };
@@ -258,10 +267,13 @@ fn scene_update(case: &str, mesh: &Mesh, compression: SceneCompression, codec: &
         };
         let _ = rec.record(&moving, &info, "geometry", "");
     });
-    if let Ok(file) = rec.finish(true) {
+    let finished = rec.finish(true).is_ok();
+    let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
+    let _ = std::fs::remove_file(&path);
+    if finished {
         println!(
             "{{\"bench\":\"mcap_scene_update\",\"case\":\"{case}\",\"compression\":\"{codec}\",\"samples\":{samples},\"median_ms\":{ms:.3},\"bytes_per_frame\":{}}}",
-            file.into_inner().len() / samples
+            bytes / samples as u64
         );
     }
 }
