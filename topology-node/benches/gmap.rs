@@ -11,7 +11,10 @@
 //! message: hexahedra, association tables, sewing found from the unions), `is_valid`, `associate`
 //! (every mass → its 6 volume-corner darts → back to the mass), `boundary@0`, `components@0`, then
 //! cumulative unsews up to ⌊F/100⌋, ⌊F·10/100⌋ and F, each followed by `boundary@P` (vertex-id
-//! refresh + extraction of every α3-free face as published) and `components@P` (fragments).
+//! refresh + extraction of every α3-free face as published), `fragments_searched@P` (the
+//! fragments kept up to date from the faces just unsewn, as a frame does) and `components@P` (the
+//! fragments recomputed by union-find over every entity). And `crack_row` / `crack_last_row`: a
+//! crack across the middle, a row of faces a frame, the last row splitting the block in two.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -148,6 +151,16 @@ fn frame(
         faces.len() as u64,
     );
     black_box(&faces);
+    // The fragments kept up to date from the faces just unsewn (what a frame does), then all
+    // recomputed by union-find: the same fragments.
+    let t = Instant::now();
+    topo.refresh_fragments_incrementally();
+    record(
+        format!("fragments_searched@{p}"),
+        t.elapsed().as_secs_f64(),
+        topo.fragment_count() as u64,
+    );
+    let searched = topo.fragment_count();
     let t = Instant::now();
     topo.refresh_fragments();
     record(
@@ -155,6 +168,40 @@ fn frame(
         t.elapsed().as_secs_f64(),
         topo.fragment_count() as u64,
     );
+    assert_eq!(searched, topo.fragment_count());
+}
+
+/// A crack across the middle of the block (the faces between x = nx/2 − 1 and nx/2), unsewn a
+/// row of `ny` faces a frame from the bottom up, each frame's fragments kept up to date:
+/// `crack_row` (a row that leaves the block whole) and `crack_last_row` (the row that splits it
+/// in two halves, a large part: the union-find's cost and the searches' before it).
+fn crack(
+    model_nx: u32,
+    ny: u32,
+    nz: u32,
+    topo: &mut Topology,
+    record: &mut impl FnMut(String, f64, u64),
+) {
+    let x = model_nx / 2 - 1;
+    for k in 0..nz {
+        for j in 0..ny {
+            let c = x + model_nx * (j + ny * k);
+            topo.unsew_face(EntityId(c), 1);
+        }
+        let t = Instant::now();
+        topo.refresh_fragments_incrementally();
+        let name = if k + 1 == nz {
+            "crack_last_row"
+        } else {
+            "crack_row"
+        };
+        record(
+            name.into(),
+            t.elapsed().as_secs_f64(),
+            topo.fragment_count() as u64,
+        );
+    }
+    assert_eq!(topo.fragment_count(), 2);
 }
 
 fn run_grid(nx: u32, ny: u32, nz: u32, reps: usize) {
@@ -203,6 +250,11 @@ fn run_grid(nx: u32, ny: u32, nz: u32, reps: usize) {
         assert_eq!(black_box(n), 6 * topo.mass_count() as u64);
 
         frame(&mut topo, 0, &mut faces, &mut record);
+        if nx >= 2 {
+            let mut cracked =
+                Topology::from_model(&model.header, &model.masses).expect("box model");
+            crack(nx, ny, nz, &mut cracked, &mut record);
+        }
         let mut done = 0;
         for (p, upto) in levels {
             let t = Instant::now();
@@ -251,7 +303,10 @@ fn run_grid(nx: u32, ny: u32, nz: u32, reps: usize) {
         } else {
             if name.starts_with("boundary") {
                 line["faces"] = count.into();
-            } else if name.starts_with("components") {
+            } else if name.starts_with("components")
+                || name.starts_with("fragments")
+                || name.starts_with("crack")
+            {
                 line["fragments"] = count.into();
             }
             line["cgal_seconds"] = reference.into();

@@ -131,6 +131,9 @@ pub struct Summary {
     pub max_refresh_cpu_micros: u64,
     /// Its sum over the frames, CPU seconds (for the mean).
     refresh_cpu_seconds: f64,
+    /// Fragment refreshes by the searches from the faces unsewn, and by the union-find over every
+    /// entity (construction, resynchronisations, and frames that split off a large part).
+    pub fragment_refreshes: [u64; 2],
     /// Events dropped from the pending queue while waiting for a snapshot.
     pub events_dropped: u64,
     /// Where the crack faces are (updated at every frame published).
@@ -163,6 +166,8 @@ impl Summary {
             "max_publish_cpu_micros": self.max_publish_cpu_micros,
             "max_refresh_cpu_micros": self.max_refresh_cpu_micros,
             "mean_refresh_cpu_micros": self.refresh_cpu_seconds * 1e6 / self.frames.max(1) as f64,
+            "fragment_refreshes_searched": self.fragment_refreshes[0],
+            "fragment_refreshes_full": self.fragment_refreshes[1],
             "events_dropped": self.events_dropped,
             "cracks": self.cracks.to_json(),
             "timeline": self.timeline.entries().map(|f| self.cracks.figures_json(f)).collect::<Vec<_>>(),
@@ -178,6 +183,7 @@ impl Summary {
         self.fragments = topo.fragment_count();
         self.darts = topo.dart_count();
         self.bytes_per_dart = topo.memory_bytes() as f64 / topo.dart_count().max(1) as f64;
+        self.fragment_refreshes = topo.fragment_refreshes();
     }
 }
 

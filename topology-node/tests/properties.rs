@@ -115,8 +115,12 @@ fn cells_strategy() -> impl Strategy<Value = Vec<[u32; 3]>> {
 
 fn run_splits(model: &Model, cells: &[[u32; 3]], choices: &[(u16, u8)], check_every: usize) {
     let mut topo = Topology::from_model(&model.header, &model.masses).expect("model builds");
+    // The same, its fragments only ever refreshed by the searches (never the union-find).
+    let mut searched = Topology::from_model(&model.header, &model.masses).expect("model builds");
+    searched.set_fragment_search_budget(usize::MAX);
     let mut tracker = UnionTracker::new(&model.masses);
     check_against_reference(&mut topo, cells, &tracker);
+    check_against_reference(&mut searched, cells, &tracker);
     for (n, &(pick, bits)) in choices.iter().enumerate() {
         let us = tracker.splittable();
         if us.is_empty() {
@@ -127,12 +131,17 @@ fn run_splits(model: &Model, cells: &[[u32; 3]], choices: &[(u16, u8)], check_ev
             topo.apply(&ev).expect("event applies");
             // Idempotent: a second application changes nothing.
             assert!(topo.apply(&ev).expect("re-apply").skipped);
+            searched.apply(&ev).expect("event applies");
         }
         if n % check_every == 0 {
             check_against_reference(&mut topo, cells, &tracker);
+            check_against_reference(&mut searched, cells, &tracker);
         }
     }
     check_against_reference(&mut topo, cells, &tracker);
+    check_against_reference(&mut searched, cells, &tracker);
+    // After construction, every refresh of the second was the searches'.
+    assert_eq!(searched.fragment_refreshes()[1], 1);
     // A fresh topology resynchronised from the final membership reaches the same faces.
     let mut late = Topology::from_model(&model.header, &model.masses).expect("model builds");
     late.resync(tracker.unions(), tracker.split_events(), 0)

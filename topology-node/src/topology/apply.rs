@@ -207,6 +207,7 @@ impl Topology {
         self.last_step = step;
         self.all_dirty = true;
         self.fragments_dirty = true;
+        self.fragments_all_dirty = true;
         Ok(self.faces_unsewn - before)
     }
 }

@@ -94,16 +94,17 @@ impl Topology {
                 boundary_count -= 1;
             }
         }
-        let neighbour = partner
-            .iter()
-            .map(|&p| {
-                if p == NO_PARTNER {
-                    u32::MAX
-                } else {
-                    (p >> 3) / FACES as u32
-                }
-            })
-            .collect();
+        let (mut plus, mut minus) = (
+            vec![[u32::MAX; 3]; entity_count],
+            vec![[u32::MAX; 3]; entity_count],
+        );
+        for (i, &p) in partner.iter().enumerate() {
+            if p != NO_PARTNER {
+                let (e, f) = (i / FACES, i % FACES);
+                let side = if f & 1 == 1 { &mut plus } else { &mut minus };
+                side[e][f / 2] = (p >> 3) / FACES as u32;
+            }
+        }
         drop(partner);
         let mut topo = Self {
             gmap: GMap3::from_arrays(alpha),
@@ -121,10 +122,14 @@ impl Topology {
             vertex: vec![VertexId(0); n],
             refreshed: 0,
             all_dirty: true,
-            neighbour,
+            plus,
+            minus,
             fragment: vec![0; entity_count],
             fragment_count: 0,
             fragments_dirty: true,
+            fragments_all_dirty: true,
+            fragments_refreshed: 0,
+            search: Default::default(),
         };
         topo.refresh();
         Ok(topo)

@@ -1,18 +1,19 @@
 //! The state derived from the map and kept up to date on demand: the topological vertex of every
 //! boundary corner (from the faces unsewn since the last refresh) and the fragments (a union-find
-//! over the entities through sewn faces).
+//! over the entities through sewn faces, which [`super::fragments`] spares most frames).
 
-use super::indexing::dart_of;
 use super::structure::Topology;
-use crate::layout::{CORNER_FACE_DARTS, DART_CORNER, DARTS_PER_FACE, DARTS_PER_VOLUME};
+use crate::layout::{CORNER_FACE_DARTS, DARTS_PER_FACE};
 use common::ids::{FragmentId, MassId, VertexId};
-use common::lattice::{CORNERS, FACE_CORNERS, FACES};
+use common::lattice::{CORNERS, FACE_CORNERS, FACES, corner_across, opposite_face};
 
 impl Topology {
     /// The volume corners of a topological vertex, from one of them: ≤ 8 corners linked through sewn
-    /// faces (the vertex orbit ⟨α1, α2, α3⟩ read corner by corner).
+    /// faces (the vertex orbit ⟨α1, α2, α3⟩ read corner by corner). A sewn face is sewn to its
+    /// construction partner (faces are only unsewn), whose coincident corner is the lattice's
+    /// corner across ([`corner_across`]): so the walk reads the entity-level neighbour table, not
+    /// α3, whose darts lie far apart in memory (`is_valid` ties the two together).
     fn vertex_corners(&self, vc: usize, out: &mut [u32; 8]) -> usize {
-        let alpha3 = self.gmap.alpha_array(3);
         out[0] = vc as u32;
         // Per queued corner, the faces not to follow: the one it was reached through leads back.
         let mut skip = [0u8; 8];
@@ -26,16 +27,17 @@ impl Topology {
             if open == 0 {
                 continue;
             }
-            for &l in &CORNER_FACE_DARTS[c] {
-                if open & (1 << (l as usize / DARTS_PER_FACE)) == 0 {
+            for axis in 0..3 {
+                // The face of `axis` that holds corner `c`: its − face, or its + face.
+                let f = 2 * axis + ((c >> axis) & 1);
+                if open & (1 << f) == 0 {
                     continue;
                 }
-                let y = alpha3[dart_of(e, l as usize)] as usize;
-                let yl = y % DARTS_PER_VOLUME;
-                let yc = (y / DARTS_PER_VOLUME * CORNERS + DART_CORNER[yl] as usize) as u32;
+                let n = self.neighbour(e, f) as usize;
+                let yc = (n * CORNERS + corner_across(c, axis)) as u32;
                 if !out[..len].contains(&yc) && len < out.len() {
                     out[len] = yc;
-                    skip[len] = 1 << (yl / DARTS_PER_FACE);
+                    skip[len] = 1 << opposite_face(f);
                     len += 1;
                 }
             }
@@ -64,11 +66,12 @@ impl Topology {
     }
 
     /// Brings the vertex ids and fragments up to date (after unsews). Cost: O(changed corners) for
-    /// vertices, O(entities) for fragments when any face was unsewn.
+    /// vertices; for fragments, the searches from the faces unsewn since (about twice the smaller
+    /// part of each split), or O(entities) when they would see too many ([`super::fragments`]).
     pub fn refresh(&mut self) {
         self.refresh_vertices();
         if self.fragments_dirty {
-            self.refresh_fragments();
+            self.refresh_fragments_incrementally();
         }
     }
 
@@ -134,12 +137,7 @@ impl Topology {
         for (e, slot) in p.iter_mut().enumerate() {
             *slot = e as u32;
         }
-        for (e, (&free, neighbour)) in self
-            .free_faces
-            .iter()
-            .zip(self.neighbour.chunks_exact(FACES))
-            .enumerate()
-        {
+        for (e, (&free, plus)) in self.free_faces.iter().zip(&self.plus).enumerate() {
             // Every sewn face once, from its + side (the face of its partner is the − face of the
             // same axis), and the entity's own root found once for its three.
             let sewn = !free & PLUS_FACES;
@@ -152,7 +150,7 @@ impl Topology {
                     continue;
                 }
                 // A sewn face is sewn to its construction partner (faces are only unsewn).
-                let other = find(p, neighbour[f]);
+                let other = find(p, plus[f / 2]);
                 if root < other {
                     p[other as usize] = root;
                 } else if other < root {
@@ -171,6 +169,9 @@ impl Topology {
         }
         self.fragment_count = count;
         self.fragments_dirty = false;
+        self.fragments_all_dirty = false;
+        self.fragments_refreshed = self.unsewn.len();
+        self.search.counts[1] += 1;
     }
 
     /// Number of fragments (as of the last [`Topology::refresh`]).

@@ -8,6 +8,8 @@
 //! - [`apply`] — unsewing, split-event application and resynchronisation ([`Topology::apply`],
 //!   [`Topology::resync`]);
 //! - [`derived`] — vertex ids and fragments, refreshed on demand ([`Topology::refresh`]);
+//! - [`fragments`] — the fragments kept up to date from the faces unsewn since the last refresh
+//!   ([`Topology::refresh_fragments_incrementally`]);
 //! - [`boundary`] — the α3-free faces as published ([`Topology::boundary_faces`]);
 //! - [`valid`] — every invariant checked from scratch ([`Topology::is_valid`]);
 //! - [`error`] — why a model, an event or a snapshot is refused, and what `is_valid` finds;
@@ -18,6 +20,7 @@ pub mod boundary;
 pub mod build;
 pub mod derived;
 pub mod error;
+pub mod fragments;
 mod indexing;
 pub mod structure;
 pub mod valid;

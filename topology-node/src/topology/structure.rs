@@ -47,22 +47,38 @@ pub struct Topology {
     pub(super) refreshed: usize,
     /// Every vertex id is stale (after construction, a resync or a long drain).
     pub(super) all_dirty: bool,
-    /// Per face `6·e + f`, the entity it was sewn to at construction (`u32::MAX`: none). The
-    /// fragments' union-find reads it instead of α3: 4 bytes a face in one 1.2 MB array for
-    /// 70×70×10, where α3's darts of the face lie one cache line apart per face.
-    pub(super) neighbour: Vec<u32>,
+    /// Per entity, the entity each of its +x, +y and +z faces was sewn to at construction
+    /// (`u32::MAX`: none). The fragments' union-find reads it instead of α3 (each sewn face once,
+    /// from its + side): 12 bytes an entity in one 0.6 MB array for 70×70×10, where α3's darts of
+    /// a face lie one cache line apart per face.
+    pub(super) plus: Vec<[u32; 3]>,
+    /// The same for the −x, −y and −z faces (the vertex orbits walk both sides).
+    pub(super) minus: Vec<[u32; 3]>,
     /// Per entity, its fragment (valid unless `fragments_dirty`).
     pub(super) fragment: Vec<u32>,
     /// Fragments (valid unless `fragments_dirty`).
     pub(super) fragment_count: usize,
     /// A face was unsewn since the fragments were computed.
     pub(super) fragments_dirty: bool,
+    /// Every fragment must be recomputed (after construction or a resynchronisation).
+    pub(super) fragments_all_dirty: bool,
+    /// Entries of `unsewn` the fragments reflect.
+    pub(super) fragments_refreshed: usize,
+    /// The incremental fragments' scratch.
+    pub(super) search: FragmentSearch,
 }
 
 /// Most entities: 48 darts each must fit a `u32` dart index.
 pub const MAX_ENTITIES: u32 = u32::MAX / DARTS_PER_VOLUME as u32;
 
 impl Topology {
+    /// The entity face `f` of entity `e` was sewn to at construction (`u32::MAX`: none).
+    #[inline]
+    pub(super) fn neighbour(&self, e: usize, f: usize) -> u32 {
+        let side = if f & 1 == 1 { &self.plus } else { &self.minus };
+        side[e][f / 2]
+    }
+
     /// The 4 corner unions of a face.
     #[inline]
     pub(super) fn face_unions(&self, e: usize, f: usize) -> [u32; 4] {
@@ -185,8 +201,29 @@ impl Topology {
             + self.free_faces.capacity()
             + self.original.capacity()
             + self.vertex.capacity() * 4
-            + self.neighbour.capacity() * 4
+            + (self.plus.capacity() + self.minus.capacity()) * 12
             + self.fragment.capacity() * 4
+            + self.search.memory_bytes()
             + self.unsewn.capacity() * 8
     }
+}
+
+/// The scratch of the incremental fragments' searches ([`super::fragments`]), kept between
+/// refreshes (no allocation once grown).
+#[derive(Debug, Clone, Default)]
+pub struct FragmentSearch {
+    /// Per entity, the last search that saw it and from which side: `2·search + side`.
+    pub(super) mark: Vec<u32>,
+    /// The next search.
+    pub(super) next: u32,
+    /// The most entities the searches of one refresh may see before it falls back to the
+    /// union-find (`None`: an eighth of the entities).
+    pub(super) budget: Option<usize>,
+    /// Refreshes done by the searches, and by the union-find.
+    pub(super) counts: [u64; 2],
+    /// Per side, the entities seen in the order seen (the queue: a head index walks it).
+    pub(super) seen: [Vec<u32>; 2],
+    /// Per entity, its faces unsewn since the last refresh and not yet taken by this one (bits in
+    /// face order; all clear between refreshes).
+    pub(super) pending: Vec<u8>,
 }

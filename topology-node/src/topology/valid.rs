@@ -160,11 +160,11 @@ impl Topology {
             )));
         }
         let other_face = alpha3[base] as usize / DARTS_PER_FACE;
-        if self.neighbour[e * FACES + f] as usize != alpha3[base] as usize / DARTS_PER_VOLUME {
+        if self.neighbour(e, f) as usize != alpha3[base] as usize / DARTS_PER_VOLUME {
             return Err(InvalidTopology::Bookkeeping(format!(
                 "entity {e} face {f}: sewn to entity {}, its neighbour is entity {}",
                 alpha3[base] as usize / DARTS_PER_VOLUME,
-                self.neighbour[e * FACES + f]
+                self.neighbour(e, f)
             )));
         }
         for k in 0..DARTS_PER_FACE {
