@@ -6,7 +6,7 @@
 
 use geometry_node::Affectation;
 use geometry_node::mesh::Mesh;
-use geometry_node::output::{OutputOptions, OutputThread, Outputs};
+use geometry_node::output::{OutputFigures, OutputOptions, OutputThread, Outputs};
 use geometry_node::render::RenderOptions;
 use geometry_node::scene::{FrameInfo, SceneCompression};
 use geometry_node::views::View;
@@ -94,20 +94,30 @@ fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
         .collect()
 }
 
+/// Writes `frames` with the outputs of `options` into `dirs[0]` in the calling thread
+/// ([`Outputs`]) and into `dirs[1]` on the two threads ([`OutputThread`]); their figures.
+fn write_both(
+    frames: &[(Mesh, FrameInfo)],
+    dirs: [&Path; 2],
+    options: impl Fn(&Path) -> OutputOptions,
+) -> (OutputFigures, OutputFigures) {
+    let mut outputs = Outputs::open(options(dirs[0]), "test", None).unwrap();
+    for (mesh, info) in frames {
+        outputs.frame(mesh, info, None, &mesh.digest()).unwrap();
+    }
+    let a = outputs.finish(frames.last().map(|f| &f.0), true).unwrap();
+    let mut thread = OutputThread::open(options(dirs[1]), "test", None).unwrap();
+    for (mesh, info) in frames {
+        thread.frame(mesh, info, None, &mesh.digest()).unwrap();
+    }
+    (a, thread.finish(true).unwrap())
+}
+
 #[test]
 fn the_two_threads_write_the_bytes_the_calling_thread_writes() {
     let frames = frames();
     let (one, two) = (out_dir("one-thread"), out_dir("two-threads"));
-    let mut outputs = Outputs::open(options(&one), "test", None).unwrap();
-    for (mesh, info) in &frames {
-        outputs.frame(mesh, info, None, &mesh.digest()).unwrap();
-    }
-    let a = outputs.finish(frames.last().map(|f| &f.0), true).unwrap();
-    let mut thread = OutputThread::open(options(&two), "test", None).unwrap();
-    for (mesh, info) in &frames {
-        thread.frame(mesh, info, None, &mesh.digest()).unwrap();
-    }
-    let b = thread.finish(true).unwrap();
+    let (a, b) = write_both(&frames, [&one, &two], options);
     let (fa, fb) = (files(&one), files(&two));
     // 3 glb, ply, obj and mtl; pictures of frames 0 and 2 (the last); the scene.
     assert_eq!(fa.len(), 3 * 4 + 2 + 1, "{:?}", fa.keys());
@@ -140,16 +150,7 @@ fn frames_without_files_are_counted_and_the_last_still_gets_its_picture() {
         ..options(dir)
     };
     let (one, two) = (out_dir("one-thread-skips"), out_dir("two-threads-skips"));
-    let mut outputs = Outputs::open(only_pictures(&one), "test", None).unwrap();
-    for (mesh, info) in &frames {
-        outputs.frame(mesh, info, None, &mesh.digest()).unwrap();
-    }
-    let a = outputs.finish(frames.last().map(|f| &f.0), true).unwrap();
-    let mut thread = OutputThread::open(only_pictures(&two), "test", None).unwrap();
-    for (mesh, info) in &frames {
-        thread.frame(mesh, info, None, &mesh.digest()).unwrap();
-    }
-    let b = thread.finish(true).unwrap();
+    let (a, b) = write_both(&frames, [&one, &two], only_pictures);
     let (fa, fb) = (files(&one), files(&two));
     let names: Vec<_> = fa.keys().map(String::as_str).collect();
     assert_eq!(
