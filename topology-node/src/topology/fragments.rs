@@ -66,7 +66,8 @@ impl FragmentSearch {
 impl Topology {
     /// Brings the fragments up to date from the faces unsewn since they were last computed (see
     /// the module docs); by union-find over every entity after construction or a
-    /// resynchronisation, or when the searches would see more than an eighth of the entities.
+    /// resynchronisation, for many faces at once, or when the searches would see more than an
+    /// eighth of the entities.
     pub fn refresh_fragments_incrementally(&mut self) {
         if self.fragments_all_dirty {
             self.refresh_fragments();
@@ -125,8 +126,8 @@ impl Topology {
 
     /// Sets the most entities the searches of one refresh may see before it recomputes every
     /// fragment by union-find, and searches whatever the number of faces (default: an eighth of
-    /// the entities, and the union-find straight away for many faces; `usize::MAX`: never, as the tests use
-    /// it to exercise the searches alone).
+    /// the entities, and the union-find straight away for many faces). `usize::MAX`: never, as
+    /// the tests use it to exercise the searches alone.
     pub fn set_fragment_search_budget(&mut self, entities: usize) {
         self.search.budget = Some(entities);
     }
