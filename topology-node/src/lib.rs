@@ -7,7 +7,8 @@
 //!   `is_sewable`, orbits by name, marks, `is_valid`);
 //! - [`topology::Topology`]: the map built from the model message (one hexahedron per entity, α3-sewn
 //!   where two entities' faces share their 4 corner unions), the mass ↔ volume-corner association,
-//!   split-event application, resynchronisation from a union snapshot, boundary faces and fragments;
+//!   split-event application, resynchronisation from a union snapshot, boundary faces and fragments
+//!   (kept up to date from the faces unsewn since the last frame, [`topology::fragments`]);
 //! - [`cracks::CrackMap`]: where the crack faces are (count, extent and a tile map at rest), kept
 //!   up to date from the faces unsewn since the last frame;
 //! - [`node`]: the stage's run loop over the streams ([`node::run`], typed
