@@ -45,9 +45,9 @@
 //! ([`node`]). In `--out` it writes `frame_<step:06>.glb/.ply/.obj` per rendered frame when asked,
 //! a PNG every N rendered frames and always the last frame's, the scene MCAP ([`scene`]; LZ4
 //! chunks unless zstd is asked) and the run as one animated PNG ([`animation`]); `--ws` serves the
-//! live Foxglove view ([`ws`]) with the MCAP's channels; `--summary` gets `frames`, `boundary_faces_last`, `fragments_last`, `frame_build_ms_mean`,
-//! `frame_build_ms_max`, `mesh_digest_last` ([`mesh::Mesh::digest`]), `mcap_bytes` and `ws_address`,
-//! among others.
+//! live Foxglove view ([`ws`]) with the MCAP's channels; `--summary` gets `frames`,
+//! `boundary_faces_last`, `fragments_last`, `frame_build_ms_mean`, `frame_build_ms_max`,
+//! `mesh_digest_last` ([`mesh::Mesh::digest`]), `mcap_bytes` and `ws_address`, among others.
 //!
 //! # Conventions
 //!
