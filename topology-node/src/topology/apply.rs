@@ -51,7 +51,6 @@ impl Topology {
         self.faces_unsewn += 1;
         self.unsewn
             .push([(e * FACES + face) as u32, (b * FACES + g) as u32]);
-        self.fragments_dirty = true;
         true
     }
 
@@ -206,7 +205,6 @@ impl Topology {
         self.next_sequence = split_events;
         self.last_step = step;
         self.all_dirty = true;
-        self.fragments_dirty = true;
         self.fragments_all_dirty = true;
         Ok(self.faces_unsewn - before)
     }

@@ -126,7 +126,6 @@ impl Topology {
             minus,
             fragment: vec![0; entity_count],
             fragment_count: 0,
-            fragments_dirty: true,
             fragments_all_dirty: true,
             fragments_refreshed: 0,
             search: Default::default(),

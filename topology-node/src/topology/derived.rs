@@ -70,7 +70,7 @@ impl Topology {
     /// part of each split), or O(entities) when they would see too many ([`super::fragments`]).
     pub fn refresh(&mut self) {
         self.refresh_vertices();
-        if self.fragments_dirty {
+        if self.fragments_all_dirty || self.fragments_refreshed < self.unsewn.len() {
             self.refresh_fragments_incrementally();
         }
     }
@@ -168,7 +168,6 @@ impl Topology {
             }
         }
         self.fragment_count = count;
-        self.fragments_dirty = false;
         self.fragments_all_dirty = false;
         self.fragments_refreshed = self.unsewn.len();
         self.search.counts[1] += 1;

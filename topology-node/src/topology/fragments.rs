@@ -118,7 +118,6 @@ impl Topology {
         self.search = search;
         if complete {
             self.fragments_refreshed = self.unsewn.len();
-            self.fragments_dirty = false;
         } else {
             self.refresh_fragments();
         }

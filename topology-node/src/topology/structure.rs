@@ -54,12 +54,10 @@ pub struct Topology {
     pub(super) plus: Vec<[u32; 3]>,
     /// The same for the −x, −y and −z faces (the vertex orbits walk both sides).
     pub(super) minus: Vec<[u32; 3]>,
-    /// Per entity, its fragment (valid unless `fragments_dirty`).
+    /// Per entity, its fragment (as of the last fragment refresh).
     pub(super) fragment: Vec<u32>,
-    /// Fragments (valid unless `fragments_dirty`).
+    /// Fragments (as of the last fragment refresh).
     pub(super) fragment_count: usize,
-    /// A face was unsewn since the fragments were computed.
-    pub(super) fragments_dirty: bool,
     /// Every fragment must be recomputed (after construction or a resynchronisation).
     pub(super) fragments_all_dirty: bool,
     /// Entries of `unsewn` the fragments reflect.
