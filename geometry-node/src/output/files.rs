@@ -50,11 +50,6 @@ impl FileOutputs {
         }
     }
 
-    /// What the files are.
-    pub(super) fn options(&self) -> &OutputOptions {
-        &self.options
-    }
-
     /// Frames that wrote no file ([`wants`] said so), the last of step
     /// `last_step`: counted as [`FileOutputs::frame`] counts them.
     pub(super) fn skipped(&mut self, frames: u64, last_step: u64) {

@@ -98,7 +98,6 @@ pub struct OutputThread {
     meshes: Vec<Arc<Mesh>>,
     /// What the files write, to tell which frames they need.
     files_options: OutputOptions,
-    files_wants_next: bool,
     /// Frames queued so far.
     frames: u64,
     /// Frames the files were not sent since the last one they were.
@@ -122,8 +121,8 @@ impl OutputThread {
         generator: &str,
         live: Option<Arc<LiveView>>,
     ) -> Result<Self, OutputError> {
+        let files_options = options.clone();
         let Outputs { files, scene } = Outputs::open(options, generator, live)?;
-        let files_options = files.options().clone();
         // Each thread owns its half until its `Finish`, which ends it.
         let (mut files, mut scene) = (Some(files), Some(scene));
         let gone = || OutputError::Thread("already finished".into());
@@ -159,7 +158,6 @@ impl OutputThread {
             files,
             scene,
             meshes: Vec::new(),
-            files_wants_next: super::files::wants(&files_options, 0),
             files_options,
             frames: 0,
             skipped: Skipped::default(),
@@ -195,7 +193,7 @@ impl OutputThread {
         // A frame that writes no file is not queued for the files (only counted, and its mesh
         // kept for the last picture), so a picture being drawn holds up only the frames that
         // have files to write, not the node's loop.
-        if self.files_wants_next {
+        if super::files::wants(&self.files_options, self.frames) {
             self.files.send(Job::Frame(
                 Arc::clone(&copy),
                 *info,
@@ -208,7 +206,6 @@ impl OutputThread {
             self.skipped.last = Some((Arc::clone(&copy), info.step));
         }
         self.frames += 1;
-        self.files_wants_next = super::files::wants(&self.files_options, self.frames);
         self.scene.send(Job::Frame(
             copy,
             *info,
