@@ -341,24 +341,15 @@ pub fn run(
                         w.splits.send_recorded(header, &[])?;
                         marked = Some(h.split_events);
                     }
-                    if positions.len() == n {
+                    let lay = layout.as_ref().unwrap_or(&unions);
+                    let per_union = lay
+                        .is_per_union(header.step, n, positions.len())
+                        .map_err(|e| RecordingError::new(&recording.path, e))?;
+                    if !per_union {
                         w.evolution.send_slice(h, &positions)?;
                     } else {
                         // Stored per union: each mass's position written straight into the
                         // sample, from its union's.
-                        let lay = layout.as_ref().unwrap_or(&unions);
-                        if positions.len() != lay.unions() {
-                            return Err(RecordingError::new(
-                                &recording.path,
-                                format!(
-                                    "the sample of step {} has {} positions, expected {n} masses or {} unions (the file changed since it was opened?)",
-                                    header.step,
-                                    positions.len(),
-                                    lay.unions()
-                                ),
-                            )
-                            .into());
-                        }
                         if ranks_stale {
                             lay.ranks(&mut ranks);
                             ranks_stale = false;

@@ -107,6 +107,28 @@ impl Membership {
         true
     }
 
+    /// Whether the evolution sample of step `step`, `len` positions for `mass_count` masses, is
+    /// stored per union (`true`) or per mass (`false`); neither is an error, whose message says
+    /// what was expected (the file changed since it was opened, as its checks passed then).
+    pub(crate) fn is_per_union(
+        &self,
+        step: u64,
+        mass_count: usize,
+        len: usize,
+    ) -> Result<bool, String> {
+        if len == mass_count {
+            return Ok(false);
+        }
+        if len != self.unions || mass_count != self.masses() {
+            return Err(format!(
+                "the sample of step {step} has {len} positions, expected {} masses or {} unions (the file changed since it was opened?)",
+                self.masses(),
+                self.unions
+            ));
+        }
+        Ok(true)
+    }
+
     /// Writes to `out`, for every mass, the rank of its union in ascending union id: the index of
     /// the mass's position in a sample's per-union form. It changes only when a union splits.
     pub(crate) fn ranks(&self, out: &mut Vec<u32>) {

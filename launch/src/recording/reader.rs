@@ -337,20 +337,13 @@ fn expand<'a>(unions: &mut Membership, sample: Sample<'a>) -> Result<Sample<'a>,
             }
             Ok(Sample::Splits(h, events))
         }
-        Sample::Evolution(h, x) if x.len() != h.mass_count as usize => {
-            if x.len() != unions.unions() || h.mass_count as usize != unions.masses() {
-                return Err(format!(
-                    "the sample of step {} has {} positions, expected {} masses or {} unions (the file changed since it was opened?)",
-                    h.step,
-                    x.len(),
-                    unions.masses(),
-                    unions.unions()
-                ));
+        Sample::Evolution(h, x) => {
+            if !unions.is_per_union(h.step, h.mass_count as usize, x.len())? {
+                return Ok(Sample::Evolution(h, x));
             }
             let mut all = Vec::new();
             unions.expand(|k| x[k], &mut all);
             Ok(Sample::Evolution(h, Cow::Owned(all)))
         }
-        evolution => Ok(evolution),
     }
 }
