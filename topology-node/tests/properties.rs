@@ -156,7 +156,9 @@ proptest! {
 
     #[test]
     fn random_splits_on_voxel_shapes_keep_the_sewing_rule(
-        cells in cells_strategy(),
+        // Entities numbered in any order: the fragments' labelling takes them in id order, and
+        // must not rely on a neighbour across a − face being numbered lower.
+        cells in cells_strategy().prop_shuffle(),
         choices in proptest::collection::vec((any::<u16>(), any::<u8>()), 1..60),
     ) {
         let model = voxel_model(&cells, 1.0);

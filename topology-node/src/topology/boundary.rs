@@ -2,7 +2,7 @@
 //! order.
 
 use super::structure::Topology;
-use common::ids::{EntityId, FragmentId};
+use common::ids::{EntityId, FragmentId, MassId};
 use common::lattice::{CORNERS, FACE_CORNERS};
 use common::payload::{BoundaryFace, face_kind};
 
@@ -24,7 +24,7 @@ impl Topology {
     fn boundary_face(&self, e: usize, f: usize) -> BoundaryFace {
         let c = &FACE_CORNERS[f];
         let base = e * CORNERS;
-        let masses = c.map(|c| self.mass_at[base + c as usize]);
+        let masses = c.map(|c| MassId(self.corner_mass(base + c as usize)));
         let vertices = c.map(|c| self.vertex[base + c as usize]);
         BoundaryFace {
             masses,

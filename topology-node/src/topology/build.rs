@@ -106,6 +106,8 @@ impl Topology {
             }
         }
         drop(partner);
+        let strides = lattice_strides(&plus, &minus);
+        let masses_by_corner = mass_at.iter().enumerate().all(|(vc, m)| m.index() == vc);
         let mut topo = Self {
             gmap: GMap3::from_arrays(alpha),
             entity_count,
@@ -124,6 +126,8 @@ impl Topology {
             all_dirty: true,
             plus,
             minus,
+            strides,
+            masses_by_corner,
             fragment: vec![0; entity_count],
             fragment_count: 0,
             fragments_all_dirty: true,
@@ -137,6 +141,27 @@ impl Topology {
 
 /// No α3 partner: the face is on the exterior.
 const NO_PARTNER: u32 = u32::MAX;
+
+/// The offset per axis at which every entity's construction partners lie (`e + s` across its +
+/// face, `e − s` across its − face), if there is one for every axis; an axis along which no
+/// face is sewn takes any (no neighbour is ever asked across it).
+fn lattice_strides(plus: &[[u32; 3]], minus: &[[u32; 3]]) -> Option<[u32; 3]> {
+    let mut strides = [0u32; 3];
+    for a in 0..3 {
+        let first = plus.iter().enumerate().find(|(_, p)| p[a] != NO_PARTNER);
+        if let Some((e, p)) = first {
+            strides[a] = p[a].wrapping_sub(e as u32);
+        }
+    }
+    let regular = plus.iter().zip(minus).enumerate().all(|(e, (p, m))| {
+        let e = e as u32;
+        (0..3).all(|a| {
+            (p[a] == NO_PARTNER || p[a] == e.wrapping_add(strides[a]))
+                && (m[a] == NO_PARTNER || m[a] == e.wrapping_sub(strides[a]))
+        })
+    });
+    regular.then_some(strides)
+}
 
 /// Finds, for every face `6·e + f`, the other entity's face that shares its 4 corner unions, if
 /// any: `NO_PARTNER`, or `(6·b + g) << 3 | p0 << 1 | forward` where `p0` is the position in the

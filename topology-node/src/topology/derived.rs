@@ -50,14 +50,14 @@ impl Topology {
         let mask = CORNER_FACE_MASK[c];
         if self.free_faces[e] & mask == mask {
             // All 3 faces at the corner are free: the corner is a vertex on its own.
-            self.vertex[vc] = VertexId(self.mass_at[vc].0);
+            self.vertex[vc] = VertexId(self.corner_mass(vc));
             return;
         }
         let mut corners = [0u32; 8];
         let len = self.vertex_corners(vc, &mut corners);
         let id = corners[..len]
             .iter()
-            .map(|&c| self.mass_at[c as usize].0)
+            .map(|&c| self.corner_mass(c as usize))
             .min()
             .unwrap_or(u32::MAX);
         for &c in &corners[..len] {
@@ -191,7 +191,7 @@ impl Topology {
         VertexId(
             corners[..len]
                 .iter()
-                .map(|&c| self.mass_at[c as usize].0)
+                .map(|&c| self.corner_mass(c as usize))
                 .min()
                 .unwrap_or(m.0),
         )

@@ -54,6 +54,14 @@ pub struct Topology {
     pub(super) plus: Vec<[u32; 3]>,
     /// The same for the −x, −y and −z faces (the vertex orbits walk both sides).
     pub(super) minus: Vec<[u32; 3]>,
+    /// Where every construction partner lies at one offset per axis from its entity (a box
+    /// numbered along its lattice, as the physics builds it): those offsets, so that
+    /// [`Topology::neighbour`] computes a neighbour instead of loading it from `plus` / `minus`,
+    /// whose 1.2 MB (70×70×10) the vertex orbits and the fragment searches read out of order.
+    pub(super) strides: Option<[u32; 3]>,
+    /// Mass `8·e + c` sits at corner `c` of entity `e` (as the physics numbers them): then
+    /// [`Topology::corner_mass`] reads no `mass_at`.
+    pub(super) masses_by_corner: bool,
     /// Per entity, its fragment (as of the last fragment refresh).
     pub(super) fragment: Vec<u32>,
     /// Fragments (as of the last fragment refresh).
@@ -73,8 +81,27 @@ impl Topology {
     /// The entity face `f` of entity `e` was sewn to at construction (`u32::MAX`: none).
     #[inline]
     pub(super) fn neighbour(&self, e: usize, f: usize) -> u32 {
+        if let Some(s) = self.strides {
+            // Only asked of faces that have a partner, which lies at the axis's offset.
+            let e = e as u32;
+            return if f & 1 == 1 {
+                e.wrapping_add(s[f / 2])
+            } else {
+                e.wrapping_sub(s[f / 2])
+            };
+        }
         let side = if f & 1 == 1 { &self.plus } else { &self.minus };
         side[e][f / 2]
+    }
+
+    /// The mass at volume corner `vc` (`8·e + c`).
+    #[inline(always)]
+    pub(super) fn corner_mass(&self, vc: usize) -> u32 {
+        if self.masses_by_corner {
+            vc as u32
+        } else {
+            self.mass_at[vc].0
+        }
     }
 
     /// The 4 corner unions of a face.

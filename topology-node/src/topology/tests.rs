@@ -36,6 +36,40 @@ fn a_box_has_the_cells_of_its_lattice() {
 }
 
 #[test]
+fn a_lattice_numbering_is_found_and_anything_else_read_from_the_tables() {
+    // A box numbered x-fastest, as the physics numbers it: neighbours at fixed offsets, mass
+    // 8·e + c at corner c of entity e.
+    let topo = build(&box_model(4, 3, 2));
+    assert_eq!(topo.strides, Some([1, 4, 12]));
+    assert!(topo.masses_by_corner);
+    // A row of three with the middle cell first: entity 0 lies between 1 (−x) and 2 (+x).
+    let topo = build(&voxel_model(&[[1, 0, 0], [0, 0, 0], [2, 0, 0]], 1.0));
+    assert_eq!(topo.strides, None);
+    assert_eq!([topo.neighbour(0, 0), topo.neighbour(0, 1)], [1, 2]);
+    assert_eq!([topo.neighbour(1, 1), topo.neighbour(2, 0)], [0, 0]);
+    // Two masses swapped, each union named again by its smallest mass id: read through the
+    // model's table.
+    let mut model = box_model(2, 1, 1);
+    model.masses.swap(3, 12);
+    let old: Vec<UnionId> = model.masses.iter().map(|m| m.initial_union).collect();
+    for (i, m) in model.masses.iter_mut().enumerate() {
+        let smallest = old.iter().position(|&u| u == old[i]).unwrap();
+        m.initial_union = UnionId(smallest as u32);
+    }
+    let topo = build(&model);
+    topo.is_valid().unwrap();
+    assert!(!topo.masses_by_corner);
+    assert_eq!([topo.corner_mass(3), topo.corner_mass(12)], [12, 3]);
+    // The boundary faces name the masses the model puts at their corners.
+    for face in topo.boundary_faces() {
+        for (k, &c) in FACE_CORNERS[face.face as usize].iter().enumerate() {
+            let m = &model.masses[face.masses[k].index()];
+            assert_eq!((m.entity, m.corner), (face.entity, u32::from(c)));
+        }
+    }
+}
+
+#[test]
 fn association_is_constant_time_both_ways() {
     let model = box_model(3, 2, 2);
     let topo = build(&model);
