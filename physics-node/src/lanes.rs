@@ -158,9 +158,14 @@ impl F8 {
     /// `a` in the lanes whose bit is set in `mask`, else `b`.
     #[inline(always)]
     pub(crate) fn select_bits(mask: u8, a: Self, b: Self) -> Self {
+        // Written as a bit blend with the mask spread by a shift per lane, which the compiler
+        // turns into a few vector instructions (a broadcast, a variable shift, a blend); a
+        // per-lane `if` on the mask's bits compiled into some thirty mask-register operations.
+        let m = u32::from(mask);
         let mut r = [0.0; LANES];
         for i in 0..LANES {
-            r[i] = if mask & (1 << i) != 0 { a.0[i] } else { b.0[i] };
+            let all = 0u32.wrapping_sub((m >> i) & 1);
+            r[i] = f32::from_bits((a.0[i].to_bits() & all) | (b.0[i].to_bits() & !all));
         }
         F8(r)
     }
@@ -251,4 +256,37 @@ pub(crate) fn pair_force(d: [F8; 3], dd: [F8; 3], k: F8, z_dt: F8, l0: F8) -> [F
 pub fn verlet(u: f32, v: f32, a: f32, dt2: f32) -> (f32, f32) {
     let v1 = a.mul_add(dt2, v);
     (u + v1, v1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bit blend picks, for every mask, lane by lane what a per-lane `if` would, bit for bit
+    /// (the negative zero and a NaN included).
+    #[test]
+    fn select_bits_is_a_choice_per_lane() {
+        let a = F8([1.0, -0.0, f32::NAN, -3.5, f32::INFINITY, 6.0, -7.25, 8.0]);
+        let b = F8([
+            -1.0,
+            0.0,
+            2.0,
+            f32::NEG_INFINITY,
+            5.0,
+            -6.0,
+            f32::MIN_POSITIVE,
+            -0.0,
+        ]);
+        for mask in 0..=255u8 {
+            let r = F8::select_bits(mask, a, b);
+            for l in 0..LANES {
+                let want = if mask & (1 << l) != 0 { a.0[l] } else { b.0[l] };
+                assert_eq!(
+                    r.0[l].to_bits(),
+                    want.to_bits(),
+                    "mask {mask:#010b} lane {l}"
+                );
+            }
+        }
+    }
 }
