@@ -12,24 +12,35 @@
 //! So a split costs about twice the smaller part, and a face whose sides stay joined costs the two
 //! searches until they meet, which around a crack's faces not yet taken is a few entities.
 //! (What a search whose sides met saw is not known joined for the next faces: it may have been
-//! joined through one of them.) A refresh of many faces (one per 64 entities or more), or whose
-//! searches see more than an eighth of the entities (a large part split off), recomputes every
-//! fragment by union-find ([`Topology::refresh_fragments`]), which also runs after construction
-//! and after a resynchronisation; the labels are the same either way. On crack-a replayed
-//! (`launch replay … --max-speed`, 145 topology frames, alternated with the union-find of every
-//! frame), the node's refresh took 150–208 µs a frame on average instead of 528–657; its worst
-//! frames, a large part split off or a thousand faces at once, still pay the union-find (worst
-//! refresh 1.3–1.6 ms against 1.0–1.8 ms).
+//! joined through one of them.) A refresh of many faces (one per 8 entities or more), or whose
+//! searches see more than half the entities (a large part split off), recomputes every fragment
+//! by union-find ([`Topology::refresh_fragments`]), which also runs after construction and after a
+//! resynchronisation; the labels are the same either way. On crack-a replayed (`launch replay …
+//! --max-speed`, 145 topology frames, 3 runs alternated with the previous limits, an eighth of the
+//! entities and one face per 64), every frame but the first is searched (the worst sees 23,600
+//! entities in 0.6 ms, where the union-find costs 0.5–0.7 ms), and the node's refresh takes
+//! 119–128 µs a frame on average (139–199 with those limits) and 0.87–1.02 ms at worst
+//! (1.13–1.28).
 
 use super::structure::{FragmentSearch, Topology};
 use common::lattice::FACES;
 
 /// Beyond one face unsewn since the last refresh per this many entities, the fragments are
-/// recomputed by union-find without a search: on the 70×70×10 block (`cargo bench -p
-/// topology-node --bench gmap`), 1,470 faces unsewn at random took the searches 0.62 ms against the
-/// union-find's 0.34 (the searches' cost grows with the faces, the union-find's with the
-/// entities); 49,000 / 64 = 765 faces.
-const FACES_PER_UNION_FIND: usize = 64;
+/// recomputed by union-find without a search. On the 70×70×10 block (`cargo bench -p
+/// topology-node --bench gmap`, minimum of 15), 1,407 faces unsewn at random are searched in
+/// 257–259 µs against the union-find's 332–369 (`fragments_searched@1`, `components@1`), and the
+/// faces of a crack (clustered) cheaper still: on crack-a, 1,195 faces in 0.2 ms; 12,663 at random
+/// go to the union-find (49,000 / 8 = 6,125 faces).
+const FACES_PER_UNION_FIND: usize = 8;
+
+/// The searches of one refresh may see one entity per this many before the refresh falls back
+/// to the union-find: about what the union-find costs, so that a refresh never costs more than
+/// about twice it. A search step (an entity seen, its six faces read) costs about twice the
+/// union-find's per entity (10–25 ns against 7–14 ns: the bench, and crack-a replayed), now that
+/// the neighbours are computed ([`Topology::neighbour`]). The price is the
+/// largest split, which is searched to half the entities before the union-find:
+/// `crack_last_row`, the row that splits the block in two, 0.65 ms where an eighth took 0.39.
+const ENTITIES_PER_SEARCH_STEP: usize = 2;
 
 /// How one search ended.
 enum Outcome {
@@ -66,8 +77,8 @@ impl FragmentSearch {
 impl Topology {
     /// Brings the fragments up to date from the faces unsewn since they were last computed (see
     /// the module docs); by union-find over every entity after construction or a
-    /// resynchronisation, for many faces at once, or when the searches would see more than an
-    /// eighth of the entities.
+    /// resynchronisation, for many faces at once, or when the searches would see more than half
+    /// the entities.
     pub fn refresh_fragments_incrementally(&mut self) {
         if self.fragments_all_dirty {
             self.refresh_fragments();
@@ -87,7 +98,7 @@ impl Topology {
                 search.pending[side as usize / FACES] |= 1 << (side as usize % FACES);
             }
         }
-        let mut budget = search.budget.unwrap_or(n / 8);
+        let mut budget = search.budget.unwrap_or(n / ENTITIES_PER_SEARCH_STEP);
         let mut complete = true;
         for i in dirty.clone() {
             let [fa, fb] = self.unsewn[i];
@@ -124,8 +135,8 @@ impl Topology {
     }
 
     /// Sets the most entities the searches of one refresh may see before it recomputes every
-    /// fragment by union-find, and searches whatever the number of faces (default: an eighth of
-    /// the entities, and the union-find straight away for many faces). `usize::MAX`: never, as
+    /// fragment by union-find, and searches whatever the number of faces (default: half the
+    /// entities, and the union-find straight away for many faces). `usize::MAX`: never, as
     /// the tests use it to exercise the searches alone.
     pub fn set_fragment_search_budget(&mut self, entities: usize) {
         self.search.budget = Some(entities);

@@ -242,7 +242,7 @@ pub struct FragmentSearch {
     /// The next search.
     pub(super) next: u32,
     /// The most entities the searches of one refresh may see before it falls back to the
-    /// union-find (`None`: an eighth of the entities).
+    /// union-find (`None`: half the entities).
     pub(super) budget: Option<usize>,
     /// Refreshes done by the searches, and by the union-find.
     pub(super) counts: [u64; 2],
