@@ -95,3 +95,42 @@ fn skipping_hidden_triangles_leaves_the_picture_unchanged() {
         .count();
     assert!(covered > 10_000, "{covered}");
 }
+
+#[test]
+fn pictures_keep_their_bytes() {
+    // A block cut across x, its right half dropped and tilted, in the geometry view; and the topology
+    // view of it fully split. Their pixels' digests, pinned: a change of the rasterizer that
+    // moves a pixel must say why (`blake3` of the RGB rows).
+    let block = BoxModel::new(8, 6, 4, 0.01);
+    let entities = EntityTable::from_model(&block.model_masses(), block.entity_count()).unwrap();
+    // Cells 4..8 along x are the right half, which drops and tilts away from the cut.
+    let bent = block.positions_with(|e, p| {
+        if block.cell(e)[0] < 4 {
+            return p;
+        }
+        let x = p[0] - 0.04;
+        [p[0] + 0.006, p[1], p[2] - 0.004 - 0.3 * x]
+    });
+    let options = RenderOptions {
+        width: 320,
+        height: 240,
+        supersample: 2,
+    };
+    let mut digests = Vec::new();
+    for (view, faces) in [
+        (View::Geometry, block.split_plane_faces(4)),
+        (View::Topology, block.fully_split_faces()),
+    ] {
+        let mut b = FrameBuilder::new(view, block.edge);
+        let mesh = b.build(&faces, &bent, &entities).unwrap().clone();
+        let image = Renderer::new(options).render(&mesh);
+        digests.push(blake3::hash(&image.rgb).to_hex().to_string());
+    }
+    assert_eq!(
+        digests,
+        [
+            "2f4c506dd1da72f8b579d5c61e6e93e2b80b19e006648d683dd0c58b0c0d63f3",
+            "ab17c81548bf368973cad6d651b448c38db2bd36ee283dd1e06f1b2837532d76",
+        ]
+    );
+}
