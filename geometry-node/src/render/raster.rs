@@ -29,6 +29,9 @@ pub(super) struct Raster {
 /// Side of a depth tile, samples.
 const TILE: usize = 8;
 
+/// Samples of a row whose coverage is computed at once.
+const LANES: usize = 4;
+
 impl Raster {
     /// Draws the triangles of `mesh` (its vertices in [`Raster::projected`]) into the `w x h`
     /// samples.
@@ -152,24 +155,38 @@ impl Raster {
             let mut wrote = false;
             for y in y0..=y1 {
                 let py = y as f32 + 0.5;
-                for x in x0..=x1 {
-                    let px = x as f32 + 0.5;
-                    let w0 = ((p2[0] - p1[0]) * (py - p1[1]) - (p2[1] - p1[1]) * (px - p1[0]))
-                        * inv_area;
-                    let w1 = ((p0[0] - p2[0]) * (py - p2[1]) - (p0[1] - p2[1]) * (px - p2[0]))
-                        * inv_area;
-                    let w2 = 1.0 - w0 - w1;
-                    if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
-                        continue;
+                // LANES samples of the row at a time: each sample's arithmetic exactly as one
+                // by one (so the same picture), in plain loops over arrays that the compiler
+                // turns into vector instructions; the depth test and writes per covered sample.
+                let mut x = x0;
+                while x <= x1 {
+                    let mut w0 = [0.0f32; LANES];
+                    let mut w1 = [0.0f32; LANES];
+                    let mut w2 = [0.0f32; LANES];
+                    let mut z = [0.0f32; LANES];
+                    let mut inside = [false; LANES];
+                    for l in 0..LANES {
+                        let px = (x + l) as f32 + 0.5;
+                        w0[l] = ((p2[0] - p1[0]) * (py - p1[1]) - (p2[1] - p1[1]) * (px - p1[0]))
+                            * inv_area;
+                        w1[l] = ((p0[0] - p2[0]) * (py - p2[1]) - (p0[1] - p2[1]) * (px - p2[0]))
+                            * inv_area;
+                        w2[l] = 1.0 - w0[l] - w1[l];
+                        z[l] = w0[l] * p0[2] + w1[l] * p1[2] + w2[l] * p2[2];
+                        inside[l] = w0[l] >= 0.0 && w1[l] >= 0.0 && w2[l] >= 0.0;
                     }
-                    let z = w0 * p0[2] + w1 * p1[2] + w2 * p2[2];
-                    let i = y * w + x;
-                    if z > self.depth[i] {
-                        self.depth[i] = z;
+                    let lanes = (x1 + 1 - x).min(LANES);
+                    for l in 0..lanes {
+                        let i = y * w + x + l;
+                        if !inside[l] || z[l] <= self.depth[i] {
+                            continue;
+                        }
+                        self.depth[i] = z[l];
                         wrote = true;
-                        let light = w0 * l0 + w1 * l1 + w2 * l2;
+                        let light = w0[l] * l0 + w1[l] * l1 + w2[l] * l2;
                         self.color[i] = albedo.map(|c| c * light);
                     }
+                    x += LANES;
                 }
             }
             if wrote {
