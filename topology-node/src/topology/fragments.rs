@@ -33,14 +33,14 @@ use common::lattice::FACES;
 /// go to the union-find (49,000 / 8 = 6,125 faces).
 const FACES_PER_UNION_FIND: usize = 8;
 
-/// The searches of one refresh may see one entity per this many before the refresh falls back
-/// to the union-find: about what the union-find costs, so that a refresh never costs more than
-/// about twice it. A search step (an entity seen, its six faces read) costs about twice the
+/// The searches of one refresh may see one entity per this many of the model's before the
+/// refresh falls back to the union-find (half of them): about what the union-find costs, so that
+/// a refresh never costs more than about twice it. A search step (an entity seen, its six faces read) costs about twice the
 /// union-find's per entity (10–25 ns against 7–14 ns: the bench, and crack-a replayed), now that
 /// the neighbours are computed ([`Topology::neighbour`]). The price is the
 /// largest split, which is searched to half the entities before the union-find:
 /// `crack_last_row`, the row that splits the block in two, 0.65 ms where an eighth took 0.39.
-const ENTITIES_PER_SEARCH_STEP: usize = 2;
+const ENTITIES_PER_SEARCHED_ENTITY: usize = 2;
 
 /// How one search ended.
 enum Outcome {
@@ -98,7 +98,7 @@ impl Topology {
                 search.pending[side as usize / FACES] |= 1 << (side as usize % FACES);
             }
         }
-        let mut budget = search.budget.unwrap_or(n / ENTITIES_PER_SEARCH_STEP);
+        let mut budget = search.budget.unwrap_or(n / ENTITIES_PER_SEARCHED_ENTITY);
         let mut complete = true;
         for i in dirty.clone() {
             let [fa, fb] = self.unsewn[i];
