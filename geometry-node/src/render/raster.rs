@@ -165,8 +165,10 @@ impl Raster {
                     let mut w2 = [0.0f32; LANES];
                     let mut z = [0.0f32; LANES];
                     let mut inside = [false; LANES];
+                    // Exact: whole numbers and halves far below 2²⁴.
+                    let px0 = x as f32 + 0.5;
                     for l in 0..LANES {
-                        let px = (x + l) as f32 + 0.5;
+                        let px = px0 + l as f32;
                         w0[l] = ((p2[0] - p1[0]) * (py - p1[1]) - (p2[1] - p1[1]) * (px - p1[0]))
                             * inv_area;
                         w1[l] = ((p0[0] - p2[0]) * (py - p2[1]) - (p0[1] - p2[1]) * (px - p2[0]))
@@ -240,10 +242,17 @@ fn prefetch<T>(x: Option<&T>) {
 
 /// The farthest 1/depth of tile `(tx, ty)` (0 while a sample of it is empty).
 fn tile_far(depth: &[f32], w: usize, h: usize, tx: usize, ty: usize) -> f32 {
-    let mut far = f32::INFINITY;
+    // A smallest per column, then the smallest of those: a vector minimum per row instead of a
+    // chain of 64 dependent ones. The same value in any order, since no depth is NaN (0, or a
+    // nearer positive 1/depth written over it).
+    let (x0, x1) = (tx * TILE, ((tx + 1) * TILE).min(w));
+    let mut columns = [f32::INFINITY; TILE];
     for y in ty * TILE..((ty + 1) * TILE).min(h) {
-        let row = &depth[y * w + tx * TILE..y * w + ((tx + 1) * TILE).min(w)];
-        far = row.iter().fold(far, |f, &d| f.min(d));
+        for (c, &d) in columns.iter_mut().zip(&depth[y * w + x0..y * w + x1]) {
+            *c = if d < *c { d } else { *c };
+        }
     }
-    far
+    columns
+        .iter()
+        .fold(f32::INFINITY, |f, &c| if c < f { c } else { f })
 }
