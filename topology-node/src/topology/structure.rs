@@ -78,7 +78,8 @@ pub struct Topology {
 pub const MAX_ENTITIES: u32 = u32::MAX / DARTS_PER_VOLUME as u32;
 
 impl Topology {
-    /// The entity face `f` of entity `e` was sewn to at construction (`u32::MAX`: none).
+    /// The entity face `f` of entity `e` was sewn to at construction. Only for a face that had a
+    /// partner then: for one without, the tables give `u32::MAX` and the offsets a meaningless id.
     #[inline]
     pub(super) fn neighbour(&self, e: usize, f: usize) -> u32 {
         if let Some(s) = self.strides {
@@ -113,7 +114,7 @@ impl Topology {
     #[inline(always)]
     pub(super) fn mass_of_dart_index(&self, d: usize) -> MassId {
         let e = d / DARTS_PER_VOLUME;
-        self.mass_at[e * CORNERS + DART_CORNER[d % DARTS_PER_VOLUME] as usize]
+        MassId(self.corner_mass(e * CORNERS + DART_CORNER[d % DARTS_PER_VOLUME] as usize))
     }
 
     #[inline(always)]
@@ -165,7 +166,7 @@ impl Topology {
     /// The mass at an entity's corner. O(1).
     #[inline]
     pub fn mass_at(&self, entity: EntityId, corner: usize) -> MassId {
-        self.mass_at[entity.index() * CORNERS + corner]
+        MassId(self.corner_mass(entity.index() * CORNERS + corner))
     }
 
     /// The first dart of an entity's face (`48·e + 8·f`).
