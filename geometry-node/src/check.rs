@@ -139,6 +139,7 @@ mod tests {
             triangles,
             fragments: vec![range],
             face_count: 0,
+            closed_cells: false,
         };
         (m, range)
     }

@@ -116,6 +116,13 @@ pub struct Mesh {
     pub fragments: Vec<FragmentRange>,
     /// Number of source faces (quads) the triangles came from.
     pub face_count: usize,
+    /// Every triangle lies on a closed surface of its own cell (the topology and masses views'
+    /// volumes, each wound counter-clockwise from outside), so a triangle seen from behind is
+    /// never the first one a ray meets, even on a cell the physics turned inside out (a ray
+    /// crosses a closed surface as often inwards as outwards), and the renderer passes over back
+    /// faces. False for the geometry view: its fragments' surfaces are closed too, but a surface
+    /// turned inside out there would show a hole into the body.
+    pub closed_cells: bool,
 }
 
 /// The group of the topology and masses views that holds the entities without a boundary face
@@ -140,6 +147,7 @@ impl Clone for Mesh {
             classes: self.classes.clone(),
             fragments: self.fragments.clone(),
             face_count: self.face_count,
+            closed_cells: self.closed_cells,
         }
     }
 
@@ -152,12 +160,14 @@ impl Clone for Mesh {
             classes,
             fragments,
             face_count,
+            closed_cells,
         } = self;
         positions.clone_from(&source.positions);
         triangles.clone_from(&source.triangles);
         classes.clone_from(&source.classes);
         fragments.clone_from(&source.fragments);
         *face_count = source.face_count;
+        *closed_cells = source.closed_cells;
     }
 }
 
@@ -169,6 +179,7 @@ impl Mesh {
         self.classes.clear();
         self.fragments.clear();
         self.face_count = 0;
+        self.closed_cells = false;
     }
 
     /// The name exporters give group `g` ([`group_name`]).

@@ -261,6 +261,8 @@ impl FrameBuilder {
         }
         self.group(entities.len());
         self.mesh.clear();
+        // Every entity a closed volume of its own: the renderer may pass over back faces.
+        self.mesh.closed_cells = true;
         let order = core::mem::take(&mut self.order);
         let mut start = 0;
         while start < order.len() {

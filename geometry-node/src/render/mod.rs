@@ -7,7 +7,12 @@
 //! vertical field of view. Triangles are Gouraud-shaded (vertex normals within 35° of the face's,
 //! else the face's: smooth bends, crisp edges) by a key light from above, a weak fill light, a
 //! headlight and ambient, so exterior faces read light grey and crack surfaces warm orange. Faces
-//! are drawn two-sided (an element the physics turned inside out does not show as a hole).
+//! are drawn two-sided (an element the physics turned inside out does not show as a hole), except
+//! on a mesh of closed cells ([`Mesh::closed_cells`]: the topology and masses views' volumes),
+//! where back faces are passed over before sorting, since a ray always meets a closed surface
+//! from the front first (on crack-a's 13 topology-view pictures, the geometry node's instructions
+//! fell from 11.6 G to 8.5 G; 1–2 pixels of 480,000 a picture change, silhouette samples where a
+//! back face's rounded depth beat the front face's).
 //! Triangles are drawn nearest first, and one whose nearest point lies behind everything drawn in
 //! each 8 × 8-sample depth tile it overlaps is passed over without visiting its samples (the
 //! topology view's shrunk entity volumes are mostly hidden; a test checks the picture is the one

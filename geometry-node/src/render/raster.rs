@@ -73,6 +73,14 @@ impl Raster {
             if z.contains(&0.0) {
                 continue;
             }
+            // On closed cells a triangle seen from behind (the ones drawn flipped below) is
+            // never the first surface along a ray: pass over it before it is sorted.
+            if mesh.closed_cells {
+                let [a, b, c] = tri.map(|i| mesh.positions[i as usize]);
+                if dot(cross(sub(b, a), sub(c, a)), sub(a, cam.eye)) > 0.0 {
+                    continue;
+                }
+            }
             let near = z[0].max(z[1]).max(z[2]);
             self.order.push((!near.to_bits(), t as u32));
         }

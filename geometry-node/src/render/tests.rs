@@ -134,3 +134,57 @@ fn pictures_keep_their_bytes() {
         ]
     );
 }
+
+#[test]
+fn passing_over_the_back_faces_of_closed_cells_leaves_the_picture_unchanged() {
+    // The topology view of a fully split block whose right half dropped and tilted, and of the
+    // same block with one visible entity turned inside out (mirrored along x about its centre).
+    let block = BoxModel::new(8, 6, 4, 0.01);
+    let entities = EntityTable::from_model(&block.model_masses(), block.entity_count()).unwrap();
+    let inverted = block.entity(2, 1, 3);
+    let options = RenderOptions {
+        width: 320,
+        height: 240,
+        supersample: 2,
+    };
+    let covered = |image: &Image| -> Vec<bool> {
+        (0..image.height)
+            .flat_map(|y| (0..image.width).map(move |x| (x, y)))
+            .map(|(x, y)| image.pixel(x, y) != image.pixel(0, y))
+            .collect()
+    };
+    for turn_inside_out in [false, true] {
+        let positions = block.positions_with(|e, p| {
+            let mut p = p;
+            if turn_inside_out && e == inverted {
+                let centre = (block.cell(e)[0] as f32 + 0.5) * block.edge;
+                p[0] = 2.0 * centre - p[0];
+            }
+            if block.cell(e)[0] >= 4 {
+                let x = p[0] - 0.04;
+                p = [p[0] + 0.006, p[1], p[2] - 0.004 - 0.3 * x];
+            }
+            p
+        });
+        let mut b = FrameBuilder::new(View::Topology, block.edge);
+        let mesh = b
+            .build(&block.fully_split_faces(), &positions, &entities)
+            .unwrap()
+            .clone();
+        assert!(mesh.closed_cells);
+        let culled = Renderer::new(options).render(&mesh);
+        let mut two_sided = mesh.clone();
+        two_sided.closed_cells = false;
+        let all = Renderer::new(options).render(&two_sided);
+        if turn_inside_out {
+            // Its far faces show instead of its near ones: other colours, and no hole.
+            assert!(culled != all, "the inverted entity is not in the picture");
+            assert!(
+                covered(&culled) == covered(&all),
+                "a hole where a cell is inside out"
+            );
+        } else {
+            assert!(culled == all, "passing over back faces changed the picture");
+        }
+    }
+}
