@@ -153,27 +153,11 @@ impl Renderer {
             self.raster.draw(mesh, &cam, w, h);
         }
         // Box-filter the samples down to pixels, in linear light.
-        let srgb = srgb_table();
-        let mut rgb = Vec::with_capacity((o.width * o.height * 3) as usize);
-        let inv = 1.0 / (ss * ss) as f32;
-        let ss = ss as usize;
-        for py in 0..o.height.max(1) as usize {
-            for px in 0..o.width.max(1) as usize {
-                let mut acc = [0.0f32; 3];
-                for sy in 0..ss {
-                    let row = (py * ss + sy) * w;
-                    for sx in 0..ss {
-                        let c = self.raster.color[row + px * ss + sx];
-                        for a in 0..3 {
-                            acc[a] += c[a];
-                        }
-                    }
-                }
-                // Not `acc.map(..)`: that is a call per pixel that the compiler does not inline.
-                for c in acc {
-                    rgb.push(linear_to_srgb_fast(c * inv, srgb));
-                }
-            }
+        let (ow, oh) = (o.width.max(1) as usize, o.height.max(1) as usize);
+        let mut rgb = vec![0; ow * oh * 3];
+        match ss {
+            2 => box_filter::<2>(&self.raster.color, w, 2, &mut rgb),
+            _ => box_filter::<0>(&self.raster.color, w, ss as usize, &mut rgb),
         }
         Image {
             width: o.width.max(1),
@@ -204,6 +188,32 @@ impl Renderer {
             }
         }
         if any { Some((lo, hi)) } else { mesh.bounds() }
+    }
+}
+
+/// Box-filters the `w`-sample rows of `color` (linear light) down to the 8-bit sRGB pixels of
+/// `rgb`, `ss × ss` samples a pixel, each pixel's samples summed row by row, left to right. `SS`
+/// is `ss` known at compile time (0: not known), so that the usual 2 × 2 unrolls: this loop was
+/// about 115 M instructions of an 800 × 600 picture as index arithmetic over the whole buffer.
+fn box_filter<const SS: usize>(color: &[[f32; 3]], w: usize, ss: usize, rgb: &mut [u8]) {
+    let ss = if SS == 0 { ss } else { SS };
+    let srgb = srgb_table();
+    let inv = 1.0 / (ss * ss) as f32;
+    let ow = w / ss;
+    for (out_row, samples) in rgb.chunks_exact_mut(3 * ow).zip(color.chunks_exact(ss * w)) {
+        for (px, out) in out_row.chunks_exact_mut(3).enumerate() {
+            let mut acc = [0.0f32; 3];
+            for row in samples.chunks_exact(w) {
+                for c in &row[px * ss..px * ss + ss] {
+                    for a in 0..3 {
+                        acc[a] += c[a];
+                    }
+                }
+            }
+            for (byte, c) in out.iter_mut().zip(acc) {
+                *byte = linear_to_srgb_fast(c * inv, srgb);
+            }
+        }
     }
 }
 
