@@ -13,7 +13,7 @@
 //! - **obj**: one object per fragment (`o fragment-<id>`), `usemtl <class>` groups, 1-based indices,
 //!   with a sibling `.mtl` naming the class colours.
 
-use crate::mesh::{FaceClass, Mesh};
+use crate::mesh::{FaceClass, Mesh, extend_u32_le};
 use gltf_json as json;
 use json::validation::Checked::Valid;
 use json::validation::USize64;
@@ -50,7 +50,9 @@ pub fn glb_bytes(mesh: &Mesh, generator: &str) -> Result<Vec<u8>, ExportError> {
         },
         ..Default::default()
     };
-    let mut bin: Vec<u8> = Vec::new();
+    // Every position and every corner index once.
+    let mut bin: Vec<u8> =
+        Vec::with_capacity(12 * (mesh.positions.len() + mesh.triangles.len()) + 16);
     let mut views = Vec::new();
     let mut materials: BTreeMap<u8, json::Index<json::Material>> = BTreeMap::new();
     // Materials first, in class order, so their indices do not depend on fragment order.
@@ -86,11 +88,12 @@ pub fn glb_bytes(mesh: &Mesh, generator: &str) -> Result<Vec<u8>, ExportError> {
         let mut min = [f32::INFINITY; 3];
         let mut max = [f32::NEG_INFINITY; 3];
         let offset = bin.len();
-        for p in verts {
+        bin.resize(offset + 12 * verts.len(), 0);
+        for (out, p) in bin[offset..].chunks_exact_mut(12).zip(verts) {
             for a in 0..3 {
                 min[a] = min[a].min(p[a]);
                 max[a] = max[a].max(p[a]);
-                bin.extend_from_slice(&p[a].to_le_bytes());
+                out[4 * a..4 * a + 4].copy_from_slice(&p[a].to_le_bytes());
             }
         }
         let length = bin.len() - offset;
@@ -133,9 +136,7 @@ pub fn glb_bytes(mesh: &Mesh, generator: &str) -> Result<Vec<u8>, ExportError> {
                 continue;
             }
             let offset = bin.len();
-            for i in &local {
-                bin.extend_from_slice(&i.to_le_bytes());
-            }
+            extend_u32_le(&mut bin, &local);
             let (lo, hi) = local
                 .iter()
                 .fold((u32::MAX, 0), |(lo, hi), &i| (lo.min(i), hi.max(i)));

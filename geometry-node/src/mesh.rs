@@ -101,6 +101,16 @@ impl FragmentRange {
     }
 }
 
+/// Appends `values` to `buf` as little-endian `u32`s, written in place (the exporters' index
+/// buffers: a push per value was a capacity check each).
+pub(crate) fn extend_u32_le(buf: &mut Vec<u8>, values: &[u32]) {
+    let start = buf.len();
+    buf.resize(start + 4 * values.len(), 0);
+    for (out, v) in buf[start..].chunks_exact_mut(4).zip(values) {
+        out.copy_from_slice(&v.to_le_bytes());
+    }
+}
+
 /// A triangle mesh grouped by fragment: vertices and triangles of a fragment are contiguous, and a
 /// fragment's triangles index only its own vertices.
 #[derive(Debug, Default, PartialEq)]

@@ -2,7 +2,7 @@
 //! reused buffer (the same bytes as prost's encoding of the message, which the tests compare).
 
 use super::channels::SceneError;
-use crate::mesh::{FaceClass, FragmentRange, Mesh, group_name};
+use crate::mesh::{FaceClass, FragmentRange, Mesh, extend_u32_le, group_name};
 use common::ids::FragmentId;
 use foxglove::messages as fg;
 
@@ -81,20 +81,22 @@ fn point_len(p: [f32; 3]) -> usize {
     2 + 9 * p.iter().filter(|&&c| c != 0.0).count()
 }
 
-/// Writes one `Point3` entry of `points` ([`point_len`] bytes), its length byte filled in after
-/// the coordinates.
+/// Writes one `Point3` entry of `points` ([`point_len`] bytes): put together on the stack, then
+/// appended at once (a push per byte group was a capacity check each).
 fn put_point(p: [f32; 3], buf: &mut Vec<u8>) {
-    buf.push(key::POINTS);
-    let len_at = buf.len();
-    buf.push(0);
+    let mut entry = [0u8; 29];
+    entry[0] = key::POINTS;
+    let mut n = 2;
     for (k, c) in key::POINT.iter().zip(p) {
         if c != 0.0 {
-            buf.push(*k);
-            buf.extend_from_slice(&f64::from(c).to_le_bytes());
+            entry[n] = *k;
+            entry[n + 1..n + 9].copy_from_slice(&f64::from(c).to_le_bytes());
+            n += 9;
         }
     }
     // At most 27 bytes: one byte of varint.
-    buf[len_at] = (buf.len() - len_at - 1) as u8;
+    entry[1] = (n - 2) as u8;
+    buf.extend_from_slice(&entry[..n]);
 }
 
 impl Primitive {
@@ -193,6 +195,7 @@ impl SceneEncoder {
                 }
             }
             let buf = &mut self.buf;
+            buf.reserve(delimited_len(ENTITY_TAG, entity_len));
             delimited_header(ENTITY_TAG, entity_len, buf);
             prost::encoding::message::encode(ENTITY_TIMESTAMP_TAG, &timestamp, buf);
             put_string(ENTITY_FRAME_ID_TAG, "world", buf);
@@ -212,9 +215,7 @@ impl SceneEncoder {
                 prost::encoding::message::encode(PRIMITIVE_COLOR_TAG, color, buf);
                 buf.push(key::INDICES);
                 prost::encoding::encode_varint(4 * prim.indices.len() as u64, buf);
-                for &i in &prim.indices {
-                    buf.extend_from_slice(&i.to_le_bytes());
-                }
+                extend_u32_le(buf, &prim.indices);
             }
         }
         Ok(&self.buf)
