@@ -21,10 +21,12 @@
 //! bin = "geometry-node"
 //! args = ["--glb", "--png-every", "10"]
 //! nice = 10                            # priority below the launcher's, 0-19 (any stage); default
-//!                                      # 10 for topology and geometry in live runs, else 0
+//!                                      # for topology, geometry and the recorder 19 in offline
+//!                                      # runs, 10 in live ones, 0 in replays; 0 for the physics
 //!
 //! [recorder]                           # optional, with record = true
 //! restart = "on-failure"               # a restarted recorder writes a resumed recording
+//! nice = 19                            # as a stage's
 //!
 //! [view]                               # optional
 //! ws = "127.0.0.1:8765"                # live Foxglove view: [ADDR:]PORT (ADDR: loopback), 0 = any port
@@ -66,6 +68,9 @@ pub struct RecorderSection {
     /// Restarts allowed in one run, with `restart = "on-failure"` (default [`DEFAULT_MAX_RESTARTS`]).
     #[serde(default)]
     pub max_restarts: Option<u32>,
+    /// The recorder's `nice` increment, as a stage's; default [`downstream_nice`].
+    #[serde(default)]
+    pub nice: Option<i32>,
 }
 
 impl RecorderSection {
@@ -149,7 +154,7 @@ pub struct Stage {
     #[serde(default)]
     pub max_restarts: Option<u32>,
     /// How much lower than the launcher's the stage's scheduling priority is (a `nice` increment,
-    /// 0 to 19); default [`LIVE_NICE`] for topology and geometry in a live run, else 0.
+    /// 0 to 19); default [`downstream_nice`] for topology and geometry, 0 for the physics.
     #[serde(default)]
     pub nice: Option<i32>,
 }
@@ -159,6 +164,27 @@ pub struct Stage {
 /// give way to it, so a slow frame costs frames, not physics steps (the paper's separation of the
 /// two rates). At 10 they still get about a tenth of a contended core.
 pub const LIVE_NICE: i32 = 10;
+
+/// The `nice` increment of the topology, geometry and recorder stages in an offline run unless
+/// their section sets one: the physics waits for them at every frame step, so they cannot fall
+/// behind, and at the lowest priority they take the cores when the physics leaves them (its
+/// waits, its serial parts) instead of preempting its threads mid-step. On crack-a as shipped,
+/// 2 × 8 rounds alternated with the physics alone on the 2-core machine: the run over the physics
+/// alone went from a median of 1.43 (nice 0) and 1.37 (nice 10) to 1.28 and 1.22 (nice 19).
+/// The price: on cores that another busy process at the launcher's priority fills, these stages
+/// get about 1.5 % of a core, and the run slows with them (`nice = 0` in their sections avoids it).
+pub const OFFLINE_NICE: i32 = 19;
+
+/// The default `nice` increment of a downstream stage (topology, geometry, the recorder):
+/// [`OFFLINE_NICE`] in an offline run, [`LIVE_NICE`] in a live one, 0 in a replay (whose pace the
+/// downstream stages set: the replay node only reads a file).
+pub fn downstream_nice(mode: Mode, replay: bool) -> i32 {
+    match (replay, mode) {
+        (true, _) => 0,
+        (false, Mode::Offline) => OFFLINE_NICE,
+        (false, Mode::Live) => LIVE_NICE,
+    }
+}
 
 /// The largest `nice` increment (the lowest priority).
 pub const NICE_LIMIT: i32 = 19;
@@ -186,13 +212,19 @@ impl Stage {
         restart_of(self.restart, self.max_restarts)
     }
 
-    /// The stage's `nice` increment in a run of `mode` (`downstream`: topology or geometry).
-    pub fn nice_in(&self, mode: Mode, downstream: bool) -> i32 {
-        self.nice.unwrap_or(if downstream && mode == Mode::Live {
-            LIVE_NICE
-        } else {
-            0
-        })
+    /// The stage's `nice` increment: its section's, else `default`.
+    pub fn nice_or(&self, default: i32) -> i32 {
+        self.nice.unwrap_or(default)
+    }
+}
+
+/// A section's `nice`, if it has one, is within 0..=[`NICE_LIMIT`].
+fn check_nice(name: &str, nice: Option<i32>) -> Result<(), String> {
+    match nice {
+        Some(n) if !(0..=NICE_LIMIT).contains(&n) => Err(format!(
+            "[{name}] nice = {n}: expected 0 (the launcher's priority) to {NICE_LIMIT} (the lowest); a higher priority than the launcher's needs privileges"
+        )),
+        _ => Ok(()),
     }
 }
 
@@ -347,16 +379,11 @@ impl LaunchFile {
                 )));
             }
             check_restart(name, stage.restart, stage.max_restarts).map_err(invalid)?;
-            if let Some(n) = stage.nice
-                && !(0..=NICE_LIMIT).contains(&n)
-            {
-                return Err(invalid(format!(
-                    "[{name}] nice = {n}: expected 0 (the launcher's priority) to {NICE_LIMIT} (the lowest); a higher priority than the launcher's needs privileges"
-                )));
-            }
+            check_nice(name, stage.nice).map_err(invalid)?;
         }
         check_restart("recorder", raw.recorder.restart, raw.recorder.max_restarts)
             .map_err(invalid)?;
+        check_nice("recorder", raw.recorder.nice).map_err(invalid)?;
         Ok(Self {
             path: path.to_path_buf(),
             text,
@@ -456,20 +483,21 @@ mod tests {
     }
 
     #[test]
-    fn downstream_stages_give_way_to_the_physics_in_live_runs() {
+    fn downstream_stages_give_way_to_the_physics_except_in_replays() {
+        assert_eq!(downstream_nice(Mode::Offline, false), OFFLINE_NICE);
+        assert_eq!(downstream_nice(Mode::Live, false), LIVE_NICE);
+        assert_eq!(downstream_nice(Mode::Offline, true), 0);
+        assert_eq!(downstream_nice(Mode::Live, true), 0);
         let f = LaunchFile::load(&write("nice-offline", GOOD)).unwrap();
-        assert_eq!(f.topology.nice_in(f.run.mode, true), 0);
-        assert_eq!(f.geometry.nice_in(f.run.mode, true), 0);
-        let live = GOOD.replace("steps = 10", "steps = 10\nmode = \"live\"");
-        let f = LaunchFile::load(&write("nice-live", &live)).unwrap();
-        assert_eq!(f.physics.nice_in(f.run.mode, false), 0);
-        assert_eq!(f.topology.nice_in(f.run.mode, true), LIVE_NICE);
-        assert_eq!(f.geometry.nice_in(f.run.mode, true), LIVE_NICE);
-        // A section's own value wins, in either mode.
-        let own = live.replace("bin = \"g\"", "bin = \"g\"\nnice = 0");
+        assert_eq!(f.physics.nice_or(0), 0);
+        assert_eq!(f.topology.nice_or(OFFLINE_NICE), OFFLINE_NICE);
+        assert_eq!(f.recorder.nice, None);
+        // A section's own value wins.
+        let own = GOOD.replace("bin = \"g\"", "bin = \"g\"\nnice = 0") + "\n[recorder]\nnice = 3\n";
         let f = LaunchFile::load(&write("nice-own", &own)).unwrap();
-        assert_eq!(f.geometry.nice_in(f.run.mode, true), 0);
-        assert_eq!(f.topology.nice_in(f.run.mode, true), LIVE_NICE);
+        assert_eq!(f.geometry.nice_or(OFFLINE_NICE), 0);
+        assert_eq!(f.topology.nice_or(OFFLINE_NICE), OFFLINE_NICE);
+        assert_eq!(f.recorder.nice, Some(3));
         for n in [-1, 20] {
             let bad = GOOD.replace("bin = \"t\"", &format!("bin = \"t\"\nnice = {n}"));
             let e = LaunchFile::load(&write(&format!("nice{n}"), &bad))
@@ -477,6 +505,14 @@ mod tests {
                 .to_string();
             assert!(
                 e.contains(&format!("[topology] nice = {n}: expected 0")),
+                "{e}"
+            );
+            let bad = format!("{GOOD}\n[recorder]\nnice = {n}\n");
+            let e = LaunchFile::load(&write(&format!("rnice{n}"), &bad))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(&format!("[recorder] nice = {n}: expected 0")),
                 "{e}"
             );
         }

@@ -85,6 +85,7 @@ impl Plan {
         let record = record.unwrap_or(file.run.record);
         let offline = file.run.mode == Mode::Offline;
         let sync = if offline { 1 + usize::from(record) } else { 0 };
+        let downstream = crate::file::downstream_nice(file.run.mode, replay.is_some());
         let summary = |stage: &str| arg(out.join(format!("{stage}.summary.json")));
         let launch_exe = std::env::current_exe().map_err(PlanError::LaunchBinary)?;
         let bin = |section: &'static str, name: &str| {
@@ -144,7 +145,7 @@ impl Plan {
                 bin: bin("physics", &file.physics.bin)?,
                 args,
                 restart: supervise::Restart::Never,
-                nice: file.physics.nice_in(file.run.mode, false),
+                nice: file.physics.nice_or(0),
             });
         }
         if record {
@@ -170,7 +171,7 @@ impl Plan {
                 bin: launch_exe,
                 args,
                 restart: file.recorder.restart(),
-                nice: 0,
+                nice: file.recorder.nice.unwrap_or(downstream),
             });
         }
         let mut args = vec![
@@ -186,7 +187,7 @@ impl Plan {
             bin: bin("topology", &file.topology.bin)?,
             args,
             restart: file.topology.restart(),
-            nice: file.topology.nice_in(file.run.mode, true),
+            nice: file.topology.nice_or(downstream),
         });
         let mut args = vec![
             "--run-id".to_owned(),
@@ -209,7 +210,7 @@ impl Plan {
             bin: bin("geometry", &file.geometry.bin)?,
             args,
             restart: file.geometry.restart(),
-            nice: file.geometry.nice_in(file.run.mode, true),
+            nice: file.geometry.nice_or(downstream),
         });
         Ok(Self {
             file,

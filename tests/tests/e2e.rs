@@ -91,6 +91,16 @@ fn record_run_then_replay_reproduces_the_meshes() {
     assert_eq!(s["nodes"]["physics"]["summary"]["steps"], STEPS);
     assert_eq!(s["nodes"]["recorder"]["summary"]["complete"], true);
     assert_eq!(s["nodes"]["recorder"]["summary"]["frames"], STEPS / 21 + 1);
+    // Offline, the stages after the physics run at the lowest priority; in a replay at the
+    // launcher's, since they set its pace.
+    for (stage, nice) in [
+        ("physics", 0),
+        ("recorder", launch::file::OFFLINE_NICE),
+        ("topology", launch::file::OFFLINE_NICE),
+        ("geometry", launch::file::OFFLINE_NICE),
+    ] {
+        assert_eq!(s["nodes"][stage]["nice"], nice, "{stage}");
+    }
     // The physics keeps one state per union, so every frame is stored in per-union form; the
     // replay below gives back every mass's position bit for bit (`positions_digest`).
     assert_eq!(
@@ -127,6 +137,9 @@ fn record_run_then_replay_reproduces_the_meshes() {
     assert_eq!(r["status"], "ok", "{r:#}");
     assert_eq!(digest(&r), live_digest);
     assert_eq!(r["nodes"]["replay"]["summary"]["steps"], STEPS);
+    for stage in ["replay", "topology", "geometry"] {
+        assert_eq!(r["nodes"][stage]["nice"], 0, "{stage}");
+    }
     assert_eq!(
         r["nodes"]["replay"]["summary"]["positions_digest"],
         s["nodes"]["physics"]["summary"]["positions_digest"]
