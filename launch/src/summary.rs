@@ -210,8 +210,16 @@ pub(crate) fn print_main_figures(summary: &serde_json::Value) {
         }
     }
     if !cpu.is_empty() {
+        // Offline, the physics waits for its frame consumers at every frame step: that wait is
+        // the part of the wall time the stages after it set.
+        let waited = per_node["physics"]["summary"]["frame_wait_seconds"]
+            .as_f64()
+            .filter(|&w| w > 0.0)
+            .map_or(String::new(), |w| {
+                format!(", of which the physics waited {w:.1} s for its frame consumers")
+            });
         common::say!(
-            "launch: CPU — {}; wall {:.1} s",
+            "launch: CPU — {}; wall {:.1} s{waited}",
             cpu.join(", "),
             summary["wall_seconds"].as_f64().unwrap_or(0.0)
         );

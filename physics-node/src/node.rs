@@ -142,6 +142,9 @@ pub struct RunSummary {
     pub max_lag_seconds: f64,
     /// CPU time of the stepping loop (every thread, user + system), seconds; 0 where unknown.
     pub cpu_seconds: f64,
+    /// Wall seconds spent waiting for the frame consumers' acknowledgements (`sync_frames`;
+    /// 0 without): the part of the run that the stages after the physics set.
+    pub frame_wait_seconds: f64,
 }
 
 impl RunSummary {
@@ -168,6 +171,7 @@ impl RunSummary {
             "clock_seconds": self.clock_seconds,
             "max_lag_seconds": self.max_lag_seconds,
             "cpu_seconds": self.cpu_seconds,
+            "frame_wait_seconds": self.frame_wait_seconds,
             "cpu_ms_per_step": if self.steps > 0 { self.cpu_seconds * 1e3 / self.steps as f64 } else { 0.0 },
         })
     }
@@ -279,6 +283,7 @@ pub fn run(
     let mut interrupted = false;
     let mut final_positions = String::new();
     let (mut max_lag, mut warned_behind) = (0.0f64, false);
+    let mut frame_wait = 0.0f64;
     // The run's clock starts when state 0 is ready. With a pace, state `s` goes out at the clock's
     // s·Δt / rate and never before: the step computes it ahead, then waits, so a live consumer
     // sees at wall time t the state of simulated time t · rate (sent as soon as it is ready when
@@ -378,7 +383,9 @@ pub fn run(
                     unions_writer.update_connections()?;
                     split_sender.writer().update_connections()
                 };
+                let waited = Instant::now();
                 sync.wait(s, opts.frame_timeout, &stop, &mut keep_alive)?;
+                frame_wait += waited.elapsed().as_secs_f64();
             }
         }
         if last {
@@ -410,6 +417,7 @@ pub fn run(
         cpu_seconds: cpu_started
             .zip(common::summary::cpu_seconds())
             .map_or(0.0, |(a, b)| b - a),
+        frame_wait_seconds: frame_wait,
     };
     tracing::info!(
         steps = summary.steps,

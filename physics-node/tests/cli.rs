@@ -180,6 +180,7 @@ fn a_run_writes_its_summary() {
         "realtime_factor",
         "clock_seconds",
         "max_lag_seconds",
+        "frame_wait_seconds",
     ] {
         assert!(v.get(key).is_some(), "{key} in {v}");
     }
