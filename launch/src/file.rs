@@ -499,22 +499,17 @@ mod tests {
         assert_eq!(f.topology.nice_or(OFFLINE_NICE), OFFLINE_NICE);
         assert_eq!(f.recorder.nice, Some(3));
         for n in [-1, 20] {
-            let bad = GOOD.replace("bin = \"t\"", &format!("bin = \"t\"\nnice = {n}"));
-            let e = LaunchFile::load(&write(&format!("nice{n}"), &bad))
-                .unwrap_err()
-                .to_string();
-            assert!(
-                e.contains(&format!("[topology] nice = {n}: expected 0")),
-                "{e}"
-            );
-            let bad = format!("{GOOD}\n[recorder]\nnice = {n}\n");
-            let e = LaunchFile::load(&write(&format!("rnice{n}"), &bad))
-                .unwrap_err()
-                .to_string();
-            assert!(
-                e.contains(&format!("[recorder] nice = {n}: expected 0")),
-                "{e}"
-            );
+            let topology = GOOD.replace("bin = \"t\"", &format!("bin = \"t\"\nnice = {n}"));
+            let recorder = format!("{GOOD}\n[recorder]\nnice = {n}\n");
+            for (section, bad) in [("topology", topology), ("recorder", recorder)] {
+                let e = LaunchFile::load(&write(&format!("nice-{section}{n}"), &bad))
+                    .unwrap_err()
+                    .to_string();
+                assert!(
+                    e.contains(&format!("[{section}] nice = {n}: expected 0")),
+                    "{e}"
+                );
+            }
         }
     }
 
