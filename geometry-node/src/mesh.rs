@@ -111,6 +111,22 @@ pub(crate) fn extend_u32_le(buf: &mut Vec<u8>, values: &[u32]) {
     }
 }
 
+/// Feeds `items` to `h` as the bytes `bytes` gives each, through `buf` a buffer-full at a time
+/// (the same stream as item by item: the hasher does not see where one update ends).
+fn hash_le<T, const N: usize>(
+    h: &mut blake3::Hasher,
+    buf: &mut [u8],
+    items: &[T],
+    bytes: impl Fn(&T) -> [u8; N],
+) {
+    for chunk in items.chunks(buf.len() / N) {
+        for (out, item) in buf.chunks_exact_mut(N).zip(chunk) {
+            out.copy_from_slice(&bytes(item));
+        }
+        h.update(&buf[..chunk.len() * N]);
+    }
+}
+
 /// A triangle mesh grouped by fragment: vertices and triangles of a fragment are contiguous, and a
 /// fragment's triangles index only its own vertices.
 #[derive(Debug, Default, PartialEq)]
@@ -208,40 +224,35 @@ impl Mesh {
     pub fn digest(&self) -> String {
         let mut h = blake3::Hasher::new();
         let mut buf = vec![0u8; 1 << 16];
-        let mut fill = 0;
-        let mut put = |h: &mut blake3::Hasher, bytes: &[u8]| {
-            if fill + bytes.len() > buf.len() {
-                h.update(&buf[..fill]);
-                fill = 0;
+        hash_le(&mut h, &mut buf, &self.positions, |p| {
+            let mut b = [0u8; 12];
+            for (out, c) in b.chunks_exact_mut(4).zip(p) {
+                out.copy_from_slice(&c.to_le_bytes());
             }
-            buf[fill..fill + bytes.len()].copy_from_slice(bytes);
-            fill += bytes.len();
-        };
-        for p in &self.positions {
-            for c in p {
-                put(&mut h, &c.to_le_bytes());
+            b
+        });
+        hash_le(&mut h, &mut buf, &self.triangles, |t| {
+            let mut b = [0u8; 12];
+            for (out, i) in b.chunks_exact_mut(4).zip(t) {
+                out.copy_from_slice(&i.to_le_bytes());
             }
-        }
-        for t in &self.triangles {
-            for i in t {
-                put(&mut h, &i.to_le_bytes());
-            }
-        }
-        for c in &self.classes {
-            put(&mut h, &[*c]);
-        }
-        for f in &self.fragments {
-            for v in [
+            b
+        });
+        h.update(&self.classes);
+        hash_le(&mut h, &mut buf, &self.fragments, |f| {
+            let mut b = [0u8; 20];
+            let values = [
                 f.fragment.0,
                 f.vertex_start,
                 f.vertex_count,
                 f.triangle_start,
                 f.triangle_count,
-            ] {
-                put(&mut h, &v.to_le_bytes());
+            ];
+            for (out, v) in b.chunks_exact_mut(4).zip(values) {
+                out.copy_from_slice(&v.to_le_bytes());
             }
-        }
-        h.update(&buf[..fill]);
+            b
+        });
         h.finalize().to_hex().to_string()
     }
 
