@@ -11,16 +11,165 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// The scene MCAP being written: to `tmp`, renamed to `path` when finished.
+/// The scene MCAP being written: to `tmp`, renamed to `path` when finished. Dropped unfinished
+/// (an error, or a run abandoned), it removes `tmp`: a partial MCAP must not look like a file.
 struct SceneFile {
-    recorder: SceneRecorder<BufWriter<File>>,
+    recorder: Option<SceneRecorder<BufWriter<File>>>,
     tmp: PathBuf,
     path: PathBuf,
 }
 
+impl SceneFile {
+    fn error(&self, source: crate::scene::SceneError) -> OutputError {
+        OutputError::SceneMcap {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    fn write(&mut self, time_ns: u64, scene: &[u8], frame: &[u8]) -> Result<(), OutputError> {
+        match self.recorder.as_mut() {
+            Some(r) => r.write(time_ns, scene, frame).map_err(|e| self.error(e)),
+            None => Err(OutputError::Thread(
+                "the scene MCAP is already finished".into(),
+            )),
+        }
+    }
+
+    /// The MCAP's summary and indexes (with `complete` in its `fracture-scene` metadata), then
+    /// the rename that makes it visible: its size and path.
+    fn finish(mut self, complete: bool) -> Result<(u64, PathBuf), OutputError> {
+        let Some(recorder) = self.recorder.take() else {
+            return Err(OutputError::Thread(
+                "the scene MCAP is already finished".into(),
+            ));
+        };
+        let done = (|| {
+            let writer = recorder.finish(complete).map_err(|e| self.error(e))?;
+            let file = writer.into_inner().map_err(|e| OutputError::Io {
+                path: self.tmp.clone(),
+                source: e.into_error(),
+            })?;
+            file.sync_all().map_err(io_err(&self.tmp))?;
+            drop(file);
+            std::fs::rename(&self.tmp, &self.path).map_err(io_err(&self.path))?;
+            let bytes = std::fs::metadata(&self.path)
+                .map_err(io_err(&self.path))?
+                .len();
+            Ok((bytes, self.path.clone()))
+        })();
+        if done.is_err() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+        done
+    }
+}
+
+impl Drop for SceneFile {
+    fn drop(&mut self) {
+        if self.recorder.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// What the MCAP's thread is given: a frame's two messages, or the end.
+enum McapJob {
+    Frame {
+        time_ns: u64,
+        scene: Vec<u8>,
+        frame: Vec<u8>,
+    },
+    Finish(bool),
+}
+
+/// The scene MCAP's writes on a thread of their own (`geometry-mcap`): the scene thread encodes
+/// the next frame while this one compresses and writes the last. The chunks' LZ4 and its frame
+/// checksum are about 70 % of the scene's work (callgrind, crack-a replayed at every frame of the
+/// geometry view: 4.9 G of 6.8 G instructions), and the replayed pipeline waits for the scene.
+/// Frames are written in the order they came, so the bytes are those of one thread. Scene
+/// buffers come back for reuse.
+struct McapThread {
+    queue: Option<std::sync::mpsc::SyncSender<McapJob>>,
+    free: std::sync::mpsc::Receiver<Vec<u8>>,
+    thread: Option<std::thread::JoinHandle<Result<(u64, PathBuf), OutputError>>>,
+}
+
+/// Frames waiting for the MCAP's thread, at most (one more is being written).
+const MCAP_QUEUE: usize = 1;
+
+impl McapThread {
+    fn start(file: SceneFile) -> Result<Self, OutputError> {
+        let (queue, jobs) = std::sync::mpsc::sync_channel::<McapJob>(MCAP_QUEUE);
+        let (give_back, free) = std::sync::mpsc::sync_channel(MCAP_QUEUE + 2);
+        let thread = std::thread::Builder::new()
+            .name("geometry-mcap".into())
+            .spawn(move || {
+                let mut file = file;
+                for job in jobs {
+                    match job {
+                        McapJob::Frame {
+                            time_ns,
+                            scene,
+                            frame,
+                        } => {
+                            file.write(time_ns, &scene, &frame)?;
+                            let _ = give_back.try_send(scene);
+                        }
+                        McapJob::Finish(complete) => return file.finish(complete),
+                    }
+                }
+                // Abandoned (an error elsewhere): dropping the file removes the partial MCAP.
+                Err(OutputError::Thread("was abandoned".into()))
+            })
+            .map_err(|e| OutputError::Thread(format!("cannot start: {e}")))?;
+        Ok(Self {
+            queue: Some(queue),
+            free,
+            thread: Some(thread),
+        })
+    }
+
+    /// A buffer for the next scene message (one the thread is done with, when there is one).
+    fn buffer(&self) -> Vec<u8> {
+        self.free.try_recv().unwrap_or_default()
+    }
+
+    /// Queues `job`; the thread's error if it has stopped.
+    fn send(&mut self, job: McapJob) -> Result<(), OutputError> {
+        if self.queue.as_ref().is_some_and(|q| q.send(job).is_ok()) {
+            return Ok(());
+        }
+        match self.join() {
+            Err(e) => Err(e),
+            Ok(_) => Err(OutputError::Thread("already finished".into())),
+        }
+    }
+
+    /// Closes the queue and waits for the thread's result.
+    fn join(&mut self) -> Result<(u64, PathBuf), OutputError> {
+        drop(self.queue.take());
+        match self.thread.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(OutputError::Thread("panicked".into())),
+            None => Err(OutputError::Thread("already finished".into())),
+        }
+    }
+}
+
+impl Drop for McapThread {
+    /// Unfinished (an error path): the thread ends and removes the partial MCAP before the node
+    /// goes on or exits.
+    fn drop(&mut self) {
+        let _ = self.join();
+    }
+}
+
 /// The scene of a run: every frame's scene messages into the MCAP and the live view.
 pub(super) struct SceneOutputs {
-    scene_file: Option<SceneFile>,
+    mcap: Option<McapThread>,
+    /// The scene MCAP's path, for messages.
+    path: Option<PathBuf>,
     encoder: SceneEncoder,
     live: Option<Arc<LiveView>>,
     view: View,
@@ -29,19 +178,20 @@ pub(super) struct SceneOutputs {
 impl std::fmt::Debug for SceneOutputs {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SceneOutputs")
-            .field("mcap", &self.scene_file.as_ref().map(|r| &r.path))
+            .field("mcap", &self.path)
             .finish_non_exhaustive()
     }
 }
 
 impl SceneOutputs {
-    /// Opens the scene MCAP, if asked (its folder is created).
+    /// Opens the scene MCAP, if asked (its folder is created), and starts its thread.
     pub(super) fn open(
         options: &OutputOptions,
         generator: &str,
         live: Option<Arc<LiveView>>,
     ) -> Result<Self, OutputError> {
-        let scene_file = match &options.mcap {
+        let mut mcap_path = None;
+        let mcap = match &options.mcap {
             None => None,
             Some(p) => {
                 let path = if p.is_absolute() {
@@ -62,27 +212,33 @@ impl SceneOutputs {
                 let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
                 let file = File::create(&tmp).map_err(io_err(&tmp))?;
                 let recorder =
-                    SceneRecorder::new(BufWriter::new(file), generator, options.mcap_compression)
-                        .map_err(|source| OutputError::SceneMcap {
-                        path: path.clone(),
-                        source,
-                    })?;
-                Some(SceneFile {
-                    recorder,
+                    SceneRecorder::new(BufWriter::new(file), generator, options.mcap_compression);
+                let recorder = match recorder {
+                    Ok(r) => r,
+                    Err(source) => {
+                        let _ = std::fs::remove_file(&tmp);
+                        return Err(OutputError::SceneMcap { path, source });
+                    }
+                };
+                mcap_path = Some(path.clone());
+                Some(McapThread::start(SceneFile {
+                    recorder: Some(recorder),
                     tmp,
                     path,
-                })
+                })?)
             }
         };
         Ok(Self {
-            scene_file,
+            mcap,
+            path: mcap_path,
             encoder: SceneEncoder::default(),
             live,
             view: options.view,
         })
     }
 
-    /// The frame's scene messages, encoded once, into the scene MCAP and the live view.
+    /// The frame's scene messages, encoded once, into the scene MCAP (queued for its thread)
+    /// and the live view.
     pub(super) fn frame(
         &mut self,
         mesh: &Mesh,
@@ -90,13 +246,13 @@ impl SceneOutputs {
         pace: Option<&Pace>,
         digest: &str,
     ) -> Result<(), OutputError> {
-        if self.scene_file.is_none() && self.live.is_none() {
+        if self.mcap.is_none() && self.live.is_none() {
             return Ok(());
         }
         let path = self
-            .scene_file
-            .as_ref()
-            .map_or_else(|| PathBuf::from("(live view)"), |r| r.path.clone());
+            .path
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("(live view)"));
         let failed = |source| OutputError::SceneMcap {
             path: path.clone(),
             source,
@@ -105,48 +261,35 @@ impl SceneOutputs {
         let time_ns = sim_time_ns(info.sim_time);
         let frame = frame_message(mesh, info, view, digest, None).map_err(failed)?;
         let scene = self.encoder.encode(mesh, time_ns).map_err(failed)?;
-        if let Some(r) = &mut self.scene_file {
-            r.recorder.write(time_ns, scene, &frame).map_err(failed)?;
-        }
         if let Some(live) = &self.live {
             let paced = match pace {
                 Some(p) => frame_message(mesh, info, view, digest, Some(p)).map_err(failed)?,
-                None => frame,
+                None => frame.clone(),
             };
             live.publish(time_ns, scene, &paced);
+        }
+        if let Some(m) = &mut self.mcap {
+            let mut bytes = m.buffer();
+            bytes.clear();
+            bytes.extend_from_slice(scene);
+            m.send(McapJob::Frame {
+                time_ns,
+                scene: bytes,
+                frame,
+            })?;
         }
         Ok(())
     }
 
-    /// The MCAP's summary and indexes (with `complete` in its `fracture-scene` metadata), then
-    /// the rename that makes it visible: its size and path, if there is one.
+    /// Writes what is queued, then the MCAP's summary and indexes (with `complete` in its
+    /// `fracture-scene` metadata) and the rename that makes it visible: its size and path, if
+    /// there is one.
     pub(super) fn finish(mut self, complete: bool) -> Result<(u64, Option<PathBuf>), OutputError> {
-        let Some(r) = self.scene_file.take() else {
+        let Some(mut m) = self.mcap.take() else {
             return Ok((0, None));
         };
-        let scene_err = |source| OutputError::SceneMcap {
-            path: r.path.clone(),
-            source,
-        };
-        let writer = r.recorder.finish(complete).map_err(scene_err)?;
-        let file = writer.into_inner().map_err(|e| OutputError::Io {
-            path: r.tmp.clone(),
-            source: e.into_error(),
-        })?;
-        file.sync_all().map_err(io_err(&r.tmp))?;
-        drop(file);
-        std::fs::rename(&r.tmp, &r.path).map_err(io_err(&r.path))?;
-        let bytes = std::fs::metadata(&r.path).map_err(io_err(&r.path))?.len();
-        Ok((bytes, Some(r.path)))
-    }
-}
-
-impl Drop for SceneOutputs {
-    fn drop(&mut self) {
-        // An unfinished scene MCAP (an error path) must not be mistaken for a valid file.
-        if let Some(r) = self.scene_file.take() {
-            drop(r.recorder);
-            let _ = std::fs::remove_file(&r.tmp);
-        }
+        m.send(McapJob::Finish(complete))?;
+        let (bytes, path) = m.join()?;
+        Ok((bytes, Some(path)))
     }
 }
