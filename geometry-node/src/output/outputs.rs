@@ -9,7 +9,8 @@ use crate::ws::LiveView;
 use std::sync::Arc;
 
 /// The open outputs of a run: its files (meshes, pictures, the animation) and its scene (the
-/// MCAP and the live view), which [`OutputThread`](super::OutputThread) writes on two threads.
+/// MCAP and the live view), which [`OutputThread`](super::OutputThread) writes on two threads (and
+/// the scene MCAP's compression and writes on a third).
 #[derive(Debug)]
 pub struct Outputs {
     pub(super) files: FileOutputs,

@@ -1,4 +1,5 @@
-//! [`OutputThread`]: the outputs of a run on two threads of their own.
+//! [`OutputThread`]: the outputs of a run on two threads of their own (the scene's MCAP writes
+//! on a third, [`super::scene`]'s).
 
 use super::options::{OutputError, OutputFigures, OutputOptions};
 use super::outputs::Outputs;
