@@ -54,7 +54,8 @@ pub fn execute(plan: &Plan, terminate: &Arc<AtomicBool>) -> Result<u8, ExecuteEr
         error,
     })?;
     // Nothing from an earlier run may pass for this run's results.
-    let removed = outputs::remove_stale_outputs(plan);
+    // (Deleted on a thread while the nodes start; `_clearing` waits for it when the run ends.)
+    let (removed, _clearing) = outputs::remove_stale_outputs(plan);
     if removed > 0 {
         common::say!(
             "launch: removed {removed} files an earlier run left in {}",

@@ -25,13 +25,42 @@ fn is_pipeline_output(name: &str) -> bool {
         || is_temporary(name)
 }
 
-/// Removes from the output folder what an earlier run left: every [`is_pipeline_output`] file,
+/// The prefix of the hidden folder a run moves an earlier run's files into ([`remove_stale_outputs`]).
+const STALE_PREFIX: &str = ".stale-";
+
+/// The deletion of an earlier run's files, moved aside by [`remove_stale_outputs`], on a thread of
+/// its own: dropping it waits for the thread.
+pub(crate) struct Clearing(Option<std::thread::JoinHandle<()>>);
+
+impl Drop for Clearing {
+    fn drop(&mut self) {
+        if let Some(t) = self.0.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Takes out of the output folder what an earlier run left: every [`is_pipeline_output`] file,
 /// the scene and animation files the earlier run's `summary.json` names and this run's geometry
 /// will write (`--mcap`, `--animation`), and the logs. Other files stay. Returns how many went.
-pub(crate) fn remove_stale_outputs(plan: &Plan) -> usize {
+///
+/// They are renamed into a hidden folder at once (so nothing of theirs can pass for this run's),
+/// and deleted there on a thread while the nodes start: unlinking an earlier crack-a run's 545 MB
+/// took about 0.1 s before the physics could start. A folder that a killed launcher left behind
+/// goes too. A file that cannot be renamed is removed in place.
+pub(crate) fn remove_stale_outputs(plan: &Plan) -> (usize, Clearing) {
     let mut removed = 0;
+    let trash = plan
+        .out
+        .join(format!("{STALE_PREFIX}{}", std::process::id()));
     let mut remove = |p: &Path| {
-        if std::fs::remove_file(p).is_ok() {
+        let Some(name) = p.file_name() else {
+            return;
+        };
+        let aside = trash.join(format!("{removed}-{}", name.to_string_lossy()));
+        let moved = (trash.is_dir() || std::fs::create_dir(&trash).is_ok())
+            && std::fs::rename(p, &aside).is_ok();
+        if moved || std::fs::remove_file(p).is_ok() {
             removed += 1;
         }
     };
@@ -64,7 +93,37 @@ pub(crate) fn remove_stale_outputs(plan: &Plan) -> usize {
             }
         }
     }
-    removed
+    let mut folders: Vec<_> = std::fs::read_dir(&plan.out)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_str()
+                .is_some_and(|n| n.starts_with(STALE_PREFIX))
+                && e.file_type().is_ok_and(|t| t.is_dir())
+        })
+        .map(|e| e.path())
+        .collect();
+    if folders.is_empty() {
+        return (removed, Clearing(None));
+    }
+    folders.sort();
+    let clear = move || {
+        for f in &folders {
+            let _ = std::fs::remove_dir_all(f);
+        }
+    };
+    let thread = std::thread::Builder::new()
+        .name("launch-clear".into())
+        .spawn(clear.clone());
+    match thread {
+        Ok(t) => (removed, Clearing(Some(t))),
+        Err(_) => {
+            clear();
+            (removed, Clearing(None))
+        }
+    }
 }
 
 /// Whether `name` is a writer's temporary sibling, renamed into place when done: `.NAME.PID.tmp`

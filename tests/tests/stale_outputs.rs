@@ -59,6 +59,9 @@ fn a_rerun_into_a_used_folder_leaves_nothing_stale() {
     // What a geometry node killed mid-write leaves, and a file of the user's.
     std::fs::write(out.join(".scene.mcap.99999.tmp"), b"half").unwrap();
     std::fs::write(out.join("notes.txt"), b"mine").unwrap();
+    // And what a launcher killed while it deleted an earlier run's files leaves.
+    std::fs::create_dir(out.join(".stale-99999")).unwrap();
+    std::fs::write(out.join(".stale-99999").join("0-frame_000021.png"), b"old").unwrap();
     // The second run: 210 steps, pictures only.
     let said = run(&launch_file(&dir, 210, r#""--png-every", "1""#));
     assert!(said.contains("launch: removed "), "{said}");
@@ -78,5 +81,7 @@ fn a_rerun_into_a_used_folder_leaves_nothing_stale() {
     assert!(!out.join("scene.mcap").exists(), "{left:?}");
     assert!(out.join("frame_000210.png").is_file(), "{left:?}");
     assert_eq!(std::fs::read(out.join("notes.txt")).unwrap(), b"mine");
+    // The earlier run's files were moved aside and deleted there, the folder with them.
+    assert!(!left.iter().any(|n| n.starts_with(".stale-")), "{left:?}");
     drop(cleanup);
 }
