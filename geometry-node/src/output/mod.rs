@@ -14,6 +14,7 @@ mod options;
 mod outputs;
 mod scene;
 mod thread;
+mod worker;
 
 pub use options::{OutputError, OutputFigures, OutputOptions};
 pub use outputs::Outputs;

@@ -2,6 +2,7 @@
 //! and the live view.
 
 use super::options::{OutputError, OutputOptions, io_err};
+use super::worker::Worker;
 use crate::mesh::Mesh;
 use crate::scene::{FrameInfo, Pace, SceneEncoder, SceneRecorder, frame_message, sim_time_ns};
 use crate::views::View;
@@ -88,11 +89,10 @@ enum McapJob {
 /// checksum are about 70 % of the scene's work (callgrind, crack-a replayed at every frame of the
 /// geometry view: 4.9 G of 6.8 G instructions), and the replayed pipeline waits for the scene.
 /// Frames are written in the order they came, so the bytes are those of one thread. Scene
-/// buffers come back for reuse.
+/// buffers come back for reuse (at most `MCAP_QUEUE + 2` are ever in use).
 struct McapThread {
-    queue: Option<std::sync::mpsc::SyncSender<McapJob>>,
+    worker: Worker<McapJob, (u64, PathBuf)>,
     free: std::sync::mpsc::Receiver<Vec<u8>>,
-    thread: Option<std::thread::JoinHandle<Result<(u64, PathBuf), OutputError>>>,
 }
 
 /// Frames waiting for the MCAP's thread, at most (one more is being written).
@@ -100,68 +100,34 @@ const MCAP_QUEUE: usize = 1;
 
 impl McapThread {
     fn start(file: SceneFile) -> Result<Self, OutputError> {
-        let (queue, jobs) = std::sync::mpsc::sync_channel::<McapJob>(MCAP_QUEUE);
         let (give_back, free) = std::sync::mpsc::sync_channel(MCAP_QUEUE + 2);
-        let thread = std::thread::Builder::new()
-            .name("geometry-mcap".into())
-            .spawn(move || {
-                let mut file = file;
-                for job in jobs {
-                    match job {
-                        McapJob::Frame {
-                            time_ns,
-                            scene,
-                            frame,
-                        } => {
-                            file.write(time_ns, &scene, &frame)?;
-                            let _ = give_back.try_send(scene);
-                        }
-                        McapJob::Finish(complete) => return file.finish(complete),
-                    }
+        // The file stays with the thread: dropped unfinished (abandoned), it removes itself.
+        let mut file = Some(file);
+        let worker = Worker::start("geometry-mcap", MCAP_QUEUE, move |job| {
+            let gone = || OutputError::Thread("the scene MCAP is already finished".into());
+            match job {
+                McapJob::Frame {
+                    time_ns,
+                    scene,
+                    frame,
+                } => {
+                    file.as_mut()
+                        .ok_or_else(gone)?
+                        .write(time_ns, &scene, &frame)?;
+                    let _ = give_back.try_send(scene);
+                    Ok(None)
                 }
-                // Abandoned (an error elsewhere): dropping the file removes the partial MCAP.
-                Err(OutputError::Thread("was abandoned".into()))
-            })
-            .map_err(|e| OutputError::Thread(format!("cannot start: {e}")))?;
-        Ok(Self {
-            queue: Some(queue),
-            free,
-            thread: Some(thread),
-        })
+                McapJob::Finish(complete) => {
+                    file.take().ok_or_else(gone)?.finish(complete).map(Some)
+                }
+            }
+        })?;
+        Ok(Self { worker, free })
     }
 
     /// A buffer for the next scene message (one the thread is done with, when there is one).
     fn buffer(&self) -> Vec<u8> {
         self.free.try_recv().unwrap_or_default()
-    }
-
-    /// Queues `job`; the thread's error if it has stopped.
-    fn send(&mut self, job: McapJob) -> Result<(), OutputError> {
-        if self.queue.as_ref().is_some_and(|q| q.send(job).is_ok()) {
-            return Ok(());
-        }
-        match self.join() {
-            Err(e) => Err(e),
-            Ok(_) => Err(OutputError::Thread("already finished".into())),
-        }
-    }
-
-    /// Closes the queue and waits for the thread's result.
-    fn join(&mut self) -> Result<(u64, PathBuf), OutputError> {
-        drop(self.queue.take());
-        match self.thread.take().map(std::thread::JoinHandle::join) {
-            Some(Ok(r)) => r,
-            Some(Err(_)) => Err(OutputError::Thread("panicked".into())),
-            None => Err(OutputError::Thread("already finished".into())),
-        }
-    }
-}
-
-impl Drop for McapThread {
-    /// Unfinished (an error path): the thread ends and removes the partial MCAP before the node
-    /// goes on or exits.
-    fn drop(&mut self) {
-        let _ = self.join();
     }
 }
 
@@ -272,7 +238,7 @@ impl SceneOutputs {
             let mut bytes = m.buffer();
             bytes.clear();
             bytes.extend_from_slice(scene);
-            m.send(McapJob::Frame {
+            m.worker.send(McapJob::Frame {
                 time_ns,
                 scene: bytes,
                 frame,
@@ -288,8 +254,8 @@ impl SceneOutputs {
         let Some(mut m) = self.mcap.take() else {
             return Ok((0, None));
         };
-        m.send(McapJob::Finish(complete))?;
-        let (bytes, path) = m.join()?;
+        m.worker.send(McapJob::Finish(complete))?;
+        let (bytes, path) = m.worker.join()?;
         Ok((bytes, Some(path)))
     }
 }

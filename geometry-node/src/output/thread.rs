@@ -3,6 +3,7 @@
 
 use super::options::{OutputError, OutputFigures, OutputOptions};
 use super::outputs::Outputs;
+use super::worker::Worker;
 use crate::mesh::Mesh;
 use crate::scene::{FrameInfo, Pace};
 use crate::ws::LiveView;
@@ -27,59 +28,6 @@ struct Skipped {
     last: Option<(Arc<Mesh>, u64)>,
 }
 
-/// One output thread: its queue and its handle.
-struct Worker<T> {
-    queue: Option<std::sync::mpsc::SyncSender<Job>>,
-    thread: Option<std::thread::JoinHandle<Result<T, OutputError>>>,
-}
-
-impl<T: Send + 'static> Worker<T> {
-    /// Starts thread `name`, which hands every job to `work` until the queue closes.
-    fn start(
-        name: &str,
-        mut work: impl FnMut(Job) -> Result<Option<T>, OutputError> + Send + 'static,
-    ) -> Result<Self, OutputError> {
-        let (queue, jobs) = std::sync::mpsc::sync_channel::<Job>(OUTPUT_QUEUE);
-        let thread = std::thread::Builder::new()
-            .name(name.into())
-            .spawn(move || -> Result<T, OutputError> {
-                for job in jobs {
-                    if let Some(done) = work(job)? {
-                        return Ok(done);
-                    }
-                }
-                // Abandoned (an error elsewhere): dropping the outputs removes a partial MCAP.
-                Err(OutputError::Thread("was abandoned".into()))
-            })
-            .map_err(|e| OutputError::Thread(format!("cannot start: {e}")))?;
-        Ok(Self {
-            queue: Some(queue),
-            thread: Some(thread),
-        })
-    }
-
-    /// Queues `job`; `Err` with the thread's error if it has stopped.
-    fn send(&mut self, job: Job) -> Result<(), OutputError> {
-        if self.queue.as_ref().is_some_and(|q| q.send(job).is_ok()) {
-            return Ok(());
-        }
-        match self.join() {
-            Err(e) => Err(e),
-            Ok(_) => Err(OutputError::Thread("already finished".into())),
-        }
-    }
-
-    /// Closes the queue and waits for the thread's result.
-    fn join(&mut self) -> Result<T, OutputError> {
-        drop(self.queue.take());
-        match self.thread.take().map(std::thread::JoinHandle::join) {
-            Some(Ok(r)) => r,
-            Some(Err(_)) => Err(OutputError::Thread("panicked".into())),
-            None => Err(OutputError::Thread("already finished".into())),
-        }
-    }
-}
-
 /// [`Outputs`] on two threads of their own, so that they never hold up the node's loop (offline,
 /// the acknowledgement of the next frame steps; live, the sampling), nor each other: the files
 /// (meshes, pictures, animation) on one, the scene (its encoding, the MCAP's compression, the
@@ -90,8 +38,8 @@ impl<T: Send + 'static> Worker<T> {
 /// stops its thread; the next call returns it. The scene MCAP is finished only once the files
 /// are, so that a run whose pictures failed leaves no finished scene either.
 pub struct OutputThread {
-    files: Worker<OutputFigures>,
-    scene: Worker<(u64, Option<PathBuf>)>,
+    files: Worker<Job, OutputFigures>,
+    scene: Worker<Job, (u64, Option<PathBuf>)>,
     /// The meshes handed to the threads, copied into again once both are done with one: a fresh
     /// copy of a frame's mesh (2–25 MB) a frame would be fresh memory, paid for in page faults.
     /// At most `2 · (OUTPUT_QUEUE + 1) + 3` are ever in use (queued, being written, the files'
@@ -128,7 +76,7 @@ impl OutputThread {
         let (mut files, mut scene) = (Some(files), Some(scene));
         let gone = || OutputError::Thread("already finished".into());
         let mut last: Option<Arc<Mesh>> = None;
-        let files = Worker::start("geometry-files", move |job| match job {
+        let files = Worker::start("geometry-files", OUTPUT_QUEUE, move |job| match job {
             Job::Frame(mesh, info, _, digest, skipped) => {
                 let files = files.as_mut().ok_or_else(gone)?;
                 if let Some((_, step)) = skipped.last {
@@ -147,7 +95,7 @@ impl OutputThread {
                 files.finish(last.as_deref()).map(Some)
             }
         })?;
-        let scene = Worker::start("geometry-scene", move |job| match job {
+        let scene = Worker::start("geometry-scene", OUTPUT_QUEUE, move |job| match job {
             Job::Frame(mesh, info, pace, digest, _) => {
                 let scene = scene.as_mut().ok_or_else(gone)?;
                 scene.frame(&mesh, &info, pace.as_ref(), &digest)?;
