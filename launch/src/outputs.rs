@@ -46,8 +46,8 @@ impl Drop for Clearing {
 ///
 /// They are renamed into a hidden folder at once (so nothing of theirs can pass for this run's),
 /// and deleted there on a thread while the nodes start: unlinking an earlier crack-a run's 545 MB
-/// took about 0.1 s before the physics could start. A folder that a killed launcher left behind
-/// goes too. A file that cannot be renamed is removed in place.
+/// took about 0.1 s before the physics could start. A `.stale-PID` folder that a killed launcher
+/// left behind goes too. A file that cannot be renamed is removed in place.
 pub(crate) fn remove_stale_outputs(plan: &Plan) -> (usize, Clearing) {
     let mut removed = 0;
     let trash = plan
@@ -98,10 +98,12 @@ pub(crate) fn remove_stale_outputs(plan: &Plan) -> (usize, Clearing) {
         .flatten()
         .flatten()
         .filter(|e| {
-            e.file_name()
-                .to_str()
-                .is_some_and(|n| n.starts_with(STALE_PREFIX))
-                && e.file_type().is_ok_and(|t| t.is_dir())
+            // `.stale-PID` only: a folder of the user's named otherwise stays.
+            let pid = e.file_name().to_str().and_then(|n| {
+                n.strip_prefix(STALE_PREFIX)
+                    .map(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()))
+            });
+            pid == Some(true) && e.file_type().is_ok_and(|t| t.is_dir())
         })
         .map(|e| e.path())
         .collect();

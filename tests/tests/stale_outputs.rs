@@ -62,6 +62,8 @@ fn a_rerun_into_a_used_folder_leaves_nothing_stale() {
     // And what a launcher killed while it deleted an earlier run's files leaves.
     std::fs::create_dir(out.join(".stale-99999")).unwrap();
     std::fs::write(out.join(".stale-99999").join("0-frame_000021.png"), b"old").unwrap();
+    // A folder of the user's that only looks alike stays.
+    std::fs::create_dir(out.join(".stale-mine")).unwrap();
     // The second run: 210 steps, pictures only.
     let said = run(&launch_file(&dir, 210, r#""--png-every", "1""#));
     assert!(said.contains("launch: removed "), "{said}");
@@ -82,6 +84,12 @@ fn a_rerun_into_a_used_folder_leaves_nothing_stale() {
     assert!(out.join("frame_000210.png").is_file(), "{left:?}");
     assert_eq!(std::fs::read(out.join("notes.txt")).unwrap(), b"mine");
     // The earlier run's files were moved aside and deleted there, the folder with them.
-    assert!(!left.iter().any(|n| n.starts_with(".stale-")), "{left:?}");
+    assert!(
+        !left
+            .iter()
+            .any(|n| n.starts_with(".stale-") && n != ".stale-mine"),
+        "{left:?}"
+    );
+    assert!(out.join(".stale-mine").is_dir(), "{left:?}");
     drop(cleanup);
 }
