@@ -31,9 +31,7 @@ impl SceneFile {
     fn write(&mut self, time_ns: u64, scene: &[u8], frame: &[u8]) -> Result<(), OutputError> {
         match self.recorder.as_mut() {
             Some(r) => r.write(time_ns, scene, frame).map_err(|e| self.error(e)),
-            None => Err(OutputError::Thread(
-                "the scene MCAP is already finished".into(),
-            )),
+            None => Err(OutputError::Thread("geometry-mcap already finished".into())),
         }
     }
 
@@ -41,9 +39,7 @@ impl SceneFile {
     /// the rename that makes it visible: its size and path.
     fn finish(mut self, complete: bool) -> Result<(u64, PathBuf), OutputError> {
         let Some(recorder) = self.recorder.take() else {
-            return Err(OutputError::Thread(
-                "the scene MCAP is already finished".into(),
-            ));
+            return Err(OutputError::Thread("geometry-mcap already finished".into()));
         };
         let done = (|| {
             let writer = recorder.finish(complete).map_err(|e| self.error(e))?;
@@ -104,7 +100,7 @@ impl McapThread {
         // The file stays with the thread: dropped unfinished (abandoned), it removes itself.
         let mut file = Some(file);
         let worker = Worker::start("geometry-mcap", MCAP_QUEUE, move |job| {
-            let gone = || OutputError::Thread("the scene MCAP is already finished".into());
+            let gone = || OutputError::Thread("geometry-mcap already finished".into());
             match job {
                 McapJob::Frame {
                     time_ns,
