@@ -111,19 +111,22 @@ pub(crate) fn extend_u32_le(buf: &mut Vec<u8>, values: &[u32]) {
     }
 }
 
-/// Feeds `items` to `h` as the bytes `bytes` gives each, through `buf` a buffer-full at a time
-/// (the same stream as item by item: the hasher does not see where one update ends).
-fn hash_le<T, const N: usize>(
+/// Feeds `items` to `h` as the little-endian bytes of the `K` words `words` gives each, through
+/// `buf` a buffer-full at a time (the same stream as item by item: the hasher does not see where
+/// one update ends).
+fn hash_le<T, const K: usize>(
     h: &mut blake3::Hasher,
     buf: &mut [u8],
     items: &[T],
-    bytes: impl Fn(&T) -> [u8; N],
+    words: impl Fn(&T) -> [u32; K],
 ) {
-    for chunk in items.chunks(buf.len() / N) {
-        for (out, item) in buf.chunks_exact_mut(N).zip(chunk) {
-            out.copy_from_slice(&bytes(item));
+    for chunk in items.chunks(buf.len() / (4 * K)) {
+        for (out, item) in buf.chunks_exact_mut(4 * K).zip(chunk) {
+            for (b, w) in out.chunks_exact_mut(4).zip(words(item)) {
+                b.copy_from_slice(&w.to_le_bytes());
+            }
         }
-        h.update(&buf[..chunk.len() * N]);
+        h.update(&buf[..chunk.len() * 4 * K]);
     }
 }
 
@@ -224,34 +227,18 @@ impl Mesh {
     pub fn digest(&self) -> String {
         let mut h = blake3::Hasher::new();
         let mut buf = vec![0u8; 1 << 16];
-        hash_le(&mut h, &mut buf, &self.positions, |p| {
-            let mut b = [0u8; 12];
-            for (out, c) in b.chunks_exact_mut(4).zip(p) {
-                out.copy_from_slice(&c.to_le_bytes());
-            }
-            b
-        });
-        hash_le(&mut h, &mut buf, &self.triangles, |t| {
-            let mut b = [0u8; 12];
-            for (out, i) in b.chunks_exact_mut(4).zip(t) {
-                out.copy_from_slice(&i.to_le_bytes());
-            }
-            b
-        });
+        // An f32's little-endian bytes are those of its bits.
+        hash_le(&mut h, &mut buf, &self.positions, |p| p.map(f32::to_bits));
+        hash_le(&mut h, &mut buf, &self.triangles, |t| *t);
         h.update(&self.classes);
         hash_le(&mut h, &mut buf, &self.fragments, |f| {
-            let mut b = [0u8; 20];
-            let values = [
+            [
                 f.fragment.0,
                 f.vertex_start,
                 f.vertex_count,
                 f.triangle_start,
                 f.triangle_count,
-            ];
-            for (out, v) in b.chunks_exact_mut(4).zip(values) {
-                out.copy_from_slice(&v.to_le_bytes());
-            }
-            b
+            ]
         });
         h.finalize().to_hex().to_string()
     }
