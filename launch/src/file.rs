@@ -211,11 +211,6 @@ impl Stage {
     pub fn restart(&self) -> crate::supervise::Restart {
         restart_of(self.restart, self.max_restarts)
     }
-
-    /// The stage's `nice` increment: its section's, else `default`.
-    pub fn nice_or(&self, default: i32) -> i32 {
-        self.nice.unwrap_or(default)
-    }
 }
 
 /// A section's `nice`, if it has one, is within 0..=[`NICE_LIMIT`].
@@ -489,14 +484,14 @@ mod tests {
         assert_eq!(downstream_nice(Mode::Offline, true), 0);
         assert_eq!(downstream_nice(Mode::Live, true), 0);
         let f = LaunchFile::load(&write("nice-offline", GOOD)).unwrap();
-        assert_eq!(f.physics.nice_or(0), 0);
-        assert_eq!(f.topology.nice_or(OFFLINE_NICE), OFFLINE_NICE);
+        assert_eq!(f.physics.nice, None);
+        assert_eq!(f.topology.nice, None);
         assert_eq!(f.recorder.nice, None);
         // A section's own value wins.
         let own = GOOD.replace("bin = \"g\"", "bin = \"g\"\nnice = 0") + "\n[recorder]\nnice = 3\n";
         let f = LaunchFile::load(&write("nice-own", &own)).unwrap();
-        assert_eq!(f.geometry.nice_or(OFFLINE_NICE), 0);
-        assert_eq!(f.topology.nice_or(OFFLINE_NICE), OFFLINE_NICE);
+        assert_eq!(f.geometry.nice, Some(0));
+        assert_eq!(f.topology.nice, None);
         assert_eq!(f.recorder.nice, Some(3));
         for n in [-1, 20] {
             let topology = GOOD.replace("bin = \"t\"", &format!("bin = \"t\"\nnice = {n}"));

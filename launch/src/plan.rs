@@ -145,7 +145,7 @@ impl Plan {
                 bin: bin("physics", &file.physics.bin)?,
                 args,
                 restart: supervise::Restart::Never,
-                nice: file.physics.nice_or(0),
+                nice: file.physics.nice.unwrap_or(0),
             });
         }
         if record {
@@ -187,7 +187,7 @@ impl Plan {
             bin: bin("topology", &file.topology.bin)?,
             args,
             restart: file.topology.restart(),
-            nice: file.topology.nice_or(downstream),
+            nice: file.topology.nice.unwrap_or(downstream),
         });
         let mut args = vec![
             "--run-id".to_owned(),
@@ -210,7 +210,7 @@ impl Plan {
             bin: bin("geometry", &file.geometry.bin)?,
             args,
             restart: file.geometry.restart(),
-            nice: file.geometry.nice_or(downstream),
+            nice: file.geometry.nice.unwrap_or(downstream),
         });
         Ok(Self {
             file,
