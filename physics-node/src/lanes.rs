@@ -59,25 +59,6 @@ impl F8 {
         }
     }
 
-    /// [`F8::load3`] at each of 8 bases into `o` (base `c`'s rows are elements `3c..3c + 3`),
-    /// with one bounds check for the 24 rows.
-    #[inline(always)]
-    pub(crate) fn load3x8(o: &mut [F8; 24], s: &[f32], base: &[usize; 8], stride: usize) {
-        let mut top = 0;
-        for &b in base {
-            top = top.max(b);
-        }
-        assert!(top <= s.len() && 2 * stride + LANES <= s.len() - top);
-        let p = s.as_ptr();
-        for (c, &b) in base.iter().enumerate() {
-            for a in 0..3 {
-                // SAFETY: every row is inside `s` (each base is at most `top`, checked above);
-                // `F8` is a `[f32; 8]`, read unaligned.
-                o[c * 3 + a] = unsafe { p.add(b + a * stride).cast::<F8>().read_unaligned() };
-            }
-        }
-    }
-
     /// Writes the lanes to the 8 elements of `s` from `at`.
     #[inline(always)]
     pub(crate) fn store(self, s: &mut [f32], at: usize) {

@@ -173,6 +173,39 @@ impl Grid {
         self.node_row(self.pencil_of(node)) + node[0]
     }
 
+    /// Calls `each` with the state index ([`Grid::state`]) of every row element of the unions in
+    /// use (`node_planes`, per node key) at node key `key` and the 26 nodes around it, in the node
+    /// slabs that `keep` accepts: what the forces on `key`'s unions read.
+    pub(crate) fn around(
+        &self,
+        node_planes: &[u8],
+        key: usize,
+        keep: impl Fn(usize) -> bool,
+        mut each: impl FnMut(usize),
+    ) {
+        let (pencil, x) = self.key_node(key);
+        let (slab, km) = (pencil / self.mid_nodes, pencil % self.mid_nodes);
+        for s in slab.saturating_sub(1)..(slab + 2).min(self.slow_nodes) {
+            if !keep(s) {
+                continue;
+            }
+            for m in km.saturating_sub(1)..(km + 2).min(self.mid_nodes) {
+                let p = s * self.mid_nodes + m;
+                // Nodes x − 1 and x + 1 may be guards: no planes in use there.
+                for i in x as isize - 1..=x as isize + 1 {
+                    let mut planes = node_planes[self.node_row(p).wrapping_add_signed(i)];
+                    while planes != 0 {
+                        let pl = planes.trailing_zeros() as usize;
+                        planes &= planes - 1;
+                        for a in 0..3 {
+                            each(self.state(pl, p, a).wrapping_add_signed(i));
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     /// Pencil and x index of a node key.
     #[inline]
     pub(crate) fn key_node(&self, key: usize) -> (usize, usize) {

@@ -32,17 +32,23 @@
 //! order whatever the thread count; corners `c` and `c + 1`, which add into the same rows one node
 //! apart, are added in one pass where they share a plane, the last lane carried to the next
 //! block, in the same order), and the positions of step `n` written on the way into the
-//! published sample (three 8 × 8 transposes per block). Then for node slab `j`: its sensors, read
-//! from the step `n` state, and its integration, `a = F/M + g`, `v += a·Δt²`, `u += v`, into the
-//! step `n + 1` arrays (the state is double-buffered, so the sensors of the next slab still see step
-//! `n`); clamped nodes go to the clamp's position. A part computes the entity slab before its first
-//! node slab too (it needs its `hi` rows; the part before computes and publishes it), so no part
-//! waits for another, and the force rows never leave the cache.
+//! published sample (three 8 × 8 transposes per block). Then the sensors of node slab `j + 1`, read
+//! from the step `n` state, and the integration of node slab `j`, `a = F/M + g`, `v += a·Δt²`,
+//! `u += v`, **in place**: entity slab `j` and those sensors were the last to read node slab `j` at
+//! step `n`, so one copy of the state suffices, and a step reads and writes it once (a second,
+//! double-buffered copy cost a fifth of the fully split step: measured, see README). Clamped nodes
+//! go to the clamp's position. A part computes the entity slab before its first node slab too (it
+//! needs its `hi` rows; the part before computes and publishes it), so no part waits for another,
+//! and the force rows never leave the cache. A part's *edge* slabs, its first and last where another
+//! part is beside it, are read by that part too, at any time during the pass: they are integrated
+//! into the part's edge buffers, and copied into the state after the pass. Where a sensor trips,
+//! the part copies the step-`n` state of the node and the 26 around it (the planes in use) aside,
+//! for the splits; the step does the same for nodes in edge slabs, before their copy.
 //!
 //! Then, serially in node order, the tripped duplets are inactivated and their unions split: every
-//! new part takes the union's `u` and `v` (exact continuity), and the node's unions are moved
-//! again from step `n`, each with its own masses' forces (computed for the node's 8 entities as
-//! the 8 lanes of one block, with the pass's arithmetic).
+//! new part takes the union's step-`n` `u` and `v` (exact continuity), and the node's unions are
+//! moved again from step `n`, each with its own masses' forces (computed from the copies for the
+//! node's 8 entities as the 8 lanes of one block, with the pass's arithmetic).
 //!
 //! Cells of the bounding box without an entity are *ghosts*: their slots are empty, their lanes
 //! are read from their neighbours' plane and their forces dropped. The cost of a step follows the

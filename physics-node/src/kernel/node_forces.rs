@@ -13,9 +13,9 @@ pub(crate) struct State<'a> {
     /// The bounding box and how its arrays are indexed.
     pub grid: &'a Grid,
     /// Displacement from rest `u` of every union at step n ([`Grid::state`]), metres.
-    pub u_now: &'a [f32],
+    pub u: &'a [f32],
     /// Last-step displacement `v` of every union at step n, metres.
-    pub v_now: &'a [f32],
+    pub v: &'a [f32],
     /// Plane of every slot's union, or `EMPTY` ([`Grid::slot_row`]).
     pub planes: &'a [u8],
     /// Per pencil: ground height minus the rest z.
@@ -55,8 +55,8 @@ fn node_forces_body(_: impl Isa, st: &State<'_>, node: [usize; 3], out: &mut [[f
             debug_assert!(p != EMPTY && usize::from(p) < PLANES);
             for a in 0..3 {
                 let s = g.state(usize::from(p), pencil, a) + i;
-                u[c * 3 + a].0[slot] = st.u_now[s];
-                v[c * 3 + a].0[slot] = st.v_now[s];
+                u[c * 3 + a].0[slot] = st.u[s];
+                v[c * 3 + a].0[slot] = st.v[s];
             }
         }
     }

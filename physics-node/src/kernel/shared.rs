@@ -1,5 +1,7 @@
-//! [`Shared`]: a slice that the parts of one pass write in disjoint pieces.
+//! [`Shared`]: a slice that the parts of one pass write in disjoint pieces, and read where
+//! nobody writes during the pass.
 
+use crate::lanes::{F8, LANES};
 use std::ops::Range;
 
 /// A pointer shared by the parts of a pass, each of which writes only its own elements.
@@ -50,6 +52,46 @@ impl<T> Shared<T> {
         let _ = range;
     }
 
+    /// Element `at`.
+    ///
+    /// # Safety
+    /// Nobody writes it during the pass, or only this part did, before.
+    #[inline(always)]
+    pub(crate) unsafe fn get(&self, at: usize) -> T
+    where
+        T: Copy,
+    {
+        assert!(at < self.len);
+        // SAFETY: in bounds (checked); not written meanwhile (the caller's contract).
+        unsafe { self.ptr.add(at).read() }
+    }
+
+    /// Copies the elements from `start` into `dst`.
+    ///
+    /// # Safety
+    /// Nobody writes them during the pass.
+    #[inline(always)]
+    pub(crate) unsafe fn read_into(&self, start: usize, dst: &mut [T])
+    where
+        T: Copy,
+    {
+        assert!(start <= self.len && dst.len() <= self.len - start);
+        // SAFETY: in bounds (checked); `dst` is another allocation (a `&mut` of the caller's);
+        // not written meanwhile (the caller's contract).
+        unsafe { std::ptr::copy_nonoverlapping(self.ptr.add(start), dst.as_mut_ptr(), dst.len()) }
+    }
+
+    /// Writes element `at`.
+    ///
+    /// # Safety
+    /// No other part reads or writes it during the pass.
+    #[inline(always)]
+    pub(crate) unsafe fn set(&self, at: usize, value: T) {
+        assert!(at < self.len);
+        // SAFETY: in bounds (checked); exclusive per the caller's contract.
+        unsafe { self.ptr.add(at).write(value) }
+    }
+
     /// The elements `range` as a mutable slice.
     ///
     /// # Safety
@@ -62,4 +104,74 @@ impl<T> Shared<T> {
         // SAFETY: in bounds (checked); exclusive per the caller's contract.
         unsafe { std::slice::from_raw_parts_mut(self.ptr.add(range.start), range.len()) }
     }
+}
+
+/// Reads of a `Shared<f32>` (the state, updated in place by the pass): raw reads, so that no
+/// reference covers the elements that other parts write meanwhile.
+///
+/// # Safety (of every method)
+/// No part writes the elements read while the pass runs, or they were written by this part
+/// before and are read by it alone (see the kernel docs: a part reads node slabs `a − 1..=b` at
+/// step n, writes its interior slabs in place after their last read, and its edge slabs aside).
+impl Shared<f32> {
+    /// The rows `base`, `base + stride` and `base + 2·stride`, 8 lanes each, with one bounds
+    /// check.
+    #[inline(always)]
+    pub(crate) unsafe fn load3(&self, base: usize, stride: usize) -> [F8; 3] {
+        assert!(base <= self.len && 2 * stride + LANES <= self.len - base);
+        let p = self.ptr;
+        // SAFETY: the three rows are in bounds (checked above); not written meanwhile.
+        unsafe {
+            [
+                p.add(base).cast::<F8>().read_unaligned(),
+                p.add(base + stride).cast::<F8>().read_unaligned(),
+                p.add(base + 2 * stride).cast::<F8>().read_unaligned(),
+            ]
+        }
+    }
+
+    /// [`Shared::load3`] at each of 8 bases into `o` (base `c`'s rows are elements `3c..3c + 3`),
+    /// with one bounds check for the 24 rows.
+    #[inline(always)]
+    pub(crate) unsafe fn load3x8(&self, o: &mut [F8; 24], base: &[usize; 8], stride: usize) {
+        let mut top = 0;
+        for &b in base {
+            top = top.max(b);
+        }
+        assert!(top <= self.len && 2 * stride + LANES <= self.len - top);
+        for (c, &b) in base.iter().enumerate() {
+            for a in 0..3 {
+                // SAFETY: every row is in bounds (each base is at most `top`, checked above);
+                // not written meanwhile.
+                o[c * 3 + a] =
+                    unsafe { self.ptr.add(b + a * stride).cast::<F8>().read_unaligned() };
+            }
+        }
+    }
+
+    /// Hints the cache to load `len` elements from `start` (no effect beyond the slice).
+    #[inline(always)]
+    pub(crate) fn prefetch(&self, start: usize, len: usize) {
+        hint_read(self.ptr, self.len, start, len);
+    }
+}
+
+/// Hints the cache to load elements `start..start + len` of the `size` elements at `ptr`, a line
+/// at a time (no effect where unsupported, or beyond them).
+#[inline(always)]
+pub(crate) fn hint_read(ptr: *const f32, size: usize, start: usize, len: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if start <= size && len <= size - start {
+        for off in (0..len).step_by(16) {
+            // SAFETY: a prefetch is only a hint, of an address inside the elements; SSE is part
+            // of x86_64.
+            unsafe {
+                std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                    ptr.add(start + off).cast::<i8>(),
+                )
+            };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (ptr, size, start, len);
 }

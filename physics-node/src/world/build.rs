@@ -344,10 +344,11 @@ impl World {
                 friction_dt: (g.friction / p.time_step) as f32,
             }),
             masses,
-            u_now: huge_vec(len, 0.0),
-            v_now: huge_vec(len, 0.0),
-            u_next: huge_vec(len, 0.0),
-            v_next: huge_vec(len, 0.0),
+            u: huge_vec(len, 0.0),
+            v: huge_vec(len, 0.0),
+            u_prev: huge_vec(len, 0.0),
+            v_prev: huge_vec(len, 0.0),
+            edge_slab: vec![false; g.slow_nodes],
             inv_mass: huge_vec(g.inv_len(), 0.0),
             planes: vec![EMPTY; g.slot_len()],
             row_planes: vec![0; g.row_plane_len()],
@@ -433,7 +434,7 @@ impl World {
             for pl in 0..PLANES {
                 if self.inv_mass[self.grid.inv_at(pl, pencil, i)] > 0.0 {
                     for a in 0..3 {
-                        self.v_now[self.grid.state(pl, pencil, a) + i] = step[a];
+                        self.v[self.grid.state(pl, pencil, a) + i] = step[a];
                     }
                 }
             }

@@ -47,8 +47,8 @@ impl World {
         let (s, _, _) = self.state_of(m);
         let r = self.grid.row_len;
         (
-            [self.u_now[s], self.u_now[s + r], self.u_now[s + 2 * r]],
-            [self.v_now[s], self.v_now[s + r], self.v_now[s + 2 * r]],
+            [self.u[s], self.u[s + r], self.u[s + 2 * r]],
+            [self.v[s], self.v[s + r], self.v[s + 2 * r]],
         )
     }
 
@@ -117,9 +117,9 @@ impl World {
         let r = self.grid.row_len;
         let rest = self.rest_pencil[pencil];
         Position::new(
-            self.rest_x[GUARD + x] + self.u_now[s],
-            rest[1] + self.u_now[s + r],
-            rest[2] + self.u_now[s + 2 * r],
+            self.rest_x[GUARD + x] + self.u[s],
+            rest[1] + self.u[s + r],
+            rest[2] + self.u[s + 2 * r],
         )
     }
 

@@ -131,7 +131,12 @@ impl World {
             return;
         }
         // Every new union takes the state of the union it came from (its plane is free: see
-        // `relabel`).
+        // `relabel`): inside a step, the state of step n, which its `forces` move from.
+        let (u, v) = if forces {
+            (&mut self.u_prev, &mut self.v_prev)
+        } else {
+            (&mut self.u, &mut self.v)
+        };
         for i in 0..k {
             let slot = slot_of(self.structure.slot_mass[s0 + i]);
             let now = self.planes[self.grid.slot_row(pencil, slot) + x];
@@ -139,8 +144,8 @@ impl World {
                 for a in 0..3 {
                     let from = self.grid.state(usize::from(old_plane[i]), pencil, a) + x;
                     let to = self.grid.state(usize::from(now), pencil, a) + x;
-                    self.u_now[to] = self.u_now[from];
-                    self.v_now[to] = self.v_now[from];
+                    u[to] = u[from];
+                    v[to] = v[from];
                 }
             }
         }
@@ -181,7 +186,7 @@ impl World {
         }
     }
 
-    /// Moves node `n`'s unions from step n (`u`, `v`) to step n + 1 (`u_next`, `v_next`), each with
+    /// Moves node `n`'s unions from step n (`u_prev`, `v_prev`) to step n + 1 (`u`, `v`), each with
     /// the force of its own masses at step n (summed in ascending slot order), with the pass's
     /// arithmetic: after a split, the pass moved the unions as they were before it.
     fn reintegrate(&mut self, n: usize) {
@@ -194,8 +199,8 @@ impl World {
         node_forces::node_forces(
             &node_forces::State {
                 grid: &self.grid,
-                u_now: &self.u_now,
-                v_now: &self.v_now,
+                u: &self.u_prev,
+                v: &self.v_prev,
                 planes: &self.planes,
                 ground_gap: &self.ground_gap,
                 material: self.material,
@@ -220,15 +225,15 @@ impl World {
             }
             for a in 0..3 {
                 let s = self.grid.state(pl, pencil, a) + x;
-                let (u, v) = (self.u_now[s], self.v_now[s]);
+                let (u, v) = (self.u_prev[s], self.v_prev[s]);
                 let acc = f[a].mul_add(inv, self.gravity[a] as f32);
                 let (mut u1, mut v1) = crate::lanes::verlet(u, v, acc, self.time_step_squared);
                 if clamp != NONE {
                     let d = self.clamp_disp[clamp as usize][a];
                     (u1, v1) = (d, d - u);
                 }
-                self.u_next[s] = u1;
-                self.v_next[s] = v1;
+                self.u[s] = u1;
+                self.v[s] = v1;
             }
         }
     }

@@ -78,14 +78,18 @@ pub struct World {
     pub(super) ground: Option<Ground>,
     /// Masses (8 per entity).
     pub(super) masses: usize,
-    /// Per union: displacement from its node's rest position (`Grid::state`), metres.
-    pub(super) u_now: Vec<f32>,
+    /// Per union: displacement from its node's rest position (`Grid::state`), metres. The pass
+    /// moves it to the next step in place.
+    pub(super) u: Vec<f32>,
     /// Per union: displacement over the last step, `x[n] − x[n−1]`, metres.
-    pub(super) v_now: Vec<f32>,
-    /// `u` of the next step, written by the pass (then swapped with `u_now`).
-    pub(super) u_next: Vec<f32>,
-    /// `v` of the next step, likewise.
-    pub(super) v_next: Vec<f32>,
+    pub(super) v: Vec<f32>,
+    /// `u` of the step before, around the nodes whose sensors tripped in it only (copied by the
+    /// pass, and by the step for the parts' edge slabs): what their splits move the unions from.
+    pub(super) u_prev: Vec<f32>,
+    /// `v` likewise.
+    pub(super) v_prev: Vec<f32>,
+    /// Per node slab: an edge slab of a part (see `kernel::pass::Part`).
+    pub(super) edge_slab: Vec<bool>,
     /// Per node and plane: `1/M` of the union there, 0 if none.
     pub(super) inv_mass: Vec<f32>,
     /// Per node and slot: the plane of the slot's union, or EMPTY.

@@ -68,14 +68,35 @@ impl World {
             1
         };
         let split = |n: usize, p: usize| p * n / parts..(p + 1) * n / parts;
+        self.edge_slab.fill(false);
         self.parts = (0..parts)
             .map(|p| {
                 let node_slabs = split(self.grid.slow_nodes, p);
                 let nodes = node_slabs.len() * self.grid.mid_nodes * self.grid.groups * LANES;
+                let edges = [p > 0, p + 1 < parts];
+                for (s, e) in [
+                    (node_slabs.start, edges[0]),
+                    (node_slabs.end.wrapping_sub(1), edges[1]),
+                ] {
+                    if e && s < self.grid.slow_nodes {
+                        self.edge_slab[s] = true;
+                    }
+                }
                 Mutex::new(Part {
                     node_slabs,
+                    edges,
                     ring_lo: vec![0.0; self.grid.ring_len()],
                     ring_hi: vec![0.0; self.grid.ring_len()],
+                    edge_u: if edges == [false; 2] {
+                        Vec::new()
+                    } else {
+                        vec![0.0; self.grid.ring_len()]
+                    },
+                    edge_v: if edges == [false; 2] {
+                        Vec::new()
+                    } else {
+                        vec![0.0; self.grid.ring_len()]
+                    },
                     trips: Vec::with_capacity(nodes),
                     paths: [0; 2],
                 })
@@ -85,7 +106,7 @@ impl World {
 
     /// The bytes one step reads or writes in the engine's arrays, each counted once (what crosses
     /// the memory bus when nothing stays in cache): per node group and plane in use, `u`, `v` of
-    /// step n read, of step n + 1 written, and `1/M` read; per pencil the plane bytes and node
+    /// step n read and those of step n + 1 written back (in place), and `1/M` read; per pencil the plane bytes and node
     /// masks; per node group the 12 smallest thresholds; the cells; and the published positions.
     /// (The force rings stay in cache; a threshold row is read only where a distance passes its
     /// group's smallest threshold, or a crack runs by, and is not counted.) For the benchmark's
@@ -139,10 +160,10 @@ impl World {
         {
             let pass = Pass {
                 grid: &self.grid,
-                u_now: &self.u_now,
-                v_now: &self.v_now,
-                u_next: Shared::new(&mut self.u_next),
-                v_next: Shared::new(&mut self.v_next),
+                u: Shared::new(&mut self.u),
+                v: Shared::new(&mut self.v),
+                u_prev: Shared::new(&mut self.u_prev),
+                v_prev: Shared::new(&mut self.v_prev),
                 inv_mass: &self.inv_mass,
                 node_clamp: &self.node_clamp,
                 pencil_clamped: &self.pencil_clamped,
@@ -172,15 +193,31 @@ impl World {
                 pass::run(&pass, &mut part);
             });
         }
-        // Splits in node order, whatever the thread count (no allocation: sorts in place). Each
-        // split node's unions are moved again, each with its own force.
+        // The step-n state around the tripped nodes in the parts' edge slabs (which the pass left
+        // at step n), then those slabs' step n + 1 state from the parts' edge buffers.
         self.trips.clear();
         for part in &self.parts {
             let part = part.lock().unwrap_or_else(|p| p.into_inner());
             for &(key, mask) in &part.trips {
                 self.trips.push((self.key_struct[key as usize], key, mask));
+                let edge = &self.edge_slab;
+                self.grid.around(
+                    &self.node_planes,
+                    key as usize,
+                    |s| edge[s],
+                    |at| {
+                        self.u_prev[at] = self.u[at];
+                        self.v_prev[at] = self.v[at];
+                    },
+                );
             }
         }
+        for part in &self.parts {
+            let part = part.lock().unwrap_or_else(|p| p.into_inner());
+            part.copy_edges(&self.grid, &self.pencil_planes, &mut self.u, &mut self.v);
+        }
+        // Splits in node order, whatever the thread count (no allocation: sorts in place). Each
+        // split node's unions are moved again from step n, each with its own force.
         self.trips.sort_unstable();
         for i in 0..self.trips.len() {
             let (n, key, mask) = self.trips[i];
@@ -191,8 +228,6 @@ impl World {
             }
             self.split_node(n as usize, true);
         }
-        std::mem::swap(&mut self.u_now, &mut self.u_next);
-        std::mem::swap(&mut self.v_now, &mut self.v_next);
         self.counters.step += 1;
         &self.events
     }

@@ -2,7 +2,7 @@
 //! corners, and the positions of step n published on the way.
 
 use super::rows::{
-    Lanes, Pass, bytes_equal, groups_using, planes_of_every_group, prefetch, real_lanes, zero_ring,
+    Lanes, Pass, bytes_equal, groups_using, planes_of_every_group, real_lanes, zero_ring,
 };
 use crate::kernel::block::{Rows, block_forces};
 use crate::kernel::grid::{EMPTY, GUARD, Grid};
@@ -100,8 +100,12 @@ pub(super) fn entity_slab(
                 base[c] = g.state(plane[c], cp[c], 0) + x;
             }
             // Every corner as one vector per row (`u` and `v` are written whole).
-            F8::load3x8(&mut u, f.u_now, &base, g.row_len);
-            F8::load3x8(&mut v, f.v_now, &base, g.row_len);
+            // SAFETY: node slabs `js` and `js + 1` at step n: the part integrates node slab `js`
+            // only after this entity slab, and no other part writes them during the pass.
+            unsafe {
+                f.u.load3x8(&mut u, &base, g.row_len);
+                f.v.load3x8(&mut v, &base, g.row_len);
+            }
             if mixed != 0 {
                 gather(f, &mut u, &mut v, &each, mixed, &cp, i0);
             }
@@ -196,15 +200,15 @@ fn prefetch_next_pencil(f: &Pass<'_>, js: usize, km: usize, cells: usize, publis
                 planes &= planes - 1;
                 if every & (1 << p) != 0 {
                     let s = g.state(p, pencil, 0) - GUARD;
-                    prefetch(f.u_now, s, 3 * g.row_len);
-                    prefetch(f.v_now, s, 3 * g.row_len);
+                    f.u.prefetch(s, 3 * g.row_len);
+                    f.v.prefetch(s, 3 * g.row_len);
                     continue;
                 }
                 for grp in groups_using(f, pencil, p) {
                     for a in 0..3 {
                         let s = g.state(p, pencil, a) + grp * LANES;
-                        prefetch(f.u_now, s, LANES + 1);
-                        prefetch(f.v_now, s, LANES + 1);
+                        f.u.prefetch(s, LANES + 1);
+                        f.v.prefetch(s, LANES + 1);
                     }
                 }
             }
@@ -259,7 +263,7 @@ fn gather(
 ) {
     for c in (0..CORNERS).filter(|c| mixed & (1 << c) != 0) {
         let x = (i0 + usize::from(CORNER_OFFSETS[c][0])) as isize;
-        let [uc, vc] = f.rows([f.u_now, f.v_now], Lanes::Each(each[c]), cp[c], x);
+        let [uc, vc] = f.rows([f.u, f.v], Lanes::Each(each[c]), cp[c], x);
         for a in 0..3 {
             u[c * 3 + a] = uc[a];
             v[c * 3 + a] = vc[a];

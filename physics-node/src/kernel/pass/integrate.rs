@@ -1,14 +1,21 @@
 //! The integration of a node slab: every union in use moves with its summed force to step n + 1.
 
-use super::rows::{Pass, groups_using, planes_of_every_group, prefetch};
+use super::rows::{Pass, prefetch};
 use crate::lanes::{F8, LANES};
 use crate::model::NONE;
 
 /// Moves every union of node slab `ns` in use: `a = F/M + g`, `v += a·Δt²`, `u += v`, from step n
-/// into the step n + 1 arrays; clamped nodes go to the clamp's position. By pencil, then plane in
-/// use along it, then node group using it.
+/// to step n + 1, in place; or, for an edge slab (`edge`: a part's edge buffers and their ring
+/// slot), in those buffers, from a copy of the slab's rows. Clamped nodes go to the clamp's
+/// position. By pencil, then plane in use along it, then node group using it.
 #[inline(always)]
-pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
+pub(super) fn integrate(
+    f: &Pass<'_>,
+    ns: usize,
+    lo: &[f32],
+    hi: &[f32],
+    mut edge: Option<(&mut [f32], &mut [f32], usize)>,
+) {
     let g = f.grid;
     let dt2 = F8::splat(f.time_step_squared);
     let zero = F8::default();
@@ -22,30 +29,10 @@ pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
     let len = 2 * g.row_len + g.groups * LANES;
     for km in 0..g.mid_nodes {
         let pencil = ns * g.mid_nodes + km;
-        // The next pencil's step n + 1 rows, to be written: fetched while this one is moved.
-        // A plane that only some groups use, only there: the rest is not written.
+        // The next pencil's unions' inverse masses, which are stored by group, then plane: where
+        // a pencil moves several planes, no stream a hardware prefetcher follows. (Its state rows
+        // are in cache: its entity slab and the sensors after it have just read them.)
         if km + 1 < g.mid_nodes {
-            let every = planes_of_every_group(f, pencil + 1);
-            let mut planes = f.pencil_planes[pencil + 1];
-            while planes != 0 {
-                let pl = planes.trailing_zeros() as usize;
-                planes &= planes - 1;
-                let s0 = g.state(pl, pencil + 1, 0);
-                if every & (1 << pl) != 0 {
-                    f.u_next.prefetch_write(s0..s0 + len);
-                    f.v_next.prefetch_write(s0..s0 + len);
-                    continue;
-                }
-                for grp in groups_using(f, pencil + 1, pl) {
-                    for a in 0..3 {
-                        let s = s0 + a * g.row_len + grp * LANES;
-                        f.u_next.prefetch_write(s..s + LANES);
-                        f.v_next.prefetch_write(s..s + LANES);
-                    }
-                }
-            }
-            // And its unions' inverse masses, which are stored by group, then plane: where a
-            // pencil moves several planes, no stream a hardware prefetcher follows.
             for grp in 0..g.groups {
                 let mut planes = f.group_planes[(pencil + 1) * g.groups + grp];
                 while planes != 0 {
@@ -63,12 +50,22 @@ pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
             planes &= planes - 1;
             let s0 = g.state(pl, pencil, 0);
             let fr = g.ring(r, pl, km, 0);
-            let (u_rows, v_rows) = (&f.u_now[s0..s0 + len], &f.v_now[s0..s0 + len]);
             let (lo_rows, hi_rows) = (&lo[fr..fr + len], &hi[fr..fr + len]);
-            // SAFETY: rows of node slab `ns`, which only this part integrates, and which nobody
-            // reads during the pass (the step n arrays are separate).
-            let (un_rows, vn_rows) =
-                unsafe { (f.u_next.slice(s0..s0 + len), f.v_next.slice(s0..s0 + len)) };
+            let (u_rows, v_rows): (&mut [f32], &mut [f32]) = match &mut edge {
+                // SAFETY: rows of an interior node slab of this part, whose last read at step n
+                // is over (see `Part`), and which no other part reads or writes.
+                None => unsafe { (f.u.slice(s0..s0 + len), f.v.slice(s0..s0 + len)) },
+                Some((eu, ev, slot)) => {
+                    let at = g.ring(*slot, pl, km, 0);
+                    let (eu, ev) = (&mut eu[at..at + len], &mut ev[at..at + len]);
+                    // SAFETY: rows of an edge slab, which nobody writes during the pass.
+                    unsafe {
+                        f.u.read_into(s0, eu);
+                        f.v.read_into(s0, ev);
+                    }
+                    (eu, ev)
+                }
+            };
             for (grp, &used) in groups.iter().enumerate() {
                 if used & (1 << pl) == 0 {
                     continue;
@@ -102,8 +99,8 @@ pub(super) fn integrate(f: &Pass<'_>, ns: usize, lo: &[f32], hi: &[f32]) {
                     }
                 }
                 for a in 0..3 {
-                    un[a].store(un_rows, i0 + a * g.row_len);
-                    vn[a].store(vn_rows, i0 + a * g.row_len);
+                    un[a].store(u_rows, i0 + a * g.row_len);
+                    vn[a].store(v_rows, i0 + a * g.row_len);
                 }
             }
         }

@@ -23,8 +23,11 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
     part.trips.clear();
     let Part {
         node_slabs,
+        edges,
         ring_lo: lo,
         ring_hi: hi,
+        edge_u,
+        edge_v,
         trips,
         paths,
     } = part;
@@ -32,11 +35,16 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
     if a == b {
         return;
     }
+    let interior = a + usize::from(edges[0])..b - usize::from(edges[1]);
     let cells = f.grid.cells[f.grid.slow_axis];
     if a == 0 {
         // Node slab 0 has no entity slab below it.
         zero_ring(f, hi, 0, 0);
+        sensors(f, 0, interior.clone(), trips, paths);
     }
+    // Per slab: its entity slab, then the sensors of the node slab above it, then its node slab
+    // moved in place: the last reads of node slab `j` at step n are its entity slab's and those
+    // sensors'.
     for j in a.saturating_sub(1)..b {
         if j < cells {
             entity_slab(isa, f, j, j >= a, lo, hi, paths);
@@ -44,9 +52,13 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
             // The last node slab has no entity slab above it.
             zero_ring(f, lo, j % 2, j);
         }
+        if (a..b).contains(&(j + 1)) {
+            sensors(f, j + 1, interior.clone(), trips, paths);
+        }
         if j >= a {
-            sensors(f, j, trips, paths);
-            integrate(f, j, lo, hi);
+            let edge = Part::edge_slot(a..b, *edges, j)
+                .map(|slot| (&mut edge_u[..], &mut edge_v[..], slot));
+            integrate(f, j, lo, hi, edge);
         }
     }
 }

@@ -2,7 +2,7 @@
 //! 8 lanes of a row find their unions' planes and load their state.
 
 use crate::kernel::grid::{EMPTY, GUARD, Grid, Ground, MIXED, Material};
-use crate::kernel::shared::Shared;
+use crate::kernel::shared::{Shared, hint_read};
 use crate::lanes::{F8, LANES};
 use common::payload::Position;
 use std::mem::MaybeUninit;
@@ -13,14 +13,16 @@ use std::ops::Range;
 pub(crate) struct Pass<'a> {
     /// The bounding box and how its arrays are indexed.
     pub grid: &'a Grid,
-    /// Displacement from rest `u` of every union at step n ([`Grid::state`]), metres; read only.
-    pub u_now: &'a [f32],
-    /// Last-step displacement `v = x[n] − x[n−1]` of every union at step n, metres; read only.
-    pub v_now: &'a [f32],
-    /// `u` at step n + 1, written: each part writes its own node slabs.
-    pub u_next: Shared<f32>,
-    /// `v` at step n + 1, written likewise.
-    pub v_next: Shared<f32>,
+    /// Displacement from rest `u` of every union ([`Grid::state`]), metres: step n, and step
+    /// n + 1 where a part has integrated a node slab in place (see [`Part`]).
+    pub u: Shared<f32>,
+    /// Last-step displacement `v = x[n] − x[n−1]` of every union, metres, likewise.
+    pub v: Shared<f32>,
+    /// Where a part copies the step-n `u` around the nodes whose sensors tripped, in its interior
+    /// slabs: the splits after the pass move those nodes' unions again from step n.
+    pub u_prev: Shared<f32>,
+    /// The same for `v`.
+    pub v_prev: Shared<f32>,
     /// `1/M` of each plane's union per node ([`Grid::inv_at`]), 0 where the plane is not in use.
     pub inv_mass: &'a [f32],
     /// Per node ([`Grid::node_row`]): its clamp, or NONE.
@@ -80,18 +82,68 @@ pub(crate) struct Pass<'a> {
 /// the `lo` ring rows of node slab `j` and the `hi` rows of node slab `j + 1` (ring slot = slab
 /// mod 2), and a union's force is `lo + hi`: summed in one order whatever the thread count, and
 /// kept in cache between the slab that makes it and the slab that uses it.
+///
+/// The state is updated in place. Node slab `j` is last read at step n by entity slab `j` and by
+/// the sensors of node slab `j + 1`, which the part reads just before it integrates node slab `j`;
+/// so its interior slabs are written where they are. Its *edge* slabs (`a` if `a > 0`, `b − 1` if
+/// `b` is not the last) are also read by the parts beside it, at any time during the pass: they
+/// are integrated into [`Part::edge_u`] and [`Part::edge_v`], and copied into the state after
+/// the pass.
 #[derive(Debug, Default)]
 pub(crate) struct Part {
     /// Node slabs it owns.
     pub node_slabs: Range<usize>,
+    /// Whether it has a part before it (node slab `a` is an edge slab) and after it (`b − 1`).
+    pub edges: [bool; 2],
     /// The `lo` force ring ([`Grid::ring`]): what entity slab `j` adds into node slab `j`.
     pub ring_lo: Vec<f32>,
     /// The `hi` force ring: what entity slab `j` adds into node slab `j + 1`.
     pub ring_hi: Vec<f32>,
+    /// Step n + 1 `u` of its edge slabs, laid out as a force ring: slot 0 node slab `a`, slot 1
+    /// node slab `b − 1`.
+    pub edge_u: Vec<f32>,
+    /// The same for `v`.
+    pub edge_v: Vec<f32>,
     /// Node keys whose sensors tripped, with the tripped duplet slots, in node-key order.
     pub trips: Vec<(u32, u16)>,
     /// Rows read as one vector, and by the general path (for tests and profiling).
     pub paths: [u64; 2],
+}
+
+impl Part {
+    /// The edge-buffer slot of node slab `j` of a part owning `slabs` with `edges` (see
+    /// [`Part::edges`]), or `None` for an interior slab (moved in place).
+    pub(crate) fn edge_slot(slabs: Range<usize>, edges: [bool; 2], j: usize) -> Option<usize> {
+        if edges[0] && j == slabs.start {
+            Some(0)
+        } else if edges[1] && j + 1 == slabs.end {
+            Some(1)
+        } else {
+            None
+        }
+    }
+
+    /// Copies the step n + 1 state of its edge slabs into `u` and `v` (after the pass): for each
+    /// pencil, the rows of the planes in use there (`pencil_planes`), as the integration took them.
+    pub(crate) fn copy_edges(&self, g: &Grid, pencil_planes: &[u8], u: &mut [f32], v: &mut [f32]) {
+        let len = 2 * g.row_len + g.groups * LANES;
+        for j in self.node_slabs.clone() {
+            let Some(slot) = Self::edge_slot(self.node_slabs.clone(), self.edges, j) else {
+                continue;
+            };
+            for km in 0..g.mid_nodes {
+                let pencil = j * g.mid_nodes + km;
+                let mut planes = pencil_planes[pencil];
+                while planes != 0 {
+                    let pl = planes.trailing_zeros() as usize;
+                    planes &= planes - 1;
+                    let (s, e) = (g.state(pl, pencil, 0), g.ring(slot, pl, km, 0));
+                    u[s..s + len].copy_from_slice(&self.edge_u[e..e + len]);
+                    v[s..s + len].copy_from_slice(&self.edge_v[e..e + len]);
+                }
+            }
+        }
+    }
 }
 
 /// How the 8 lanes of a block's corner (or a node group's slot) find their union: all in one plane,
@@ -144,13 +196,13 @@ impl Pass<'_> {
         !self.lane_by_lane && u64::from_le_bytes(b) & !0x0101_0101_0101_0101 == 0
     }
 
-    /// The 3 rows of each of the state arrays `s` ([`Pass::u`], [`Pass::v`]) for the unions of
-    /// 8 consecutive nodes from `i0` along `pencil` (`i0` may be −1: the guards), found by `lanes`
-    /// (zero for an empty slot).
+    /// The 3 rows of each of the state arrays `s` ([`Pass::u`], [`Pass::v`]) at step n for the
+    /// unions of 8 consecutive nodes from `i0` along `pencil` (`i0` may be −1: the guards), found
+    /// by `lanes` (zero for an empty slot). `pencil` is in a node slab not yet integrated.
     #[inline(always)]
     pub(super) fn rows<const N: usize>(
         &self,
-        s: [&[f32]; N],
+        s: [Shared<f32>; N],
         lanes: Lanes,
         pencil: usize,
         i0: isize,
@@ -161,7 +213,8 @@ impl Pass<'_> {
             Lanes::One(p) => {
                 let at = g.state(p, pencil, 0).wrapping_add_signed(i0);
                 for n in 0..N {
-                    out[n] = F8::load3(s[n], at, g.row_len);
+                    // SAFETY: step n rows, which nobody writes during the pass (see above).
+                    out[n] = unsafe { s[n].load3(at, g.row_len) };
                 }
             }
             Lanes::Each(b) => {
@@ -174,7 +227,8 @@ impl Pass<'_> {
                     todo &= !lanes;
                     let at = g.state(usize::from(p), pencil, 0).wrapping_add_signed(i0);
                     for n in 0..N {
-                        let r = F8::load3(s[n], at, g.row_len);
+                        // SAFETY: as above.
+                        let r = unsafe { s[n].load3(at, g.row_len) };
                         for a in 0..3 {
                             out[n][a] = F8::select_bits(lanes, r[a], out[n][a]);
                         }
@@ -283,19 +337,7 @@ pub(super) fn bytes_equal(bytes: &[u8; LANES], p: u8) -> u8 {
 /// beyond `s`).
 #[inline(always)]
 pub(super) fn prefetch(s: &[f32], start: usize, len: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if let Some(r) = s.get(start..start + len) {
-        for off in (0..r.len()).step_by(16) {
-            // SAFETY: a prefetch is only a hint, of an address inside `s`; SSE is part of x86_64.
-            unsafe {
-                std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-                    r.as_ptr().add(off).cast::<i8>(),
-                )
-            };
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (s, start, len);
+    hint_read(s.as_ptr(), s.len(), start, len);
 }
 
 #[cfg(test)]

@@ -4,10 +4,19 @@ use super::rows::{Lanes, Pass};
 use crate::kernel::grid::DUP_SLOTS;
 use crate::lanes::{F8, LANES};
 use crate::model::FACE_PLUS;
+use std::ops::Range;
 
-/// Reads the sensors of node slab `ns`, appending the tripped nodes to `trips`.
+/// Reads the sensors of node slab `ns` at step n, appending the tripped nodes to `trips`, and
+/// copies the step-n state around each into [`Pass::u_prev`] and [`Pass::v_prev`] where it lies
+/// in the node slabs `interior` (the rest is copied after the pass).
 #[inline(always)]
-pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, paths: &mut [u64; 2]) {
+pub(super) fn sensors(
+    f: &Pass<'_>,
+    ns: usize,
+    interior: Range<usize>,
+    trips: &mut Vec<(u32, u16)>,
+    paths: &mut [u64; 2],
+) {
     let g = f.grid;
     let four_e = F8::splat(4.0 * f.material.edge_length);
     for km in 0..g.mid_nodes {
@@ -66,7 +75,7 @@ pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, path
                     // A's and B's far masses are the unions of N − e_axis and N + e_axis for all
                     // four duplets of the axis: one distance for the four.
                     paths[0] += 2 * u64::from(live.count_ones());
-                    let q = excess(f.u_now, at_a, at_b, g.row_len, axis, four_e);
+                    let q = excess(f, at_a, at_b, axis, four_e);
                     for k in 0..4 {
                         if live & (1 << k) != 0 && q.any_gt(F8::splat(tmin[k])) {
                             let t = F8::load(f.trip_level, g.trip_row(pencil, axis * 4 + k) + i0);
@@ -89,16 +98,15 @@ pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, path
                     let lb = f.lanes(pb, s, grp, ib - i, paths);
                     let q = match (la, lb) {
                         (Lanes::One(a), Lanes::One(b)) => excess(
-                            f.u_now,
+                            f,
                             at_a + a * g.plane_len,
                             at_b + b * g.plane_len,
-                            g.row_len,
                             axis,
                             four_e,
                         ),
                         _ => {
-                            let [ua] = f.rows([f.u_now], la, pa, ia);
-                            let [ub] = f.rows([f.u_now], lb, pb, ib);
+                            let [ua] = f.rows([f.u], la, pa, ia);
+                            let [ub] = f.rows([f.u], lb, pb, ib);
                             excess_of(ua, ub, axis, four_e)
                         }
                     };
@@ -114,7 +122,20 @@ pub(super) fn sensors(f: &Pass<'_>, ns: usize, trips: &mut Vec<(u32, u16)>, path
             }
             for (l, &t) in tripped.iter().enumerate() {
                 if t != 0 {
-                    trips.push(((g.node_row(pencil) + i0 + l) as u32, t));
+                    let key = g.node_row(pencil) + i0 + l;
+                    trips.push((key as u32, t));
+                    g.around(
+                        f.node_planes,
+                        key,
+                        |s| interior.contains(&s),
+                        // SAFETY: node slabs `ns − 1..=ns + 1` are at step n until this part
+                        // integrates node slab `ns − 1`, just after these sensors; only this part
+                        // writes its interior slabs, and their copies.
+                        |at| unsafe {
+                            f.u_prev.set(at, f.u.get(at));
+                            f.v_prev.set(at, f.v.get(at));
+                        },
+                    );
                 }
             }
         }
@@ -131,16 +152,19 @@ fn tripped_lanes(tripped: &mut [u16; LANES], mut mask: u8, ds: usize) {
     }
 }
 
-/// A sensor's `|x_B − x_A|² − (2·edge)²` from the displacements of its far masses A and B (rows
-/// `at_a`, `at_b` of `u`, `stride` apart).
+/// A sensor's `|x_B − x_A|² − (2·edge)²` from the step-n displacements of its far masses A and B
+/// (rows `at_a`, `at_b` of `u`).
 #[inline(always)]
-fn excess(u: &[f32], at_a: usize, at_b: usize, stride: usize, axis: usize, four_e: F8) -> F8 {
-    excess_of(
-        F8::load3(u, at_a, stride),
-        F8::load3(u, at_b, stride),
-        axis,
-        four_e,
-    )
+fn excess(f: &Pass<'_>, at_a: usize, at_b: usize, axis: usize, four_e: F8) -> F8 {
+    // SAFETY: node slabs `ns − 1..=ns + 1` at step n: the part integrates node slab `ns − 1` just
+    // after these sensors, the others later, and no other part writes them during the pass.
+    let (a, b) = unsafe {
+        (
+            f.u.load3(at_a, f.grid.row_len),
+            f.u.load3(at_b, f.grid.row_len),
+        )
+    };
+    excess_of(a, b, axis, four_e)
 }
 
 /// [`excess`] of loaded displacements, without cancellation.
