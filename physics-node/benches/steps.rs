@@ -23,7 +23,12 @@
 //! from a box of the same size with the same duplets inactivated; for the realistic state it
 //! lacks the clamps, which cost it next to nothing) timed in alternating rounds, so both see the
 //! same machine load; it prints the medians of the rounds' steps/s and of their ratio
-//! `engine_over_plain`. `--no-plain` skips it, `--rounds=N` sets the rounds (default 7).
+//! `engine_over_plain`. `--no-plain` skips it, `--rounds=N` sets the rounds (default 7). In a
+//! round each side first steps untimed for [`WARM_UP`], then is timed for at least [`ROUND`]
+//! (and at least the round's step count): after the other side's round, a side's first steps run
+//! slower for some 10–20 ms (measured on the 2-core machine: up to 1.8× on the step just after,
+//! on 1 thread as on 2), which rounds of 20 engine steps, 20–40 ms, used to count as the engine's.
+//! `--short-rounds` times the old way (20 steps each, no warm-up), for comparison.
 
 use common::payload::Position;
 use physics_node::yardstick::PlainLoop;
@@ -42,6 +47,35 @@ const STATES: [(&str, Cut); 4] = [
     ("mixed", |d| d % 2 == 0),
     ("realistic", |_| false),
 ];
+
+/// Untimed stepping of each side at the start of each yardstick round.
+const WARM_UP: std::time::Duration = std::time::Duration::from_millis(30);
+/// The least timed stepping of each side in each yardstick round.
+const ROUND: std::time::Duration = std::time::Duration::from_millis(150);
+
+/// Steps `step` untimed for `warm` (at least once), then timed for at least `round` and `steps`
+/// steps; returns steps per second of the timed part.
+fn timed(
+    mut step: impl FnMut(),
+    warm: std::time::Duration,
+    round: std::time::Duration,
+    steps: usize,
+) -> f64 {
+    let started = Instant::now();
+    loop {
+        step();
+        if started.elapsed() >= warm {
+            break;
+        }
+    }
+    let started = Instant::now();
+    let mut n = 0usize;
+    while n < steps || started.elapsed() < round {
+        step();
+        n += 1;
+    }
+    n as f64 / started.elapsed().as_secs_f64()
+}
 
 /// Simulated time the realistic state is run to before timing, seconds.
 const REALISTIC_SECONDS: f64 = 2.0;
@@ -264,22 +298,33 @@ fn yardstick(state: &str, w: &mut World, size: [u32; 3], threads: usize, quick: 
         w.step_publishing(out);
         plain.step_publishing(&mut plain_out);
     }
+    let (warm, round) = if quick || std::env::args().any(|a| a == "--short-rounds") {
+        (std::time::Duration::ZERO, std::time::Duration::ZERO)
+    } else {
+        (WARM_UP, ROUND)
+    };
     let (mut engine, mut yard, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
-        let started = Instant::now();
-        for _ in 0..steps {
-            w.step_publishing(out);
-        }
-        let e = started.elapsed().as_secs_f64();
-        let started = Instant::now();
-        for _ in 0..steps {
-            plain.step_publishing(&mut plain_out);
-        }
-        let p = started.elapsed().as_secs_f64();
+        let e = timed(
+            || {
+                w.step_publishing(out);
+            },
+            warm,
+            round,
+            steps,
+        );
+        let p = timed(
+            || {
+                plain.step_publishing(&mut plain_out);
+            },
+            warm,
+            round,
+            steps,
+        );
         std::hint::black_box((&*out, &plain_out));
-        engine.push(steps as f64 / e);
-        yard.push(steps as f64 / p);
-        ratio.push(p / e);
+        engine.push(e);
+        yard.push(p);
+        ratio.push(e / p);
     }
     println!(
         "{{\"size\":\"{}x{}x{}\",\"threads\":{},\"state\":\"{}\",\"rounds\":{},\"steps_per_round\":{},\"engine_steps_per_second\":{:.1},\"plain_steps_per_second\":{:.1},\"engine_over_plain\":{:.2}}}",

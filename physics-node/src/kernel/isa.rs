@@ -50,6 +50,13 @@ pub(crate) fn level() -> Level {
 pub(crate) trait Isa: Copy {
     /// Transposes 8 rows of 8 lanes: lane `l` of row `j` becomes lane `j` of row `l`.
     fn transpose8(self, r: &[F8; LANES]) -> [F8; LANES];
+
+    /// Lane `l`: the element `idx[l]` elements after `base` where bit `l` of `mask` is set, else
+    /// +0.
+    ///
+    /// # Safety
+    /// Every element whose bit is set is inside one allocation with `base`, and readable.
+    unsafe fn gather8(self, base: *const f32, idx: &[i32; LANES], mask: u8) -> F8;
 }
 
 /// Any machine: element by element.
@@ -66,6 +73,18 @@ impl Isa for Portable {
             }
         }
         o
+    }
+
+    #[inline(always)]
+    unsafe fn gather8(self, base: *const f32, idx: &[i32; LANES], mask: u8) -> F8 {
+        let mut r = [0.0; LANES];
+        for l in 0..LANES {
+            if mask & (1 << l) != 0 {
+                // SAFETY: a lane whose bit is set is readable (the caller's contract).
+                r[l] = unsafe { base.offset(idx[l] as isize).read() };
+            }
+        }
+        F8(r)
     }
 }
 
@@ -162,6 +181,29 @@ impl Isa for Avx2 {
             out
         }
     }
+
+    #[inline(always)]
+    unsafe fn gather8(self, base: *const f32, idx: &[i32; LANES], mask: u8) -> F8 {
+        use std::arch::x86_64::*;
+        // SAFETY: `self` exists, so the machine has AVX2; the lanes gathered are readable (the
+        // caller's contract), the others are not touched (the mask's sign bits are clear there).
+        unsafe {
+            let bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+            let on = _mm256_cmpeq_epi32(
+                _mm256_and_si256(_mm256_set1_epi32(i32::from(mask)), bits),
+                bits,
+            );
+            let v = _mm256_mask_i32gather_ps::<4>(
+                _mm256_setzero_ps(),
+                base,
+                _mm256_loadu_si256(idx.as_ptr().cast()),
+                _mm256_castsi256_ps(on),
+            );
+            let mut out = F8::default();
+            _mm256_storeu_ps(out.0.as_mut_ptr(), v);
+            out
+        }
+    }
 }
 
 /// Defines `$name(args…)`, which runs `$body(isa, args…)` compiled for the detected vector
@@ -197,3 +239,55 @@ macro_rules! dispatch {
     };
 }
 pub(crate) use dispatch;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every instruction set gathers the same bits: each set lane its own element (any order,
+    /// repeats, negative zero and NaN included), +0 in the others, for every mask.
+    #[test]
+    fn gathers_take_each_lane_from_its_index_and_zero_elsewhere() {
+        let data: Vec<f32> = (0..64)
+            .map(|i| match i {
+                5 => -0.0,
+                9 => f32::NAN,
+                _ => i as f32 * 1.5 - 20.0,
+            })
+            .collect();
+        let idx = [9, 0, 63, 5, 5, 17, 32, 1];
+        for mask in 0..=255u8 {
+            // SAFETY: every index is inside `data`.
+            let portable = unsafe { Portable.gather8(data.as_ptr(), &idx, mask) };
+            for l in 0..LANES {
+                let want = if mask & (1 << l) != 0 {
+                    data[idx[l] as usize]
+                } else {
+                    0.0
+                };
+                assert_eq!(
+                    portable.0[l].to_bits(),
+                    want.to_bits(),
+                    "mask {mask:#010b} lane {l}"
+                );
+            }
+            #[cfg(target_arch = "x86_64")]
+            if let Some(avx2) = Avx2::detect() {
+                // SAFETY: as above.
+                let v = unsafe { avx2_gather(avx2, &data, &idx, mask) };
+                assert_eq!(
+                    v.0.map(f32::to_bits),
+                    portable.0.map(f32::to_bits),
+                    "{mask:#010b}"
+                );
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2_gather(isa: Avx2, data: &[f32], idx: &[i32; LANES], mask: u8) -> F8 {
+        // SAFETY: the caller's indices are inside `data`.
+        unsafe { isa.gather8(data.as_ptr(), idx, mask) }
+    }
+}

@@ -1,6 +1,7 @@
 //! [`Shared`]: a slice that the parts of one pass write in disjoint pieces, and read where
 //! nobody writes during the pass.
 
+use crate::kernel::isa::Isa;
 use crate::lanes::{F8, LANES};
 use std::ops::Range;
 
@@ -126,6 +127,36 @@ impl Shared<f32> {
                 p.add(base).cast::<F8>().read_unaligned(),
                 p.add(base + stride).cast::<F8>().read_unaligned(),
                 p.add(base + 2 * stride).cast::<F8>().read_unaligned(),
+            ]
+        }
+    }
+
+    /// The rows `base`, `base + stride` and `base + 2·stride`, lane `l` from `idx[l]` elements
+    /// further where bit `l` of `mask` is set, else +0 (one gather per row, one bounds check).
+    #[inline(always)]
+    pub(crate) unsafe fn gather3(
+        &self,
+        isa: impl Isa,
+        base: usize,
+        stride: usize,
+        idx: &[i32; LANES],
+        mask: u8,
+    ) -> [F8; 3] {
+        let mut top = 0;
+        for (l, &i) in idx.iter().enumerate() {
+            if mask & (1 << l) != 0 {
+                assert!(i >= 0);
+                top = top.max(i as usize);
+            }
+        }
+        assert!(base <= self.len && 2 * stride + top < self.len - base);
+        // SAFETY: every lane gathered is in bounds (checked above); not written meanwhile.
+        unsafe {
+            let p = self.ptr.add(base);
+            [
+                isa.gather8(p, idx, mask),
+                isa.gather8(p.add(stride), idx, mask),
+                isa.gather8(p.add(2 * stride), idx, mask),
             ]
         }
     }

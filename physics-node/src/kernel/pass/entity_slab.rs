@@ -107,7 +107,7 @@ pub(super) fn entity_slab(
                 f.v.load3x8(&mut v, &base, g.row_len);
             }
             if mixed != 0 {
-                gather(f, &mut u, &mut v, &each, mixed, &cp, i0);
+                gather(isa, f, &mut u, &mut v, &each, mixed, &cp, i0);
             }
             let mut force = block_forces(&u, &v, &f.material, gr, &gap);
             // Ghost lanes were read from the plane of their real neighbours: drop their forces.
@@ -252,7 +252,9 @@ fn add_carry(ring: &mut [f32], at: usize, row: usize, carry: &[f32; 3]) {
 
 /// `u` and `v` of the `mixed` corners of a block (where a crack runs through it).
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn gather(
+    isa: impl Isa,
     f: &Pass<'_>,
     u: &mut Rows,
     v: &mut Rows,
@@ -263,7 +265,7 @@ fn gather(
 ) {
     for c in (0..CORNERS).filter(|c| mixed & (1 << c) != 0) {
         let x = (i0 + usize::from(CORNER_OFFSETS[c][0])) as isize;
-        let [uc, vc] = f.rows([f.u, f.v], Lanes::Each(each[c]), cp[c], x);
+        let [uc, vc] = f.rows(isa, [f.u, f.v], Lanes::Each(each[c]), cp[c], x);
         for a in 0..3 {
             u[c * 3 + a] = uc[a];
             v[c * 3 + a] = vc[a];

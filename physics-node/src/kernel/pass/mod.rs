@@ -40,7 +40,7 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
     if a == 0 {
         // Node slab 0 has no entity slab below it.
         zero_ring(f, hi, 0, 0);
-        sensors(f, 0, interior.clone(), trips, paths);
+        sensors(isa, f, 0, interior.clone(), trips, paths);
     }
     // Per slab: its entity slab, then the sensors of the node slab above it, then its node slab
     // moved in place: the last reads of node slab `j` at step n are its entity slab's and those
@@ -53,7 +53,7 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
             zero_ring(f, lo, j % 2, j);
         }
         if (a..b).contains(&(j + 1)) {
-            sensors(f, j + 1, interior.clone(), trips, paths);
+            sensors(isa, f, j + 1, interior.clone(), trips, paths);
         }
         if j >= a {
             let edge = Part::edge_slot(a..b, *edges, j)

@@ -2,6 +2,7 @@
 //! 8 lanes of a row find their unions' planes and load their state.
 
 use crate::kernel::grid::{EMPTY, GUARD, Grid, Ground, MIXED, Material};
+use crate::kernel::isa::Isa;
 use crate::kernel::shared::{Shared, hint_read};
 use crate::lanes::{F8, LANES};
 use common::payload::Position;
@@ -202,6 +203,7 @@ impl Pass<'_> {
     #[inline(always)]
     pub(super) fn rows<const N: usize>(
         &self,
+        isa: impl Isa,
         s: [Shared<f32>; N],
         lanes: Lanes,
         pencil: usize,
@@ -209,30 +211,25 @@ impl Pass<'_> {
     ) -> [[F8; 3]; N] {
         let g = self.grid;
         let mut out = [[F8::default(); 3]; N];
+        let at = g.state(0, pencil, 0).wrapping_add_signed(i0);
         match lanes {
             Lanes::One(p) => {
-                let at = g.state(p, pencil, 0).wrapping_add_signed(i0);
                 for n in 0..N {
                     // SAFETY: step n rows, which nobody writes during the pass (see above).
-                    out[n] = unsafe { s[n].load3(at, g.row_len) };
+                    out[n] = unsafe { s[n].load3(at + p * g.plane_len, g.row_len) };
                 }
             }
             Lanes::Each(b) => {
-                // A crack through the row: one vector from each plane its lanes use (rarely more
-                // than two), each kept in its own lanes; +0 in empty lanes.
-                let mut todo = real_lanes(&b);
-                while todo != 0 {
-                    let p = b[todo.trailing_zeros() as usize];
-                    let lanes = bytes_equal(&b, p);
-                    todo &= !lanes;
-                    let at = g.state(usize::from(p), pencil, 0).wrapping_add_signed(i0);
-                    for n in 0..N {
-                        // SAFETY: as above.
-                        let r = unsafe { s[n].load3(at, g.row_len) };
-                        for a in 0..3 {
-                            out[n][a] = F8::select_bits(lanes, r[a], out[n][a]);
-                        }
-                    }
+                // A crack through the row: lane `l` from its own plane `b[l]` (a gather); +0 in
+                // empty lanes.
+                let mut idx = [0i32; LANES];
+                for l in 0..LANES {
+                    idx[l] = (i32::from(b[l]) & 7) * g.plane_len as i32 + l as i32;
+                }
+                let real = real_lanes(&b);
+                for n in 0..N {
+                    // SAFETY: as above.
+                    out[n] = unsafe { s[n].gather3(isa, at, g.row_len, &idx, real) };
                 }
             }
         }

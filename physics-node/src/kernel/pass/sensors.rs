@@ -2,6 +2,7 @@
 
 use super::rows::{Lanes, Pass};
 use crate::kernel::grid::DUP_SLOTS;
+use crate::kernel::isa::Isa;
 use crate::lanes::{F8, LANES};
 use crate::model::FACE_PLUS;
 use std::ops::Range;
@@ -11,6 +12,7 @@ use std::ops::Range;
 /// in the node slabs `interior` (the rest is copied after the pass).
 #[inline(always)]
 pub(super) fn sensors(
+    isa: impl Isa,
     f: &Pass<'_>,
     ns: usize,
     interior: Range<usize>,
@@ -105,8 +107,8 @@ pub(super) fn sensors(
                             four_e,
                         ),
                         _ => {
-                            let [ua] = f.rows([f.u], la, pa, ia);
-                            let [ub] = f.rows([f.u], lb, pb, ib);
+                            let [ua] = f.rows(isa, [f.u], la, pa, ia);
+                            let [ub] = f.rows(isa, [f.u], lb, pb, ib);
                             excess_of(ua, ub, axis, four_e)
                         }
                     };
