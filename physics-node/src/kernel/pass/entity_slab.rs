@@ -1,9 +1,7 @@
 //! One entity slab: its blocks' forces added into the force rings of the unions at their
 //! corners, and the positions of step n published on the way.
 
-use super::rows::{
-    Lanes, Pass, bytes_equal, groups_using, planes_of_every_group, real_lanes, zero_ring,
-};
+use super::rows::{Lanes, Pass, bytes_equal, prefetch_pencil, real_lanes, zero_ring};
 use crate::kernel::block::{Rows, block_forces};
 use crate::kernel::grid::{EMPTY, GUARD, Grid};
 use crate::kernel::isa::Isa;
@@ -192,26 +190,7 @@ fn prefetch_next_pencil(f: &Pass<'_>, js: usize, km: usize, cells: usize, publis
     // after each, which a block's corners read too): the rest of its rows is never read.
     if km + 1 < g.cells[g.mid_axis] {
         for os in 0..2 {
-            let pencil = (js + os) * g.mid_nodes + km + 2;
-            let every = planes_of_every_group(f, pencil);
-            let mut planes = f.pencil_planes[pencil];
-            while planes != 0 {
-                let p = planes.trailing_zeros() as usize;
-                planes &= planes - 1;
-                if every & (1 << p) != 0 {
-                    let s = g.state(p, pencil, 0) - GUARD;
-                    f.u.prefetch(s, 3 * g.row_len);
-                    f.v.prefetch(s, 3 * g.row_len);
-                    continue;
-                }
-                for grp in groups_using(f, pencil, p) {
-                    for a in 0..3 {
-                        let s = g.state(p, pencil, a) + grp * LANES;
-                        f.u.prefetch(s, LANES + 1);
-                        f.v.prefetch(s, LANES + 1);
-                    }
-                }
-            }
+            prefetch_pencil(f, (js + os) * g.mid_nodes + km + 2, true);
         }
         // And the published positions of the next entity pencil, to be written (the model
         // numbers entities x-fastest, so a pencil's masses are one range).

@@ -267,6 +267,37 @@ pub(super) fn zero_ring(f: &Pass<'_>, ring: &mut [f32], r: usize, slab: usize) {
     }
 }
 
+/// Hints the cache to load the step-n `u` rows (and `v` rows if `v`) of `pencil`, every plane in
+/// use there: a plane that every node group uses whole, one that only some use only there (with
+/// the node after each, which a block's corners read too), since the rest is never read.
+#[inline(always)]
+pub(super) fn prefetch_pencil(f: &Pass<'_>, pencil: usize, v: bool) {
+    let g = f.grid;
+    let every = planes_of_every_group(f, pencil);
+    let mut planes = f.pencil_planes[pencil];
+    while planes != 0 {
+        let p = planes.trailing_zeros() as usize;
+        planes &= planes - 1;
+        if every & (1 << p) != 0 {
+            let s = g.state(p, pencil, 0) - GUARD;
+            f.u.prefetch(s, 3 * g.row_len);
+            if v {
+                f.v.prefetch(s, 3 * g.row_len);
+            }
+            continue;
+        }
+        for grp in groups_using(f, pencil, p) {
+            for a in 0..3 {
+                let s = g.state(p, pencil, a) + grp * LANES;
+                f.u.prefetch(s, LANES + 1);
+                if v {
+                    f.v.prefetch(s, LANES + 1);
+                }
+            }
+        }
+    }
+}
+
 /// The planes that every node group of `pencil` uses.
 #[inline(always)]
 pub(super) fn planes_of_every_group(f: &Pass<'_>, pencil: usize) -> u8 {

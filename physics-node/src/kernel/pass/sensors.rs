@@ -1,6 +1,6 @@
 //! The sensors of a node slab: every active duplet's distance against its trip level, at step n.
 
-use super::rows::{Lanes, Pass};
+use super::rows::{Lanes, Pass, prefetch_pencil};
 use crate::kernel::grid::DUP_SLOTS;
 use crate::kernel::isa::Isa;
 use crate::lanes::{F8, LANES};
@@ -23,6 +23,15 @@ pub(super) fn sensors(
     let four_e = F8::splat(4.0 * f.material.edge_length);
     for km in 0..g.mid_nodes {
         let pencil = ns * g.mid_nodes + km;
+        // The pencils of the node slab after this one, which these sensors are the first to read
+        // (its entity slab comes after them), two ahead.
+        if ns + 2 < g.slow_nodes {
+            for ahead in if km == 0 { 1..3 } else { 2..3 } {
+                if km + ahead < g.mid_nodes {
+                    prefetch_pencil(f, pencil + g.mid_nodes + ahead, false);
+                }
+            }
+        }
         // Duplets along slow / mid exist only between two entity rows.
         let mut along = [true; 3];
         along[g.slow_axis] = ns >= 1 && ns + 1 < g.slow_nodes;
