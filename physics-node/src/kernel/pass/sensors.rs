@@ -24,10 +24,11 @@ pub(super) fn sensors(
     for km in 0..g.mid_nodes {
         let pencil = ns * g.mid_nodes + km;
         // The pencils of the node slab after this one, which these sensors are the first to read
-        // (its entity slab comes after them), two ahead.
+        // (its entity slab comes after them), two ahead: where a sensor along the slow axis is
+        // still active.
         if ns + 2 < g.slow_nodes {
             for ahead in if km == 0 { 1..3 } else { 2..3 } {
-                if km + ahead < g.mid_nodes {
+                if km + ahead < g.mid_nodes && slow_sensors_live(f, pencil + ahead) {
                     prefetch_pencil(f, pencil + g.mid_nodes + ahead, false);
                 }
             }
@@ -151,6 +152,22 @@ pub(super) fn sensors(
             }
         }
     }
+}
+
+/// Whether some duplet along the slow axis is active at `pencil` (its sensor reads the pencils
+/// beside it along that axis).
+#[inline(always)]
+fn slow_sensors_live(f: &Pass<'_>, pencil: usize) -> bool {
+    let g = f.grid;
+    let mins =
+        &f.group_trip_min[pencil * g.groups * DUP_SLOTS..(pencil + 1) * g.groups * DUP_SLOTS];
+    let mut live = false;
+    for grp in mins.chunks_exact(DUP_SLOTS) {
+        for &t in &grp[g.slow_axis * 4..g.slow_axis * 4 + 4] {
+            live |= t != f32::INFINITY;
+        }
+    }
+    live
 }
 
 /// Sets duplet slot `ds` in the lanes of `mask`.
