@@ -542,14 +542,22 @@ fn step_publishing_writes_every_mass_position_of_the_step() {
         smooth: false,
         spin: [0.0; 3],
     }];
-    for threads in [1, 2] {
+    // Into a 32-byte aligned buffer (as a loaned sample is: its positions are streamed past the
+    // caches) and into one 4 bytes off (written as plain stores).
+    for (threads, misaligned) in [(1, false), (2, false), (2, true)] {
         let mut w = World::new(&p).unwrap();
         w.set_threads(threads);
-        let mut out = vec![MaybeUninit::<Position>::uninit(); w.mass_count()];
+        let n = w.mass_count();
+        let mut buf = vec![MaybeUninit::<Position>::uninit(); n + 9];
+        let first = (0..8)
+            .find(|&i| (buf[i..].as_ptr() as usize).is_multiple_of(32))
+            .unwrap();
+        let out = &mut buf[first + usize::from(misaligned)..][..n];
+        assert_eq!((out.as_ptr() as usize).is_multiple_of(32), !misaligned);
         let mut events = 0;
         for _ in 0..60 {
-            let expected: Vec<Position> = (0..w.mass_count()).map(|m| w.position_f32(m)).collect();
-            events += w.step_publishing(&mut out).len();
+            let expected: Vec<Position> = (0..n).map(|m| w.position_f32(m)).collect();
+            events += w.step_publishing(out).len();
             for (m, o) in out.iter().enumerate() {
                 // SAFETY: `step_publishing` writes every element (checked here).
                 let got = unsafe { o.assume_init() };

@@ -57,6 +57,18 @@ pub(crate) trait Isa: Copy {
     /// # Safety
     /// Every element whose bit is set is inside one allocation with `base`, and readable.
     unsafe fn gather8(self, base: *const f32, idx: &[i32; LANES], mask: u8) -> F8;
+
+    /// Writes `v` to the 8 elements at `dst`, past the caches where the instruction set can
+    /// (non-temporal stores: the published positions are read by other processes, later, and
+    /// a cached write would first read each line from memory). Call [`Isa::stream_fence`] before
+    /// anyone else may read them.
+    ///
+    /// # Safety
+    /// `dst` is valid for 8 writes and 32-byte aligned.
+    unsafe fn stream8(self, dst: *mut f32, v: F8);
+
+    /// Makes the streamed writes visible before the writes after it (a store fence).
+    fn stream_fence(self);
 }
 
 /// Any machine: element by element.
@@ -74,6 +86,15 @@ impl Isa for Portable {
         }
         o
     }
+
+    #[inline(always)]
+    unsafe fn stream8(self, dst: *mut f32, v: F8) {
+        // SAFETY: `dst` is valid for 8 writes, and aligned for an `F8` (the caller's contract).
+        unsafe { dst.cast::<F8>().write(v) }
+    }
+
+    #[inline(always)]
+    fn stream_fence(self) {}
 
     #[inline(always)]
     unsafe fn gather8(self, base: *const f32, idx: &[i32; LANES], mask: u8) -> F8 {
@@ -203,6 +224,20 @@ impl Isa for Avx2 {
             _mm256_storeu_ps(out.0.as_mut_ptr(), v);
             out
         }
+    }
+
+    #[inline(always)]
+    unsafe fn stream8(self, dst: *mut f32, v: F8) {
+        use std::arch::x86_64::*;
+        // SAFETY: `self` exists, so the machine has AVX2; `dst` is valid for 8 writes and
+        // 32-byte aligned (the caller's contract).
+        unsafe { _mm256_stream_ps(dst, _mm256_loadu_ps(v.0.as_ptr())) }
+    }
+
+    #[inline(always)]
+    fn stream_fence(self) {
+        // SAFETY: SFENCE is part of x86_64 (SSE); it only orders stores.
+        unsafe { std::arch::x86_64::_mm_sfence() }
     }
 }
 

@@ -316,17 +316,21 @@ fn publish(
         let m0 = m0 as usize;
         // SAFETY: the masses of one entity of this part's own entity slab.
         let dst = unsafe { out.slice(m0..m0 + CORNERS) };
-        let p = dst.as_mut_ptr();
+        let p = dst.as_mut_ptr().cast::<f32>();
         const _: () = assert!(std::mem::size_of::<Position>() * CORNERS == 3 * 32);
+        // An entity's 96 bytes are 32-byte aligned where the sample is (it is, as loaned and in
+        // the bench: 64 bytes): then streamed past the caches (the pass ends with a fence).
+        let stream = (p as usize).is_multiple_of(32);
         for (k, tk) in t.iter().enumerate() {
             // SAFETY: `dst` is 8 `Position`s, `#[repr(C)]` triples of f32: 96 bytes, written as
-            // three unaligned 32-byte vectors.
+            // three 32-byte vectors, streamed where aligned (checked), else unaligned.
             unsafe {
-                p.cast::<f32>()
-                    .add(k * LANES)
-                    .cast::<F8>()
-                    .write_unaligned(tk[l])
-            };
+                if stream {
+                    isa.stream8(p.add(k * LANES), tk[l]);
+                } else {
+                    p.add(k * LANES).cast::<F8>().write_unaligned(tk[l]);
+                }
+            }
         }
     }
 }

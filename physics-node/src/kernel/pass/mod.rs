@@ -61,6 +61,8 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
             integrate(f, j, lo, hi, edge);
         }
     }
+    // The published positions were streamed: visible before the part reports that it is done.
+    isa.stream_fence();
 }
 
 const _: () = assert!(super::grid::DUP_SLOTS <= 16);
