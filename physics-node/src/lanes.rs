@@ -59,6 +59,18 @@ impl F8 {
         }
     }
 
+    /// The 8 bf16 values (the high halves of f32s) from `at`, widened exactly.
+    #[inline(always)]
+    pub(crate) fn load_bf16(s: &[u16], at: usize) -> Self {
+        let mut b = [0u16; LANES];
+        b.copy_from_slice(&s[at..at + LANES]);
+        let mut r = [0.0; LANES];
+        for i in 0..LANES {
+            r[i] = f32::from_bits(u32::from(b[i]) << 16);
+        }
+        F8(r)
+    }
+
     /// Writes the lanes to the 8 elements of `s` from `at`.
     #[inline(always)]
     pub(crate) fn store(self, s: &mut [f32], at: usize) {
@@ -196,6 +208,20 @@ impl Neg for F8 {
     }
 }
 
+/// The largest bf16 (the high half of an f32) not above `v`, as bits: a lower bound that keeps
+/// 8 bits of mantissa (within 0.4 % below `v`); exact for ±∞ and zero. `v` is not NaN.
+pub(crate) fn bf16_at_most(v: f32) -> u16 {
+    let bits = v.to_bits();
+    let high = (bits >> 16) as u16;
+    // Dropping the low half rounds towards zero: down for a positive value, up for a negative one,
+    // which then steps one further from zero.
+    if v < 0.0 && bits & 0xFFFF != 0 {
+        high + 1
+    } else {
+        high
+    }
+}
+
 /// The spring-damper force on mass `a` of an interaction between `a` and `b` (the force on `b` is
 /// its opposite), directed along the axis, in exactly the kernel's f32 operations.
 ///
@@ -242,6 +268,43 @@ pub fn verlet(u: f32, v: f32, a: f32, dt2: f32) -> (f32, f32) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A bf16 lower bound is at most its value (within 2^-7 of it relative, for a normal one),
+    /// and widens exactly.
+    #[test]
+    fn bf16_bounds_from_below() {
+        let mut values = vec![
+            0.0f32,
+            -0.0,
+            1.0,
+            -1.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            1e-30,
+            -1e-30,
+        ];
+        let mut x = 0x1234_5678u32;
+        for _ in 0..10_000 {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            let v = f32::from_bits(x);
+            if !v.is_nan() {
+                values.push(v);
+            }
+        }
+        for v in values {
+            let b = bf16_at_most(v);
+            let w = F8::load_bf16(&[b; LANES], 0).0[0];
+            assert!(w <= v, "{v:e} -> {w:e}");
+            if v.is_normal() && w.is_finite() {
+                assert!(((v - w) / v).abs() <= 1.0 / 128.0, "{v:e} -> {w:e}");
+            }
+            if v.is_infinite() || v == 0.0 {
+                assert_eq!(w, v);
+            }
+        }
+    }
 
     /// The bit blend picks, for every mask, lane by lane what a per-lane `if` would, bit for bit
     /// (the negative zero and a NaN included).

@@ -151,6 +151,19 @@ impl Grid {
         (pencil * DUP_SLOTS + ds) * self.row_len + GUARD
     }
 
+    /// Index of lane 0 of the threshold filters ([`crate::lanes::bf16_at_most`] of the trip
+    /// levels) of duplet slot `ds` at node group `grp` of `pencil`: by group, then slot, then lane,
+    /// so that a group's 4 slots along one axis are one 64-byte run.
+    #[inline(always)]
+    pub(crate) fn filter_at(&self, pencil: usize, grp: usize, ds: usize) -> usize {
+        ((pencil * self.groups + grp) * DUP_SLOTS + ds) * LANES
+    }
+
+    /// Length of the threshold-filter array.
+    pub(crate) fn filter_len(&self) -> usize {
+        self.pencils() * self.groups * DUP_SLOTS * LANES
+    }
+
     /// Length of the threshold array.
     pub(crate) fn trip_len(&self) -> usize {
         self.pencils() * DUP_SLOTS * self.row_len

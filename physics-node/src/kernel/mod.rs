@@ -58,7 +58,13 @@
 //! and its state rows fetched ahead at those groups only; where a crack runs through a block, its
 //! corners read one vector per plane their lanes use (which lanes, by a compare of the 8 plane
 //! bytes as one word); the sensors of a node group whose neighbours are intact compute one distance
-//! per axis for its four duplets, and groups of inactive duplets (threshold +∞) are skipped.
+//! per axis for its four duplets, and groups of inactive duplets (threshold +∞) are skipped. A
+//! sensor compares its distance first with its trip level rounded down to bf16 (8 bits of
+//! mantissa: at most 0.4 % below), stored by node group so that a group's 4 slots along one axis
+//! are one 64-byte run read in order; only a lane past that reads its exact f32 level, about 3
+//! lanes a step in the realistic state instead of 12,000 rows of 8 read at random when a group's
+//! smallest level was the filter (with ±50 % jitter, half the base level). The trips are the same
+//! bits.
 
 mod block;
 mod grid;

@@ -355,7 +355,8 @@ impl World {
             pencil_planes: vec![0; g.pencils()],
             node_planes: vec![0; g.node_len()],
             group_planes: vec![0; g.pencils() * g.groups],
-            group_trip_min: vec![f32::INFINITY; g.pencils() * g.groups * DUP_SLOTS],
+            trip_filter: huge_vec(g.filter_len(), crate::lanes::bf16_at_most(f32::INFINITY)),
+            group_live: vec![0; g.pencils() * g.groups],
             trip_level,
             cell_mass,
             block_real,
@@ -395,7 +396,7 @@ impl World {
             unions += w.relabel(n) as u64;
         }
         for d in 0..dups {
-            w.refresh_thr_min(w.dup_trip_at[d] as usize);
+            w.refresh_filter(w.dup_trip_at[d] as usize);
         }
         w.set_initial_velocities(p);
         w.set_threads(1);

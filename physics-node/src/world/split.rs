@@ -79,23 +79,23 @@ impl World {
             self.dup_active[d] = false;
             let ti = self.dup_trip_at[d] as usize;
             self.trip_level[ti] = f32::INFINITY;
-            self.refresh_thr_min(ti);
+            self.refresh_filter(ti);
             self.counters.active_duplets -= 1;
             self.counters.inactive_duplets += 1;
         }
     }
 
-    /// Recomputes the group minimum of the threshold at index `ti` of `trip_level`.
-    pub(super) fn refresh_thr_min(&mut self, ti: usize) {
+    /// Sets the filter of the threshold at index `ti` of `trip_level` (see `trip_filter`).
+    pub(super) fn refresh_filter(&mut self, ti: usize) {
         let g = &self.grid;
         let (row, x) = (ti / g.row_len, ti % g.row_len - GUARD);
         let (pencil, ds) = (row / DUP_SLOTS, row % DUP_SLOTS);
-        let at = g.trip_row(pencil, ds) + x / LANES * LANES;
-        let mut m = f32::INFINITY;
-        for &t in &self.trip_level[at..at + LANES] {
-            m = m.min(t);
-        }
-        self.group_trip_min[(pencil * g.groups + x / LANES) * DUP_SLOTS + ds] = m;
+        let at = g.filter_at(pencil, x / LANES, ds);
+        self.trip_filter[at + x % LANES] = crate::lanes::bf16_at_most(self.trip_level[ti]);
+        let inf = crate::lanes::bf16_at_most(f32::INFINITY);
+        let live = self.trip_filter[at..at + LANES].iter().any(|&t| t != inf);
+        let group = &mut self.group_live[pencil * g.groups + x / LANES];
+        *group = (*group & !(1 << ds)) | (u16::from(live) << ds);
     }
 
     /// Splits the unions of the dirty nodes, in node order, emitting one event per union that split.

@@ -106,9 +106,12 @@ pub struct World {
     /// Per node and duplet slot: `trip² − (2·edge)²` rounded up to f32; +∞ once inactive, or when
     /// there is no duplet.
     pub(super) trip_level: Vec<f32>,
-    /// Per node group and duplet slot (`(pencil · groups + group) · 12 + slot`): the smallest
-    /// threshold of its 8 nodes, +∞ when none is active.
-    pub(super) group_trip_min: Vec<f32>,
+    /// Per node group, duplet slot and lane (`Grid::filter_at`): the trip level rounded down to
+    /// bf16 (+∞ where it is). A sensor reads its exact level only where its distance passes this.
+    pub(super) trip_filter: Vec<u16>,
+    /// Per node group (`pencil · groups + group`): bit `ds` set where duplet slot `ds` has an
+    /// active duplet in some lane.
+    pub(super) group_live: Vec<u16>,
     /// Per cell: `8·entity`, or NONE for a ghost cell.
     pub(super) cell_mass: Vec<u32>,
     /// Per block of 8 cells: bit `l` set where cell `l` is an entity.

@@ -106,11 +106,11 @@ impl World {
 
     /// The bytes one step reads or writes in the engine's arrays, each counted once (what crosses
     /// the memory bus when nothing stays in cache): per node group and plane in use, `u`, `v` of
-    /// step n read and those of step n + 1 written back (in place), and `1/M` read; per pencil the plane bytes and node
-    /// masks; per node group the 12 smallest thresholds; the cells; and the published positions.
-    /// (The force rings stay in cache; a threshold row is read only where a distance passes its
-    /// group's smallest threshold, or a crack runs by, and is not counted.) For the benchmark's
-    /// GB/s.
+    /// step n read and those of step n + 1 written back (in place), and `1/M` read; per pencil the
+    /// plane bytes and node masks; per node group the 12 × 8 trip-level filters (bf16) and the
+    /// live-slot mask; the cells; and the published positions. (The force rings stay in cache; an
+    /// exact trip level is read only where a distance passes its filter, and is not counted.) For
+    /// the benchmark's GB/s.
     #[doc(hidden)]
     pub fn bytes_per_step(&self) -> u64 {
         let g = &self.grid;
@@ -122,7 +122,9 @@ impl World {
             .map(|p| u64::from(p.count_ones()))
             .sum();
         let per_plane = (2 * 3 + 2 * 3 + 1) * LANES as u64 * f;
-        let per_pencil = (PLANES as u64 + 1) * row + (g.groups * DUP_SLOTS) as u64 * f;
+        let filters =
+            (DUP_SLOTS * LANES * std::mem::size_of::<u16>() + std::mem::size_of::<u16>()) as u64;
+        let per_pencil = (PLANES as u64 + 1) * row + g.groups as u64 * filters;
         let cells = (g.cell_len() * std::mem::size_of::<u32>()) as u64;
         let published = (self.masses * std::mem::size_of::<Position>()) as u64;
         planes * per_plane + g.pencils() as u64 * per_pencil + cells + published
@@ -176,7 +178,8 @@ impl World {
                 node_planes: &self.node_planes,
                 group_planes: &self.group_planes,
                 trip_level: &self.trip_level,
-                group_trip_min: &self.group_trip_min,
+                trip_filter: &self.trip_filter,
+                group_live: &self.group_live,
                 cell_mass: &self.cell_mass,
                 block_real: &self.block_real,
                 rest_x: &self.rest_x,

@@ -51,9 +51,12 @@ pub(crate) struct Pass<'a> {
     /// Per node and duplet slot: the sensor's trip level, `d² − (2·edge)²` with `d` the distance
     /// it trips past (+∞ when there is no duplet or it is inactive).
     pub trip_level: &'a [f32],
-    /// Per node group and duplet slot (`(pencil · groups + group) · 12 + slot`): the smallest of
-    /// its 8 thresholds (+∞ when none is active).
-    pub group_trip_min: &'a [f32],
+    /// Per node group, duplet slot and lane ([`Grid::filter_at`]): the trip level rounded down
+    /// to bf16 (+∞ when there is no duplet or it is inactive).
+    pub trip_filter: &'a [u16],
+    /// Per node group (`pencil · groups + group`): bit `ds` set where duplet slot `ds` has an
+    /// active duplet in some lane.
+    pub group_live: &'a [u16],
     /// Per cell: the mass id of its corner 0 (`8·entity`), or NONE for a ghost.
     pub cell_mass: &'a [u32],
     /// Per entity block (per-cell index / 8): bit `l` set where lane `l` is an entity, not a

@@ -1,7 +1,6 @@
 //! The sensors of a node slab: every active duplet's distance against its trip level, at step n.
 
 use super::rows::{Lanes, Pass, prefetch_pencil};
-use crate::kernel::grid::DUP_SLOTS;
 use crate::kernel::isa::Isa;
 use crate::lanes::{F8, LANES};
 use crate::model::FACE_PLUS;
@@ -54,20 +53,15 @@ pub(super) fn sensors(
                 if !along[axis] {
                     continue;
                 }
-                // The duplet slots with an active duplet, and their smallest thresholds: a
-                // distance below those trips nothing, and the thresholds stay unread.
-                let mins = (pencil * g.groups + grp) * DUP_SLOTS + axis * 4;
-                let mut tmin = [0.0f32; 4];
-                tmin.copy_from_slice(&f.group_trip_min[mins..mins + 4]);
-                let mut live = 0u8;
-                for k in 0..4 {
-                    if tmin[k] != f32::INFINITY {
-                        live |= 1 << k;
-                    }
-                }
+                // The duplet slots with an active duplet, and their lanes' trip levels rounded
+                // down to bf16 (one 64-byte run): a lane whose distance is not above its filter
+                // trips nothing, and where no lane's is, the exact levels stay unread.
+                let live = ((f.group_live[pencil * g.groups + grp] >> (axis * 4)) & 0xF) as u8;
                 if live == 0 {
                     continue;
                 }
+                let at = g.filter_at(pencil, grp, axis * 4);
+                let filter = [0, 1, 2, 3].map(|k| F8::load_bf16(f.trip_filter, at + k * LANES));
 
                 // The neighbour nodes N − e_axis and N + e_axis: pencil and x offset.
                 let i = i0 as isize;
@@ -89,7 +83,7 @@ pub(super) fn sensors(
                     paths[0] += 2 * u64::from(live.count_ones());
                     let q = excess(f, at_a, at_b, axis, four_e);
                     for k in 0..4 {
-                        if live & (1 << k) != 0 && q.any_gt(F8::splat(tmin[k])) {
+                        if live & (1 << k) != 0 && q.any_gt(filter[k]) {
                             let t = F8::load(f.trip_level, g.trip_row(pencil, axis * 4 + k) + i0);
                             if q.any_gt(t) {
                                 tripped_lanes(&mut tripped, q.gt_mask(t), axis * 4 + k);
@@ -122,8 +116,8 @@ pub(super) fn sensors(
                             excess_of(ua, ub, axis, four_e)
                         }
                     };
-                    // As above: below the group's smallest threshold, the row stays unread.
-                    if !q.any_gt(F8::splat(tmin[k])) {
+                    // As above: not above the filter, the exact levels stay unread.
+                    if !q.any_gt(filter[k]) {
                         continue;
                     }
                     let t = F8::load(f.trip_level, g.trip_row(pencil, axis * 4 + k) + i0);
@@ -159,15 +153,11 @@ pub(super) fn sensors(
 #[inline(always)]
 fn slow_sensors_live(f: &Pass<'_>, pencil: usize) -> bool {
     let g = f.grid;
-    let mins =
-        &f.group_trip_min[pencil * g.groups * DUP_SLOTS..(pencil + 1) * g.groups * DUP_SLOTS];
-    let mut live = false;
-    for grp in mins.chunks_exact(DUP_SLOTS) {
-        for &t in &grp[g.slow_axis * 4..g.slow_axis * 4 + 4] {
-            live |= t != f32::INFINITY;
-        }
+    let mut live = 0u16;
+    for &l in &f.group_live[pencil * g.groups..(pencil + 1) * g.groups] {
+        live |= l;
     }
-    live
+    live & (0xF << (g.slow_axis * 4)) != 0
 }
 
 /// Sets duplet slot `ds` in the lanes of `mask`.
