@@ -217,7 +217,13 @@ impl World {
         }
         for part in &self.parts {
             let part = part.lock().unwrap_or_else(|p| p.into_inner());
-            part.copy_edges(&self.grid, &self.pencil_planes, &mut self.u, &mut self.v);
+            part.copy_edges(
+                &self.grid,
+                &self.pencil_planes,
+                &self.group_planes,
+                &mut self.u,
+                &mut self.v,
+            );
         }
         // Splits in node order, whatever the thread count (no allocation: sorts in place). Each
         // split node's unions are moved again from step n, each with its own force.

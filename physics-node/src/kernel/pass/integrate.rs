@@ -1,6 +1,6 @@
 //! The integration of a node slab: every union in use moves with its summed force to step n + 1.
 
-use super::rows::{Pass, prefetch};
+use super::rows::{Pass, moved_runs, prefetch};
 use crate::lanes::{F8, LANES};
 use crate::model::NONE;
 
@@ -58,11 +58,13 @@ pub(super) fn integrate(
                 Some((eu, ev, slot)) => {
                     let at = g.ring(*slot, pl, km, 0);
                     let (eu, ev) = (&mut eu[at..at + len], &mut ev[at..at + len]);
-                    // SAFETY: rows of an edge slab, which nobody writes during the pass.
-                    unsafe {
-                        f.u.read_into(s0, eu);
-                        f.v.read_into(s0, ev);
-                    }
+                    moved_runs(g, f.group_planes, pencil, pl, |from, n| {
+                        // SAFETY: rows of an edge slab, which nobody writes during the pass.
+                        unsafe {
+                            f.u.read_into(s0 + from, &mut eu[from..from + n]);
+                            f.v.read_into(s0 + from, &mut ev[from..from + n]);
+                        }
+                    });
                     (eu, ev)
                 }
             };

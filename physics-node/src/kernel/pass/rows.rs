@@ -128,9 +128,15 @@ impl Part {
     }
 
     /// Copies the step n + 1 state of its edge slabs into `u` and `v` (after the pass): for each
-    /// pencil, the rows of the planes in use there (`pencil_planes`), as the integration took them.
-    pub(crate) fn copy_edges(&self, g: &Grid, pencil_planes: &[u8], u: &mut [f32], v: &mut [f32]) {
-        let len = 2 * g.row_len + g.groups * LANES;
+    /// pencil and plane in use there, the runs the integration moved ([`moved_runs`]).
+    pub(crate) fn copy_edges(
+        &self,
+        g: &Grid,
+        pencil_planes: &[u8],
+        group_planes: &[u8],
+        u: &mut [f32],
+        v: &mut [f32],
+    ) {
         for j in self.node_slabs.clone() {
             let Some(slot) = Self::edge_slot(self.node_slabs.clone(), self.edges, j) else {
                 continue;
@@ -142,9 +148,37 @@ impl Part {
                     let pl = planes.trailing_zeros() as usize;
                     planes &= planes - 1;
                     let (s, e) = (g.state(pl, pencil, 0), g.ring(slot, pl, km, 0));
-                    u[s..s + len].copy_from_slice(&self.edge_u[e..e + len]);
-                    v[s..s + len].copy_from_slice(&self.edge_v[e..e + len]);
+                    moved_runs(g, group_planes, pencil, pl, |at, len| {
+                        u[s + at..s + at + len].copy_from_slice(&self.edge_u[e + at..e + at + len]);
+                        v[s + at..s + at + len].copy_from_slice(&self.edge_v[e + at..e + at + len]);
+                    });
                 }
+            }
+        }
+    }
+}
+
+/// Calls `each(at, len)` for the runs of plane `pl`'s 3 rows along `pencil` (from node 0 of its
+/// first row) that the integration moves: the 3 rows whole where every node group uses the plane,
+/// else, per row, the 8 nodes of each group that does. An edge slab's runs are copied into its
+/// part's buffer and back, and nothing else of them.
+#[inline]
+pub(crate) fn moved_runs(
+    g: &Grid,
+    group_planes: &[u8],
+    pencil: usize,
+    pl: usize,
+    mut each: impl FnMut(usize, usize),
+) {
+    let groups = &group_planes[pencil * g.groups..(pencil + 1) * g.groups];
+    if groups.iter().all(|&used| used & (1 << pl) != 0) {
+        each(0, 2 * g.row_len + g.groups * LANES);
+        return;
+    }
+    for (grp, &used) in groups.iter().enumerate() {
+        if used & (1 << pl) != 0 {
+            for a in 0..3 {
+                each(a * g.row_len + grp * LANES, LANES);
             }
         }
     }

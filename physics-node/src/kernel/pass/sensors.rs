@@ -61,7 +61,12 @@ pub(super) fn sensors(
                     continue;
                 }
                 let at = g.filter_at(pencil, grp, axis * 4);
-                let filter = [0, 1, 2, 3].map(|k| F8::load_bf16(f.trip_filter, at + k * LANES));
+                // (A plain loop: a closure would be compiled without the pass's vector
+                // instructions where it is not inlined; see `crate::lanes`.)
+                let mut filter = [F8::default(); 4];
+                for (k, t) in filter.iter_mut().enumerate() {
+                    *t = F8::load_bf16(f.trip_filter, at + k * LANES);
+                }
 
                 // The neighbour nodes N − e_axis and N + e_axis: pencil and x offset.
                 let i = i0 as isize;
