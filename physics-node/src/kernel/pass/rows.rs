@@ -283,21 +283,17 @@ impl Pass<'_> {
 pub(super) fn zero_ring(f: &Pass<'_>, ring: &mut [f32], r: usize, slab: usize) {
     let g = f.grid;
     for km in 0..g.mid_nodes {
-        let pencil = slab * g.mid_nodes + km;
-        let every = planes_of_every_group(f, pencil);
-        let mut planes = f.pencil_planes[pencil];
-        while planes != 0 {
-            let p = planes.trailing_zeros() as usize;
-            planes &= planes - 1;
-            if every & (1 << p) != 0 {
-                let s = g.ring(r, p, km, 0) - GUARD;
-                ring[s..s + 3 * g.row_len].fill(0.0);
-                continue;
-            }
-            for grp in groups_using(f, pencil, p) {
-                for a in 0..3 {
-                    let s = g.ring(r, p, km, a) + grp * LANES;
-                    ring[s..s + LANES].fill(0.0);
+        for (p, grp) in planes_in_use(f, slab * g.mid_nodes + km) {
+            match grp {
+                None => {
+                    let s = g.ring(r, p, km, 0) - GUARD;
+                    ring[s..s + 3 * g.row_len].fill(0.0);
+                }
+                Some(grp) => {
+                    for a in 0..3 {
+                        let s = g.ring(r, p, km, a) + grp * LANES;
+                        ring[s..s + LANES].fill(0.0);
+                    }
                 }
             }
         }
@@ -310,27 +306,76 @@ pub(super) fn zero_ring(f: &Pass<'_>, ring: &mut [f32], r: usize, slab: usize) {
 #[inline(always)]
 pub(super) fn prefetch_pencil(f: &Pass<'_>, pencil: usize, v: bool) {
     let g = f.grid;
-    let every = planes_of_every_group(f, pencil);
-    let mut planes = f.pencil_planes[pencil];
-    while planes != 0 {
-        let p = planes.trailing_zeros() as usize;
-        planes &= planes - 1;
-        if every & (1 << p) != 0 {
-            let s = g.state(p, pencil, 0) - GUARD;
-            f.u.prefetch(s, 3 * g.row_len);
-            if v {
-                f.v.prefetch(s, 3 * g.row_len);
-            }
-            continue;
-        }
-        for grp in groups_using(f, pencil, p) {
-            for a in 0..3 {
-                let s = g.state(p, pencil, a) + grp * LANES;
-                f.u.prefetch(s, LANES + 1);
+    for (p, grp) in planes_in_use(f, pencil) {
+        match grp {
+            None => {
+                let s = g.state(p, pencil, 0) - GUARD;
+                f.u.prefetch(s, 3 * g.row_len);
                 if v {
-                    f.v.prefetch(s, LANES + 1);
+                    f.v.prefetch(s, 3 * g.row_len);
                 }
             }
+            Some(grp) => {
+                for a in 0..3 {
+                    let s = g.state(p, pencil, a) + grp * LANES;
+                    f.u.prefetch(s, LANES + 1);
+                    if v {
+                        f.v.prefetch(s, LANES + 1);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Every plane in use along `pencil`, in order: `(plane, None)` for one that every node group
+/// uses, else `(plane, Some(group))` for each node group using it, in order.
+#[inline(always)]
+pub(super) fn planes_in_use<'a>(f: &Pass<'a>, pencil: usize) -> PlanesInUse<'a> {
+    let g = f.grid;
+    PlanesInUse {
+        used: &f.group_planes[pencil * g.groups..(pencil + 1) * g.groups],
+        every: planes_of_every_group(f, pencil),
+        planes: f.pencil_planes[pencil],
+        plane: 0,
+        next: usize::MAX,
+    }
+}
+
+/// [`planes_in_use`]: a plain iterator, not adaptors over closures (see [`crate::lanes`]).
+pub(super) struct PlanesInUse<'a> {
+    used: &'a [u8],
+    every: u8,
+    /// The planes not yet begun.
+    planes: u8,
+    /// The plane whose groups are being walked.
+    plane: usize,
+    /// Its next group to look at (`usize::MAX`: none).
+    next: usize,
+}
+
+impl Iterator for PlanesInUse<'_> {
+    type Item = (usize, Option<usize>);
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<(usize, Option<usize>)> {
+        loop {
+            while let Some(&used) = self.used.get(self.next) {
+                self.next += 1;
+                if used & (1 << self.plane) != 0 {
+                    return Some((self.plane, Some(self.next - 1)));
+                }
+            }
+            if self.planes == 0 {
+                return None;
+            }
+            self.plane = self.planes.trailing_zeros() as usize;
+            self.planes &= self.planes - 1;
+            if self.every & (1 << self.plane) != 0 {
+                self.next = usize::MAX;
+                return Some((self.plane, None));
+            }
+            self.next = 0;
         }
     }
 }
@@ -344,39 +389,6 @@ pub(super) fn planes_of_every_group(f: &Pass<'_>, pencil: usize) -> u8 {
         every &= used;
     }
     every
-}
-
-/// The node groups of `pencil` that use plane `p`, in order.
-#[inline(always)]
-pub(super) fn groups_using<'a>(f: &Pass<'a>, pencil: usize, p: usize) -> GroupsUsing<'a> {
-    let g = f.grid;
-    GroupsUsing {
-        used: &f.group_planes[pencil * g.groups..(pencil + 1) * g.groups],
-        bit: 1 << p,
-        next: 0,
-    }
-}
-
-/// [`groups_using`]: a plain iterator, not adaptors over closures (see [`crate::lanes`]).
-pub(super) struct GroupsUsing<'a> {
-    used: &'a [u8],
-    bit: u8,
-    next: usize,
-}
-
-impl Iterator for GroupsUsing<'_> {
-    type Item = usize;
-
-    #[inline(always)]
-    fn next(&mut self) -> Option<usize> {
-        while let Some(&used) = self.used.get(self.next) {
-            self.next += 1;
-            if used & self.bit != 0 {
-                return Some(self.next - 1);
-            }
-        }
-        None
-    }
 }
 
 /// Bit `l` set where lane `l` has a union (its plane byte is not [`EMPTY`]).
