@@ -192,12 +192,13 @@ impl World {
             return Err(BuildError::TooLarge { entities, max });
         }
 
-        // The grid spans the bounding box; its size must fit the u32 indices.
+        // The grid spans the bounding box; its size must fit the u32 indices, and a state array
+        // the i32 element offsets of the kernel's gathers (a plane of up to 7 planes' length).
         let g = Grid::new(p.mask.size());
-        if g.state_len() >= u32::MAX as usize || g.node_len() * DUP_SLOTS >= u32::MAX as usize {
+        if g.state_len() > i32::MAX as usize || g.node_len() * DUP_SLOTS >= u32::MAX as usize {
             return Err(BuildError::TooLarge {
                 entities,
-                max: entities * (u32::MAX as usize) / g.state_len().max(1),
+                max: entities * (i32::MAX as usize) / g.state_len().max(1),
             });
         }
 

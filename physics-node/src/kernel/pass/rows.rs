@@ -259,6 +259,7 @@ impl Pass<'_> {
             Lanes::Each(b) => {
                 // A crack through the row: lane `l` from its own plane `b[l]` (a gather); +0 in
                 // empty lanes.
+                // Offsets below 8 planes' length, which `World::new` keeps within i32.
                 let mut idx = [0i32; LANES];
                 for l in 0..LANES {
                     idx[l] = (i32::from(b[l]) & 7) * g.plane_len as i32 + l as i32;
