@@ -47,14 +47,22 @@ impl F8 {
     #[inline(always)]
     pub(crate) fn load3(s: &[f32], base: usize, stride: usize) -> [F8; 3] {
         assert!(base <= s.len() && 2 * stride + LANES <= s.len() - base);
-        let p = s.as_ptr();
-        // SAFETY: the three rows are inside `s` (checked above); `F8` is a `[f32; 8]`, read
-        // unaligned.
+        // SAFETY: the three rows are inside `s` (checked above).
+        unsafe { Self::read3(s.as_ptr().add(base), stride) }
+    }
+
+    /// The rows at `p`, `p + stride` and `p + 2·stride`, 8 lanes each, read unaligned.
+    ///
+    /// # Safety
+    /// The three rows are readable, and nobody writes them meanwhile.
+    #[inline(always)]
+    pub(crate) unsafe fn read3(p: *const f32, stride: usize) -> [F8; 3] {
+        // SAFETY: the caller's contract; `F8` is a `[f32; 8]`.
         unsafe {
             [
-                p.add(base).cast::<F8>().read_unaligned(),
-                p.add(base + stride).cast::<F8>().read_unaligned(),
-                p.add(base + 2 * stride).cast::<F8>().read_unaligned(),
+                p.cast::<F8>().read_unaligned(),
+                p.add(stride).cast::<F8>().read_unaligned(),
+                p.add(2 * stride).cast::<F8>().read_unaligned(),
             ]
         }
     }

@@ -120,15 +120,8 @@ impl Shared<f32> {
     #[inline(always)]
     pub(crate) unsafe fn load3(&self, base: usize, stride: usize) -> [F8; 3] {
         assert!(base <= self.len && 2 * stride + LANES <= self.len - base);
-        let p = self.ptr;
         // SAFETY: the three rows are in bounds (checked above); not written meanwhile.
-        unsafe {
-            [
-                p.add(base).cast::<F8>().read_unaligned(),
-                p.add(base + stride).cast::<F8>().read_unaligned(),
-                p.add(base + 2 * stride).cast::<F8>().read_unaligned(),
-            ]
-        }
+        unsafe { F8::read3(self.ptr.add(base), stride) }
     }
 
     /// The rows `base`, `base + stride` and `base + 2·stride`, lane `l` from `idx[l]` elements

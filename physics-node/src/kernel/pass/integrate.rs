@@ -1,12 +1,13 @@
 //! The integration of a node slab: every union in use moves with its summed force to step n + 1.
 
-use super::rows::{Pass, moved_runs, prefetch};
+use super::rows::{Pass, plane_runs, planes_in_use, prefetch};
+use crate::kernel::grid::GUARD;
 use crate::lanes::{F8, LANES};
 use crate::model::NONE;
 
 /// Moves every union of node slab `ns` in use: `a = F/M + g`, `v += a·Δt²`, `u += v`, from step n
 /// to step n + 1, in place; or, for an edge slab (`edge`: a part's edge buffers and their ring
-/// slot), in those buffers, from a copy of the slab's rows. Clamped nodes go to the clamp's
+/// slot), in those buffers, from a copy of the slab's rows in use. Clamped nodes go to the clamp's
 /// position. By pencil, then plane in use along it, then node group using it.
 #[inline(always)]
 pub(super) fn integrate(
@@ -42,6 +43,23 @@ pub(super) fn integrate(
                 }
             }
         }
+        // An edge slab's step-n rows into the part's buffer, where they are moved: the runs
+        // this pencil's planes in use are read and written at (copied back after the pass).
+        if let Some((eu, ev, slot)) = &mut edge {
+            for (pl, grp) in planes_in_use(g, f.pencil_planes, f.group_planes, pencil) {
+                let (s, e) = (
+                    g.state(pl, pencil, 0) - GUARD,
+                    g.ring(*slot, pl, km, 0) - GUARD,
+                );
+                plane_runs(g, grp, |at, n| {
+                    // SAFETY: rows of an edge slab, which nobody writes during the pass.
+                    unsafe {
+                        f.u.read_into(s + at, &mut eu[e + at..e + at + n]);
+                        f.v.read_into(s + at, &mut ev[e + at..e + at + n]);
+                    }
+                });
+            }
+        }
         let clamped = f.pencil_clamped[pencil];
         let groups = &f.group_planes[pencil * g.groups..(pencil + 1) * g.groups];
         let mut planes = f.pencil_planes[pencil];
@@ -57,15 +75,7 @@ pub(super) fn integrate(
                 None => unsafe { (f.u.slice(s0..s0 + len), f.v.slice(s0..s0 + len)) },
                 Some((eu, ev, slot)) => {
                     let at = g.ring(*slot, pl, km, 0);
-                    let (eu, ev) = (&mut eu[at..at + len], &mut ev[at..at + len]);
-                    moved_runs(g, f.group_planes, pencil, pl, |from, n| {
-                        // SAFETY: rows of an edge slab, which nobody writes during the pass.
-                        unsafe {
-                            f.u.read_into(s0 + from, &mut eu[from..from + n]);
-                            f.v.read_into(s0 + from, &mut ev[from..from + n]);
-                        }
-                    });
-                    (eu, ev)
+                    (&mut eu[at..at + len], &mut ev[at..at + len])
                 }
             };
             for (grp, &used) in groups.iter().enumerate() {

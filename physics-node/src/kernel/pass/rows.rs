@@ -127,8 +127,8 @@ impl Part {
         }
     }
 
-    /// Copies the step n + 1 state of its edge slabs into `u` and `v` (after the pass): for each
-    /// pencil and plane in use there, the runs the integration moved ([`moved_runs`]).
+    /// Copies the step n + 1 state of its edge slabs into `u` and `v` (after the pass): the runs
+    /// of the planes in use ([`planes_in_use`], [`plane_runs`]) that the integration took.
     pub(crate) fn copy_edges(
         &self,
         g: &Grid,
@@ -143,12 +143,12 @@ impl Part {
             };
             for km in 0..g.mid_nodes {
                 let pencil = j * g.mid_nodes + km;
-                let mut planes = pencil_planes[pencil];
-                while planes != 0 {
-                    let pl = planes.trailing_zeros() as usize;
-                    planes &= planes - 1;
-                    let (s, e) = (g.state(pl, pencil, 0), g.ring(slot, pl, km, 0));
-                    moved_runs(g, group_planes, pencil, pl, |at, len| {
+                for (pl, grp) in planes_in_use(g, pencil_planes, group_planes, pencil) {
+                    let (s, e) = (
+                        g.state(pl, pencil, 0) - GUARD,
+                        g.ring(slot, pl, km, 0) - GUARD,
+                    );
+                    plane_runs(g, grp, |at, len| {
                         u[s + at..s + at + len].copy_from_slice(&self.edge_u[e + at..e + at + len]);
                         v[s + at..s + at + len].copy_from_slice(&self.edge_v[e + at..e + at + len]);
                     });
@@ -158,27 +158,17 @@ impl Part {
     }
 }
 
-/// Calls `each(at, len)` for the runs of plane `pl`'s 3 rows along `pencil` (from node 0 of its
-/// first row) that the integration moves: the 3 rows whole where every node group uses the plane,
-/// else, per row, the 8 nodes of each group that does. An edge slab's runs are copied into its
-/// part's buffer and back, and nothing else of them.
-#[inline]
-pub(crate) fn moved_runs(
-    g: &Grid,
-    group_planes: &[u8],
-    pencil: usize,
-    pl: usize,
-    mut each: impl FnMut(usize, usize),
-) {
-    let groups = &group_planes[pencil * g.groups..(pencil + 1) * g.groups];
-    if groups.iter().all(|&used| used & (1 << pl) != 0) {
-        each(0, 2 * g.row_len + g.groups * LANES);
-        return;
-    }
-    for (grp, &used) in groups.iter().enumerate() {
-        if used & (1 << pl) != 0 {
+/// Calls `each(at, len)` for the runs of a plane's 3 rows along a pencil (`at` from its first
+/// row's first guard, in the state as in a ring) that [`planes_in_use`] names with `grp`: the 3
+/// rows whole, guards included, for `None`; the 8 nodes of group `grp` in each row for `Some`.
+/// What the integration reads (and zero_ring zeroes) and writes, and an edge slab's copies move.
+#[inline(always)]
+pub(crate) fn plane_runs(g: &Grid, grp: Option<usize>, mut each: impl FnMut(usize, usize)) {
+    match grp {
+        None => each(0, 3 * g.row_len),
+        Some(grp) => {
             for a in 0..3 {
-                each(a * g.row_len + grp * LANES, LANES);
+                each(GUARD + a * g.row_len + grp * LANES, LANES);
             }
         }
     }
@@ -284,19 +274,10 @@ impl Pass<'_> {
 pub(super) fn zero_ring(f: &Pass<'_>, ring: &mut [f32], r: usize, slab: usize) {
     let g = f.grid;
     for km in 0..g.mid_nodes {
-        for (p, grp) in planes_in_use(f, slab * g.mid_nodes + km) {
-            match grp {
-                None => {
-                    let s = g.ring(r, p, km, 0) - GUARD;
-                    ring[s..s + 3 * g.row_len].fill(0.0);
-                }
-                Some(grp) => {
-                    for a in 0..3 {
-                        let s = g.ring(r, p, km, a) + grp * LANES;
-                        ring[s..s + LANES].fill(0.0);
-                    }
-                }
-            }
+        let pencil = slab * g.mid_nodes + km;
+        for (p, grp) in planes_in_use(g, f.pencil_planes, f.group_planes, pencil) {
+            let s = g.ring(r, p, km, 0) - GUARD;
+            plane_runs(g, grp, |at, len| ring[s + at..s + at + len].fill(0.0));
         }
     }
 }
@@ -307,7 +288,7 @@ pub(super) fn zero_ring(f: &Pass<'_>, ring: &mut [f32], r: usize, slab: usize) {
 #[inline(always)]
 pub(super) fn prefetch_pencil(f: &Pass<'_>, pencil: usize, v: bool) {
     let g = f.grid;
-    for (p, grp) in planes_in_use(f, pencil) {
+    for (p, grp) in planes_in_use(g, f.pencil_planes, f.group_planes, pencil) {
         match grp {
             None => {
                 let s = g.state(p, pencil, 0) - GUARD;
@@ -329,22 +310,32 @@ pub(super) fn prefetch_pencil(f: &Pass<'_>, pencil: usize, v: bool) {
     }
 }
 
-/// Every plane in use along `pencil`, in order: `(plane, None)` for one that every node group
-/// uses, else `(plane, Some(group))` for each node group using it, in order.
+/// Every plane in use along `pencil` (`pencil_planes`, `group_planes`: see [`Pass`]), in order:
+/// `(plane, None)` for one that every node group uses, else `(plane, Some(group))` for each node
+/// group using it, in order.
 #[inline(always)]
-pub(super) fn planes_in_use<'a>(f: &Pass<'a>, pencil: usize) -> PlanesInUse<'a> {
-    let g = f.grid;
+pub(crate) fn planes_in_use<'a>(
+    g: &Grid,
+    pencil_planes: &[u8],
+    group_planes: &'a [u8],
+    pencil: usize,
+) -> PlanesInUse<'a> {
+    let used = &group_planes[pencil * g.groups..(pencil + 1) * g.groups];
+    let mut every = 0xFF;
+    for &u in used {
+        every &= u;
+    }
     PlanesInUse {
-        used: &f.group_planes[pencil * g.groups..(pencil + 1) * g.groups],
-        every: planes_of_every_group(f, pencil),
-        planes: f.pencil_planes[pencil],
+        used,
+        every,
+        planes: pencil_planes[pencil],
         plane: 0,
         next: usize::MAX,
     }
 }
 
 /// [`planes_in_use`]: a plain iterator, not adaptors over closures (see [`crate::lanes`]).
-pub(super) struct PlanesInUse<'a> {
+pub(crate) struct PlanesInUse<'a> {
     used: &'a [u8],
     every: u8,
     /// The planes not yet begun.
@@ -379,17 +370,6 @@ impl Iterator for PlanesInUse<'_> {
             self.next = 0;
         }
     }
-}
-
-/// The planes that every node group of `pencil` uses.
-#[inline(always)]
-pub(super) fn planes_of_every_group(f: &Pass<'_>, pencil: usize) -> u8 {
-    let g = f.grid;
-    let mut every = 0xFF;
-    for &used in &f.group_planes[pencil * g.groups..(pencil + 1) * g.groups] {
-        every &= used;
-    }
-    every
 }
 
 /// Bit `l` set where lane `l` has a union (its plane byte is not [`EMPTY`]).
