@@ -33,26 +33,6 @@ impl<T> Shared<T> {
         }
     }
 
-    /// Hints the cache to fetch the elements `range` for writing (no effect where unsupported, or
-    /// beyond the slice).
-    #[inline(always)]
-    pub(crate) fn prefetch_write(&self, range: Range<usize>) {
-        #[cfg(target_arch = "x86_64")]
-        if range.start <= range.end && range.end <= self.len {
-            let line = 64 / std::mem::size_of::<T>().max(1);
-            for i in range.step_by(line.max(1)) {
-                // SAFETY: a prefetch is only a hint, of an address inside the slice.
-                unsafe {
-                    std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_ET0 }>(
-                        self.ptr.add(i).cast::<i8>(),
-                    )
-                };
-            }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = range;
-    }
-
     /// Element `at`.
     ///
     /// # Safety

@@ -40,7 +40,7 @@ pub(super) fn entity_slab(
             gap[c] = F8::splat(f.ground_gap[cp[c]]);
         }
         let cells = g.cell_row(js, km);
-        prefetch_next_pencil(f, js, km, cells, publish_slab);
+        prefetch_next_pencil(f, js, km);
         // Per corner, what does not change along the pencil: whether it adds into the `lo` or
         // the `hi` ring, and its force row in plane 0 there (node 0); a plane is `ring_plane`
         // further.
@@ -178,34 +178,18 @@ pub(super) fn entity_slab(
     }
 }
 
-/// Hints the cache to fetch what the entity pencil after `km` of entity slab `js` (per-cell rows
-/// from `cells`) reads first: the state rows of the two node pencils it is the first to read, and
-/// the published positions it writes if `publish_slab`.
+/// Hints the cache to fetch what the entity pencil after `km` of entity slab `js` reads first: the
+/// state rows of the two node pencils it is the first to read (mid + 2), all planes in use there,
+/// since the hardware prefetchers do not follow the dozens of rows a block reads. A plane that only
+/// some node groups use, only there (with the node after each, which a block's corners read too):
+/// the rest of its rows is never read. (Not the published positions it writes: they are streamed
+/// past the caches, and fetching their lines first cost 2–4 % of the step, measured in one process.)
 #[inline(always)]
-fn prefetch_next_pencil(f: &Pass<'_>, js: usize, km: usize, cells: usize, publish_slab: bool) {
+fn prefetch_next_pencil(f: &Pass<'_>, js: usize, km: usize) {
     let g = f.grid;
-    // The state rows of the two node pencils the next entity pencil is the first to read
-    // (mid + 2), all planes in use there: the hardware prefetchers do not follow the dozens
-    // of rows a block reads. A plane that only some node groups use, only there (with the node
-    // after each, which a block's corners read too): the rest of its rows is never read.
     if km + 1 < g.cells[g.mid_axis] {
         for os in 0..2 {
             prefetch_pencil(f, (js + os) * g.mid_nodes + km + 2, true);
-        }
-        // And the published positions of the next entity pencil, to be written (the model
-        // numbers entities x-fastest, so a pencil's masses are one range).
-        if let (true, Some(out)) = (publish_slab, f.published.as_ref()) {
-            let next = &f.cell_mass[cells + g.blocks * LANES..cells + 2 * g.blocks * LANES];
-            let (mut first, mut last) = (NONE, NONE);
-            for &m in next {
-                if m != NONE {
-                    first = first.min(m);
-                    last = if last == NONE { m } else { last.max(m) };
-                }
-            }
-            if first != NONE {
-                out.prefetch_write(first as usize..last as usize + CORNERS);
-            }
         }
     }
 }
