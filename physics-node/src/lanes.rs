@@ -136,6 +136,20 @@ impl F8 {
         F8(r)
     }
 
+    /// The smaller of each lane of `self` and `o` (`o`'s where they are equal or either is NaN).
+    #[inline(always)]
+    pub(crate) fn min(self, o: Self) -> Self {
+        let mut r = [0.0; LANES];
+        for i in 0..LANES {
+            r[i] = if self.0[i] < o.0[i] {
+                self.0[i]
+            } else {
+                o.0[i]
+            };
+        }
+        F8(r)
+    }
+
     /// Bit `i` set where lane `i` of `self` is greater than that of `o` (false for NaN).
     #[inline(always)]
     pub(crate) fn gt_mask(self, o: Self) -> u8 {

@@ -87,6 +87,12 @@ pub(super) fn sensors(
                     // four duplets of the axis: one distance for the four.
                     paths[0] += 2 * u64::from(live.count_ones());
                     let q = excess(f, at_a, at_b, axis, four_e);
+                    // One compare against the lowest of the four filters first: a distance not
+                    // above it is above none of them (the common case).
+                    let lowest = filter[0].min(filter[1]).min(filter[2].min(filter[3]));
+                    if !q.any_gt(lowest) {
+                        continue;
+                    }
                     for k in 0..4 {
                         if live & (1 << k) != 0 && q.any_gt(filter[k]) {
                             let t = F8::load(f.trip_level, g.trip_row(pencil, axis * 4 + k) + i0);
