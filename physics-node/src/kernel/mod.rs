@@ -36,7 +36,8 @@
 //! block, in the same order), and the positions of step `n` written on the way into the
 //! published sample (three 8 × 8 transposes per block; streamed past the caches where the sample
 //! is 32-byte aligned, as a loaned one is, since other processes read it later: 4–6 % of the
-//! step). Then the sensors of node slab `j + 1`, read
+//! step; their lines are not fetched first, which cost another 2–4 %). Then the sensors of node
+//! slab `j + 1`, read
 //! from the step `n` state, and the integration of node slab `j`, `a = F/M + g`, `v += a·Δt²`,
 //! `u += v`, **in place**: entity slab `j` and those sensors were the last to read node slab `j` at
 //! step `n`, so one copy of the state suffices, and a step reads and writes it once (a second,
@@ -62,7 +63,8 @@
 //! and its state rows fetched ahead at those groups only; where a crack runs through a block, its
 //! corners read one vector per plane their lanes use (which lanes, by a compare of the 8 plane
 //! bytes as one word); the sensors of a node group whose neighbours are intact compute one distance
-//! per axis for its four duplets, and groups of inactive duplets (threshold +∞) are skipped. A
+//! per axis for its four duplets, compared once with the lowest of their four filters (below) before
+//! each, and groups of inactive duplets (threshold +∞) are skipped. A
 //! sensor compares its distance first with its trip level rounded down to bf16 (8 bits of
 //! mantissa: at most 0.4 % below), stored by node group so that a group's 4 slots along one axis
 //! are one 64-byte run read in order; only a lane past that reads its exact f32 level, about 3
