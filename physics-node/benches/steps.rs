@@ -10,7 +10,9 @@
 //! `cargo bench -p physics-node --bench steps` prints one JSON line per case. Options after `--`:
 //! `--quick` (a short run), `--steps=N` (exactly N timed steps per case), `--sizes=70x70x10,…`
 //! (any boxes), `--states=intact,fully-split,mixed,realistic`, `--threads=1,2`, and
-//! `--no-shortcuts` (every row read by the general path: the same bits). Figures: wall-clock
+//! `--no-shortcuts` (every row read by the general path: the same bits), and `--ground` (the boxed
+//! states on a ground plane 2 mm above their bottom, in contact; without the yardstick, whose
+//! plain loop has no ground). Figures: wall-clock
 //! `steps_per_second`, process `cpu_ms_per_step`, `bytes_per_step` (the engine's arrays each
 //! counted once, `World::bytes_per_step`) and the GB/s that makes, as a fraction of a memory triad
 //! measured first in the same run on the same threads (`triad_gb_per_s`: `a[i] = b[i] + s·c[i]`
@@ -84,6 +86,16 @@ fn boxed(size: [u32; 3], cut: impl FnMut(usize) -> bool, threads: usize) -> Worl
     let mut p = PhysicsParameters::boxed(size);
     // Sensors never trip by themselves: the split state is the one forced below.
     p.thresholds.strain = 1e6;
+    // `--ground`: a ground plane 2 mm above the block's bottom (small.toml's contact constants),
+    // so that the bottom masses are in contact and every block computes the contact.
+    if std::env::args().any(|a| a == "--ground") {
+        p.ground = Some(physics_node::GroundParameters {
+            height: 0.002,
+            stiffness: 100.0,
+            damping: 0.005,
+            friction: 0.002,
+        });
+    }
     let mut w = World::new(&p).expect("benchmark parameters are valid");
     w.inactivate_duplets(cut);
     // `--no-shortcuts`: every row read by the general path (same bits).
@@ -235,7 +247,8 @@ fn main() {
                     spread[1],
                     spread[2],
                 );
-                if !std::env::args().any(|a| a == "--no-plain") {
+                // (The plain loop has no ground: no yardstick with `--ground`.)
+                if !std::env::args().any(|a| a == "--no-plain" || a == "--ground") {
                     yardstick(state, &mut w, size, t, quick);
                 }
             }

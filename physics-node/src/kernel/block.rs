@@ -48,17 +48,27 @@ pub(crate) fn block_forces(
     pairs!(EDGES, edge_stiffness, edge_damping_dt, edge_rest; 0 1 2 3 4 5 6 7 8 9 10 11);
     pairs!(BODY_DIAGONALS, diagonal_stiffness, diagonal_damping_dt, diagonal_rest; 0 1 2 3);
     if let Some(gr) = ground {
-        for c in 0..CORNERS {
-            let r = c * 3;
-            let pen = gap[c] - u[r + 2];
-            let fz =
-                acc[r + 2] + (F8::splat(gr.stiffness) * pen - F8::splat(gr.damping_dt) * v[r + 2]);
-            let fx = acc[r] - F8::splat(gr.friction_dt) * v[r];
-            let fy = acc[r + 1] - F8::splat(gr.friction_dt) * v[r + 1];
-            acc[r + 2] = F8::select_pos(pen, fz, acc[r + 2]);
-            acc[r] = F8::select_pos(pen, fx, acc[r]);
-            acc[r + 1] = F8::select_pos(pen, fy, acc[r + 1]);
+        // Unrolled too: written as a loop over the corners, it was vectorised across them (with
+        // gathers and scatters of every third row, in the AVX-512 build), and a step with a
+        // ground took 2.06 times as long intact, 1.35 fully split (measured in one process,
+        // 70×70×10, 2 threads).
+        macro_rules! contact {
+            ($($c:literal)*) => {
+                $({
+                    let r = $c * 3;
+                    let pen = gap[$c] - u[r + 2];
+                    let fz = acc[r + 2]
+                        + (F8::splat(gr.stiffness) * pen - F8::splat(gr.damping_dt) * v[r + 2]);
+                    let fx = acc[r] - F8::splat(gr.friction_dt) * v[r];
+                    let fy = acc[r + 1] - F8::splat(gr.friction_dt) * v[r + 1];
+                    acc[r + 2] = F8::select_pos(pen, fz, acc[r + 2]);
+                    acc[r] = F8::select_pos(pen, fx, acc[r]);
+                    acc[r + 1] = F8::select_pos(pen, fy, acc[r + 1]);
+                })*
+            };
         }
+        const _: () = assert!(CORNERS == 8);
+        contact!(0 1 2 3 4 5 6 7);
     }
     acc
 }
