@@ -193,7 +193,8 @@ impl World {
         }
 
         // The grid spans the bounding box; its size must fit the u32 indices, and a state array
-        // the i32 element offsets of the kernel's gathers (a plane of up to 7 planes' length).
+        // must fit the i32 element offsets of the kernel's gathers (up to 7 planes' length past
+        // a row's start).
         let g = Grid::new(p.mask.size());
         if g.state_len() > i32::MAX as usize || g.node_len() * DUP_SLOTS >= u32::MAX as usize {
             return Err(BuildError::TooLarge {
