@@ -179,3 +179,24 @@ pub(crate) fn hint_read(ptr: *const f32, size: usize, start: usize, len: usize) 
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (ptr, size, start, len);
 }
+
+/// Hints the cache to load bytes `start..start + len` of `s`, a line at a time (no effect where
+/// unsupported, or beyond `s`).
+#[inline(always)]
+pub(crate) fn hint_bytes(s: &[u8], start: usize, len: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if start <= s.len() && len <= s.len() - start && len > 0 {
+        let first = (s.as_ptr() as usize + start) & !63;
+        let last = s.as_ptr() as usize + start + len - 1;
+        for line in (first..=last).step_by(64) {
+            // SAFETY: a prefetch is only a hint; SSE is part of x86_64.
+            unsafe {
+                std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                    line as *const i8,
+                )
+            };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (s, start, len);
+}

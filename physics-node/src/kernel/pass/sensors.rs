@@ -1,7 +1,9 @@
 //! The sensors of a node slab: every active duplet's distance against its trip level, at step n.
 
 use super::rows::{Lanes, Pass, prefetch_pencil};
+use crate::kernel::grid::{GUARD, PLANES};
 use crate::kernel::isa::Isa;
+use crate::kernel::shared::hint_bytes;
 use crate::lanes::{F8, LANES};
 use crate::model::FACE_PLUS;
 use std::ops::Range;
@@ -24,11 +26,14 @@ pub(super) fn sensors(
         let pencil = ns * g.mid_nodes + km;
         // The pencils of the node slab after this one, which these sensors are the first to read
         // (its entity slab comes after them), two ahead: where a sensor along the slow axis is
-        // still active.
+        // still active. Their state, and where they are split the plane bytes and row summaries
+        // the crack path looks up (without these, the realistic step took 1.06 of the time and
+        // the mixed one 1.11, measured in one process).
         if ns + 2 < g.slow_nodes {
             for ahead in if km == 0 { 1..3 } else { 2..3 } {
                 if km + ahead < g.mid_nodes && slow_sensors_live(f, pencil + ahead) {
                     prefetch_pencil(f, pencil + g.mid_nodes + ahead, false);
+                    prefetch_planes(f, pencil + g.mid_nodes + ahead);
                 }
             }
         }
@@ -207,4 +212,20 @@ fn excess_of(ua: [F8; 3], ub: [F8; 3], axis: usize, four_e: F8) -> F8 {
     let d = [ub[0] - ua[0], ub[1] - ua[1], ub[2] - ua[2]];
     let lead = (four_e + d[axis]) * d[axis];
     d[o2].mul_add(d[o2], d[o1].mul_add(d[o1], lead))
+}
+
+/// Hints the cache to load the plane bytes ([`Grid::slot_row`]) and row summaries
+/// ([`Grid::row_plane`]) of every slot along `pencil`, where some node of it has split: what
+/// [`Pass::lanes`] reads. (Hinting its node-plane bytes too made no difference measured.)
+///
+/// [`Grid::slot_row`]: crate::kernel::Grid::slot_row
+/// [`Grid::row_plane`]: crate::kernel::Grid::row_plane
+#[inline(always)]
+fn prefetch_planes(f: &Pass<'_>, pencil: usize) {
+    let g = f.grid;
+    if f.pencil_planes[pencil] > 1 {
+        let summaries = g.row_plane(pencil, 0, 0, -1);
+        hint_bytes(f.row_planes, summaries, PLANES * g.groups * 3);
+        hint_bytes(f.planes, g.slot_row(pencil, 0) - GUARD, PLANES * g.row_len);
+    }
 }
