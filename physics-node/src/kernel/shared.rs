@@ -104,32 +104,33 @@ impl Shared<f32> {
         unsafe { F8::read3(self.ptr.add(base), stride) }
     }
 
-    /// The rows `base`, `base + stride` and `base + 2·stride`, lane `l` from `idx[l]` elements
-    /// further where bit `l` of `mask` is set, else +0 (one gather per row, one bounds check).
+    /// The rows `base`, `base + stride` and `base + 2·stride`, lane `l` from plane
+    /// `planes[l] & 7` (`plane_len` elements apart) where bit `l` of `mask` is set, else +0: one
+    /// gather per row, and one bounds check for every plane a lane can name.
     #[inline(always)]
-    pub(crate) unsafe fn gather3(
+    pub(crate) unsafe fn gather3_planes(
         &self,
         isa: impl Isa,
         base: usize,
         stride: usize,
-        idx: &[i32; LANES],
+        plane_len: usize,
+        planes: &[u8; LANES],
         mask: u8,
     ) -> [F8; 3] {
-        let mut top = 0;
-        for (l, &i) in idx.iter().enumerate() {
-            if mask & (1 << l) != 0 {
-                assert!(i >= 0);
-                top = top.max(i as usize);
-            }
+        assert!(base <= self.len && 7 * plane_len + 2 * stride + LANES <= self.len - base);
+        assert!(7 * plane_len + LANES <= i32::MAX as usize);
+        let mut idx = [0i32; LANES];
+        for l in 0..LANES {
+            idx[l] = (i32::from(planes[l]) & 7) * plane_len as i32 + l as i32;
         }
-        assert!(base <= self.len && 2 * stride + top < self.len - base);
-        // SAFETY: every lane gathered is in bounds (checked above); not written meanwhile.
+        // SAFETY: every lane's element is below `base + 7·plane_len + 2·stride + LANES` (checked
+        // above); not written meanwhile.
         unsafe {
             let p = self.ptr.add(base);
             [
-                isa.gather8(p, idx, mask),
-                isa.gather8(p.add(stride), idx, mask),
-                isa.gather8(p.add(2 * stride), idx, mask),
+                isa.gather8(p, &idx, mask),
+                isa.gather8(p.add(stride), &idx, mask),
+                isa.gather8(p.add(2 * stride), &idx, mask),
             ]
         }
     }

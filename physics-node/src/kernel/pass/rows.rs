@@ -249,15 +249,11 @@ impl Pass<'_> {
             Lanes::Each(b) => {
                 // A crack through the row: lane `l` from its own plane `b[l]` (a gather); +0 in
                 // empty lanes.
-                // Offsets below 8 planes' length, which `World::new` keeps within i32.
-                let mut idx = [0i32; LANES];
-                for l in 0..LANES {
-                    idx[l] = (i32::from(b[l]) & 7) * g.plane_len as i32 + l as i32;
-                }
                 let real = real_lanes(&b);
                 for n in 0..N {
                     // SAFETY: as above.
-                    out[n] = unsafe { s[n].gather3(isa, at, g.row_len, &idx, real) };
+                    out[n] =
+                        unsafe { s[n].gather3_planes(isa, at, g.row_len, g.plane_len, &b, real) };
                 }
             }
         }
