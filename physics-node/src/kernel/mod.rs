@@ -60,7 +60,9 @@
 //! state: node groups (8 nodes along x) record the planes in use, so one plane is read, written
 //! and integrated where the model is intact, up to eight where it has shattered (the paper's
 //! "fully stable" bound); a plane that only some groups of a pencil use has its force rows zeroed
-//! and its state rows fetched ahead at those groups only; where a crack runs through a block, its
+//! and its state rows fetched ahead at those groups only (and the sensors fetch a split pencil's
+//! plane bytes and row summaries ahead with its state: without them, the realistic step took 1.06
+//! of the time); where a crack runs through a block, its
 //! corners read one vector per plane their lanes use (which lanes, by a compare of the 8 plane
 //! bytes as one word); the sensors of a node group whose neighbours are intact compute one distance
 //! per axis for its four duplets, compared once with the lowest of their four filters (below) before
