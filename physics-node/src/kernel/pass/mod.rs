@@ -29,8 +29,14 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
         edge_u,
         edge_v,
         trips,
-        paths,
+        paths: part_paths,
     } = part;
+    // The read paths are counted in a local, which can stay in registers, and added to the
+    // part's at the end: the part's own counters sit behind a pointer that the pass's raw writes
+    // might alias, and counted there they cost 2–3 % of the intact step (measured in one
+    // process).
+    let mut counted = [0u64; 2];
+    let paths = &mut counted;
     let (a, b) = (node_slabs.start, node_slabs.end);
     if a == b {
         return;
@@ -61,6 +67,8 @@ fn run_body(isa: impl Isa, f: &Pass<'_>, part: &mut Part) {
             integrate(f, j, lo, hi, edge);
         }
     }
+    part_paths[0] += counted[0];
+    part_paths[1] += counted[1];
     // The published positions were streamed: visible before the part reports that it is done.
     isa.stream_fence();
 }
