@@ -182,7 +182,10 @@ pub(crate) fn hint_read(ptr: *const f32, size: usize, start: usize, len: usize) 
 }
 
 /// Hints the cache to load bytes `start..start + len` of `s`, a line at a time (no effect where
-/// unsupported, or beyond `s`).
+/// unsupported, or beyond `s`): every line from the first byte's to the last's. (Not the shape of
+/// [`hint_read`], which steps a line's worth of elements from `start` and may leave a last partial
+/// line out; giving the state's hints this shape too took 1.03 of the time intact, 1.01–1.03
+/// realistic, 0.99–1.06 mixed, measured in one process.)
 #[inline(always)]
 pub(crate) fn hint_bytes(s: &[u8], start: usize, len: usize) {
     #[cfg(target_arch = "x86_64")]
